@@ -1,0 +1,102 @@
+"""Boundary loops of a triangle mesh."""
+
+import numpy as np
+
+from .errors import MeshError
+
+
+def boundary_edges(F):
+    """Directed boundary edges, oriented as in their faces.
+
+    Parameters
+    ----------
+    F : (m,3) int64
+        Faces, consistently oriented.
+
+    Returns
+    -------
+    E : (k,2) int64
+        Each row `(i, j)` is a face edge whose opposite `(j, i)` belongs to no face.
+    """
+    F = np.asarray(F, dtype=np.int64)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    n = int(F.max()) + 1 if F.size else 0
+    key = E[:, 0] * n + E[:, 1]
+    rev = E[:, 1] * n + E[:, 0]
+    return E[~np.isin(key, rev)]
+
+
+def boundary_loops(F):
+    """Every boundary loop, each ordered with the mesh on its left.
+
+    Parameters
+    ----------
+    F : (m,3) int64
+        Faces, consistently oriented.
+
+    Returns
+    -------
+    loops : list of (k_i,) int64
+        Longest first. For a positively oriented planar disk each loop runs
+        counter-clockwise.
+
+    Raises
+    ------
+    MeshError
+        If a vertex starts two boundary edges (the boundary touches itself there).
+    """
+    E = boundary_edges(F)
+    if len(E) == 0:
+        return []
+    starts, counts = np.unique(E[:, 0], return_counts=True)
+    if np.any(counts > 1):
+        v = int(starts[np.argmax(counts > 1)])
+        raise MeshError(f"boundary passes through vertex {v} more than once (non-manifold vertex)")
+    nxt = dict(zip(E[:, 0].tolist(), E[:, 1].tolist()))
+    loops = []
+    seen = set()
+    for s in E[:, 0].tolist():
+        if s in seen:
+            continue
+        loop = [s]
+        seen.add(s)
+        v = nxt[s]
+        while v != s:
+            if v in seen or v not in nxt:
+                raise MeshError(f"boundary is not a simple loop at vertex {v}")
+            loop.append(v)
+            seen.add(v)
+            v = nxt[v]
+        loops.append(np.array(loop, dtype=np.int64))
+    loops.sort(key=len, reverse=True)
+    return loops
+
+
+def boundary_loop(F):
+    """The single boundary loop of a disk-topology mesh.
+
+    Parameters
+    ----------
+    F : (m,3) int64
+        Faces, consistently oriented.
+
+    Returns
+    -------
+    loop : (k,) int64
+        Boundary vertices in order, mesh on the left (counter-clockwise for a
+        positively oriented planar disk).
+
+    Raises
+    ------
+    MeshError
+        If the mesh has no boundary or more than one boundary loop.
+    """
+    loops = boundary_loops(F)
+    if len(loops) == 0:
+        raise MeshError("mesh is closed (it has no boundary); cut it open to a disk")
+    if len(loops) > 1:
+        sizes = ", ".join(str(len(l)) for l in loops)
+        raise MeshError(
+            f"mesh has {len(loops)} boundary loops (sizes {sizes}); fill the holes or cut it to a disk"
+        )
+    return loops[0]
