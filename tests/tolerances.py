@@ -1,0 +1,26 @@
+"""Named tolerances for the tests (one place, as trimesh's ``constants.tol``).
+
+Relative tolerances are fractions of a mesh's bounding-box diagonal unless named otherwise.
+"""
+
+#: Coordinates read from a text file must equal Python's float() of the same text exactly.
+READ_EXACT = 0.0
+
+#: Boundary vertices of a disk map lie on the unit circle to this (absolute, in the disk).
+CIRCLE = 1e-9
+
+#: A landmark lands on its target to this fraction of the bounding-box diagonal.
+LANDMARK_REL = 1e-6
+
+#: A point "coincides with a vertex" below this fraction of the bounding-box diagonal
+#: (solver.landmarks.landmark_from_weights uses the same value).
+SNAP_REL = 1e-9
+
+#: Barycentric coordinates sum to 1 to this (absolute).
+BARY_SUM = 1e-6
+
+#: Floating-point agreement of two computations of the same quantity (absolute, O(1) values).
+FLOAT = 1e-12
+
+#: Validation of a mesh with about 300K faces must take less than this many seconds.
+VALIDATE_300K_SECONDS = 0.5
