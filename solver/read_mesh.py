@@ -224,7 +224,9 @@ def _read_ply(data):
     """Flat polygon corners of a PLY file, per-corner UVs or None."""
     from trimesh.exchange.ply import load_ply
 
-    kwargs = load_ply(io.BytesIO(data), fix_texture=False, skip_materials=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        kwargs = load_ply(io.BytesIO(data), fix_texture=False, skip_materials=True)
     elements = kwargs.get("metadata", {}).get("_ply_raw", {})
     if "vertex" not in elements or not elements["vertex"]["length"]:
         raise MeshError("file has no 'vertex' element")
