@@ -1,0 +1,408 @@
+"""Landmarks: reading, checking, matching by name, and positions on a mesh.
+
+A landmark is either a vertex id (int, 0-based position in the mesh file) or a point
+inside a face, :class:`FacePoint` ``(face, bary)``. Landmark files are JSON objects::
+
+    {"nose_tip": 4857, "chin": {"face": 1200, "bary": [0.2, 0.3, 0.5]}}
+"""
+
+import json
+import math
+import numbers
+from pathlib import Path
+from typing import NamedTuple, Tuple
+
+import numpy as np
+
+from .boundary_loop import boundary_edges
+from .errors import LandmarkError
+
+#: Barycentric coordinates must sum to 1 within this before being normalised.
+BARY_SUM_TOL = 1e-6
+#: Barycentric coordinates at or below this count as zero (the point is on an edge or vertex).
+BARY_ZERO = 1e-12
+#: Slightly negative coordinates from round-off down to -this are clipped to 0.
+BARY_NEG_TOL = 1e-9
+#: landmark_from_weights returns a vertex when the point is this close to it (fraction of
+#: the bounding-box diagonal).
+SNAP_RTOL = 1e-9
+
+
+class FacePoint(NamedTuple):
+    """A point inside (or on the edge of) face ``face`` with barycentric ``bary``.
+
+    ``bary`` weights the face's corners ``F[face, 0], F[face, 1], F[face, 2]``; it is
+    non-negative and sums to 1.
+    """
+
+    face: int
+    bary: Tuple[float, float, float]
+
+
+def _where(source):
+    return f"{source}: " if source else ""
+
+
+def _parse_value(name, value, where):
+    """A JSON value to int | FacePoint (types, signs and sums only; no mesh yet)."""
+    if isinstance(value, bool):
+        raise LandmarkError(f"{where}landmark '{name}' is {json.dumps(value)}, expected a vertex id (non-negative integer)")
+    if isinstance(value, numbers.Integral):
+        if value < 0:
+            raise LandmarkError(f"{where}landmark '{name}' is vertex {value}; vertex ids are 0-based and non-negative")
+        return int(value)
+    if isinstance(value, numbers.Real):
+        if math.isfinite(value) and float(value).is_integer():
+            return _parse_value(name, int(value), where)
+        raise LandmarkError(f"{where}landmark '{name}' is {value!r}, expected a vertex id (non-negative integer)")
+    if isinstance(value, FacePoint) or (isinstance(value, dict) and set(value) == {"face", "bary"}):
+        face, bary = (value.face, value.bary) if isinstance(value, FacePoint) else (value["face"], value["bary"])
+        if isinstance(face, bool) or not isinstance(face, numbers.Integral):
+            if not (isinstance(face, numbers.Real) and math.isfinite(face) and float(face).is_integer()):
+                raise LandmarkError(f"{where}landmark '{name}' has face {face!r}, expected a face index (non-negative integer)")
+        face = int(face)
+        if face < 0:
+            raise LandmarkError(f"{where}landmark '{name}' is on face {face}; face indices are 0-based and non-negative")
+        try:
+            b = np.asarray(bary, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise LandmarkError(f"{where}landmark '{name}' has bary {bary!r}, expected 3 numbers") from None
+        if b.shape != (3,) or not np.all(np.isfinite(b)):
+            raise LandmarkError(f"{where}landmark '{name}' has bary {bary!r}, expected 3 finite numbers")
+        if np.any(b < -BARY_NEG_TOL):
+            raise LandmarkError(f"{where}landmark '{name}' has a negative barycentric coordinate in {b.tolist()}")
+        if abs(b.sum() - 1.0) > BARY_SUM_TOL:
+            raise LandmarkError(
+                f"{where}landmark '{name}' has bary {b.tolist()} summing to {b.sum():.9g}, expected 1"
+            )
+        b = np.clip(b, 0.0, None)
+        b = b / b.sum()
+        return FacePoint(face, tuple(float(x) for x in b))
+    if isinstance(value, dict):
+        raise LandmarkError(
+            f"{where}landmark '{name}' is an object with keys {sorted(value)}, "
+            "expected {\"face\": f, \"bary\": [a, b, c]}"
+        )
+    raise LandmarkError(
+        f"{where}landmark '{name}' is {type(value).__name__} {json.dumps(value) if isinstance(value, (list, str)) else value!r}, "
+        "expected a vertex id or {\"face\": f, \"bary\": [a, b, c]}"
+    )
+
+
+def read_landmarks(path):
+    """Read a landmark file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        JSON object ``{"name": vertex_id}`` (0-based) or
+        ``{"name": {"face": f, "bary": [a, b, c]}}`` (bary non-negative, summing to 1
+        within 1e-6; it is normalised).
+
+    Returns
+    -------
+    landmarks : dict[str, int | FacePoint]
+        In file order.
+
+    Raises
+    ------
+    LandmarkError
+        Missing, empty or unreadable file, malformed JSON (with line and column), a
+        top-level value that is not an object, a name given twice, a value of the wrong
+        type, a negative or non-integer id, a bad ``bary``, or no landmarks at all. The
+        message names the file and the landmark. Ranges against a mesh are checked by
+        :func:`validate_landmarks`.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise LandmarkError(f"{path}: no such file")
+    if not path.is_file():
+        raise LandmarkError(f"{path}: not a file")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise LandmarkError(f"{path}: not a UTF-8 text file ({e.reason} at byte {e.start})") from None
+    except OSError as e:
+        raise LandmarkError(f"{path}: cannot read file ({e.strerror or e})") from None
+    if not text.strip():
+        raise LandmarkError(f"{path}: file is empty")
+
+    def pairs(items):
+        seen = {}
+        for k, v in items:
+            if k in seen:
+                raise LandmarkError(f"{path}: landmark '{k}' is given twice")
+            seen[k] = v
+        return seen
+
+    try:
+        data = json.loads(text, object_pairs_hook=pairs)
+    except json.JSONDecodeError as e:
+        raise LandmarkError(f"{path}: malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
+    if not isinstance(data, dict):
+        raise LandmarkError(
+            f"{path}: expected a JSON object {{\"name\": vertex_id, ...}}, got {type(data).__name__}"
+        )
+    if not data:
+        raise LandmarkError(f"{path}: no landmarks (the object is empty)")
+    where = f"{path}: "
+    return {str(k): _parse_value(k, v, where) for k, v in data.items()}
+
+
+def validate_landmarks(landmarks, V, F, source=None):
+    """Check landmarks against a (validated) disk mesh.
+
+    Parameters
+    ----------
+    landmarks : dict[str, int | FacePoint]
+        As from :func:`read_landmarks` (or built in code; values are re-checked).
+    V : (n,3) float64
+    F : (m,3) int64
+        A validated disk mesh (see :func:`solver.validate.validate_mesh`).
+    source : str, optional
+        Where the landmarks come from (e.g. the file path), to name in messages.
+
+    Returns
+    -------
+    landmarks : dict[str, int | FacePoint]
+        Same names and order; a FacePoint whose bary has a single non-zero entry becomes
+        that vertex's id, bary normalised.
+
+    Raises
+    ------
+    LandmarkError
+        No landmarks, a vertex id or face out of range, a landmark on the mesh boundary
+        (a boundary vertex, or a face point on a boundary edge), or two landmarks on one
+        vertex or point.
+    """
+    where = _where(source)
+    if not isinstance(landmarks, dict) or not landmarks:
+        raise LandmarkError(f"{where}no landmarks")
+    V = np.asarray(V)
+    F = np.asarray(F, dtype=np.int64)
+    n, m = len(V), len(F)
+    E = boundary_edges(F)
+    on_bnd = np.zeros(n, dtype=bool)
+    on_bnd[E.ravel()] = True
+    bnd_edges = set(zip(np.minimum(E[:, 0], E[:, 1]).tolist(), np.maximum(E[:, 0], E[:, 1]).tolist()))
+
+    out = {}
+    seen = {}
+    for name, value in landmarks.items():
+        lm = _parse_value(name, value, where)
+        if isinstance(lm, FacePoint):
+            if lm.face >= m:
+                raise LandmarkError(f"{where}landmark '{name}' is on face {lm.face} but the mesh has {m} faces")
+            corners = F[lm.face]
+            b = np.asarray(lm.bary)
+            support = np.flatnonzero(b > BARY_ZERO)
+            if len(support) == 1:
+                lm = int(corners[support[0]])
+            elif len(support) == 2:
+                a, c = sorted(int(x) for x in corners[support])
+                if (a, c) in bnd_edges:
+                    raise LandmarkError(
+                        f"{where}landmark '{name}' (face {lm.face}, bary {list(lm.bary)}) is on boundary "
+                        f"edge ({a}, {c}); landmarks must be inside the mesh"
+                    )
+                t = float(b[support[list(corners[support]).index(a)]])
+                key = ("edge", a, c, round(t, 9))
+            else:
+                # canonical order of the corners so the same point on another face's
+                # rotation compares equal
+                o = np.argsort(corners)
+                key = ("face", tuple(corners[o].tolist()), tuple(round(float(x), 9) for x in b[o]))
+        if not isinstance(lm, FacePoint):
+            if lm >= n:
+                raise LandmarkError(f"{where}landmark '{name}' is vertex {lm} but the mesh has {n} vertices")
+            if on_bnd[lm]:
+                raise LandmarkError(
+                    f"{where}landmark '{name}' is vertex {lm}, which is on the mesh boundary; "
+                    "landmarks must be inside the mesh"
+                )
+            key = ("vertex", lm)
+        if key in seen:
+            what = f"vertex {lm}" if key[0] == "vertex" else "the same point"
+            raise LandmarkError(f"{where}landmarks '{seen[key]}' and '{name}' are both on {what}")
+        seen[key] = name
+        out[name] = lm
+    return out
+
+
+def match_landmarks(src, tgt, src_label="source", tgt_label="target"):
+    """Names present in both landmark sets.
+
+    Parameters
+    ----------
+    src, tgt : dict[str, int | FacePoint]
+    src_label, tgt_label : str
+        How to call each side in messages (e.g. include the file path).
+
+    Returns
+    -------
+    names : list[str]
+        In the source's order.
+
+    Raises
+    ------
+    LandmarkError
+        If either side is empty, or a name is on one side only (all such names are listed:
+        "landmark 'chin' is in the source landmarks only").
+    """
+    if not src:
+        raise LandmarkError(f"no landmarks in the {src_label} landmarks")
+    if not tgt:
+        raise LandmarkError(f"no landmarks in the {tgt_label} landmarks")
+    only_s = [k for k in src if k not in tgt]
+    only_t = [k for k in tgt if k not in src]
+    parts = []
+    for names, label in ((only_s, src_label), (only_t, tgt_label)):
+        if names:
+            listed = ", ".join(f"'{k}'" for k in names)
+            parts.append(f"landmark{'s' if len(names) > 1 else ''} {listed} "
+                         f"{'are' if len(names) > 1 else 'is'} in the {label} landmarks only")
+    if parts:
+        raise LandmarkError("; ".join(parts) + " (landmarks are matched by name)")
+    return [k for k in src]
+
+
+def landmark_positions(landmarks, V, F):
+    """Positions of landmarks on a mesh.
+
+    Parameters
+    ----------
+    landmarks : sequence of (int | FacePoint), or dict of them (values in order)
+    V : (n,d) float64
+        Vertex positions (3D surface, or a (n,2) disk map).
+    F : (m,3) int64
+
+    Returns
+    -------
+    P : (k,d) float64
+        ``V[i]`` for a vertex id, ``sum(bary * V[F[face]])`` for a FacePoint.
+    """
+    if isinstance(landmarks, dict):
+        landmarks = list(landmarks.values())
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    k = len(landmarks)
+    ids = np.zeros((k, 3), dtype=np.int64)
+    w = np.zeros((k, 3))
+    for i, lm in enumerate(landmarks):
+        if isinstance(lm, FacePoint) or (isinstance(lm, tuple) and len(lm) == 2):
+            ids[i] = F[int(lm[0])]
+            w[i] = lm[1]
+        else:
+            ids[i] = int(lm)
+            w[i, 0] = 1.0
+    return np.einsum("kj,kjd->kd", w, V[ids])
+
+
+def landmark_from_weights(V, F, ids, weights):
+    """A landmark at the weighted average of some vertices, snapped onto the surface.
+
+    Parameters
+    ----------
+    V : (n,3) float64
+    F : (m,3) int64
+    ids : (k,) int
+        Vertex ids.
+    weights : (k,) float
+        Non-negative, not all zero (normalised here).
+
+    Returns
+    -------
+    landmark : int or FacePoint
+        The closest point of the surface to ``sum(w_i V[ids_i]) / sum(w)``, searched on
+        the faces that touch one of ``ids``. An int (vertex id) when that point is within
+        1e-9 of the bounding-box diagonal of a vertex, else a FacePoint.
+
+    Raises
+    ------
+    LandmarkError
+        Empty input, length mismatch, ids out of range, negative or all-zero weights.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    ids = np.asarray(ids)
+    w = np.asarray(weights, dtype=np.float64)
+    if ids.ndim != 1 or len(ids) == 0:
+        raise LandmarkError(f"ids must be a non-empty (k,) array of vertex ids, got shape {ids.shape}")
+    if ids.dtype.kind not in "iu":
+        raise LandmarkError(f"ids must be integers, got dtype {ids.dtype}")
+    if w.shape != ids.shape:
+        raise LandmarkError(f"weights must have the shape of ids {ids.shape}, got {w.shape}")
+    bad = np.flatnonzero((ids < 0) | (ids >= len(V)))
+    if len(bad):
+        raise LandmarkError(f"vertex id {int(ids[bad[0]])} out of range (the mesh has {len(V)} vertices)")
+    if not np.all(np.isfinite(w)) or np.any(w < 0):
+        raise LandmarkError(f"weights must be finite and non-negative, got {w.tolist()[:10]}")
+    if w.sum() <= 0:
+        raise LandmarkError("weights are all zero")
+    p = (w[:, None] * V[ids]).sum(axis=0) / w.sum()
+
+    touch = np.zeros(len(V), dtype=bool)
+    touch[ids] = True
+    faces = np.flatnonzero(touch[F].any(axis=1))
+    if len(faces) == 0:
+        raise LandmarkError(f"none of the vertices {ids.tolist()[:10]} belongs to a face")
+    bary = _closest_point_bary(p, V[F[faces, 0]], V[F[faces, 1]], V[F[faces, 2]])
+    q = np.einsum("fj,fjd->fd", bary, V[F[faces]])
+    d2 = np.sum((q - p) ** 2, axis=1)
+    best = int(np.argmin(d2))
+    f = int(faces[best])
+    b = bary[best]
+    point = q[best]
+    diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    corner_d = np.linalg.norm(V[F[f]] - point, axis=1)
+    j = int(np.argmin(corner_d))
+    if corner_d[j] <= SNAP_RTOL * diag:
+        return int(F[f, j])
+    b = np.clip(b, 0.0, None)
+    b = b / b.sum()
+    return FacePoint(f, tuple(float(x) for x in b))
+
+
+def _closest_point_bary(p, A, B, C):
+    """Barycentric coordinates (f,3) of the closest point to p on each triangle (A,B,C).
+
+    The Voronoi-region case analysis for the closest point on a triangle (vertex, edge
+    and interior regions), vectorised over triangles.
+    """
+    ab, ac, ap = B - A, C - A, p - A
+    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
+    bp = p - B
+    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
+    cp = p - C
+    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
+    vc = d1 * d4 - d3 * d2
+    vb = d5 * d2 - d1 * d6
+    va = d3 * d6 - d5 * d4
+    one, zero = np.ones_like(d1), np.zeros_like(d1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_ab = d1 / (d1 - d3)
+        t_ac = d2 / (d2 - d6)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        s = va + vb + vc
+        v_in, w_in = vb / s, vc / s
+    regions = [
+        (d1 <= 0) & (d2 <= 0),  # vertex A
+        (d3 >= 0) & (d4 <= d3),  # vertex B
+        (vc <= 0) & (d1 >= 0) & (d3 <= 0),  # edge AB
+        (d6 >= 0) & (d5 <= d6),  # vertex C
+        (vb <= 0) & (d2 >= 0) & (d6 <= 0),  # edge AC
+        (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0),  # edge BC
+    ]
+    choices = [
+        (one, zero, zero),
+        (zero, one, zero),
+        (1 - t_ab, t_ab, zero),
+        (zero, zero, one),
+        (1 - t_ac, zero, t_ac),
+        (zero, 1 - t_bc, t_bc),
+    ]
+    inside = (1 - v_in - w_in, v_in, w_in)
+    bary = np.column_stack(
+        [np.select(regions, [c[i] for c in choices], default=inside[i]) for i in range(3)]
+    )
+    return bary
