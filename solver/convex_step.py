@@ -1,0 +1,259 @@
+"""The convex step of the paper's Algorithm 1 (MATH.md sections 6 and 7).
+
+Given constraint rows `A` (J, m) (integrals of the admissible quadratic differentials
+over the triangles) and the current Beltrami coefficient `mu0`, find the coefficient
+infinitesimally Teichmueller-equivalent to `mu0` (`Re A mu = Re A mu0`) that is
+
+- extremal: least `max_t |mu_t|` (a second-order cone program), or
+- harmonic: least `sum_t w_t |mu_t|^2` with `|mu_t| <= bound` (a QP with cone bounds).
+
+Three exact solvers are given for each: ``"dual"`` (default, fast) solves the Lagrange
+dual, which has only `J = 2n - 3` real unknowns, by Newton's method and recovers the
+primal from the optimality conditions (for the extremal step `mu_t = k conj(psi_t)/|psi_t|`
+with `psi = lambda^T A`, the Teichmueller form); ``"clarabel"`` calls the interior-point
+solver on the primal cone program; ``"cvxpy"`` states the same program in cvxpy, as the
+readable reference.
+"""
+
+import numpy as np
+
+from .errors import SolveError
+
+
+def _rhs(A, mu0):
+    return np.real(A @ mu0)
+
+
+def _newton(fun, x0, tol=1e-13, max_iter=100):
+    """Minimise a smooth convex `fun(x) -> (value, grad, hess)` by damped Newton."""
+    x = x0.copy()
+    f, g, H = fun(x)
+    for _ in range(max_iter):
+        scale = max(np.abs(np.diag(H)).max(), 1e-300)
+        try:
+            step = -np.linalg.solve(H + 1e-14 * scale * np.eye(len(x)), g)
+        except np.linalg.LinAlgError:
+            step = -g / scale
+        dec = -g @ step
+        if dec <= tol * max(abs(f), 1e-300):
+            break
+        t = 1.0
+        while True:
+            fn, gn, Hn = fun(x + t * step)
+            if fn <= f - 0.25 * t * dec or t < 1e-12:
+                break
+            t *= 0.5
+        x, f, g, H = x + t * step, fn, gn, Hn
+    return x
+
+
+def teichmuller_step(A, mu0, method="dual"):
+    """Least `max |mu|` subject to `Re A mu = Re A mu0`.
+
+    Parameters
+    ----------
+    A : (J, m) complex128
+        Constraint rows.
+    mu0 : (m,) complex128
+        Current Beltrami coefficient.
+    method : {"dual", "clarabel", "cvxpy"}
+
+    Returns
+    -------
+    mu : (m,) complex128
+        The optimum; with ``"dual"`` exactly of Teichmueller form `k conj(psi)/|psi|`.
+    """
+    A = np.asarray(A, dtype=np.complex128)
+    mu0 = np.asarray(mu0, dtype=np.complex128)
+    if A.shape[0] == 0:
+        return np.zeros_like(mu0)
+    beta = _rhs(A, mu0)
+    if method == "dual":
+        return _teichmuller_dual(A, beta)
+    if method == "clarabel":
+        return _teichmuller_clarabel(A, beta)
+    if method == "cvxpy":
+        return _teichmuller_cvxpy(A, beta)
+    raise ValueError(f"unknown method {method!r}; use 'dual', 'clarabel' or 'cvxpy'")
+
+
+def _teichmuller_dual(A, beta):
+    # Dual: max lambda.beta s.t. sum_t |psi_t| <= 1, psi = lambda^T A (lambda real).
+    # Equivalently minimise g(lambda) = sum_t |psi_t| on lambda.beta = 1; then k = 1/g*.
+    nb = np.linalg.norm(beta)
+    if nb == 0:
+        return np.zeros(A.shape[1], dtype=np.complex128)
+    lam0 = beta / nb ** 2
+    _, _, Vt = np.linalg.svd(beta[None, :])
+    N = Vt[1:].T  # (J, J-1): directions keeping lambda.beta = 1
+
+    def fun(y):
+        lam = lam0 + N @ y
+        psi = lam @ A
+        r = np.abs(psi)
+        r = np.maximum(r, 1e-300)
+        u = psi / r
+        # d|psi|/dlambda_j = Re(conj(u) a_j); Hessian: Im(conj(u) a_j) Im(conj(u) a_l) / |psi|
+        G = np.real(np.conj(u) * A)
+        S = np.imag(np.conj(u) * A)
+        g = N.T @ (G.sum(axis=1))
+        Hf = (S / r) @ S.T
+        return r.sum(), g, N.T @ Hf @ N
+
+    y = _newton(fun, np.zeros(N.shape[1])) if N.shape[1] else np.zeros(0)
+    psi = (lam0 + N @ y) @ A
+    g = np.abs(psi).sum()
+    k = 1.0 / g
+    mu = k * np.conj(psi) / np.maximum(np.abs(psi), 1e-300)
+    return mu
+
+
+def _teichmuller_clarabel(A, beta):
+    import clarabel
+    import scipy.sparse as sp
+
+    J, m = A.shape
+    # x = [k, re mu_1, im mu_1, ..., re mu_m, im mu_m]
+    q = np.zeros(1 + 2 * m)
+    q[0] = 1.0
+    P = sp.csc_matrix((1 + 2 * m, 1 + 2 * m))
+    Aeq = np.zeros((J, 1 + 2 * m))
+    Aeq[:, 1::2] = A.real
+    Aeq[:, 2::2] = -A.imag
+    # SOC: s = (k, re mu, im mu) = -(-I) x
+    Asoc = -sp.identity(1 + 2 * m, format="csr")
+    rows = np.r_[np.arange(0, 3 * m, 3), np.arange(1, 3 * m, 3), np.arange(2, 3 * m, 3)]
+    cols = np.r_[np.zeros(m, int), 1 + 2 * np.arange(m), 2 + 2 * np.arange(m)]
+    Asoc = sp.csr_matrix((-np.ones(3 * m), (rows, cols)), shape=(3 * m, 1 + 2 * m))
+    Acon = sp.vstack([sp.csr_matrix(Aeq), Asoc]).tocsc()
+    b = np.r_[beta, np.zeros(3 * m)]
+    cones = [clarabel.ZeroConeT(J)] + [clarabel.SecondOrderConeT(3)] * m
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = 1e-10
+    settings.tol_feas = 1e-10
+    sol = clarabel.DefaultSolver(P, q, Acon, b, cones, settings).solve()
+    if str(sol.status) not in ("Solved", "AlmostSolved"):
+        raise SolveError(f"clarabel could not solve the extremal step: {sol.status}")
+    x = np.asarray(sol.x)
+    return x[1::2] + 1j * x[2::2]
+
+
+def _teichmuller_cvxpy(A, beta):
+    import cvxpy as cp
+
+    J, m = A.shape
+    beta_p = cp.Parameter(J, value=beta)
+    x = cp.Variable(m)
+    y = cp.Variable(m)
+    k = cp.Variable()
+    cons = [A.real @ x - A.imag @ y == beta_p,
+            cp.norm(cp.vstack([x, y]), 2, axis=0) <= k]
+    prob = cp.Problem(cp.Minimize(k), cons)
+    prob.solve(solver=cp.CLARABEL)
+    if prob.status not in ("optimal", "optimal_inaccurate"):
+        raise SolveError(f"cvxpy could not solve the extremal step: {prob.status}")
+    return x.value + 1j * y.value
+
+
+def harmonic_step(A, mu0, weights, bound=0.99, method="dual"):
+    """Least `sum_t w_t |mu_t|^2` subject to `Re A mu = Re A mu0` and `|mu_t| <= bound`.
+
+    With `w_t = |f_z|_t^2 area_t` from the current map this minimises the harmonic
+    energy `sum_t |f_z|^2 (1 + |mu_t|^2) area_t` (paper, section 4.1).
+
+    Parameters
+    ----------
+    A : (J, m) complex128
+    mu0 : (m,) complex128
+    weights : (m,) float64, positive
+    bound : float, `< 1`
+    method : {"dual", "clarabel", "cvxpy"}
+
+    Returns
+    -------
+    mu : (m,) complex128
+    """
+    A = np.asarray(A, dtype=np.complex128)
+    mu0 = np.asarray(mu0, dtype=np.complex128)
+    w = np.asarray(weights, dtype=np.float64)
+    if A.shape[0] == 0:
+        return np.zeros_like(mu0)
+    beta = _rhs(A, mu0)
+    if method == "dual":
+        return _harmonic_dual(A, beta, w, bound)
+    if method == "clarabel":
+        return _harmonic_clarabel(A, beta, w, bound)
+    if method == "cvxpy":
+        return _harmonic_cvxpy(A, beta, w, bound)
+    raise ValueError(f"unknown method {method!r}; use 'dual', 'clarabel' or 'cvxpy'")
+
+
+def _harmonic_mu(psi, w, bound):
+    r = np.abs(psi)
+    s = np.minimum(1 / (2 * w), bound / np.maximum(r, 1e-300))
+    return np.conj(psi) * s
+
+
+def _harmonic_dual(A, beta, w, bound):
+    # Dual (to be maximised): lambda.beta + sum_t h_t(|psi_t|), where
+    # h(s) = -s^2/(4w) for s <= 2 w bound, and w bound^2 - bound s beyond.
+    def fun(lam):
+        psi = lam @ A
+        r = np.maximum(np.abs(psi), 1e-300)
+        free = r <= 2 * w * bound
+        h = np.where(free, -r * r / (4 * w), w * bound ** 2 - bound * r)
+        mu = _harmonic_mu(psi, w, bound)
+        grad = beta - np.real(A @ mu)
+        u = psi / r
+        S = np.imag(np.conj(u) * A)
+        Hq = (A * np.where(free, 1 / (2 * w), 0)) @ np.conj(A).T
+        H = np.real(Hq) + (S * np.where(free, 0, bound / r)) @ S.T
+        return -(lam @ beta + h.sum()), -grad, H
+
+    lam = _newton(fun, np.zeros(len(beta)))
+    return _harmonic_mu(lam @ A, w, bound)
+
+
+def _harmonic_clarabel(A, beta, w, bound):
+    import clarabel
+    import scipy.sparse as sp
+
+    J, m = A.shape
+    P = sp.diags(np.repeat(2 * w, 2)).tocsc()
+    q = np.zeros(2 * m)
+    Aeq = np.zeros((J, 2 * m))
+    Aeq[:, 0::2] = A.real
+    Aeq[:, 1::2] = -A.imag
+    rows = np.r_[np.arange(1, 3 * m, 3), np.arange(2, 3 * m, 3)]
+    cols = np.r_[2 * np.arange(m), 1 + 2 * np.arange(m)]
+    Asoc = sp.csr_matrix((-np.ones(2 * m), (rows, cols)), shape=(3 * m, 2 * m))
+    b = np.r_[beta, np.tile([bound, 0.0, 0.0], m)]
+    Acon = sp.vstack([sp.csr_matrix(Aeq), Asoc]).tocsc()
+    cones = [clarabel.ZeroConeT(J)] + [clarabel.SecondOrderConeT(3)] * m
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = 1e-10
+    settings.tol_feas = 1e-10
+    sol = clarabel.DefaultSolver(P, q, Acon, b, cones, settings).solve()
+    if str(sol.status) not in ("Solved", "AlmostSolved"):
+        raise SolveError(f"clarabel could not solve the harmonic step: {sol.status}")
+    x = np.asarray(sol.x)
+    return x[0::2] + 1j * x[1::2]
+
+
+def _harmonic_cvxpy(A, beta, w, bound):
+    import cvxpy as cp
+
+    J, m = A.shape
+    beta_p = cp.Parameter(J, value=beta)
+    x = cp.Variable(m)
+    y = cp.Variable(m)
+    sw = np.sqrt(w)
+    cons = [A.real @ x - A.imag @ y == beta_p,
+            cp.norm(cp.vstack([x, y]), 2, axis=0) <= bound]
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(cp.multiply(sw, x)) + cp.sum_squares(cp.multiply(sw, y))), cons)
+    prob.solve(solver=cp.CLARABEL)
+    if prob.status not in ("optimal", "optimal_inaccurate"):
+        raise SolveError(f"cvxpy could not solve the harmonic step: {prob.status}")
+    return x.value + 1j * y.value

@@ -1,0 +1,285 @@
+"""Linear Beltrami solver (MATH.md section 3; Lui, Lam, Wong and Gu, SIAM J. Imaging
+Sciences 6(4), 2013).
+
+With `mu = rho + i tau` constant per triangle, the Beltrami equation `f_zbar = mu f_z`
+for `f = u + i v` becomes `div(A grad u) = 0`, `div(A grad v) = 0` with a symmetric
+positive-definite 2x2 tensor `A(mu)` per triangle; in P1 finite elements both share one
+stiffness matrix `K`. The sparsity pattern of `K` depends only on the faces, so it is
+built once and only its values are refilled per solve.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .beltrami_coefficient import triangle_coordinates
+from .boundary_loop import boundary_loop
+from .errors import LandmarkError, MeshError, SolveError
+
+
+def _factor(M):
+    # M is symmetric positive definite (Dirichlet rows removed, sliding rows reduced to
+    # one tangent unknown each). SciPy ships no sparse Cholesky; SuperLU with a
+    # symmetric minimum-degree ordering on M + M^T keeps the fill of a 2D mesh low.
+    return spla.splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A",
+                     options={"SymmetricMode": True})
+
+
+class LinearBeltramiSolver:
+    """Solve for the PL map with a given Beltrami coefficient, many times on one mesh.
+
+    Parameters
+    ----------
+    uv : (n,2) float64
+        Planar domain mesh vertices (the source disk).
+    F : (m,3) int64
+        Faces, positively oriented in `uv`.
+
+    Notes
+    -----
+    Build once, then call :meth:`solve` or :meth:`solve_disk` with a new `mu` each time.
+    """
+
+    def __init__(self, uv, F):
+        uv = np.asarray(uv, dtype=np.float64)
+        F = np.asarray(F, dtype=np.int64)
+        if uv.ndim != 2 or uv.shape[1] != 2:
+            raise MeshError(f"uv must be (n,2) float, got shape {uv.shape}")
+        if F.ndim != 2 or F.shape[1] != 3:
+            raise MeshError(f"F must be (m,3) int, got shape {F.shape}")
+        self.uv = uv
+        self.F = F
+        self.n = len(uv)
+        Z = triangle_coordinates(uv, F)
+        area2 = np.imag(np.conj(Z[:, 1] - Z[:, 0]) * (Z[:, 2] - Z[:, 0]))
+        if np.any(area2 <= 0):
+            t = int(np.argmax(area2 <= 0))
+            raise MeshError(f"domain triangle {t} is not positively oriented (signed area {area2[t] / 2:.3g})")
+        self.area = area2 / 2
+        # Gradient of the hat function of corner i: i (z_{i+2} - z_{i+1}) / (2 area).
+        G = 1j * (np.roll(Z, -2, axis=1) - np.roll(Z, -1, axis=1)) / area2[:, None]
+        self._gx = G.real
+        self._gy = G.imag
+        rows = np.repeat(F, 3, axis=1).ravel()
+        cols = np.tile(F, (1, 3)).ravel()
+        key = rows * self.n + cols
+        ukey, self._slot = np.unique(key, return_inverse=True)
+        self._indices = (ukey % self.n).astype(np.int32)
+        self._indptr = np.searchsorted(ukey // self.n, np.arange(self.n + 1)).astype(np.int32)
+        self._nnz = len(ukey)
+        self._pre = None
+        self.rtol = 1e-11
+        self.max_cg = 25
+        self.factorizations = 0
+        self.cg_iterations = 0
+
+    def stiffness(self, mu):
+        """The stiffness matrix `K(mu)` (n,n), symmetric positive semi-definite.
+
+        Parameters
+        ----------
+        mu : (m,) complex128
+            Beltrami coefficient per face, `|mu| < 1`.
+
+        Returns
+        -------
+        K : (n,n) scipy.sparse.csr_matrix
+        """
+        mu = np.asarray(mu, dtype=np.complex128)
+        if mu.shape != (len(self.F),):
+            raise ValueError(f"mu must be ({len(self.F)},) complex, got shape {mu.shape}")
+        r, t = mu.real, mu.imag
+        s = 1.0 - r * r - t * t
+        if np.any(s <= 0):
+            f = int(np.argmax(s <= 0))
+            raise SolveError(f"|mu| >= 1 on face {f} (|mu| = {abs(mu[f]):.4g}): not a diffeomorphism")
+        a11 = ((r - 1) ** 2 + t * t) / s * self.area
+        a12 = -2 * t / s * self.area
+        a22 = ((1 + r) ** 2 + t * t) / s * self.area
+        gx, gy = self._gx, self._gy
+        vals = (a11[:, None, None] * gx[:, :, None] * gx[:, None, :]
+                + a12[:, None, None] * (gx[:, :, None] * gy[:, None, :] + gy[:, :, None] * gx[:, None, :])
+                + a22[:, None, None] * gy[:, :, None] * gy[:, None, :])
+        data = np.bincount(self._slot, weights=vals.ravel(), minlength=self._nnz)
+        return sp.csr_matrix((data, self._indices, self._indptr), shape=(self.n, self.n))
+
+    def _area_form(self):
+        # Signed image area = 1/2 sum over boundary edges (i -> j) of u_i v_j - u_j v_i
+        # = 1/2 [u; v]^T [[0, C], [C^T, 0]] [u; v] with C antisymmetric; returns twice it.
+        if getattr(self, "_area", None) is None:
+            bnd = boundary_loop(self.F)
+            i, j = bnd, np.roll(bnd, -1)
+            n = self.n
+            C = sp.csr_matrix((np.r_[np.full(len(i), 0.5), np.full(len(i), -0.5)],
+                               (np.r_[i, j], np.r_[j, i])), shape=(n, n))
+            self._area = sp.bmat([[None, C], [C.T, None]], format="csr")
+        return self._area
+
+    def _solve_system(self, M, rhs, key, guess, Pm, c):
+        # Refactoring costs far more than a triangular solve, and successive solves of an
+        # iteration differ little: so conjugate gradients preconditioned by the last
+        # factorisation made for the same constraint pattern, refactoring only when that
+        # preconditioner has gone stale (too many CG steps) or none exists yet.
+        pre = self._pre if (self._pre is not None and self._pre[0] == key) else None
+        if pre is not None:
+            x0 = None
+            if guess is not None:
+                g = np.r_[guess[:, 0], guess[:, 1]] - c
+                x0 = _restrict(Pm, g)
+            x, its = _pcg(M, rhs, pre[1].solve, x0, rtol=self.rtol, maxiter=self.max_cg)
+            self.cg_iterations += its
+            if its < self.max_cg:
+                return x
+        lu = _factor(M)
+        self.factorizations += 1
+        self._pre = (key, lu)
+        return lu.solve(rhs)
+
+    def solve(self, mu, b, bc, slide=None, slide_points=None, slide_dirs=None, guess=None):
+        """Map with Beltrami coefficient `mu`, Dirichlet vertices and sliding vertices.
+
+        Parameters
+        ----------
+        mu : (m,) complex128
+        b : (k,) int
+            Vertices with fixed images.
+        bc : (k,2) float64
+            Their images.
+        slide : (s,) int, optional
+            Vertices constrained to lines `slide_points + t * slide_dirs` (t free).
+        slide_points, slide_dirs : (s,2) float64, optional
+
+        Returns
+        -------
+        w : (n,2) float64
+        """
+        b = np.asarray(b, dtype=np.int64).reshape(-1)
+        bc = np.asarray(bc, dtype=np.float64).reshape(-1, 2)
+        if len(b) != len(bc):
+            raise LandmarkError(f"b has {len(b)} entries but bc has {len(bc)} rows")
+        slide = np.zeros(0, np.int64) if slide is None else np.asarray(slide, dtype=np.int64)
+        P = np.zeros((0, 2)) if slide_points is None else np.asarray(slide_points, dtype=np.float64)
+        D = np.zeros((0, 2)) if slide_dirs is None else np.asarray(slide_dirs, dtype=np.float64)
+        K = self.stiffness(mu)
+        n = self.n
+        role = np.zeros(n, dtype=np.int8)  # 0 free, 1 fixed, 2 sliding
+        role[b] = 1
+        if np.any(role[slide] != 0):
+            raise LandmarkError("a vertex is both fixed and sliding")
+        role[slide] = 2
+        free = np.flatnonzero(role == 0)
+        nf, ns = len(free), len(slide)
+        # w = Pm x + c with x = [u_free, v_free, t_slide]; minimise w^T blkdiag(K,K) w.
+        rows = np.concatenate([free, n + free, slide, n + slide])
+        cols = np.concatenate([np.arange(nf), nf + np.arange(nf), 2 * nf + np.arange(ns), 2 * nf + np.arange(ns)])
+        vals = np.concatenate([np.ones(2 * nf), D[:, 0], D[:, 1]])
+        Pm = sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, 2 * nf + ns))
+        c = np.zeros(2 * n)
+        c[b], c[n + b] = bc[:, 0], bc[:, 1]
+        c[slide], c[n + slide] = P[:, 0], P[:, 1]
+        Q = sp.block_diag((K, K), format="csr")
+        if ns:
+            # Minimise the Beltrami energy E_mu(w) - 2 Area(w) rather than E_mu alone:
+            # with the boundary free to move, the area term cancels the resistance of
+            # E_mu to tangential motion (E_mu - 2 Area = 4 int |f_zbar - mu f_z|^2/(1-|mu|^2)
+            # vanishes on the exact solution), so sliding converges in a few rounds.
+            Q = Q - self._area_form()
+        M = (Pm.T @ Q @ Pm).tocsr()
+        rhs = -(Pm.T @ (Q @ c))
+        x = self._solve_system(M, rhs, (b.tobytes(), slide.tobytes()), guess, Pm, c)
+        w = Pm @ x + c
+        if not np.all(np.isfinite(w)):
+            raise SolveError("linear Beltrami system is singular (too few constraints?)")
+        return np.column_stack([w[:n], w[n:]])
+
+    def solve_disk(self, mu, b, bc, w0, iterations=50, tol=1e-10):
+        """Map onto the unit disk whose boundary slides freely along the circle.
+
+        Each round constrains every boundary vertex to the tangent line of the circle at
+        its current position, solves, and projects the boundary back onto the circle
+        (MATH.md section 4), until the boundary moves less than `tol`.
+
+        Parameters
+        ----------
+        mu : (m,) complex128
+        b : (k,) int
+            Interior vertices with fixed images (at least 2 for a unique answer).
+        bc : (k,2) float64
+        w0 : (n,2) float64
+            Starting map; its boundary positions start the sliding.
+        iterations : int
+        tol : float
+
+        Returns
+        -------
+        w : (n,2) float64
+            Boundary vertices on `|w| = 1`.
+        """
+        bnd = boundary_loop(self.F)
+        w = np.asarray(w0, dtype=np.float64).copy()
+        for _ in range(iterations):
+            w, move = self.slide_step(mu, b, bc, w, bnd)
+            if move < tol:
+                break
+        return w
+
+    def slide_step(self, mu, b, bc, w, bnd):
+        """One tangent-line round of :meth:`solve_disk`; returns `(w, boundary_move)`."""
+        nb = w[bnd] / np.linalg.norm(w[bnd], axis=1, keepdims=True)
+        dirs = np.column_stack([-nb[:, 1], nb[:, 0]])
+        w = self.solve(mu, b, bc, slide=bnd, slide_points=nb, slide_dirs=dirs, guess=w)
+        proj = w[bnd] / np.linalg.norm(w[bnd], axis=1, keepdims=True)
+        move = float(np.max(np.linalg.norm(proj - nb, axis=1)))
+        w[bnd] = proj
+        return w, move
+
+
+def _restrict(Pm, g):
+    # Least-squares coordinates of g in the range of Pm (each column of Pm touches the
+    # rows of one vertex: a free u, a free v, or a sliding vertex's two rows).
+    num = Pm.T @ g
+    den = np.asarray(Pm.multiply(Pm).sum(axis=0)).ravel()
+    return num / den
+
+
+def _pcg(A, b, prec, x0, rtol, maxiter):
+    x = np.zeros_like(b) if x0 is None else x0.copy()
+    r = b - A @ x
+    nb = np.linalg.norm(b)
+    if nb == 0:
+        return np.zeros_like(b), 0
+    z = prec(r)
+    p = z.copy()
+    rz = r @ z
+    for k in range(1, maxiter + 1):
+        if np.linalg.norm(r) <= rtol * nb:
+            return x, k - 1
+        Ap = A @ p
+        alpha = rz / (p @ Ap)
+        x += alpha * p
+        r -= alpha * Ap
+        z = prec(r)
+        rz_new = r @ z
+        p = z + (rz_new / rz) * p
+        rz = rz_new
+    if np.linalg.norm(r) <= rtol * nb:
+        return x, maxiter - 1
+    return x, maxiter
+
+
+def linear_beltrami_solve(uv, F, mu, b, bc):
+    """One-off Dirichlet solve: see :class:`LinearBeltramiSolver`.
+
+    Parameters
+    ----------
+    uv : (n,2) float64
+    F : (m,3) int64
+    mu : (m,) complex128
+    b : (k,) int
+    bc : (k,2) float64
+
+    Returns
+    -------
+    w : (n,2) float64
+    """
+    return LinearBeltramiSolver(uv, F).solve(mu, b, bc)

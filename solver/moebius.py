@@ -1,0 +1,81 @@
+"""Moebius automorphisms of the unit disk, `z -> e^{it} (z - a) / (1 - conj(a) z)`."""
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+def _as_complex(z):
+    z = np.asarray(z)
+    if np.iscomplexobj(z):
+        return z.astype(np.complex128)
+    z = z.astype(np.float64)
+    if z.ndim >= 1 and z.shape[-1] == 2:
+        return z[..., 0] + 1j * z[..., 1]
+    return z.astype(np.complex128)
+
+
+class DiskMoebius(NamedTuple):
+    """The disk automorphism `z -> e^{i theta} (z - a) / (1 - conj(a) z)`, `|a| < 1`."""
+
+    a: complex = 0j
+    theta: float = 0.0
+
+    def __call__(self, z):
+        """Apply to complex `z`, or to points `(..., 2)`; returns the same kind."""
+        as_pts = not np.iscomplexobj(np.asarray(z)) and np.asarray(z).shape[-1:] == (2,)
+        zc = _as_complex(z)
+        w = np.exp(1j * self.theta) * (zc - self.a) / (1 - np.conj(self.a) * zc)
+        if as_pts:
+            return np.stack([w.real, w.imag], axis=-1)
+        return w
+
+    def inverse(self):
+        """The inverse map, again a :class:`DiskMoebius`."""
+        # z = e^{-it} w' ... : inverse of e^{it}(z-a)/(1-conj(a)z) is w -> (e^{-it}w + a)/(1 + conj(a) e^{-it} w)
+        # = e^{0}(w - b)/(1 - conj(b) w) * e^{i s} with b = -a e^{it}, s = -t.
+        return DiskMoebius(a=-self.a * np.exp(1j * self.theta), theta=-self.theta)
+
+
+def fit_disk_moebius(p, q):
+    """The disk automorphism `M` minimising `sum_i |M(p_i) - q_i|^2`.
+
+    Parameters
+    ----------
+    p, q : (k,) complex128 or (k,2) float64
+        Landmark positions in the open unit disk.
+
+    Returns
+    -------
+    M : DiskMoebius
+        For `k = 1` the map takes `p` exactly to `q` (with no rotation about it).
+    """
+    from scipy.optimize import least_squares
+
+    p = _as_complex(p).reshape(-1)
+    q = _as_complex(q).reshape(-1)
+    if len(p) == 1:
+        # phi_q^{-1} o phi_p with phi_c(z) = (z - c)/(1 - conj(c) z): its zero is
+        # a = (p - q)/(1 - q conj(p)) and its rotation (1 - q conj(p))/(1 - conj(q) p).
+        pp, qq = p[0], q[0]
+        a = (pp - qq) / (1 - qq * np.conj(pp))
+        e = (1 - qq * np.conj(pp)) / (1 - np.conj(qq) * pp)
+        return DiskMoebius(a=complex(a), theta=float(np.angle(e)))
+
+    def unpack(x):
+        s = x[0] + 1j * x[1]
+        r = abs(s)
+        a = s * (np.tanh(r) / r if r > 1e-12 else 1.0)
+        return DiskMoebius(a=a, theta=x[2])
+
+    def resid(x):
+        d = unpack(x)(p) - q
+        return np.r_[d.real, d.imag]
+
+    best = None
+    for th0 in np.linspace(-np.pi, np.pi, 8, endpoint=False):
+        sol = least_squares(resid, np.array([0.0, 0.0, th0]), method="lm", xtol=1e-15, ftol=1e-15)
+        if best is None or sol.cost < best.cost:
+            best = sol
+    M = unpack(best.x)
+    return DiskMoebius(a=complex(M.a), theta=float(np.angle(np.exp(1j * M.theta))))

@@ -1,0 +1,137 @@
+"""Admissible holomorphic quadratic differentials of the punctured disk (MATH.md section 5)
+and their exact integrals over triangles.
+
+For the unit disk with interior punctures `p_1..p_n` and a free boundary, the admissible
+differentials are the rational functions
+
+    phi(z) = sum_k [ c_k / (z - p_k)  -  conj(c_k) conj(p_k)^2 / (z - 1/conj(p_k)) ]
+
+with `sum_k (c_k - conj(c_k) conj(p_k)^2) = 0` and `Im sum_k c_k p_k = 0`: a real space of
+dimension `2n - 3`. (Reflecting `phi dz^2` across the circle, `phi(z) = conj(phi(1/conj z)) / z^4`,
+these conditions are exactly holomorphy at `0` and at infinity.)
+"""
+
+import numpy as np
+
+from .beltrami_coefficient import triangle_coordinates
+from .errors import LandmarkError
+
+
+def triangle_pole_integrals(Z, p):
+    """Exact `integral over t of dA / (z - p)` for every triangle `t`.
+
+    Green's theorem with `zeta = z - p`: `(1/2i) * contour integral of conj(zeta)/zeta dzeta`,
+    valid wherever `p` lies (inside, outside, on an edge or at a corner). On an edge
+    `zeta0 -> zeta1` with `d = zeta1 - zeta0` the integral is
+    `conj(d) + 2i Im(conj(zeta0) d) / d * Log(zeta1/zeta0)`; the `conj(d)` terms cancel
+    around a triangle and an edge through `p` adds nothing.
+
+    Parameters
+    ----------
+    Z : (m,3) complex128
+        Triangle corners, positively oriented.
+    p : complex
+        The pole.
+
+    Returns
+    -------
+    I : (m,) complex128
+    """
+    zeta = Z - p
+    z0 = zeta
+    z1 = np.roll(zeta, -1, axis=1)
+    d = z1 - z0
+    coef = np.imag(np.conj(z0) * d)
+    ok = (coef != 0) & (z0 != 0) & (z1 != 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        term = np.where(ok, coef / np.where(ok, d, 1) * np.log(np.where(ok, z1 / np.where(ok, z0, 1), 1)), 0)
+    return term.sum(axis=1)
+
+
+def _far_pole_integrals(Z, q):
+    # integral of dA/(z - q) for |q| >> |z|: -(1/q) sum_j integral (z/q)^j, to second order
+    # (used for the mirror pole 1/conj(p) of a landmark very near the centre).
+    e1 = Z[:, 1] - Z[:, 0]
+    e2 = Z[:, 2] - Z[:, 0]
+    area = 0.5 * np.imag(np.conj(e1) * e2)
+    zc = Z.mean(axis=1)
+    m2 = (Z[:, 0] ** 2 + Z[:, 1] ** 2 + Z[:, 2] ** 2 + Z[:, 0] * Z[:, 1] + Z[:, 1] * Z[:, 2] + Z[:, 2] * Z[:, 0]) / 6
+    return -(area / q) * (1 + zc / q + m2 / q ** 2)
+
+
+def admissible_basis(p):
+    """A real basis of the admissible quadratic differentials, as coefficients `c`.
+
+    Parameters
+    ----------
+    p : (n,) complex128
+        Punctures, inside the unit disk, distinct.
+
+    Returns
+    -------
+    C : (2n-3, n) complex128
+        Row `j` holds `c_1..c_n` of basis differential `phi_j`; rows are orthonormal as
+        real vectors.
+    """
+    p = np.asarray(p, dtype=np.complex128).reshape(-1)
+    n = len(p)
+    if n < 2:
+        return np.zeros((0, n), dtype=np.complex128)
+    # Real unknowns x = [Re c, Im c]; three real linear conditions L x = 0.
+    pc2 = np.conj(p) ** 2
+    # c - conj(c) conj(p)^2 with c = a + ib: (a + ib) - (a - ib)(pr2 + i pi2)
+    re1 = np.r_[1 - pc2.real, -pc2.imag]
+    im1 = np.r_[-pc2.imag, 1 + pc2.real]
+    # Im(c p) = a Im p + b Re p
+    im2 = np.r_[p.imag, p.real]
+    L = np.vstack([re1, im1, im2])
+    _, s, Vt = np.linalg.svd(L)
+    N = Vt[3:]  # (2n-3, 2n), orthonormal, spanning the null space of L
+    return N[:, :n] + 1j * N[:, n:]
+
+
+def quadratic_differential_rows(uv, F, p):
+    """Constraint rows `a_jt = integral over triangle t of phi_j dA`, integrated exactly.
+
+    Parameters
+    ----------
+    uv : (n,2) float64
+        Disk mesh (the source disk).
+    F : (m,3) int64
+    p : (k,) complex128 or (k,2) float64
+        Landmark positions in the disk (punctures).
+
+    Returns
+    -------
+    A : (2k-3, m) complex128
+        Empty (0, m) when `k < 2`.
+    """
+    p = np.asarray(p)
+    if p.ndim == 2:
+        p = p[:, 0] + 1j * p[:, 1]
+    p = p.astype(np.complex128)
+    if np.any(np.abs(p) >= 1):
+        k = int(np.argmax(np.abs(p) >= 1))
+        raise LandmarkError(f"puncture {k} at {p[k]:.6g} is not inside the unit disk")
+    Z = triangle_coordinates(uv, F)
+    C = admissible_basis(p)
+    m = len(F)
+    A = np.zeros((len(C), m), dtype=np.complex128)
+    for k, pk in enumerate(p):
+        Ik = triangle_pole_integrals(Z, pk)
+        if abs(pk) > 1e-3:
+            Jk = triangle_pole_integrals(Z, 1 / np.conj(pk))
+        else:
+            Jk = _far_pole_integrals(Z, 1 / np.conj(pk)) if pk != 0 else np.zeros(m, np.complex128)
+        w = np.conj(pk) ** 2
+        A += C[:, k, None] * Ik[None, :] - (np.conj(C[:, k]) * w)[:, None] * Jk[None, :]
+    return A
+
+
+def evaluate_differential(c, p, z):
+    """Evaluate `phi(z)` for coefficients `c` (n,) and punctures `p` (n,) at points `z`."""
+    c = np.asarray(c, dtype=np.complex128)
+    p = np.asarray(p, dtype=np.complex128)
+    z = np.asarray(z, dtype=np.complex128)[..., None]
+    mirror = np.where(p != 0, np.conj(c) * np.conj(p) ** 2 / (z - 1 / np.where(p != 0, np.conj(p), 1)), 0)
+    return np.sum(c / (z - p) - mirror, axis=-1)
