@@ -4,5 +4,17 @@ Pure numpy/scipy/clarabel/cvxpy; never imports bpy. This module only re-exports.
 """
 
 from .errors import LCDError, LandmarkError, MeshError, SolveError
+from .landmarks import (
+    FacePoint,
+    landmark_from_weights,
+    landmark_positions,
+    match_landmarks,
+    read_landmarks,
+    validate_landmarks,
+)
+from .read_mesh import Mesh, read_mesh
+from .validate import validate_mesh
 
 __all__ = ["LCDError", "LandmarkError", "MeshError", "SolveError"]
+__all__ += ["FacePoint", "landmark_from_weights", "landmark_positions", "match_landmarks",
+            "read_landmarks", "validate_landmarks", "Mesh", "read_mesh", "validate_mesh"]

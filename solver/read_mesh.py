@@ -105,8 +105,8 @@ def read_mesh(path):
     if len(bad):
         p = int(np.searchsorted(np.cumsum(counts), bad[0], side="right"))
         raise MeshError(
-            f"{path}: polygon {p} refers to vertex {int(corners[bad[0]])} "
-            f"but the file has {n} vertices (0-based)"
+            f"{path}: polygon {p} refers to vertex {int(corners[bad[0]])}, out of range "
+            f"(the file has {n} vertices, 0-based)"
         )
 
     F, face_polygon, take = _fan_triangulate(corners, counts)
