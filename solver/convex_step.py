@@ -47,7 +47,7 @@ def _newton(fun, x0, tol=1e-13, max_iter=100):
     return x
 
 
-def teichmuller_step(A, mu0, method="dual"):
+def teichmuller_step(A, mu0, method="dual", start=None):
     """Least `max |mu|` subject to `Re A mu = Re A mu0`.
 
     Parameters
@@ -57,11 +57,15 @@ def teichmuller_step(A, mu0, method="dual"):
     mu0 : (m,) complex128
         Current Beltrami coefficient.
     method : {"dual", "clarabel", "cvxpy"}
+    start : (J,) float64, optional
+        Dual multipliers to start from (``"dual"`` only), e.g. ``mu.dual`` of the
+        previous step of an iteration.
 
     Returns
     -------
     mu : (m,) complex128
-        The optimum; with ``"dual"`` exactly of Teichmueller form `k conj(psi)/|psi|`.
+        The optimum; with ``"dual"`` exactly of Teichmueller form `k conj(psi)/|psi|`
+        (:func:`teichmuller_dual` also returns the multipliers).
     """
     A = np.asarray(A, dtype=np.complex128)
     mu0 = np.asarray(mu0, dtype=np.complex128)
@@ -69,7 +73,7 @@ def teichmuller_step(A, mu0, method="dual"):
         return np.zeros_like(mu0)
     beta = _rhs(A, mu0)
     if method == "dual":
-        return _teichmuller_dual(A, beta)
+        return teichmuller_dual(A, beta, start)[0]
     if method == "clarabel":
         return _teichmuller_clarabel(A, beta)
     if method == "cvxpy":
@@ -77,15 +81,36 @@ def teichmuller_step(A, mu0, method="dual"):
     raise ValueError(f"unknown method {method!r}; use 'dual', 'clarabel' or 'cvxpy'")
 
 
-def _teichmuller_dual(A, beta):
-    # Dual: max lambda.beta s.t. sum_t |psi_t| <= 1, psi = lambda^T A (lambda real).
-    # Equivalently minimise g(lambda) = sum_t |psi_t| on lambda.beta = 1; then k = 1/g*.
+def teichmuller_dual(A, beta, start=None):
+    """The extremal step through its dual, with the optimal multipliers.
+
+    Dual: maximise `lambda . beta` subject to `sum_t |psi_t| <= 1`, `psi = lambda^T A`
+    (lambda real). Equivalently minimise `g(lambda) = sum_t |psi_t|` on `lambda . beta = 1`,
+    then `k = 1/g*` and `mu_t = k conj(psi_t)/|psi_t|`.
+
+    Parameters
+    ----------
+    A : (J, m) complex128
+    beta : (J,) float64
+        Right-hand sides `Re A mu0`.
+    start : (J,) float64, optional
+        Multipliers to start Newton's method from.
+
+    Returns
+    -------
+    mu : (m,) complex128
+    lam : (J,) float64
+        Optimal multipliers, scaled so that `lam . beta = 1`.
+    """
     nb = np.linalg.norm(beta)
     if nb == 0:
-        return np.zeros(A.shape[1], dtype=np.complex128)
+        return np.zeros(A.shape[1], dtype=np.complex128), np.zeros(len(beta))
     lam0 = beta / nb ** 2
     _, _, Vt = np.linalg.svd(beta[None, :])
     N = Vt[1:].T  # (J, J-1): directions keeping lambda.beta = 1
+    y0 = np.zeros(N.shape[1])
+    if start is not None and start @ beta > 0:
+        y0 = N.T @ (start / (start @ beta) - lam0)
 
     def fun(y):
         lam = lam0 + N @ y
@@ -100,12 +125,13 @@ def _teichmuller_dual(A, beta):
         Hf = (S / r) @ S.T
         return r.sum(), g, N.T @ Hf @ N
 
-    y = _newton(fun, np.zeros(N.shape[1])) if N.shape[1] else np.zeros(0)
-    psi = (lam0 + N @ y) @ A
+    y = _newton(fun, y0) if N.shape[1] else np.zeros(0)
+    lam = lam0 + N @ y
+    psi = lam @ A
     g = np.abs(psi).sum()
     k = 1.0 / g
     mu = k * np.conj(psi) / np.maximum(np.abs(psi), 1e-300)
-    return mu
+    return mu, lam
 
 
 def _teichmuller_clarabel(A, beta):

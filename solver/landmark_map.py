@@ -14,7 +14,7 @@ import numpy as np
 
 from .beltrami_coefficient import beltrami_coefficient, triangle_coordinates
 from .boundary_loop import boundary_loop
-from .convex_step import harmonic_step, teichmuller_step
+from .convex_step import harmonic_step, teichmuller_dual, teichmuller_step
 from .errors import LandmarkError, MeshError, SolveError
 from .linear_beltrami_solver import LinearBeltramiSolver
 from .moebius import fit_disk_moebius
@@ -34,6 +34,7 @@ class LandmarkMapState:
     mu_median: float
     landmark_error: float
     message: str = ""
+    energy: float = float("nan")
 
 
 @dataclass
@@ -52,7 +53,8 @@ class LandmarkMap:
     iterations : int
         Convex-step/Beltrami-solve rounds in all stages.
     history : list of dict
-        One entry per round: stage, iteration, mu_max, mu_median, k, landmark_error.
+        One entry per round: stage, iteration, mu_max, mu_median, k, energy,
+        landmark_error.
     seconds : dict
         'align', 'rows', 'convex', 'beltrami', 'total'.
     """
@@ -194,11 +196,11 @@ def _n_stages(p, q):
     if len(p) > 1:
         sep = np.abs(p[:, None] - p[None, :]) + 10 * np.eye(len(p))
         room = np.minimum(room, sep.min(axis=1))
-    return int(max(1, np.ceil(np.max(d / (0.35 * room)))))
+    return int(max(1, np.ceil(np.max(d / (0.5 * room)))))
 
 
 def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_iterations=60,
-                      tol=2e-4, bound=0.995):
+                      tol=2e-4, bound=0.9):
     """Iterate towards the extremal or harmonic landmark-matching map of the disk.
 
     A generator: yields a :class:`LandmarkMapState` after every round and returns the
@@ -224,7 +226,9 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         Stop when `max |mu|` and the convex optimum change by less than this (relative)
         over three rounds.
     bound : float
-        `|mu| <= bound` in the harmonic step.
+        `|mu| <= bound` in the harmonic step. Point constraints let the energy fall by
+        concentrating distortion at the landmarks, so the bound is active there; 0.9 keeps
+        the Beltrami solve well conditioned.
 
     Raises
     ------
@@ -280,9 +284,13 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     solver = LinearBeltramiSolver(uvw, Fw)
     area = 0.5 * _signed_area2(uvw, Fw)
 
+    dual = {"lam": None}
+
     def convex_step(mu, w):
         t0 = time.perf_counter()
-        if method == "teichmuller":
+        if method == "teichmuller" and convex == "dual":
+            nu, dual["lam"] = teichmuller_dual(A, np.real(A @ mu), dual["lam"])
+        elif method == "teichmuller":
             nu = teichmuller_step(A, mu, method=convex)
         else:
             Zw = triangle_coordinates(w, Fw)
@@ -309,8 +317,8 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         s_next = min(1.0, s_done + step)
         targets = np.column_stack([(p_aligned + s_next * (q - p_aligned)).real,
                                    (p_aligned + s_next * (q - p_aligned)).imag])
-        # Diffuse the landmarks to the next targets with the current coefficient.
-        w_try = beltrami(mu, targets, w)
+        # Carry the landmarks to the next targets with a smooth warp of the disk.
+        w_try = _warp(w, lm, targets)
         if not _fold_free(w_try, Fw, bnd):
             step /= 2
             if step < 1e-4:
@@ -321,12 +329,15 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         s_done = s_next
         last = s_done >= 1.0 - 1e-12
         n_est = stage + int(np.ceil((1.0 - s_done) / step - 1e-9))
-        rounds = max_iterations if last else 3
+        rounds = max_iterations if last else 2
         best = None
         recent = []
         for it in range(1, rounds + 1):
             mu = beltrami_coefficient(uvw, Fw, w)
             nu = convex_step(mu, w)
+            if method == "harmonic":
+                # the energy step is a fixed-point iteration in f_z: halve the update
+                nu = mu + 0.5 * (nu - mu)
             w_new = beltrami(nu, targets, w)
             if not _fold_free(w_new, Fw, bnd):
                 # damp the update towards the current coefficient
@@ -344,17 +355,19 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
             mu = beltrami_coefficient(uvw, Fw, w)
             amu = np.abs(mu)
             rec = dict(stage=stage, iteration=it, mu_max=float(amu.max()), mu_median=float(np.median(amu)),
-                       k=k, landmark_error=lm_err(w))
+                       k=k, energy=_energy(uvw, Fw, w, area), landmark_error=lm_err(w))
             history.append(rec)
-            yield LandmarkMapState(stage, n_est, it, rec["mu_max"], rec["mu_median"], rec["landmark_error"])
+            yield LandmarkMapState(stage, n_est, it, rec["mu_max"], rec["mu_median"], rec["landmark_error"],
+                                   energy=rec["energy"])
             if last:
-                score = rec["mu_max"]
+                score = rec["mu_max"] if method == "teichmuller" else rec["energy"]
                 if best is None or score < best[0]:
                     best = (score, w.copy(), k)
-                recent.append((rec["mu_max"], rec["mu_median"], k))
-                if len(recent) >= 4:
-                    a, c = np.array(recent[-4]), np.array(recent[-1])
-                    if np.all(np.abs(a - c) <= tol * np.maximum(np.abs(a), 1e-12)):
+                recent.append((rec["mu_median"], k) if method == "teichmuller" else (rec["energy"],))
+                if len(recent) >= 3:
+                    r3 = np.array(recent[-3:])
+                    change = np.abs(np.diff(r3, axis=0)) / np.maximum(np.abs(r3[1:]), 1e-12)
+                    if np.all(change <= tol):
                         break
         if last and best is not None:
             w, k = best[1], best[2]
@@ -365,6 +378,37 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     if not _fold_free(w, Fw, bnd) or not _fold_free(w[:n0], F0, boundary_loop(F0)):
         raise SolveError("the final map folds; the mesh may be too coarse around the landmarks")
     return result(w, k, its)
+
+
+def _energy(uv, F, w, area):
+    """Harmonic energy `sum_t (|f_z|^2 + |f_zbar|^2) area_t` of the PL map `w`."""
+    a, b = _affine(uv, F, triangle_coordinates(w, F))
+    return float(np.sum((np.abs(a) ** 2 + np.abs(b) ** 2) * area))
+
+
+def _warp(w, lm, targets):
+    """Compose the map with a smooth deformation of the disk taking its landmark images to
+    `targets` exactly: Gaussian bumps centred on the landmarks, damped by `1 - |w|^2` so
+    that the circle stays fixed. (A Dirichlet solve would instead pull single vertices and
+    fold their fans on fine meshes.)"""
+    z = w[:, 0] + 1j * w[:, 1]
+    a = z[lm]
+    q = targets[:, 0] + 1j * targets[:, 1]
+    k = len(a)
+    sep = np.abs(a[:, None] - a[None, :]) + 10 * np.eye(k)
+    sigma = min(0.5, float(sep.min()))
+
+    def basis(x):
+        return np.exp(-np.abs(x[:, None] - a[None, :]) ** 2 / sigma ** 2) * (1 - np.abs(x[:, None]) ** 2)
+
+    G = basis(a)
+    c = np.linalg.solve(G + 1e-12 * np.eye(k), q - a)
+    out = z.copy()
+    chunk = 200000
+    for s in range(0, len(z), chunk):
+        out[s:s + chunk] = z[s:s + chunk] + basis(z[s:s + chunk]) @ c
+    out[lm] = q
+    return np.column_stack([out.real, out.imag])
 
 
 def _affine(uv, F, Zw):

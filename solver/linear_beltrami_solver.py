@@ -68,7 +68,7 @@ class LinearBeltramiSolver:
         self._indptr = np.searchsorted(ukey // self.n, np.arange(self.n + 1)).astype(np.int32)
         self._nnz = len(ukey)
         self._pre = None
-        self.rtol = 1e-11
+        self.rtol = 1e-9
         self.max_cg = 25
         self.factorizations = 0
         self.cg_iterations = 0

@@ -37,14 +37,22 @@ def triangle_pole_integrals(Z, p):
     -------
     I : (m,) complex128
     """
-    zeta = Z - p
-    z0 = zeta
-    z1 = np.roll(zeta, -1, axis=1)
-    d = z1 - z0
-    coef = np.imag(np.conj(z0) * d)
-    ok = (coef != 0) & (z0 != 0) & (z1 != 0)
+    return _pole_integrals(Z, np.roll(Z, -1, axis=1) - Z, p)
+
+
+def _pole_integrals(Z, D, p):
+    # Log(zeta1/zeta0) = ln|zeta1| - ln|zeta0| + i atan2(Im, Re of conj(zeta0) zeta1), and
+    # Im(conj(zeta0) zeta1) = Im(conj(zeta0) d) is the edge's coefficient itself.
+    z0 = Z - p
+    z1 = np.roll(z0, -1, axis=1)
+    x = np.conj(z0) * z1
+    coef = x.imag
+    ok = coef != 0
     with np.errstate(divide="ignore", invalid="ignore"):
-        term = np.where(ok, coef / np.where(ok, d, 1) * np.log(np.where(ok, z1 / np.where(ok, z0, 1), 1)), 0)
+        la = np.log(np.abs(z0))
+        lr = np.roll(la, -1, axis=1) - la
+        logr = np.where(ok, lr, 0) + 1j * np.arctan2(coef, x.real)
+        term = np.where(ok, coef / D * logr, 0)
     return term.sum(axis=1)
 
 
@@ -117,10 +125,11 @@ def quadratic_differential_rows(uv, F, p):
     C = admissible_basis(p)
     m = len(F)
     A = np.zeros((len(C), m), dtype=np.complex128)
+    D = np.roll(Z, -1, axis=1) - Z
     for k, pk in enumerate(p):
-        Ik = triangle_pole_integrals(Z, pk)
+        Ik = _pole_integrals(Z, D, pk)
         if abs(pk) > 1e-3:
-            Jk = triangle_pole_integrals(Z, 1 / np.conj(pk))
+            Jk = _pole_integrals(Z, D, 1 / np.conj(pk))
         else:
             Jk = _far_pole_integrals(Z, 1 / np.conj(pk)) if pk != 0 else np.zeros(m, np.complex128)
         w = np.conj(pk) ** 2
