@@ -164,30 +164,27 @@ def _read_obj(data):
 
     n = len(v)
     counts = np.fromiter((len(s.split()) for s in lines), dtype=np.int64, count=len(lines))
-    columns = np.fromiter(
-        (len(s.replace("/", " ").split()) for s in lines), dtype=np.int64, count=len(lines)
-    )
     total = int(counts.sum())
     corners = np.empty(total, dtype=np.int64)
     corners_vt = np.full(total, -1, dtype=np.int64)
     has_vt = True
     starts = np.cumsum(counts) - counts
-    # Lines with the same number of corners and values are parsed together (vectorised).
-    keys = counts * 1000 + columns
-    for key in np.unique(keys):
-        rows = np.flatnonzero(keys == key)
+    # Lines with the same number of corners and the same corner format ('v', 'v/vt',
+    # 'v//vn', 'v/vt/vn') are parsed together, vectorised, as in trimesh's load_obj.
+    for rows in _groups_by_format(lines, counts):
         sel = [lines[i] for i in rows.tolist()]
         c = int(counts[rows[0]])
+        columns = len(sel[0].replace("/", " ").split())
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             array = np.fromstring(" ".join(sel).replace("/", " "), sep=" ", dtype=np.int64)
-        if array.size != len(sel) * int(columns[rows[0]]):
+        if array.size != len(sel) * columns:
             raise MeshError(f"cannot parse face line 'f {sel[0]}'")
         zero = np.flatnonzero((array.reshape(len(sel), -1) == 0).any(axis=1))
         if len(zero):
             raise MeshError(f"face line 'f {sel[zero[0]]}' has index 0 (OBJ indices start at 1)")
         faces, faces_tex, _faces_norm = tobj._parse_faces_vectorized(
-            array=array, columns=int(columns[rows[0]]), sample_line=sel[0]
+            array=array, columns=columns, sample_line=sel[0]
         )
         pos = (starts[rows][:, None] + np.arange(c)).ravel()
         corners[pos] = _obj_index(faces.ravel(), n)
@@ -209,6 +206,25 @@ def _read_obj(data):
             )
         corner_uv = np.asarray(vt, dtype=np.float64)[idx][:, :2]
     return v, corners, counts, corner_uv
+
+
+def _groups_by_format(lines, counts):
+    """Row groups of face lines sharing corner count and corner format.
+
+    A line's format is told by its number of '/' and '//' (with the corner count that
+    fixes 'v', 'v/vt', 'v//vn' or 'v/vt/vn'); str.count keeps this cheap.
+    """
+    slashes = np.fromiter((s.count("/") for s in lines), dtype=np.int64, count=len(lines))
+    doubles = np.fromiter((s.count("//") for s in lines), dtype=np.int64, count=len(lines))
+    key = (counts * 4096 + slashes) * 4096 + doubles
+    uniq, inv = np.unique(key, return_inverse=True)
+    if len(uniq) == 1:
+        yield np.arange(len(lines))
+        return
+    order = np.argsort(inv, kind="stable")
+    bounds = np.searchsorted(inv[order], np.arange(len(uniq) + 1))
+    for g in range(len(uniq)):
+        yield order[bounds[g] : bounds[g + 1]]
 
 
 def _obj_index(raw, n):

@@ -104,6 +104,17 @@ def test_quads_only_and_normals(tmp_path):
     assert m.uv is None
 
 
+def test_mixed_corner_formats(tmp_path):
+    p = tmp_path / "mixed.obj"
+    p.write_text(
+        "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 2 0 0\nvt 0 0\nvt 1 0\nvt 1 1\nvn 0 0 1\n"
+        "f 1/1 2/2 3/3\nf 1 3 4\nf 2/2/1 5/1/1 3/3/1\nf 2//1 5//1 3//1\nf 4/3 3/2 5/1\n"
+    )
+    m = read_mesh(p)
+    assert np.array_equal(m.F, [[0, 1, 2], [0, 2, 3], [1, 4, 2], [1, 4, 2], [3, 2, 4]])
+    assert m.uv is None  # not every corner has a vt
+
+
 def test_negative_obj_indices_count_from_the_end(tmp_path):
     p = tmp_path / "rel.obj"
     p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf -4 -3 -2\nf 2 4 3\n")
