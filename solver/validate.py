@@ -88,11 +88,13 @@ def validate_mesh(V, F):
             )
 
     diag2 = float(np.sum((V.max(axis=0) - V.min(axis=0)) ** 2))
-    P = V[F]  # (m,3,3)
-    e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
-    cx = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
-    cy = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
-    cz = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    X, Y, Z = V[:, 0].copy(), V[:, 1].copy(), V[:, 2].copy()  # contiguous gathers
+    x0, y0, z0 = X[F0], Y[F0], Z[F0]
+    ux, uy, uz = X[F1] - x0, Y[F1] - y0, Z[F1] - z0
+    vx, vy, vz = X[F2] - x0, Y[F2] - y0, Z[F2] - z0
+    cx = uy * vz - uz * vy
+    cy = uz * vx - ux * vz
+    cz = ux * vy - uy * vx
     area = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
     bad = np.flatnonzero(area <= ZERO_AREA_RTOL * diag2)
     if len(bad):
@@ -151,7 +153,12 @@ def validate_mesh(V, F):
         _raise_if_non_manifold_vertex(n, m, tail, h1, h2)
 
     # With manifold vertices, pieces joined through faces' shared edges are the pieces.
-    A = sp.csr_matrix((np.ones(len(h1), np.int8), (h1 // 3, h2 // 3)), shape=(m, m))
+    # Face adjacency as CSR directly: row f lists the faces across its 3 edges (itself
+    # across a boundary edge).
+    nbr = np.arange(3 * m, dtype=np.int64) // 3
+    nbr[h1] = h2 // 3
+    nbr[h2] = h1 // 3
+    A = sp.csr_matrix((np.ones(3 * m), nbr, np.arange(0, 3 * m + 1, 3)), shape=(m, m))
     npieces, plab = connected_components(A, directed=False)
     if npieces > 1:
         _raise_if_non_manifold_vertex(n, m, tail, h1, h2)
