@@ -176,7 +176,7 @@ def _cmd_register(args):
         if p.message:
             parts.append(" ".join(str(p.message).split()))
         extra = []
-        if p.iteration is not None:
+        if p.iteration is not None and f"iteration {p.iteration}" not in str(p.message):
             extra.append(f"iteration {p.iteration}")
         if p.mu_max is not None:
             extra.append(f"max |mu| {float(p.mu_max):.4f}")
@@ -248,6 +248,8 @@ def _write_outputs(outputs):
     Nothing is left behind when a write fails (temporary files are removed).
     """
     temps = []
+    umask = os.umask(0)
+    os.umask(umask)
     try:
         for path, data in outputs.items():
             path = Path(path)
@@ -257,6 +259,7 @@ def _write_outputs(outputs):
                 f.write(data)
                 f.flush()
                 os.fsync(f.fileno())
+            os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode
         for tmp, path in temps:
             os.replace(tmp, path)
         temps = []

@@ -261,6 +261,9 @@ def test_outputs_are_written_whole_or_not_at_all(tmp_path):
     assert list(tmp_path.iterdir()) == []
     _write_outputs({good: b"data"})
     assert good.read_bytes() == b"data" and [p.name for p in tmp_path.iterdir()] == ["a.npz"]
+    umask = os.umask(0)
+    os.umask(umask)
+    assert good.stat().st_mode & 0o777 == 0o666 & ~umask
 
 
 def test_json_safe():
