@@ -24,8 +24,12 @@ def _rhs(A, mu0):
     return np.real(A @ mu0)
 
 
-def _newton(fun, x0, tol=1e-13, max_iter=100):
-    """Minimise a smooth convex `fun(x) -> (value, grad, hess)` by damped Newton."""
+def _newton(fun, x0, tol=1e-24, max_iter=100):
+    """Minimise a smooth convex `fun(x) -> (value, grad, hess)` by damped Newton.
+
+    Stops when the Newton decrement (quadratic in the gradient) falls below `tol`
+    relative to the value, i.e. the gradient to about `sqrt(tol)`, or when the line
+    search can make no progress."""
     x = x0.copy()
     f, g, H = fun(x)
     for _ in range(max_iter):
@@ -43,6 +47,8 @@ def _newton(fun, x0, tol=1e-13, max_iter=100):
             if fn <= f - 0.25 * t * dec or t < 1e-12:
                 break
             t *= 0.5
+        if fn > f:
+            break
         x, f, g, H = x + t * step, fn, gn, Hn
     return x
 

@@ -24,3 +24,17 @@ FLOAT = 1e-12
 
 #: Validation of a mesh with about 300K faces must take less than this many seconds.
 VALIDATE_300K_SECONDS = 0.5
+
+# --- extremal maps between disks (issue 3) ---
+#: PCG-solved linear Beltrami maps against a direct solve (relative residual 1e-9).
+SOLVE = 1e-7
+#: max |mu| of a map whose landmarks are consistent with a disk Moebius map (the bar).
+MOEBIUS_MU = 0.03
+#: A converged Teichmueller map: this share of the faces away from the landmarks ...
+CONSTANT_SHARE = 0.95
+#: ... has |mu| within this relative distance of the median.
+CONSTANT_SPREAD = 0.05
+#: Closed-form extremal dilatation: median |mu| and the convex optimum k, relative.
+EXTREMAL_MEDIAN = 0.02
+#: Two exact convex solvers (interior point vs dual Newton) agree on mu to this.
+CONVEX_AGREE = 1e-5
