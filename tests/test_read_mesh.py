@@ -67,6 +67,23 @@ def test_textured_scan_has_uv_seams_but_vertices_are_not_split(data_dir):
 
     t = trimesh.load(path, process=False)
     assert len(t.vertices) != 4492 or not np.array_equal(np.asarray(t.vertices), V)
+    # ... while its maintain_order path agrees with ours on positions and faces (it has
+    # one UV per vertex there, so it cannot keep both sides of a seam)
+    t = trimesh.load(path, process=False, maintain_order=True)
+    assert np.array_equal(np.asarray(t.vertices), m.V) and np.array_equal(np.asarray(t.faces), m.F)
+
+
+def test_shared_mesh_as_binary_ply_reads_back_identically(data_dir, tmp_path):
+    import trimesh
+
+    m = read_mesh(data_dir / "ict" / "ict_neutral_face.obj")
+    t = trimesh.Trimesh(m.V, m.F, process=False)
+    p = tmp_path / "ict.ply"
+    p.write_bytes(trimesh.exchange.ply.export_ply(t, encoding="binary"))
+    r = read_mesh(p)
+    # trimesh's exporter writes float32 coordinates
+    assert np.array_equal(r.V, m.V.astype(np.float32).astype(np.float64))
+    assert np.array_equal(r.F, m.F) and r.uv is None
 
 
 def test_polygons_are_fan_triangulated_with_source_index_and_uvs(tmp_path):
