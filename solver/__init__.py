@@ -13,8 +13,10 @@ from .landmarks import (
     validate_landmarks,
 )
 from .read_mesh import Mesh, read_mesh
+from .register import Progress, Registration, iter_register, register
 from .validate import validate_mesh
 
 __all__ = ["LCDError", "LandmarkError", "MeshError", "SolveError"]
 __all__ += ["FacePoint", "landmark_from_weights", "landmark_positions", "match_landmarks",
             "read_landmarks", "validate_landmarks", "Mesh", "read_mesh", "validate_mesh"]
+__all__ += ["Progress", "Registration", "iter_register", "register"]

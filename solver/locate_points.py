@@ -103,38 +103,30 @@ def locate_points(uv, F, P, *, k=8):
         return idx[~ok]
 
     todo = _grid_candidates(uv, F, P, bary_of, face, bary)
-    tree = cKDTree(centroid)
-    for kk in sorted({min(k, m), min(64, m), min(512, m)}):
-        if not len(todo):
-            break
-        _, cand = tree.query(P[todo], k=kk)
-        todo = try_candidates(todo, np.asarray(cand).reshape(len(todo), -1))
-
+    tree = None
     if len(todo):
-        # Points outside the triangulation (or missed above): closest boundary point.
+        tree = cKDTree(centroid)
+        _, cand = tree.query(P[todo], k=min(k, m))
+        todo = try_candidates(todo, np.asarray(cand).reshape(len(todo), -1))
+    if len(todo):
         E = boundary_edges(F)
         if len(E) == 0:
             raise MeshError(
                 f"{len(todo)} points lie outside a triangulation without boundary, e.g. point "
                 f"{int(todo[0])} at {P[todo[0]].tolist()}")
-        fo, bo, do = _snap_to_boundary(uv, F, E, P[todo])
-        # A point the candidate search missed although it is inside the boundary polygon
-        # (never seen on reasonable meshes): check it against all faces.
-        inside = (do > 0) & _inside_boundary(uv, E, P[todo])
-        if np.any(inside):
-            sub = todo[inside]
-            chunk = max(1, 2_000_000 // m)
-            for s in range(0, len(sub), chunk):
-                ids = sub[s:s + chunk]
-                B = bary_of(P[ids][:, None, :], np.broadcast_to(np.arange(m), (len(ids), m)))
-                score = B.min(axis=2)
-                best = np.argmax(score, axis=1)
-                rows = np.arange(len(ids))
-                ok = score[rows, best] >= -_INSIDE_TOL
-                hit = np.searchsorted(todo, ids[ok])
-                fo[hit] = best[ok]
-                bo[hit] = B[rows, best][ok]
-                do[hit] = 0.0
+        # Points inside the boundary polygon that the first candidates missed (rare): more
+        # candidates, then every face. Points outside it: the closest boundary point.
+        fo, bo, do, outward = _snap_to_boundary(uv, F, E, P[todo])
+        inner = todo[(do > 0) & ~outward]
+        for kk in sorted({min(64, m), min(512, m)}):
+            if len(inner):
+                _, cand = tree.query(P[inner], k=kk)
+                inner = try_candidates(inner, np.asarray(cand).reshape(len(inner), -1))
+        chunk = max(1, 2_000_000 // m)
+        for s in range(0, len(inner), chunk):
+            try_candidates(inner[s:s + chunk], np.broadcast_to(np.arange(m), (len(inner[s:s + chunk]), m)))
+        left = face[todo] < 0
+        todo, fo, bo, do = todo[left], fo[left], bo[left], do[left]
         face[todo] = fo
         bary[todo] = bo
         dist[todo] = do
@@ -197,7 +189,12 @@ def _grid_candidates(uv, F, P, bary_of, face, bary):
 
 
 def _snap_to_boundary(uv, F, E, Q):
-    """Closest point on the boundary edges E: (face, bary, distance) per point of Q."""
+    """Closest point on the boundary edges E (mesh on their left) for every point of Q.
+
+    Returns (face, bary, distance, outward): ``outward`` tells whether the point lies on the
+    outer side of the boundary there (sign against the edge normal, or at a corner against
+    the sum of the two edge normals), i.e. outside the triangulation.
+    """
     # Face owning each directed boundary edge, and the corners of the edge in it.
     m = len(F)
     n = int(F.max()) + 1
@@ -244,20 +241,19 @@ def _snap_to_boundary(uv, F, E, Q):
     rows = np.arange(len(Q))
     bary[rows, c] = 1.0 - best_t
     bary[rows, (c + 1) % 3] = best_t
-    return face, bary, best_d
-
-
-def _inside_boundary(uv, E, Q):
-    """Whether each point of Q lies inside the polygon of boundary edges E (crossing test)."""
-    a = uv[E[:, 0]]
-    b = uv[E[:, 1]]
-    out = np.zeros(len(Q), dtype=bool)
-    chunk = max(1, 4_000_000 // max(len(E), 1))
-    for s in range(0, len(Q), chunk):
-        q = Q[s:s + chunk][:, None, :]
-        ay, by = a[None, :, 1], b[None, :, 1]
-        straddle = (ay > q[..., 1]) != (by > q[..., 1])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x = a[None, :, 0] + (q[..., 1] - ay) * (b[None, :, 0] - a[None, :, 0]) / (by - ay)
-        out[s:s + chunk] = (np.count_nonzero(straddle & (x > q[..., 0]), axis=1) % 2) == 1
-    return out
+    # Outward normals (the mesh is on the left of each edge), summed at corners.
+    nrm = np.c_[d[:, 1], -d[:, 0]] / np.sqrt(L2)[:, None]
+    by_end = np.full(n, -1, dtype=np.int64)
+    by_end[E[:, 1]] = np.arange(len(E))
+    by_start = np.full(n, -1, dtype=np.int64)
+    by_start[E[:, 0]] = np.arange(len(E))
+    N = nrm[best_e].copy()
+    at0 = best_t <= 0.0
+    at1 = best_t >= 1.0
+    prev = by_end[E[best_e[at0], 0]]
+    N[at0] += np.where((prev >= 0)[:, None], nrm[np.maximum(prev, 0)], 0.0)
+    nxt = by_start[E[best_e[at1], 1]]
+    N[at1] += np.where((nxt >= 0)[:, None], nrm[np.maximum(nxt, 0)], 0.0)
+    cp = a[best_e] + best_t[:, None] * d[best_e]
+    outward = np.einsum("ij,ij->i", Q - cp, N) > 0
+    return face, bary, best_d, outward

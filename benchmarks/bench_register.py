@@ -1,0 +1,210 @@
+"""Registration benchmark: accuracy against the closest-point baseline, and speed.
+
+    python benchmarks/bench_register.py [--repeat 5] [--skip-298k] [--no-cli]
+
+Accuracy (the bars of issue 4):
+- ICT neutral -> ICT smiling identity (same triangulation, vertex i is vertex i): mean
+  distance of each registered source vertex to its true partner, ours and the baseline
+  (similarity fit on the landmarks, then the closest target point), plus landmark error and
+  flipped faces.
+- ICT -> Surrey face (7 landmarks constrained): error on the other shared ibug points,
+  relative to the target's outer-eye distance, ours and the baseline.
+
+Speed: the ICT pair, then the same surfaces 1-to-4 midpoint subdivided (original vertex
+ids kept, so the landmarks stay valid) to 74K and 298K faces: seconds per stage (median of
+``--repeat`` in-process runs, fewer at 298K as printed) and the whole command
+``python -m solver register ...`` from process start to exit.
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+DATA = REPO.parent / "shared" / "data"
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "benchmarks"))
+
+from register_baseline import closest_point_baseline  # noqa: E402
+
+from solver.read_mesh import read_mesh  # noqa: E402
+from solver.register import register  # noqa: E402
+
+
+def subdivide(V, F, uv=None):
+    """1-to-4 midpoint subdivision; vertex ids 0..n-1 kept, edge midpoints appended.
+
+    Returns V2 (n+e,3), F2 (4m,3) and, when ``uv`` (m,3,2) is given, uv2 (4m,3,2).
+    """
+    n, m = len(V), len(F)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    key = np.minimum(E[:, 0], E[:, 1]) * n + np.maximum(E[:, 0], E[:, 1])
+    uk, inv = np.unique(key, return_inverse=True)
+    a, b = uk // n, uk % n
+    V2 = np.concatenate([V, 0.5 * (V[a] + V[b])])
+    mid = (n + inv).reshape(3, m).T  # mid[:, 0] on edge (0,1), 1 on (1,2), 2 on (2,0)
+    c0, c1, c2 = F[:, 0], F[:, 1], F[:, 2]
+    m01, m12, m20 = mid[:, 0], mid[:, 1], mid[:, 2]
+    F2 = np.concatenate([np.c_[c0, m01, m20], np.c_[m01, c1, m12], np.c_[m20, m12, c2], np.c_[m01, m12, m20]])
+    if uv is None:
+        return V2, F2, None
+    u0, u1, u2 = uv[:, 0], uv[:, 1], uv[:, 2]
+    h01, h12, h20 = 0.5 * (u0 + u1), 0.5 * (u1 + u2), 0.5 * (u2 + u0)
+    uv2 = np.concatenate([np.stack([u0, h01, h20], 1), np.stack([h01, u1, h12], 1),
+                          np.stack([h20, h12, u2], 1), np.stack([h01, h12, h20], 1)])
+    return V2, F2, uv2
+
+
+def write_obj(path, V, F, uv=None):
+    import io
+
+    buf = io.StringIO()
+    np.savetxt(buf, V, fmt="v %.10g %.10g %.10g")
+    if uv is None:
+        np.savetxt(buf, F + 1, fmt="f %d %d %d")
+    else:
+        np.savetxt(buf, uv.reshape(-1, 2), fmt="vt %.10g %.10g")
+        t = np.arange(3 * len(F)).reshape(-1, 3) + 1
+        np.savetxt(buf, np.c_[F[:, 0] + 1, t[:, 0], F[:, 1] + 1, t[:, 1], F[:, 2] + 1, t[:, 2]],
+                   fmt="f %d/%d %d/%d %d/%d")
+    Path(path).write_text(buf.getvalue())
+
+
+def ict_pair():
+    s = read_mesh(DATA / "ict" / "ict_neutral_face.obj")
+    t = read_mesh(DATA / "ict" / "ict_random00_seed2024_smile.obj")
+    L = json.loads((DATA / "ict" / "ict_neutral_face.landmarks.json").read_text())
+    return s, t, L
+
+
+def accuracy_ict():
+    s, t, L = ict_pair()
+    reg = register(s.V, s.F, t.V, t.F, L, L, uv_t=t.uv)
+    ids = np.array([L[nm] for nm in reg.landmark_names])
+    base = closest_point_baseline(s.V, t.V, t.F, s.V[ids], t.V[ids])
+    ours = np.linalg.norm(reg.positions - t.V, axis=1)
+    theirs = np.linalg.norm(base - t.V, axis=1)
+    eye = np.linalg.norm(t.V[L["right_eye_outer"]] - t.V[L["left_eye_outer"]])
+    sm = reg.summary
+    print("ICT neutral -> ICT smile (18.6K faces, vertex i = vertex i)")
+    print(f"  landmark error {sm['landmark_error']:.3g} cm ({sm['landmark_error_relative']:.2g} of the diagonal), "
+          f"flipped faces {sm['flipped_faces']}, max |mu| {sm['mu_max']:.3f} (disk map {sm['disk_mu_max']:.3f}), "
+          f"mean |mu| {sm['mu_mean']:.4f}, iterations {sm['iterations']}")
+    print(f"  mean distance to the true partner: ours {ours.mean():.4f} cm ({ours.mean() / eye:.2%} of outer-eye "
+          f"distance), baseline {theirs.mean():.4f} cm ({theirs.mean() / eye:.2%});  ratio {ours.mean() / theirs.mean():.3f}")
+    print(f"  median: ours {np.median(ours):.4f}, baseline {np.median(theirs):.4f};  90th pct: ours "
+          f"{np.quantile(ours, 0.9):.4f}, baseline {np.quantile(theirs, 0.9):.4f}")
+    return ours.mean(), theirs.mean()
+
+
+def accuracy_ict_sfm(target="sfm/sfm_mean.obj"):
+    s = read_mesh(DATA / "ict" / "ict_neutral_face.obj")
+    t = read_mesh(DATA / target)
+    L_s = json.loads((DATA / "ict" / "ict_neutral_face.landmarks.json").read_text())
+    L_t = json.loads((DATA / (target[:-4] + ".landmarks.json")).read_text())
+    common = json.loads((DATA / "ict_sfm_ibug_common.json").read_text())["pairs"]
+    fixed_s = set(L_s.values())
+    others = [(v["ict"], v["sfm"]) for k, v in common.items() if v["ict"] not in fixed_s]
+    ps = np.array([a for a, _ in others])
+    pt = np.array([b for _, b in others])
+    reg = register(s.V, s.F, t.V, t.F, L_s, L_t)
+    names = reg.landmark_names
+    base = closest_point_baseline(s.V[ps], t.V, t.F, s.V[[L_s[n] for n in names]], t.V[[L_t[n] for n in names]])
+    eye = np.linalg.norm(t.V[L_t["right_eye_outer"]] - t.V[L_t["left_eye_outer"]])
+    ours = np.linalg.norm(reg.positions[ps] - t.V[pt], axis=1) / eye
+    theirs = np.linalg.norm(base - t.V[pt], axis=1) / eye
+    sm = reg.summary
+    print(f"ICT neutral -> {target} ({len(others)} ibug points not constrained; relative to the outer-eye distance)")
+    print(f"  landmark error {sm['landmark_error_relative']:.2g} of the diagonal, flipped faces {sm['flipped_faces']}, "
+          f"max |mu| {sm['mu_max']:.3f} (disk map {sm['disk_mu_max']:.3f})")
+    print(f"  mean error: ours {ours.mean():.4f}, baseline {theirs.mean():.4f};  ratio {ours.mean() / theirs.mean():.3f} "
+          f"(bar: <= 1.25);  max: ours {ours.max():.4f}, baseline {theirs.max():.4f}")
+    return ours.mean(), theirs.mean()
+
+
+def time_stages(V_s, F_s, V_t, F_t, L, uv_t, repeat):
+    rows = []
+    for _ in range(repeat):
+        reg = register(V_s, F_s, V_t, F_t, L, L, uv_t=uv_t)
+        rows.append(reg.summary["seconds"])
+    keys = list(rows[0])
+    return {k: float(np.median([r[k] for r in rows])) for k in keys}, reg
+
+
+def time_cli(src, tgt, lm, out, repeat):
+    cmd = [sys.executable, "-m", "solver", "register", str(src), str(tgt), "--source-landmarks", str(lm),
+           "--target-landmarks", str(lm), "--out", str(out), "--quiet"]
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
+        ts.append(time.perf_counter() - t0)
+        if r.returncode != 0:
+            return None, r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"status {r.returncode}"
+    return float(np.median(ts)), None
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--skip-298k", action="store_true")
+    ap.add_argument("--no-cli", action="store_true")
+    ap.add_argument("--no-accuracy", action="store_true")
+    args = ap.parse_args()
+    if not DATA.is_dir():
+        print(f"shared data not found at {DATA}")
+        return 1
+    if not args.no_accuracy:
+        accuracy_ict()
+        accuracy_ict_sfm("sfm/sfm_mean.obj")
+        accuracy_ict_sfm("sfm/sfm_random00_seed2024.obj")
+        print()
+
+    s, t, L = ict_pair()
+    levels = [0, 1] if args.skip_298k else [0, 1, 2]
+    meshes = [(s.V, s.F, t.V, t.F, t.uv)]
+    for _ in range(max(levels)):
+        Vs, Fs, Vt, Ft, uvt = meshes[-1]
+        a = subdivide(Vs, Fs)
+        b = subdivide(Vt, Ft, uvt)
+        meshes.append((a[0], a[1], b[0], b[1], b[2]))
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        lm = tmp / "landmarks.json"
+        lm.write_text(json.dumps(L))
+        for lev in levels:
+            Vs, Fs, Vt, Ft, uvt = meshes[lev]
+            rep = args.repeat if lev < 2 else max(1, min(args.repeat, 2))
+            sec, reg = time_stages(Vs, Fs, Vt, Ft, L, uvt, rep)
+            cli = err = None
+            if not args.no_cli:
+                src, tgt = tmp / f"s{lev}.obj", tmp / f"t{lev}.obj"
+                if lev == 0:
+                    src, tgt = DATA / "ict" / "ict_neutral_face.obj", DATA / "ict" / "ict_random00_seed2024_smile.obj"
+                else:
+                    write_obj(src, Vs, Fs)
+                    write_obj(tgt, Vt, Ft, uvt)
+                cli, err = time_cli(src, tgt, lm, tmp / "r.npz", rep)
+            results.append((len(Fs), rep, sec, cli, err, reg.summary))
+            stages = ", ".join(f"{k} {v:.3f}" for k, v in sec.items() if k not in ("total",))
+            print(f"{len(Fs):7d} faces ({'median of ' + str(rep) if rep > 1 else '1 run'}): {stages}; "
+                  f"total {sec['total']:.2f} s in process"
+                  + ("" if args.no_cli else (f"; command {cli:.2f} s start to exit" if cli else f"; command failed: {err}"))
+                  + f"  [flipped {reg.summary['flipped_faces']}, landmark err {reg.summary['landmark_error_relative']:.1g},"
+                    f" iterations {reg.summary['iterations']}]", flush=True)
+    for (f0, _, s0, c0, _, _), (f1, _, s1, c1, _, _) in zip(results, results[1:]):
+        g = s1["total"] / s0["total"]
+        gc = f", command {c1 / c0:.2f}x" if c0 and c1 else ""
+        print(f"growth {f0} -> {f1} faces: in process {g:.2f}x{gc} (bar ~4.6x)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,358 @@
+"""Landmark-matching registration of two disk-topology surfaces (MATH.md section 1).
+
+    source S --phi_S--> disk D_S --M--> D_S' --f--> disk D_T <--phi_T-- target T
+    registration = phi_T^{-1} o f o M o phi_S
+
+`phi_S`, `phi_T` are disk conformal maps, `M` the disk Moebius map that brings the source
+landmarks closest to the target's, `f` the landmark-matching Teichmueller (or harmonic)
+map between the disks with free boundary. `phi_T^{-1}` is applied by point location in the
+target's disk map, which gives the dense correspondence every transfer reads from.
+"""
+
+import time
+from typing import NamedTuple, Optional
+
+import numpy as np
+
+from .beltrami_coefficient import beltrami_coefficient
+from .disk_conformal_map import disk_conformal_map
+from .errors import LandmarkError, MeshError
+from .landmark_map import iter_landmark_map
+from .landmarks import landmark_positions, match_landmarks, validate_landmarks
+from .locate_points import locate_points
+from .moebius import fit_disk_moebius
+from .transfer import transfer_corner_uvs, transfer_positions
+from .validate import validate_mesh
+
+METHODS = ("teichmuller", "harmonic")
+
+# Share of the whole run each stage is expected to take, for Progress.fraction.
+_WEIGHTS = {
+    "validate": 0.02,
+    "source_disk": 0.10,
+    "target_disk": 0.10,
+    "align": 0.01,
+    "landmark_map": 0.67,
+    "correspondence": 0.06,
+    "transfer": 0.04,
+}
+
+
+class Progress(NamedTuple):
+    """State reported by :func:`iter_register`.
+
+    Attributes
+    ----------
+    stage : str
+        'validate', 'source_disk', 'target_disk', 'align', the method name
+        ('teichmuller' or 'harmonic'), 'correspondence', 'transfer' or 'done'.
+    fraction : float
+        Estimated share of the whole run done so far, in [0, 1].
+    message : str
+        One line for a status bar.
+    iteration : int or None
+        Iteration of the landmark map solver (its own count), else None.
+    mu_max : float or None
+        Current `max |mu|` of the disk map during the landmark map stage, else None.
+    """
+
+    stage: str
+    fraction: float
+    message: str
+    iteration: Optional[int] = None
+    mu_max: Optional[float] = None
+
+
+class Registration(NamedTuple):
+    """Result of :func:`register`.
+
+    Attributes
+    ----------
+    source_disk : (n_s,2) float64
+        Source disk map, already Moebius-aligned to the target (the domain of `f`).
+    target_disk : (n_t,2) float64
+        Target disk map.
+    disk_map : (n_s,2) float64
+        `f` at every source vertex: where it lands in the target disk.
+    target_face : (n_s,) int64
+        Target face each source vertex lands in.
+    target_bary : (n_s,3) float64
+        Its barycentric coordinates there (>= 0, rows sum to 1).
+    positions : (n_s,3) float64
+        The morph: each source vertex's position on the target surface, in target
+        coordinates.
+    uv : (m_s,3,2) float64 or None
+        Per source face corner, the target's UV where that corner's vertex lands (None when
+        the target has no UVs).
+    mu : (m_s,) complex128
+        Beltrami coefficient of the registration (source surface -> target surface, the PL
+        map taking source vertices to ``positions``) per source face; `|mu| >= 1` marks a face
+        folded on the target surface (its image's normal against the target's). `|mu|` is frame free;
+        `arg mu` is measured in each source face's own frame: the face laid flat with its
+        corner 0 at the origin and the edge from corner 0 to corner 1 along the positive real
+        axis (the target triangle's frame does not affect `mu`).
+    landmark_names : list of str
+        Names of the matched landmarks, in the order used everywhere.
+    summary : dict
+        ``landmark_error`` (max distance between the registration's image of a source
+        landmark and the target landmark, target units), ``landmark_error_relative`` (the same
+        over the target's bounding box diagonal), ``landmark_error_disk`` (in the target
+        disk), ``flipped_faces`` (source faces whose disk map has non-positive signed area),
+        ``surface_folds`` (faces with `|mu| >= 1`: folded or degenerate on
+        the target surface), ``mu_max``, ``mu_mean`` (of ``mu``), ``disk_mu_max``, ``disk_mu_mean`` (of `f`),
+        ``iterations``, ``method``, ``outside_points`` (source vertices snapped onto the target
+        disk's boundary polygon), ``seconds`` (per stage, plus ``total`` and ``teichmuller``:
+        the landmark map stage, whichever method).
+    """
+
+    source_disk: np.ndarray
+    target_disk: np.ndarray
+    disk_map: np.ndarray
+    target_face: np.ndarray
+    target_bary: np.ndarray
+    positions: np.ndarray
+    uv: Optional[np.ndarray]
+    mu: np.ndarray
+    landmark_names: list
+    summary: dict
+
+
+def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method="teichmuller",
+             callback=None):
+    """Register a source surface onto a target surface with matching landmarks.
+
+    Parameters
+    ----------
+    V_s : (n_s,3) float64
+        Source vertices.
+    F_s : (m_s,3) int64
+        Source faces (disk topology).
+    V_t : (n_t,3) float64
+        Target vertices.
+    F_t : (m_t,3) int64
+        Target faces (disk topology).
+    landmarks_s, landmarks_t : dict of str -> int or FacePoint
+        Landmarks by name (a vertex id, or a point inside a face); matched by name.
+    uv_t : (m_t,3,2) float64, optional
+        Target UVs per face corner, transferred to the source.
+    method : {'teichmuller', 'harmonic'}
+        The disk map between the landmarks: the extremal (least `max |mu|`) or the
+        least-harmonic-energy map.
+    callback : callable, optional
+        Called with each :class:`Progress`.
+
+    Returns
+    -------
+    Registration
+
+    Raises
+    ------
+    MeshError, LandmarkError
+        Bad input (named, with where).
+    SolveError
+        If no fold-free landmark-matching map was found.
+    """
+    gen = iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t=uv_t, method=method)
+    while True:
+        try:
+            state = next(gen)
+        except StopIteration as stop:
+            return stop.value
+        if callback is not None:
+            callback(state)
+
+
+def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
+                  method="teichmuller"):
+    """Generator form of :func:`register`.
+
+    Yields a :class:`Progress` at the start of every stage and once per landmark map
+    iteration; returns the :class:`Registration` (as ``StopIteration.value``).
+    Parameters are those of :func:`register`.
+    """
+    t_start = time.perf_counter()
+    seconds = {}
+    done = 0.0
+    clock = [time.perf_counter()]
+
+    def lap(stage):
+        now = time.perf_counter()
+        seconds[stage] = now - clock[0]
+        clock[0] = now
+
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+
+    # --- validate -----------------------------------------------------------------
+    yield Progress("validate", done, "checking meshes and landmarks")
+    V_s, F_s = _validated(V_s, F_s, "source")
+    V_t, F_t = _validated(V_t, F_t, "target")
+    landmarks_s = _validated_landmarks(landmarks_s, V_s, F_s, "source")
+    landmarks_t = _validated_landmarks(landmarks_t, V_t, F_t, "target")
+    names = list(match_landmarks(landmarks_s, landmarks_t, "source", "target"))
+    if not names:
+        raise LandmarkError("source and target share no landmark name")
+    if uv_t is not None:
+        uv_t = np.asarray(uv_t, dtype=np.float64)
+        if uv_t.shape != (len(F_t), 3, 2):
+            raise MeshError(
+                f"target UVs must be (m_t,3,2) = ({len(F_t)}, 3, 2), got shape {uv_t.shape}")
+        if not np.all(np.isfinite(uv_t)):
+            bad = int(np.argmax(~np.all(np.isfinite(uv_t), axis=(1, 2))))
+            raise MeshError(f"target UVs of face {bad} are not finite: {uv_t[bad].tolist()}")
+    b_s = [landmarks_s[nm] for nm in names]
+    b_t = [landmarks_t[nm] for nm in names]
+    lap("validate")
+    done += _WEIGHTS["validate"]
+
+    # --- disk conformal maps -------------------------------------------------------
+    yield Progress("source_disk", done, f"disk conformal map of the source ({len(F_s)} faces)")
+    uv_s = disk_conformal_map(V_s, F_s)
+    lap("source_disk")
+    done += _WEIGHTS["source_disk"]
+    yield Progress("target_disk", done, f"disk conformal map of the target ({len(F_t)} faces)")
+    uv_td = disk_conformal_map(V_t, F_t)
+    lap("target_disk")
+    done += _WEIGHTS["target_disk"]
+
+    # --- Moebius alignment ---------------------------------------------------------
+    yield Progress("align", done, f"Moebius alignment of {len(names)} landmarks")
+    p = landmark_positions(b_s, uv_s, F_s)
+    q = landmark_positions(b_t, uv_td, F_t)
+    M = fit_disk_moebius(p, q)
+    uv_s = np.asarray(M(uv_s), dtype=np.float64)
+    # Boundary vertices stay on the circle up to rounding; put them back exactly.
+    bnd = np.linalg.norm(uv_s, axis=1) > 1.0 - 1e-12
+    uv_s[bnd] /= np.linalg.norm(uv_s[bnd], axis=1, keepdims=True)
+    lap("align")
+    done += _WEIGHTS["align"]
+
+    # --- landmark-matching disk map ------------------------------------------------
+    yield Progress(method, done, f"{method} map between the disks")
+    gen = iter_landmark_map(uv_s, F_s, b_s, q, method=method)
+    w0 = _WEIGHTS["landmark_map"]
+    frac_max = 0.0
+    while True:
+        try:
+            st = next(gen)
+        except StopIteration as stop:
+            lm = stop.value
+            break
+        n_st = max(int(getattr(st, "n_stages", 1) or 1), 1)
+        stage_no = min(max(int(getattr(st, "stage", 1) or 1), 1), n_st)  # 1-based
+        it = getattr(st, "iteration", None)
+        inner = 1.0 - 1.0 / (1.0 + (it or 0) / 10.0)
+        frac = min((stage_no - 1 + inner) / n_st, 0.99)
+        frac_max = max(frac, frac_max)
+        mu_max = getattr(st, "mu_max", None)
+        msg = getattr(st, "message", "") or f"{method}: stage {stage_no}/{n_st}, iteration {it}"
+        yield Progress(method, done + w0 * frac_max, msg, it,
+                       None if mu_max is None else float(mu_max))
+    disk_map = np.asarray(lm.w, dtype=np.float64)
+    lap(method)
+    seconds["teichmuller"] = seconds[method]
+    done += w0
+
+    # --- dense correspondence -------------------------------------------------------
+    yield Progress("correspondence", done, f"locating {len(V_s)} source vertices in the target disk")
+    face, bary, dist = locate_points(uv_td, F_t, disk_map)
+    lap("correspondence")
+    done += _WEIGHTS["correspondence"]
+
+    # --- transfers and summary ------------------------------------------------------
+    yield Progress("transfer", done, "morph, UVs and distortion")
+    positions = transfer_positions(V_t, F_t, face, bary)
+    uv = None if uv_t is None else transfer_corner_uvs(uv_t, F_s, face, bary)
+    mu = _registration_beltrami(V_s, F_s, V_t, F_t, positions, face, bary)
+
+    # The registration at each landmark: f at the source landmark, then phi_T^{-1}.
+    f_p = landmark_positions(b_s, disk_map, F_s)
+    lf, lb, _ = locate_points(uv_td, F_t, f_p)
+    lm_img = transfer_positions(V_t, F_t, lf, lb)
+    lm_t = landmark_positions(b_t, V_t, F_t)
+    err = np.linalg.norm(lm_img - lm_t, axis=1)
+    diag = float(np.linalg.norm(V_t.max(axis=0) - V_t.min(axis=0)))
+    disk_mu = np.asarray(getattr(lm, "mu", beltrami_coefficient(uv_s, F_s, disk_map)))
+    lap("transfer")
+    seconds["total"] = time.perf_counter() - t_start
+
+    summary = {
+        "method": method,
+        "landmark_error": float(err.max()),
+        "landmark_error_relative": float(err.max() / diag) if diag > 0 else float(err.max()),
+        "landmark_error_disk": float(np.linalg.norm(f_p - q, axis=1).max()),
+        "landmark_errors": {nm: float(e) for nm, e in zip(names, err)},
+        "flipped_faces": int(np.count_nonzero(_signed_areas(disk_map, F_s) <= 0)),
+        "surface_folds": int(np.count_nonzero(np.abs(mu) >= 1)),
+        "mu_max": float(np.abs(mu).max()),
+        "mu_mean": float(np.abs(mu).mean()),
+        "disk_mu_max": float(np.abs(disk_mu).max()),
+        "disk_mu_mean": float(np.abs(disk_mu).mean()),
+        "iterations": int(getattr(lm, "iterations", 0)),
+        "outside_points": int(np.count_nonzero(dist > 0)),
+        "moebius": {"a": [float(np.real(M.a)), float(np.imag(M.a))], "theta": float(M.theta)},
+        "seconds": seconds,
+    }
+    lm_seconds = getattr(lm, "seconds", None)
+    if isinstance(lm_seconds, dict):
+        summary["landmark_map_seconds"] = {k: float(v) for k, v in lm_seconds.items()}
+    reg = Registration(
+        source_disk=uv_s,
+        target_disk=np.asarray(uv_td, dtype=np.float64),
+        disk_map=disk_map,
+        target_face=face,
+        target_bary=bary,
+        positions=positions,
+        uv=uv,
+        mu=np.asarray(mu, dtype=np.complex128),
+        landmark_names=names,
+        summary=summary,
+    )
+    yield Progress("done", 1.0,
+                   f"done in {seconds['total']:.2f} s: max |mu| {summary['mu_max']:.3f}, "
+                   f"landmark error {summary['landmark_error']:.3g}")
+    return reg
+
+
+def _registration_beltrami(V_s, F_s, V_t, F_t, positions, face, bary):
+    """Beltrami coefficient of the PL map source surface -> morph, folds included.
+
+    :func:`beltrami_coefficient` lays each image triangle flat with positive orientation,
+    so a triangle flipped on the target surface would look unfolded. Its orientation is
+    checked against the target's normal where its corners land (the area-weighted vertex
+    normals of the target, interpolated); a flipped one gets the coefficient of the map
+    followed by a reflection, `1 / conj(mu)`, whose modulus is >= 1.
+    """
+    mu = beltrami_coefficient(V_s, F_s, positions)
+    fn = np.cross(V_t[F_t[:, 1]] - V_t[F_t[:, 0]], V_t[F_t[:, 2]] - V_t[F_t[:, 0]])
+    vn = np.zeros_like(V_t)
+    for c in range(3):
+        np.add.at(vn, F_t[:, c], fn)
+    n_at = np.einsum("ij,ijk->ik", bary, vn[F_t[face]])  # target normal at each source vertex
+    P = positions[F_s]
+    img_n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    flipped = np.einsum("ij,ij->i", img_n, n_at[F_s].sum(axis=1)) < 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mu[flipped] = np.where(np.abs(mu[flipped]) > 0, 1.0 / np.conj(mu[flipped]), np.inf)
+    return mu
+
+
+def _signed_areas(uv, F):
+    e1 = uv[F[:, 1]] - uv[F[:, 0]]
+    e2 = uv[F[:, 2]] - uv[F[:, 0]]
+    return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+
+
+def _validated(V, F, which):
+    try:
+        return validate_mesh(V, F)
+    except MeshError as e:
+        raise MeshError(f"{which} mesh: {e}") from None
+
+
+def _validated_landmarks(landmarks, V, F, which):
+    if not isinstance(landmarks, dict):
+        raise LandmarkError(
+            f"{which} landmarks must be a dict name -> vertex id or FacePoint, got "
+            f"{type(landmarks).__name__}")
+    return validate_landmarks(landmarks, V, F, source=f"{which} landmarks")

@@ -1,0 +1,340 @@
+"""Registration (solver.register), point location, transfers and the demo faces.
+
+Properties, not golden numbers: landmarks exact, no flips, barycentric coordinates valid,
+the morph on the target surface, the identity registration, UVs at the landmarks, and on
+the shared ICT pair an error no larger than the closest-point baseline.
+"""
+
+import json
+import sys
+from functools import lru_cache
+
+import numpy as np
+import pytest
+from scipy.spatial import Delaunay
+
+from conftest import REPO, require_data, shared_mesh
+from tolerances import BARY_SUM, FLOAT, LANDMARK_REL
+
+from solver.demo_faces import LANDMARK_NAMES, demo_face
+from solver.errors import LandmarkError, MeshError
+from solver.locate_points import locate_points
+from solver.transfer import transfer_corner_uvs, transfer_positions
+
+sys.path.insert(0, str(REPO / "benchmarks"))
+from register_baseline import closest_point_baseline, closest_points, umeyama  # noqa: E402
+
+#: A registered vertex lies within this fraction of the target diagonal of its face's plane.
+ON_SURFACE_REL = 1e-9
+#: Barycentric coordinates are never below this.
+BARY_MIN = -1e-9
+
+
+def _random_disk(n_interior=3000, n_boundary=200, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.sort(rng.uniform(0, 2 * np.pi, n_boundary))
+    B = np.c_[np.cos(t), np.sin(t)]
+    r = np.sqrt(rng.random(n_interior)) * 0.97
+    a = rng.uniform(0, 2 * np.pi, n_interior)
+    uv = np.r_[B, np.c_[r * np.cos(a), r * np.sin(a)]]
+    F = Delaunay(uv).simplices.astype(np.int64)
+    e1 = uv[F[:, 1]] - uv[F[:, 0]]
+    e2 = uv[F[:, 2]] - uv[F[:, 0]]
+    neg = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
+    F[neg] = F[neg][:, ::-1]
+    return uv, F
+
+
+def _inside(uv, F, face, P, tol=1e-12):
+    T = uv[F[face]]
+    out = []
+    for k in range(3):
+        a, b = T[:, k], T[:, (k + 1) % 3]
+        out.append((b[:, 0] - a[:, 0]) * (P[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (P[:, 0] - a[:, 0]))
+    return np.min(out, axis=0) >= -tol
+
+
+# --- point location ----------------------------------------------------------------
+
+
+def test_locate_points_inside_is_exact_and_in_the_returned_face():
+    uv, F = _random_disk()
+    rng = np.random.default_rng(1)
+    r = np.sqrt(rng.random(20000)) * 0.9
+    a = rng.uniform(0, 2 * np.pi, 20000)
+    P = np.c_[r * np.cos(a), r * np.sin(a)]
+    face, bary, dist = locate_points(uv, F, P)
+    assert face.dtype == np.int64 and face.shape == (len(P),) and bary.shape == (len(P), 3)
+    assert np.all(dist == 0)
+    assert bary.min() >= BARY_MIN and np.abs(bary.sum(axis=1) - 1).max() <= BARY_SUM
+    assert np.all(_inside(uv, F, face, P))
+    rec = transfer_positions(uv, F, face, bary)
+    assert np.abs(rec - P).max() < 1e-13
+
+
+def test_locate_points_at_vertices_gives_the_vertex():
+    uv, F = _random_disk(seed=2)
+    face, bary, dist = locate_points(uv, F, uv)
+    rec = transfer_positions(uv, F, face, bary)
+    assert np.abs(rec - uv).max() < 1e-13
+    # Each vertex's face has it as a corner, with weight 1 there.
+    corner = F[face] == np.arange(len(uv))[:, None]
+    assert np.all(corner.any(axis=1))
+    assert np.allclose(bary[corner], 1.0, atol=1e-12)
+
+
+def test_locate_points_snaps_outside_points_to_the_closest_boundary_point():
+    uv, F = _random_disk(seed=3)
+    rng = np.random.default_rng(4)
+    t = rng.uniform(0, 2 * np.pi, 3000)
+    rad = rng.uniform(1.0, 1.5, 3000)
+    P = np.c_[rad * np.cos(t), rad * np.sin(t)]
+    face, bary, dist = locate_points(uv, F, P)
+    assert bary.min() >= BARY_MIN and np.abs(bary.sum(axis=1) - 1).max() <= BARY_SUM
+    rec = transfer_positions(uv, F, face, bary)
+    assert np.allclose(np.linalg.norm(rec - P, axis=1), dist, atol=1e-13)
+    # Brute force: the closest point on the boundary polygon.
+    from solver.boundary_loop import boundary_loop
+
+    loop = boundary_loop(F)
+    a = uv[loop]
+    d = uv[np.roll(loop, -1)] - a
+    s = np.clip(np.einsum("pej,ej->pe", P[:, None] - a[None], d) / np.einsum("ej,ej->e", d, d), 0, 1)
+    cp = a[None] + s[..., None] * d[None]
+    best = np.linalg.norm(P[:, None] - cp, axis=2).min(axis=1)
+    assert np.abs(dist - best).max() < 1e-12
+    # The located point is on the boundary: one barycentric coordinate is zero.
+    assert np.all(bary.min(axis=1) == 0)
+
+
+def test_locate_points_rejects_bad_shapes():
+    uv, F = _random_disk(n_interior=50, n_boundary=20)
+    with pytest.raises(MeshError, match="query points"):
+        locate_points(uv, F, np.zeros((4, 3)))
+    with pytest.raises(MeshError, match="not finite"):
+        locate_points(uv, F, np.array([[0.0, np.nan]]))
+
+
+# --- transfers ---------------------------------------------------------------------
+
+
+def test_corner_uvs_respect_target_seams():
+    # Target: a square split into two triangles whose UVs live in two separate charts.
+    V_t = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    F_t = np.array([[0, 1, 2], [0, 2, 3]])
+    uv_t = np.array([[[0, 0], [0.4, 0], [0.4, 0.4]], [[0.6, 0.6], [1.0, 1.0], [0.6, 1.0]]])
+    P = np.array([[0.7, 0.2], [0.2, 0.7], [0.5, 0.5]])
+    face, bary, _ = locate_points(V_t, F_t, P)
+    F_s = np.array([[0, 1, 2]])
+    uv = transfer_corner_uvs(uv_t, F_s, face, bary)
+    assert uv.shape == (1, 3, 2)
+    assert np.allclose(uv[0, 0], 0.4 * np.array([0.7, 0.2]))              # chart A: uv = 0.4 * xy
+    assert np.allclose(uv[0, 1], [0.6, 0.6] + 0.4 * np.array([0.2, 0.7]))  # chart B: offset
+    # A point on the seam takes one face's chart, not an average of the two.
+    ok_a = np.allclose(uv[0, 2], [0.2, 0.2])
+    ok_b = np.allclose(uv[0, 2], [0.8, 0.8])
+    assert ok_a or ok_b
+
+
+def test_transfer_rejects_out_of_range_faces():
+    with pytest.raises(MeshError, match="out of range"):
+        transfer_positions(np.zeros((3, 3)), np.array([[0, 1, 2]]), np.array([1]), np.ones((1, 3)) / 3)
+
+
+# --- baseline helper ---------------------------------------------------------------
+
+
+def test_baseline_closest_points_match_brute_force():
+    V, F = demo_face("source", resolution=0.08)[:2]
+    rng = np.random.default_rng(5)
+    Q = V[rng.integers(0, len(V), 300)] + rng.normal(0, 0.05, (300, 3))
+    P, face, dist = closest_points(V, F, Q, k=4)
+    from register_baseline import closest_point_on_triangles
+
+    T = V[F]
+    allp = closest_point_on_triangles(np.broadcast_to(Q[:, None], (len(Q), len(F), 3)),
+                                      T[None, :, 0], T[None, :, 1], T[None, :, 2])
+    brute = np.linalg.norm(allp - Q[:, None], axis=2).min(axis=1)
+    assert np.abs(dist - brute).max() < 1e-12
+    R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+    R *= np.sign(np.linalg.det(R))
+    X = rng.normal(size=(7, 3))
+    s, R2, t = umeyama(X, 2.5 * X @ R.T + [1, 2, 3])
+    assert abs(s - 2.5) < 1e-12 and np.allclose(R2, R) and np.allclose(t, [1, 2, 3])
+
+
+# --- demo faces --------------------------------------------------------------------
+
+
+def test_demo_faces_are_valid_different_disks_with_the_seven_landmarks():
+    from solver.validate import validate_mesh
+
+    src = demo_face("source")
+    tgt = demo_face("target")
+    for V, F, uv, lm in (src, tgt):
+        validate_mesh(V, F)
+        assert 5000 <= len(F) <= 20000
+        assert sorted(lm) == sorted(LANDMARK_NAMES)
+        assert len(set(lm.values())) == 7
+        assert uv.shape == (len(F), 3, 2) and uv.min() >= 0 and uv.max() <= 1
+        # Subject's right is -x, eyes above the nose above the mouth.
+        x = {k: V[v] for k, v in lm.items()}
+        assert x["right_eye_outer"][0] < x["right_eye_inner"][0] < 0 < x["left_eye_inner"][0] < x["left_eye_outer"][0]
+        assert x["mouth_right"][1] < x["nose_tip"][1] < x["right_eye_inner"][1]
+        assert x["nose_tip"][2] == max(V[list(lm.values()), 2])
+    assert len(src[1]) != len(tgt[1])
+
+
+# --- registration ------------------------------------------------------------------
+
+
+@lru_cache(maxsize=None)
+def _demo_pair(res_s=0.05, res_t=0.04):
+    return demo_face("source", resolution=res_s), demo_face("target", resolution=res_t)
+
+
+@lru_cache(maxsize=None)
+def _demo_registration(method="teichmuller"):
+    from solver.register import register
+
+    (V_s, F_s, _, L_s), (V_t, F_t, uv_t, L_t) = _demo_pair()
+    states = []
+    reg = register(V_s, F_s, V_t, F_t, L_s, L_t, uv_t=uv_t, method=method, callback=states.append)
+    return reg, states
+
+
+def _diag(V):
+    return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+
+
+@pytest.mark.parametrize("method", ["teichmuller", "harmonic"])
+def test_register_demo_faces_properties(method):
+    (V_s, F_s, _, L_s), (V_t, F_t, uv_t, L_t) = _demo_pair()
+    reg, states = _demo_registration(method)
+    n_s, m_s = len(V_s), len(F_s)
+    # Fields and shapes.
+    assert reg.source_disk.shape == (n_s, 2) and reg.disk_map.shape == (n_s, 2)
+    assert reg.target_disk.shape == (len(V_t), 2)
+    assert reg.target_face.shape == (n_s,) and reg.target_face.dtype == np.int64
+    assert reg.target_bary.shape == (n_s, 3) and reg.positions.shape == (n_s, 3)
+    assert reg.uv.shape == (m_s, 3, 2)
+    assert reg.mu.shape == (m_s,) and reg.mu.dtype == np.complex128
+    assert sorted(reg.landmark_names) == sorted(LANDMARK_NAMES)
+    s = reg.summary
+    for key in ("landmark_error", "flipped_faces", "mu_max", "mu_mean", "iterations", "seconds"):
+        assert key in s
+    assert {"total", "teichmuller", "validate", "source_disk", "target_disk", "correspondence"} <= set(s["seconds"])
+    assert s["method"] == method
+    json.dumps(s)  # serialisable as is
+    # Disks: boundary on the circle.
+    for uvd, F in ((reg.source_disk, F_s), (reg.target_disk, F_t)):
+        from solver.boundary_loop import boundary_loop
+
+        assert np.abs(np.linalg.norm(uvd[boundary_loop(F)], axis=1) - 1).max() < 1e-9
+    # No flips, valid barycentric coordinates.
+    assert s["flipped_faces"] == 0
+    assert reg.target_bary.min() >= BARY_MIN
+    assert np.abs(reg.target_bary.sum(axis=1) - 1).max() <= BARY_SUM
+    assert reg.target_face.min() >= 0 and reg.target_face.max() < len(F_t)
+    # The morph lies on the target surface: each vertex in its target face's plane.
+    T = V_t[F_t[reg.target_face]]
+    nrm = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    off = np.abs(np.einsum("ij,ij->i", reg.positions - T[:, 0], nrm))
+    assert off.max() <= ON_SURFACE_REL * _diag(V_t)
+    # And inside the face: it is the barycentric combination.
+    assert np.abs(np.einsum("ij,ijk->ik", reg.target_bary, T) - reg.positions).max() < 1e-12
+    # Landmarks exact, in 3D and in the disk.
+    diag = _diag(V_t)
+    for nm in reg.landmark_names:
+        assert np.linalg.norm(reg.positions[L_s[nm]] - V_t[L_t[nm]]) <= LANDMARK_REL * diag
+    assert s["landmark_error"] <= LANDMARK_REL * diag
+    assert s["landmark_error_relative"] <= LANDMARK_REL
+    assert np.abs(s["landmark_error_relative"] - s["landmark_error"] / diag) < FLOAT
+    # The disk map hits the target disk landmarks.
+    for nm in reg.landmark_names:
+        assert np.linalg.norm(reg.disk_map[L_s[nm]] - reg.target_disk[L_t[nm]]) < 1e-9
+    # UVs at the landmarks equal the target's UVs there (any target corner at that vertex).
+    for nm in reg.landmark_names:
+        vs, vt = L_s[nm], L_t[nm]
+        fs, cs = np.argwhere(F_s == vs)[0]
+        ft, ct = np.argwhere(F_t == vt)[0]
+        assert np.abs(reg.uv[fs, cs] - uv_t[ft, ct]).max() < 1e-9
+    # mu is the Beltrami coefficient of the morph, summarised honestly.
+    from solver.beltrami_coefficient import beltrami_coefficient
+
+    assert np.allclose(reg.mu, beltrami_coefficient(V_s, F_s, reg.positions))
+    assert abs(s["mu_max"] - np.abs(reg.mu).max()) < FLOAT
+    assert abs(s["mu_mean"] - np.abs(reg.mu).mean()) < FLOAT
+    assert np.abs(reg.mu).max() < 1
+    # Progress: every stage reported in order, fractions non-decreasing in [0, 1].
+    stages = [p.stage for p in states]
+    order = ["validate", "source_disk", "target_disk", "align", method, "correspondence", "transfer", "done"]
+    assert [st for i, st in enumerate(stages) if i == 0 or stages[i - 1] != st] == order
+    fr = [p.fraction for p in states]
+    assert all(0 <= f <= 1 for f in fr) and all(b >= a for a, b in zip(fr, fr[1:]))
+    assert any(p.iteration is not None and p.mu_max is not None for p in states if p.stage == method)
+
+
+def test_register_a_mesh_to_itself_is_the_identity():
+    from solver.register import register
+
+    V, F, uv, L = demo_face("source", resolution=0.06)
+    reg = register(V, F, V, F, L, L, uv_t=uv)
+    assert np.abs(reg.positions - V).max() <= 1e-6 * _diag(V)
+    assert np.abs(reg.mu).max() < 1e-3
+    assert np.abs(reg.uv - uv).max() < 1e-6
+    assert reg.summary["flipped_faces"] == 0
+
+
+def test_iter_register_returns_the_registration():
+    from solver.register import Progress, Registration, iter_register
+
+    (V_s, F_s, _, L_s), (V_t, F_t, _, L_t) = _demo_pair()
+    gen = iter_register(V_s, F_s, V_t, F_t, L_s, L_t)
+    n = 0
+    while True:
+        try:
+            p = next(gen)
+        except StopIteration as stop:
+            reg = stop.value
+            break
+        assert isinstance(p, Progress)
+        n += 1
+    assert isinstance(reg, Registration) and reg.uv is None and n >= 8
+
+
+def test_register_rejects_bad_input():
+    from solver.register import register
+
+    (V_s, F_s, _, L_s), (V_t, F_t, uv_t, L_t) = _demo_pair()
+    with pytest.raises(ValueError, match="method"):
+        register(V_s, F_s, V_t, F_t, L_s, L_t, method="conformal")
+    with pytest.raises(MeshError, match="target UVs"):
+        register(V_s, F_s, V_t, F_t, L_s, L_t, uv_t=uv_t[:-1])
+    with pytest.raises(LandmarkError):
+        register(V_s, F_s, V_t, F_t, {"a": L_s["nose_tip"]}, {"b": L_t["nose_tip"]})
+    with pytest.raises(MeshError, match="source"):
+        register(V_s, F_s[:, :2], V_t, F_t, L_s, L_t)
+
+
+# --- the shared ICT pair -----------------------------------------------------------
+
+
+def test_ict_pair_beats_the_closest_point_baseline():
+    require_data()
+    from solver.register import register
+
+    src = shared_mesh("ict/ict_neutral_face.obj")
+    tgt = shared_mesh("ict/ict_random00_seed2024_smile.obj")
+    from conftest import shared_landmarks
+
+    L = shared_landmarks("ict/ict_neutral_face.obj")
+    reg = register(src.V, src.F, tgt.V, tgt.F, L, L, uv_t=tgt.uv)
+    assert reg.summary["flipped_faces"] == 0
+    assert reg.summary["landmark_error_relative"] <= LANDMARK_REL
+    ids = np.array([L[nm] for nm in reg.landmark_names])
+    base = closest_point_baseline(src.V, tgt.V, tgt.F, src.V[ids], tgt.V[ids])
+    ours = np.linalg.norm(reg.positions - tgt.V, axis=1).mean()
+    theirs = np.linalg.norm(base - tgt.V, axis=1).mean()
+    assert ours <= theirs, f"mean error {ours:.4f} > baseline {theirs:.4f}"
