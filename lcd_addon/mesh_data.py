@@ -1,0 +1,274 @@
+"""The one bridge between Blender mesh data and numpy arrays.
+
+Everything goes through ``foreach_get`` / ``foreach_set`` on contiguous buffers, with the
+buffer size checked against the collection before every ``foreach_set`` (a wrong size would
+otherwise raise deep inside Blender or, worse, write a prefix). The only Python loop over
+vertices is :func:`vertex_group_members`, because Blender has no bulk accessor for deform
+weights; it reads every group in a single pass.
+
+Vocabulary (as in the solver): ``V (n,3) float64``, ``F (m,3) int64`` (loop triangles),
+per-corner arrays have one row per mesh loop (``n_loops``), per-face arrays one row per
+polygon (``n_polys``).
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .errors import AddonError
+
+
+class Triangles(NamedTuple):
+    """The mesh's loop triangles (Blender's own triangulation of its polygons).
+
+    F : (m,3) int64 vertex ids; loops : (m,3) int64 corner (loop) ids;
+    polygon : (m,) int64 polygon id of each triangle.
+    """
+
+    F: np.ndarray
+    loops: np.ndarray
+    polygon: np.ndarray
+
+
+def _get(collection, attr, n, width, dtype):
+    buf = np.empty(n * width, dtype=dtype)
+    collection.foreach_get(attr, buf)
+    return buf.reshape(n, width) if width > 1 else buf
+
+
+def _set(collection, attr, values, width, dtype, what):
+    n = len(collection)
+    values = np.ascontiguousarray(values, dtype=dtype).reshape(-1)
+    if values.size != n * width:
+        raise AddonError(
+            f"{what}: expected {n} x {width} values, got {values.size}")
+    collection.foreach_set(attr, values)
+
+
+def vertex_positions(mesh):
+    """Vertex coordinates in object space.
+
+    Returns
+    -------
+    V : (n,3) float64
+    """
+    return _get(mesh.vertices, "co", len(mesh.vertices), 3, np.float32).astype(np.float64)
+
+
+def vertex_selection(mesh):
+    """Selected vertices (object-mode data; call ``obj.update_from_editmode()`` first in Edit Mode).
+
+    Returns
+    -------
+    ids : (j,) int64
+    """
+    sel = _get(mesh.vertices, "select", len(mesh.vertices), 1, bool)
+    return np.flatnonzero(sel).astype(np.int64)
+
+
+def loop_triangles(mesh):
+    """Triangulate the polygons the way Blender does (``Mesh.loop_triangles``).
+
+    Returns
+    -------
+    Triangles
+    """
+    mesh.calc_loop_triangles()
+    tris = mesh.loop_triangles
+    m = len(tris)
+    F = _get(tris, "vertices", m, 3, np.int32).astype(np.int64)
+    loops = _get(tris, "loops", m, 3, np.int32).astype(np.int64)
+    polygon = _get(tris, "polygon_index", m, 1, np.int32).astype(np.int64)
+    return Triangles(F, loops, polygon)
+
+
+def loop_vertices(mesh):
+    """Vertex id of every corner.
+
+    Returns
+    -------
+    (n_loops,) int64
+    """
+    return _get(mesh.loops, "vertex_index", len(mesh.loops), 1, np.int32).astype(np.int64)
+
+
+def polygon_loops(mesh):
+    """First corner and corner count of every polygon.
+
+    Returns
+    -------
+    loop_start, loop_total : (n_polys,) int64
+    """
+    n = len(mesh.polygons)
+    start = _get(mesh.polygons, "loop_start", n, 1, np.int32).astype(np.int64)
+    total = _get(mesh.polygons, "loop_total", n, 1, np.int32).astype(np.int64)
+    return start, total
+
+
+def loop_polygons(mesh):
+    """Polygon id of every corner.
+
+    Returns
+    -------
+    (n_loops,) int64
+    """
+    start, total = polygon_loops(mesh)
+    out = np.empty(len(mesh.loops), dtype=np.int64)
+    # Corners of a polygon are contiguous from loop_start; no ordering between polygons assumed.
+    order = np.argsort(start, kind="stable")
+    out[np.repeat(start[order], total[order]) + _ramp(total[order])] = np.repeat(order, total[order])
+    return out
+
+
+def _ramp(counts):
+    """0..c-1 for every count, concatenated."""
+    ends = np.cumsum(counts)
+    return np.arange(ends[-1] if len(ends) else 0) - np.repeat(ends - counts, counts)
+
+
+def uv_layer_name(mesh, name=""):
+    """The UV map called ``name``, or the active one when ``name`` is empty; None if there is none."""
+    if name:
+        return name if mesh.uv_layers.get(name) is not None else None
+    active = mesh.uv_layers.active
+    return active.name if active is not None else None
+
+
+def corner_uvs(mesh, name):
+    """Per-corner UV coordinates of the UV map ``name``.
+
+    Returns
+    -------
+    (n_loops,2) float64
+    """
+    layer = mesh.uv_layers[name]
+    return _get(layer.uv, "vector", len(mesh.loops), 2, np.float32).astype(np.float64)
+
+
+def world_matrix(obj):
+    """Object-to-world matrix.
+
+    Returns
+    -------
+    (4,4) float64
+    """
+    return np.array(obj.matrix_world, dtype=np.float64)
+
+
+def transform_points(M, P):
+    """Apply a (4,4) affine matrix to points P (n,3)."""
+    P = np.asarray(P, dtype=np.float64)
+    return P @ M[:3, :3].T + M[:3, 3]
+
+
+def vertex_group_members(obj, group_indices):
+    """Members and weights of some vertex groups, read in one pass over the vertices.
+
+    Parameters
+    ----------
+    obj : bpy.types.Object
+    group_indices : iterable of int
+        ``VertexGroup.index`` values.
+
+    Returns
+    -------
+    dict[int, tuple[(j,) int64, (j,) float64]]
+        For every requested group: member vertex ids and their weights (empty arrays for
+        an empty group).
+    """
+    wanted = set(int(g) for g in group_indices)
+    out = {g: ([], []) for g in wanted}
+    if not wanted:
+        return {}
+    # Blender offers no foreach_get for deform weights; this is one pass over the vertices
+    # touching only their (usually empty) group lists.
+    for v in obj.data.vertices:
+        groups = v.groups
+        if groups:
+            for g in groups:
+                entry = out.get(g.group)
+                if entry is not None:
+                    entry[0].append(v.index)
+                    entry[1].append(g.weight)
+    return {g: (np.array(ids, dtype=np.int64), np.array(w, dtype=np.float64))
+            for g, (ids, w) in out.items()}
+
+
+# ---------------------------------------------------------------- writing
+
+MAX_UV_MAPS = 8
+
+
+def uv_map_free_slots(mesh, name):
+    """How many UV maps can still be added (0 means ``name`` must already exist to be written)."""
+    if mesh.uv_layers.get(name) is not None:
+        return 1
+    return MAX_UV_MAPS - len(mesh.uv_layers)
+
+
+def write_uv_map(mesh, name, uv, activate=False):
+    """Create or overwrite the UV map ``name`` with per-corner coordinates uv (n_loops,2)."""
+    layer = mesh.uv_layers.get(name)
+    if layer is None:
+        layer = mesh.uv_layers.new(name=name, do_init=False)
+        if layer is None:
+            raise AddonError(f"mesh '{mesh.name}' has no room for UV map '{name}' "
+                             f"(Blender allows {MAX_UV_MAPS})")
+    _set(mesh.uv_layers[name].uv, "vector", uv, 2, np.float32, f"UV map '{name}'")
+    if activate:
+        mesh.uv_layers.active = mesh.uv_layers[name]
+        mesh.uv_layers[name].active_render = True
+
+
+def write_shape_key(obj, name, co, basis_name="Basis"):
+    """Create or overwrite the shape key ``name`` with vertex coordinates co (n,3).
+
+    A reference key ``basis_name`` holding the current vertex positions is added first
+    when the mesh has no shape keys.
+    """
+    mesh = obj.data
+    co = np.asarray(co, dtype=np.float32)
+    if co.shape != (len(mesh.vertices), 3):
+        raise AddonError(f"shape key '{name}': expected ({len(mesh.vertices)}, 3) positions, "
+                         f"got {co.shape}")
+    if mesh.shape_keys is None:
+        obj.shape_key_add(name=basis_name, from_mix=False)
+    key = mesh.shape_keys.key_blocks.get(name)
+    if key is None:
+        key = obj.shape_key_add(name=name, from_mix=False)
+    _set(key.data, "co", co, 3, np.float32, f"shape key '{name}'")
+    mesh.update()
+
+
+_ATTRIBUTE_FIELD = {"FLOAT": ("value", 1), "FLOAT2": ("vector", 2), "FLOAT_COLOR": ("color", 4)}
+
+
+def _fresh_attribute(mesh, name, data_type, domain):
+    attr = mesh.attributes.get(name)
+    if attr is not None and (attr.data_type != data_type or attr.domain != domain):
+        mesh.attributes.remove(attr)
+        attr = None
+    if attr is None:
+        if data_type == "FLOAT_COLOR":
+            mesh.color_attributes.new(name, data_type, domain)
+        else:
+            mesh.attributes.new(name, data_type, domain)
+    # Look the layer up again: adding or removing layers invalidates earlier references.
+    return mesh.attributes[name]
+
+
+def write_attribute(mesh, name, data_type, domain, values):
+    """Create or overwrite a generic attribute (FLOAT, FLOAT2 or FLOAT_COLOR) on a domain.
+
+    values : (n_domain,) or (n_domain, width) float
+    """
+    field, width = _ATTRIBUTE_FIELD[data_type]
+    attr = _fresh_attribute(mesh, name, data_type, domain)
+    _set(attr.data, field, values, width, np.float32, f"attribute '{name}'")
+
+
+def write_color_attribute(mesh, name, rgba, activate=False):
+    """Create or overwrite a per-corner linear colour attribute ``name``, rgba (n_loops,4)."""
+    write_attribute(mesh, name, "FLOAT_COLOR", "CORNER", rgba)
+    if activate:
+        mesh.color_attributes.active_color_name = name

@@ -1,0 +1,346 @@
+"""Operators: register two meshes, disk-map one, and the landmark tools.
+
+The solver is imported lazily inside the operators (through ``register_job``), so enabling
+the add-on does not load scipy or cvxpy. Errors from the solver or from bad input become
+``self.report({'ERROR'}, message)`` and ``{'CANCELLED'}``, with nothing written.
+"""
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, StringProperty
+
+from . import landmarks, mesh_data, preferences, register_job
+from .errors import AddonError
+from .properties import METHODS
+
+TIMER_STEP = 0.02        # seconds between modal ticks; the work per tick is in the preferences
+DISK_UV_MAP = "LCD_Disk"
+
+
+def _error_types(op):
+    """The exception types to report, or None (after reporting) when the solver will not load."""
+    try:
+        return register_job.solver_errors()
+    except ImportError as ex:
+        op.report({"ERROR"}, f"the LCD solver could not be imported ({ex}); reinstall the extension")
+        return None
+
+
+def _mesh_names(_self, _context, edit_text):
+    return [o.name for o in bpy.data.objects if o.type == "MESH" and edit_text.lower() in o.name.lower()]
+
+
+def _scene_prefix(context):
+    settings = getattr(context.scene, "lcd", None)
+    return (settings.landmark_prefix if settings is not None else "") or landmarks.DEFAULT_PREFIX
+
+
+class RegisterRunner:
+    """invoke / execute / modal / cancel of ``lcd.register``.
+
+    Kept apart from ``bpy.types.Operator`` (the operator class mixes it in) so that tests can
+    drive ``start_modal`` and ``modal`` with a fake context and fake events.
+    """
+
+    _job = None
+    _timer = None
+
+    def job_kwargs(self):
+        return dict(source=self.source, target=self.target, method=self.method,
+                    landmark_prefix=self.landmark_prefix, uv_map=self.uv_map,
+                    output_uv=self.output_uv, output_shape_key=self.output_shape_key,
+                    output_distortion=self.output_distortion, activate=self.activate)
+
+    # Run to the end: scripts (EXEC_DEFAULT), background mode, the redo panel.
+    def execute(self, context):
+        errors = _error_types(self)
+        if errors is None:
+            return {"CANCELLED"}
+        prefs = preferences.get(context)
+        try:
+            job = register_job.RegisterJob(context, **self.job_kwargs())
+            job.run(log=_print_line if prefs.print_progress else None)
+            summary = job.finish(prefs.mu_color_max)
+        except errors as ex:
+            self.report({"ERROR"}, str(ex))
+            return {"CANCELLED"}
+        self._done(context, job, summary)
+        return {"FINISHED"}
+
+    def invoke(self, context, _event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        return self.start_modal(context)
+
+    # Interactive: a slice of solver work per timer tick.
+    def start_modal(self, context):
+        errors = _error_types(self)
+        if errors is None:
+            return {"CANCELLED"}
+        try:
+            self._job = register_job.RegisterJob(context, **self.job_kwargs())
+        except errors as ex:
+            self.report({"ERROR"}, str(ex))
+            return {"CANCELLED"}
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(TIMER_STEP, window=context.window)
+        wm.progress_begin(0, 100)
+        self._status(context, self._job.stage_text)
+        wm.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC" and event.value == "PRESS":
+            self._job.close()
+            self._end(context)
+            self.report({"INFO"}, "LCD registration cancelled; meshes unchanged")
+            return {"CANCELLED"}
+        if event.type != "TIMER" or event.timer != self._timer:
+            return {"PASS_THROUGH"}
+        errors = register_job.solver_errors()
+        prefs = preferences.get(context)
+        job = self._job
+        try:
+            if not job.step(prefs.tick_seconds):
+                context.window_manager.progress_update(int(round(100 * job.fraction)))
+                self._status(context, job.stage_text)
+                return {"RUNNING_MODAL"}
+            summary = job.finish(prefs.mu_color_max)
+        except errors as ex:
+            self._end(context)
+            self.report({"ERROR"}, str(ex))
+            return {"CANCELLED"}
+        except BaseException:
+            self._end(context)
+            raise
+        self._end(context)
+        self._done(context, job, summary)
+        return {"FINISHED"}
+
+    def cancel(self, context):
+        """Blender cancels the modal run (file loaded, window closed): stop, write nothing."""
+        if self._job is not None:
+            self._job.close()
+        self._end(context)
+
+    # Helpers.
+    def _end(self, context):
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+            wm.progress_end()
+        self._status(context, None)
+
+    @staticmethod
+    def _status(context, text):
+        workspace = getattr(context, "workspace", None)
+        if workspace is not None:
+            workspace.status_text_set(text)
+
+    def _done(self, context, job, summary):
+        settings = getattr(context.scene, "lcd", None)
+        if settings is not None:
+            s = settings.summary
+            for key, value in summary.items():
+                setattr(s, key, value)
+            s.message = "; ".join(job.warnings)
+            s.has_result = True
+        for w in job.warnings:
+            self.report({"WARNING"}, w)
+        self.report({"INFO"},
+                    f"LCD: '{summary['source']}' -> '{summary['target']}', "
+                    f"{summary['landmarks']} landmarks, error {summary['landmark_error']:.3g}, "
+                    f"|mu| max {summary['mu_max']:.3f} mean {summary['mu_mean']:.3f}, "
+                    f"{summary['seconds']:.1f} s")
+
+
+def _print_line(text):
+    print(text, flush=True)
+
+
+class LCD_OT_register(RegisterRunner, bpy.types.Operator):
+    """Map the source mesh onto the target through their landmarks; write the target's UVs,
+    the morphed shape and the distortion on the source"""
+
+    bl_idname = "lcd.register"
+    bl_label = "Register"
+    bl_options = {"REGISTER", "UNDO"}
+
+    source: StringProperty(name="Source", description="Mesh object that receives the outputs "
+                           "(empty: the active object)", search=_mesh_names, options={"SKIP_SAVE"})
+    target: StringProperty(name="Target", description="Mesh object mapped onto (empty: the other "
+                           "selected mesh)", search=_mesh_names, options={"SKIP_SAVE"})
+    method: EnumProperty(name="Method", items=METHODS, default="TEICHMULLER")
+    landmark_prefix: StringProperty(name="Landmark prefix", default=landmarks.DEFAULT_PREFIX)
+    uv_map: StringProperty(name="Target UV map", description="The target's UV map to transfer "
+                           "(empty: its active one)")
+    output_uv: BoolProperty(name="UV map", default=True,
+                            description=f"Write the target's UVs as '{register_job.UV_MAP}'")
+    output_shape_key: BoolProperty(name="Shape key", default=True,
+                                   description=f"Write the morph as '{register_job.SHAPE_KEY}'")
+    output_distortion: BoolProperty(name="Distortion", default=True,
+                                    description="Write lcd_mu_abs, lcd_mu and lcd_mu_color")
+    activate: BoolProperty(name="Make active", default=True,
+                           description="Make the new UV map and colour attribute the active ones")
+
+    @classmethod
+    def poll(cls, context):
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Switch to Object Mode")
+            return False
+        meshes = 0
+        for obj in context.scene.objects:
+            meshes += obj.type == "MESH"
+            if meshes >= 2:
+                return True
+        cls.poll_message_set("Needs a source and a target mesh in the scene")
+        return False
+
+
+class LCD_OT_disk_map(bpy.types.Operator):
+    """Map the active mesh conformally onto the unit disk; write it as UV map 'LCD_Disk'
+    (the disk scaled into the unit UV square)"""
+
+    bl_idname = "lcd.disk_map"
+    bl_label = "Disk Map"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        if obj is None or obj.type != "MESH":
+            cls.poll_message_set("Make a mesh active")
+            return False
+        if context.mode != "OBJECT":
+            cls.poll_message_set("Switch to Object Mode")
+            return False
+        return True
+
+    def execute(self, context):
+        errors = _error_types(self)
+        if errors is None:
+            return {"CANCELLED"}
+        from ..solver.disk_conformal_map import disk_conformal_map
+
+        obj = context.active_object
+        me = obj.data
+        try:
+            if mesh_data.uv_map_free_slots(me, DISK_UV_MAP) <= 0:
+                raise AddonError(f"'{obj.name}' already has {mesh_data.MAX_UV_MAPS} UV maps; "
+                                 f"remove one to make room for '{DISK_UV_MAP}'")
+            V = mesh_data.transform_points(mesh_data.world_matrix(obj),
+                                           mesh_data.vertex_positions(me))
+            F = mesh_data.loop_triangles(me).F
+            w = disk_conformal_map(V, F)
+            uv = 0.5 * (w[mesh_data.loop_vertices(me)] + 1.0)
+        except errors as ex:
+            self.report({"ERROR"}, str(ex))
+            return {"CANCELLED"}
+        mesh_data.write_uv_map(me, DISK_UV_MAP, uv)
+        self.report({"INFO"}, f"'{obj.name}': wrote UV map '{DISK_UV_MAP}'")
+        return {"FINISHED"}
+
+
+class LCD_OT_add_landmark(bpy.types.Operator):
+    """Make a landmark vertex group from the selected vertex (several selected: their
+    average, snapped to the surface)"""
+
+    bl_idname = "lcd.add_landmark"
+    bl_label = "Add Landmark"
+    bl_options = {"REGISTER", "UNDO"}
+
+    name: StringProperty(name="Name", description="Landmark name, without the prefix "
+                         "(empty: the panel's name field)")
+    landmark_prefix: StringProperty(name="Prefix", description="Empty: the panel's prefix")
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        if obj is None or obj.type != "MESH" or obj.mode not in {"EDIT", "OBJECT"}:
+            cls.poll_message_set("Make a mesh active, in Edit Mode, and select a vertex")
+            return False
+        return True
+
+    def execute(self, context):
+        obj = context.active_object
+        prefix = self.landmark_prefix or _scene_prefix(context)
+        name = self.name or getattr(getattr(context.scene, "lcd", None), "new_landmark_name", "")
+        name = name.strip()
+        if not name:
+            self.report({"ERROR"}, "give the landmark a name")
+            return {"CANCELLED"}
+        ids = landmarks.selected_vertices(obj)
+        if len(ids) == 0:
+            self.report({"ERROR"}, f"select a vertex of '{obj.name}' first")
+            return {"CANCELLED"}
+        weights = [1.0] * len(ids)
+        if obj.mode == "EDIT":
+            landmarks.set_landmark_edit_mode(obj, name, ids, weights, prefix)
+        else:
+            landmarks.set_landmark(obj, name, ids, weights, prefix)
+        what = f"vertex {int(ids[0])}" if len(ids) == 1 else f"the average of {len(ids)} vertices"
+        self.report({"INFO"}, f"'{obj.name}': landmark '{prefix}{name}' = {what}")
+        return {"FINISHED"}
+
+
+class LCD_OT_mirror_landmarks(bpy.types.Operator):
+    """Mirror the landmarks across the object's X = 0 plane, swapping left and right in the
+    names (right_eye <-> left_eye, _R <-> _L, .R <-> .L)"""
+
+    bl_idname = "lcd.mirror_landmarks"
+    bl_label = "Mirror Landmarks"
+    bl_options = {"REGISTER", "UNDO"}
+
+    side: EnumProperty(name="From", default="MISSING", items=(
+        ("MISSING", "Missing only", "Create partners that do not exist yet"),
+        ("NEGATIVE_X", "-X to +X", "Copy landmarks on the -X side over, replacing partners"),
+        ("POSITIVE_X", "+X to -X", "Copy landmarks on the +X side over, replacing partners"),
+    ))
+    landmark_prefix: StringProperty(name="Prefix", description="Empty: the panel's prefix")
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.active_object
+        if obj is None or obj.type != "MESH" or obj.mode != "OBJECT":
+            cls.poll_message_set("Make a mesh active, in Object Mode")
+            return False
+        return True
+
+    def execute(self, context):
+        obj = context.active_object
+        prefix = self.landmark_prefix or _scene_prefix(context)
+        try:
+            written = landmarks.mirror_landmarks(obj, prefix, self.side)
+        except AddonError as ex:
+            self.report({"ERROR"}, str(ex))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"'{obj.name}': mirrored {len(written)} landmarks"
+                    + (": " + ", ".join(written) if written else ""))
+        return {"FINISHED"}
+
+
+class LCD_OT_use_selection(bpy.types.Operator):
+    """Take the active mesh as the source and the other selected mesh as the target"""
+
+    bl_idname = "lcd.use_selection"
+    bl_label = "From Selection"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return context.mode == "OBJECT" and getattr(context.scene, "lcd", None) is not None
+
+    def execute(self, context):
+        try:
+            src, tgt = register_job.resolve_objects(context)
+        except AddonError as ex:
+            self.report({"ERROR"}, str(ex))
+            return {"CANCELLED"}
+        context.scene.lcd.source = src
+        context.scene.lcd.target = tgt
+        return {"FINISHED"}
+
+
+classes = (LCD_OT_register, LCD_OT_disk_map, LCD_OT_add_landmark, LCD_OT_mirror_landmarks,
+           LCD_OT_use_selection)
+register, unregister = bpy.utils.register_classes_factory(classes)

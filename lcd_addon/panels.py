@@ -1,0 +1,106 @@
+"""The LCD tab in the 3D view's sidebar (draw code only)."""
+
+import bpy
+
+from . import landmarks
+
+
+class _LCDPanel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "LCD"
+
+
+class LCD_PT_main(_LCDPanel, bpy.types.Panel):
+    bl_label = "Landmark Registration"
+    bl_idname = "LCD_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.lcd
+        col = layout.column(align=True)
+        col.prop(s, "source")
+        col.prop(s, "target")
+        col.operator("lcd.use_selection", icon="RESTRICT_SELECT_OFF")
+        layout.prop(s, "method")
+        layout.prop(s, "landmark_prefix")
+        if s.target is not None:
+            layout.prop_search(s, "uv_map", s.target.data, "uv_layers", text="Target UVs")
+        col = layout.column(heading="Outputs", align=True)
+        col.prop(s, "output_uv")
+        col.prop(s, "output_shape_key")
+        col.prop(s, "output_distortion")
+        row = layout.row()
+        row.scale_y = 1.4
+        row.enabled = s.source is not None and s.target is not None
+        op = row.operator("lcd.register", icon="MOD_MESHDEFORM")
+        op.source = s.source.name if s.source else ""
+        op.target = s.target.name if s.target else ""
+        op.method = s.method
+        op.landmark_prefix = s.landmark_prefix
+        op.uv_map = s.uv_map
+        op.output_uv = s.output_uv
+        op.output_shape_key = s.output_shape_key
+        op.output_distortion = s.output_distortion
+        layout.operator("lcd.disk_map", icon="UV")
+
+
+class LCD_PT_landmarks(_LCDPanel, bpy.types.Panel):
+    bl_label = "Landmarks"
+    bl_parent_id = "LCD_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.lcd
+        st = landmarks.landmark_status(s.source, s.target, s.landmark_prefix)
+        box = layout.box()
+        if s.source is None and s.target is None:
+            box.label(text="Pick a source and a target", icon="INFO")
+        rows = ([(n, "CHECKMARK", "matched") for n in st.matched]
+                + [(n, "ERROR", "target lacks it") for n in st.source_only]
+                + [(n, "ERROR", "source lacks it") for n in st.target_only])
+        if rows:
+            grid = box.grid_flow(columns=2, even_columns=False, align=True)
+            for name, icon, note in rows:
+                grid.label(text=name, icon=icon)
+                grid.label(text=note)
+        elif s.source is not None or s.target is not None:
+            box.label(text=f"No '{s.landmark_prefix}' vertex groups", icon="INFO")
+        box.label(text=f"{len(st.matched)} matched, "
+                       f"{len(st.source_only) + len(st.target_only)} missing")
+        for role, names in (("source", st.unpaired_source), ("target", st.unpaired_target)):
+            if names:
+                box.label(text=f"Unpaired on {role}: " + ", ".join(names), icon="MOD_MIRROR")
+        col = layout.column(align=True)
+        row = col.row(align=True)
+        row.prop(s, "new_landmark_name", text="")
+        row.operator("lcd.add_landmark", text="Add", icon="ADD").name = s.new_landmark_name
+        col.operator("lcd.mirror_landmarks", icon="MOD_MIRROR")
+
+
+class LCD_PT_result(_LCDPanel, bpy.types.Panel):
+    bl_label = "Last Run"
+    bl_parent_id = "LCD_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene.lcd.summary.has_result
+
+    def draw(self, context):
+        r = context.scene.lcd.summary
+        col = self.layout.column(align=True)
+        col.label(text=f"{r.source} -> {r.target} ({r.method.title()})")
+        col.label(text=f"Landmarks: {r.landmarks}, error {r.landmark_error:.4g} "
+                       f"({100 * r.landmark_error_relative:.3g}% of size)")
+        col.label(text=f"|mu| max {r.mu_max:.3f}, mean {r.mu_mean:.3f}")
+        if r.flipped_faces or r.folded_faces:
+            col.label(text=f"Flipped in the disk: {r.flipped_faces}, folded on the target: "
+                           f"{r.folded_faces}", icon="ERROR")
+        col.label(text=f"{r.seconds:.1f} s (solver {r.solver_seconds:.1f} s, "
+                       f"mesh I/O {r.io_seconds:.2f} s)")
+        if r.message:
+            col.label(text=r.message, icon="INFO")
+
+
+classes = (LCD_PT_main, LCD_PT_landmarks, LCD_PT_result)
+register, unregister = bpy.utils.register_classes_factory(classes)

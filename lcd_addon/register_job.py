@@ -1,0 +1,316 @@
+"""One registration run, from reading the meshes to writing the outputs on the source.
+
+The operator drives a :class:`RegisterJob` either to the end at once (``execute``) or a slice
+per timer tick (``modal``). Nothing is written until the solver has finished and every output
+has been computed and checked, so an error or a cancel leaves both meshes as they were.
+
+Frames: the solver gets both meshes in world space, so the map is the one between the
+surfaces as they appear in the scene (object transforms, including non-uniform scale, taken
+into account). The morphed source goes back to the source's local space for the shape key:
+``p_local_src = inv(M_src) @ p_world``, with ``p_world = M_tgt @ p_tgt`` on the target surface.
+"""
+
+import time
+
+import numpy as np
+
+from . import face_values, landmarks, mesh_data
+from .errors import AddonError
+
+UV_MAP = "LCD_Transfer"
+SHAPE_KEY = "LCD_Target"
+MU_ABS = "lcd_mu_abs"
+MU = "lcd_mu"
+MU_COLOR = "lcd_mu_color"
+MU_DEGENERATE = 1e3      # |mu| written for a face collapsed (or folded flat) on the target
+
+
+def solver_api():
+    """The solver functions the add-on uses, imported on first use (keeps registration fast)."""
+    from ..solver.beltrami_coefficient import beltrami_coefficient
+    from ..solver.errors import LCDError
+    from ..solver.landmarks import landmark_from_weights, landmark_positions
+    from ..solver.register import iter_register
+    return dict(iter_register=iter_register, beltrami_coefficient=beltrami_coefficient,
+                landmark_from_weights=landmark_from_weights,
+                landmark_positions=landmark_positions, LCDError=LCDError)
+
+
+def solver_errors():
+    """The exception types an operator turns into an error report."""
+    from ..solver.errors import LCDError
+    return (LCDError, AddonError)
+
+
+def resolve_objects(context, source="", target=""):
+    """The source and target objects: named, or the active mesh and the other selected mesh."""
+    import bpy
+
+    def named(name, role):
+        obj = bpy.data.objects.get(name)
+        if obj is None:
+            raise AddonError(f"{role} object '{name}' does not exist")
+        return obj
+
+    if source:
+        src = named(source, "source")
+    else:
+        src = context.active_object
+        if src is None:
+            raise AddonError("no source: give source='name' or make a mesh active")
+    if target:
+        tgt = named(target, "target")
+    else:
+        others = [o for o in (context.selected_objects or ()) if o.type == "MESH" and o != src]
+        if len(others) != 1:
+            raise AddonError(f"no target: give target='name' or select exactly one mesh besides "
+                             f"the active one (found {len(others)})")
+        tgt = others[0]
+    for obj, role in ((src, "source"), (tgt, "target")):
+        if obj.type != "MESH":
+            raise AddonError(f"{role} '{obj.name}' is a {obj.type}, not a mesh")
+        if obj.mode != "OBJECT":
+            raise AddonError(f"{role} '{obj.name}' is in {obj.mode} mode; switch to Object Mode")
+        if len(obj.data.polygons) == 0:
+            raise AddonError(f"{role} '{obj.name}' has no faces")
+    if src == tgt:
+        raise AddonError(f"source and target are the same object '{src.name}'")
+    return src, tgt
+
+
+class _MeshInput:
+    """A mesh as the solver sees it: world-space vertices, loop triangles, sizes to re-check."""
+
+    def __init__(self, obj):
+        me = obj.data
+        self.name = obj.name
+        self.M = mesh_data.world_matrix(obj)
+        self.V_local = mesh_data.vertex_positions(me)
+        self.V = mesh_data.transform_points(self.M, self.V_local)
+        self.tris = mesh_data.loop_triangles(me)
+        self.F = self.tris.F
+        self.sizes = (len(me.vertices), len(me.loops), len(me.polygons))
+
+
+def sizes_of(obj):
+    me = obj.data
+    return (len(me.vertices), len(me.loops), len(me.polygons))
+
+
+class RegisterJob:
+    """Read inputs now, step the solver, then compute and write every output at once.
+
+    Parameters mirror ``bpy.ops.lcd.register``. Raises AddonError (or the solver's
+    LCDError) on bad input, before anything is written.
+    """
+
+    def __init__(self, context, *, source="", target="", method="TEICHMULLER",
+                 landmark_prefix=landmarks.DEFAULT_PREFIX, uv_map="", output_uv=True,
+                 output_shape_key=True, output_distortion=True, activate=True):
+        self.t_start = time.perf_counter()
+        api = self.api = solver_api()        # first call imports the solver: not mesh I/O
+        t0 = time.perf_counter()
+        src, tgt = resolve_objects(context, source, target)
+        self.warnings = []
+        self.prefix = landmark_prefix
+        self.method = method
+        self.outputs = dict(uv=output_uv, shape_key=output_shape_key, distortion=output_distortion)
+        self.activate = activate
+        if not any(self.outputs.values()):
+            raise AddonError("every output is switched off; nothing to write")
+        self.src = _MeshInput(src)
+        self.tgt = _MeshInput(tgt)
+
+        # Target UVs, per triangle corner.
+        uv_t = None
+        if output_uv:
+            uv_name = mesh_data.uv_layer_name(tgt.data, uv_map)
+            if uv_name is None and uv_map:
+                have = ", ".join(l.name for l in tgt.data.uv_layers) or "none"
+                raise AddonError(f"target '{tgt.name}' has no UV map '{uv_map}' (it has: {have})")
+            if uv_name is None:
+                self.warnings.append(f"target '{tgt.name}' has no UV map; UV transfer skipped")
+                self.outputs["uv"] = False
+            else:
+                if mesh_data.uv_map_free_slots(src.data, UV_MAP) <= 0:
+                    raise AddonError(f"source '{src.name}' already has {mesh_data.MAX_UV_MAPS} UV "
+                                     f"maps; remove one to make room for '{UV_MAP}'")
+                uv_t = mesh_data.corner_uvs(tgt.data, uv_name)[self.tgt.tris.loops]
+                self.uv_name = uv_name
+
+        # Landmarks, matched by name.
+        status = landmarks.landmark_status(src, tgt, landmark_prefix)
+        if not status.matched:
+            s = ", ".join(status.source_only) or "none"
+            t = ", ".join(status.target_only) or "none"
+            raise AddonError(
+                f"no landmark pairs with prefix '{landmark_prefix}': source '{src.name}' has "
+                f"[{s}], target '{tgt.name}' has [{t}]; landmarks are matched by name")
+        for side, names, obj in (("source", status.source_only, src),
+                                 ("target", status.target_only, tgt)):
+            if names:
+                self.warnings.append(f"ignored landmarks only on the {side} '{obj.name}': "
+                                     + ", ".join(names))
+        self.names = status.matched
+        self.lm_s = landmarks.read_landmarks(src, self.src.V, self.src.F,
+                                             api["landmark_from_weights"], landmark_prefix,
+                                             self.names)
+        self.lm_t = landmarks.read_landmarks(tgt, self.tgt.V, self.tgt.F,
+                                             api["landmark_from_weights"], landmark_prefix,
+                                             self.names)
+        self.read_seconds = time.perf_counter() - t0
+
+        self._gen = api["iter_register"](
+            self.src.V, self.src.F, self.tgt.V, self.tgt.F, self.lm_s, self.lm_t,
+            uv_t=uv_t, method=method.lower())
+        self.progress = None
+        self.result = None
+        self.solver_seconds = 0.0
+        self.write_seconds = 0.0
+
+    # ---------------------------------------------------------------- solving
+
+    def step(self, budget=0.05):
+        """Advance the solver for about ``budget`` seconds; True once it has finished."""
+        if self.result is not None:
+            return True
+        t0 = time.perf_counter()
+        end = t0 + budget
+        try:
+            while True:
+                try:
+                    self.progress = next(self._gen)
+                except StopIteration as stop:
+                    self.result = stop.value
+                    return True
+                if time.perf_counter() >= end:
+                    return False
+        finally:
+            self.solver_seconds += time.perf_counter() - t0
+
+    def close(self):
+        """Stop the solver's generator (cancel): nothing was written, nothing is."""
+        self._gen.close()
+
+    @property
+    def fraction(self):
+        p = self.progress
+        return 0.0 if p is None else float(np.clip(getattr(p, "fraction", 0.0) or 0.0, 0.0, 1.0))
+
+    @property
+    def stage_text(self):
+        p = self.progress
+        if p is None:
+            return "LCD: starting"
+        msg = getattr(p, "message", "") or ""
+        return f"LCD: {p.stage} {100 * self.fraction:.0f}%" + (f" - {msg}" if msg else "")
+
+    def run(self, log=None):
+        """Run the solver to the end, calling ``log(line)`` when the stage or 10% changes."""
+        last = None
+        while not self.step(0.25):
+            if log is not None and self.progress is not None:
+                key = (self.progress.stage, int(10 * self.fraction))
+                if key != last:
+                    last = key
+                    log(self.stage_text)
+
+    # ---------------------------------------------------------------- outputs
+
+    def compute_outputs(self, mu_color_max=0.5):
+        """Every array to write, and the summary, from the finished registration (no writes)."""
+        import bpy
+
+        R = self.result
+        if R is None:
+            raise AddonError("the registration has not finished")
+        src = bpy.data.objects.get(self.src.name)
+        tgt = bpy.data.objects.get(self.tgt.name)
+        for obj, inp, role in ((src, self.src, "source"), (tgt, self.tgt, "target")):
+            if obj is None or obj.type != "MESH" or sizes_of(obj) != inp.sizes:
+                raise AddonError(f"{role} '{inp.name}' was deleted or edited during the run; "
+                                 f"nothing written")
+        me = src.data
+        n, n_loops, n_polys = self.src.sizes
+        P = np.asarray(R.positions, dtype=np.float64)
+        if P.shape != (n, 3) or not np.all(np.isfinite(P)):
+            raise AddonError(f"solver returned positions of shape {P.shape} (or non-finite) for "
+                             f"a source with {n} vertices; nothing written")
+        out = {"objects": (src, tgt)}
+        if self.outputs["shape_key"]:
+            out["shape_key"] = mesh_data.transform_points(np.linalg.inv(self.src.M), P)
+        if self.outputs["uv"]:
+            if R.uv is None:
+                self.warnings.append("the solver returned no UVs; UV transfer skipped")
+            else:
+                uv = face_values.corner_values(self.src.tris.loops, R.uv, n_loops)
+                missing = np.isnan(uv[:, 0])
+                if missing.any():
+                    raise AddonError(f"{int(missing.sum())} corners of '{src.name}' belong to no "
+                                     f"triangle; clean up degenerate faces first")
+                out["uv"] = uv
+
+        # Distortion of the surface map basis -> morph (world space), per triangle (the
+        # solver's mu is exactly that; recomputed only if it is missing), then per polygon.
+        mu = np.asarray(getattr(R, "mu", None) if getattr(R, "mu", None) is not None else
+                        self.api["beltrami_coefficient"](self.src.V, self.src.F, P))
+        if mu.shape != (len(self.src.F),):
+            mu = np.asarray(self.api["beltrami_coefficient"](self.src.V, self.src.F, P))
+        # The solver marks a face folded over on the target with |mu| >= 1 (the reflected
+        # map's 1/conj(mu)), infinite for a degenerate one: keep it finite but unmistakable.
+        mu = np.where(np.isfinite(mu), mu, MU_DEGENERATE + 0j)
+        start, _total = mesh_data.polygon_loops(me)
+        loop_vert = mesh_data.loop_vertices(me)
+        first_edge = np.stack([loop_vert[start], loop_vert[start + 1]], axis=1)
+        poly_mu = face_values.polygon_mu(self.src.V, self.src.F, self.src.tris.polygon,
+                                         first_edge, mu, n_polys)
+        if self.outputs["distortion"]:
+            out["mu"] = np.stack([poly_mu.real, poly_mu.imag], axis=1)
+            out["mu_abs"] = np.abs(poly_mu)
+            colors = face_values.mu_colors(out["mu_abs"], mu_color_max)
+            out["mu_color"] = colors[mesh_data.loop_polygons(me)]
+
+        # Summary.
+        area = face_values.triangle_areas(self.src.V, self.src.F)
+        mu_abs = np.abs(mu)
+        positions = self.api["landmark_positions"]
+        lp_s = positions([self.lm_s[k] for k in self.names], P, self.src.F)
+        lp_t = positions([self.lm_t[k] for k in self.names], self.tgt.V, self.tgt.F)
+        err = float(np.max(np.linalg.norm(lp_s - lp_t, axis=1)))
+        diag = float(np.linalg.norm(self.tgt.V.max(0) - self.tgt.V.min(0)))
+        summary = getattr(R, "summary", None) or {}
+        out["summary"] = dict(
+            source=src.name, target=tgt.name, method=self.method, landmarks=len(self.names),
+            landmark_error=err, landmark_error_relative=err / diag if diag > 0 else 0.0,
+            mu_max=float(mu_abs.max()) if len(mu_abs) else 0.0,
+            mu_mean=float(np.sum(mu_abs * area) / max(np.sum(area), 1e-300)),
+            flipped_faces=int(summary.get("flipped_faces", 0) or 0),
+            folded_faces=int(np.count_nonzero(mu_abs >= 1.0)),
+        )
+        return out
+
+    def write(self, out):
+        """Write the computed outputs on the source, replacing only the add-on's own layers."""
+        src = out["objects"][0]
+        me = src.data
+        if "uv" in out:
+            mesh_data.write_uv_map(me, UV_MAP, out["uv"], activate=self.activate)
+        if "shape_key" in out:
+            mesh_data.write_shape_key(src, SHAPE_KEY, out["shape_key"])
+        if "mu" in out:
+            mesh_data.write_attribute(me, MU_ABS, "FLOAT", "FACE", out["mu_abs"])
+            mesh_data.write_attribute(me, MU, "FLOAT2", "FACE", out["mu"])
+            mesh_data.write_color_attribute(me, MU_COLOR, out["mu_color"], activate=self.activate)
+        me.update()
+
+    def finish(self, mu_color_max=0.5):
+        """Compute then write every output; returns the summary dict."""
+        t0 = time.perf_counter()
+        out = self.compute_outputs(mu_color_max)
+        self.write(out)
+        self.write_seconds = time.perf_counter() - t0
+        s = out["summary"]
+        s["solver_seconds"] = self.solver_seconds
+        s["io_seconds"] = self.read_seconds + self.write_seconds
+        s["seconds"] = time.perf_counter() - self.t_start   # wall clock, UI ticks included
+        return s
