@@ -7,7 +7,9 @@ split vertices at UV seams (``unmerge_faces``), so this module uses trimesh's fo
 one level down: its OBJ text scanners (``_parse_vertices``, ``_preprocess_faces``,
 ``_parse_faces_vectorized``) and its PLY element reader (``load_ply``'s raw elements), then
 triangulates polygons (fan) and keeps UVs per face corner. trimesh is pinned (5.2.5) in
-requirements.txt because these helpers are not public API.
+requirements.txt because these helpers are not public API. Binary PLY files whose faces mix
+polygon sizes (trimesh cannot read those) go through meshio's PLY reader when meshio is
+installed.
 """
 
 import io
@@ -83,7 +85,14 @@ def read_mesh(path):
         if ext == ".obj":
             V, corners, counts, corner_uv = _read_obj(data)
         elif ext == ".ply":
-            V, corners, counts, corner_uv = _read_ply(data)
+            try:
+                V, corners, counts, corner_uv = _read_ply(data)
+            except ValueError as e:
+                # trimesh cannot read binary PLY whose faces mix polygon sizes (e.g.
+                # triangles and quads, as Blender writes them); meshio can.
+                if "unexpected length" not in str(e):
+                    raise
+                V, corners, counts, corner_uv = _read_ply_meshio(data, e)
         else:
             raise MeshError(f"unsupported mesh format '{path.suffix}' (expected .obj or .ply)")
     except MeshError as e:
@@ -247,7 +256,7 @@ def _read_ply(data):
     if "vertex" not in elements or not elements["vertex"]["length"]:
         raise MeshError("file has no 'vertex' element")
     vdata = elements["vertex"]["data"]
-    V = np.column_stack([np.asarray(_column(vdata, k), dtype=np.float64).ravel() for k in "xyz"])
+    V = np.column_stack([np.asarray(vdata[k], dtype=np.float64).ravel() for k in "xyz"])
     if "face" not in elements or not elements["face"]["length"]:
         return V, np.zeros(0, np.int64), np.zeros(0, np.int64), None
     fdata = elements["face"]["data"]
@@ -255,10 +264,10 @@ def _read_ply(data):
     name = next((k for k in ("vertex_indices", "vertex_index") if k in names), None)
     if name is None:
         raise MeshError(f"face element has no 'vertex_indices' property (has {sorted(names)})")
-    corners, counts = _flat_lists(_column(fdata, name), np.int64)
+    corners, counts = _flat_lists(fdata[name], np.int64)
     corner_uv = None
     if "texcoord" in names:
-        flat, tcounts = _flat_lists(_column(fdata, "texcoord"), np.float64)
+        flat, tcounts = _flat_lists(fdata["texcoord"], np.float64)
         if np.array_equal(tcounts, 2 * counts):
             corner_uv = flat.reshape(-1, 2)
     if corner_uv is None:
@@ -266,7 +275,7 @@ def _read_ply(data):
         for a, b in (("texture_u", "texture_v"), ("u", "v"), ("s", "t")):
             if a in vnames and b in vnames:
                 vuv = np.column_stack(
-                    [np.asarray(_column(vdata, k), dtype=np.float64).ravel() for k in (a, b)]
+                    [np.asarray(vdata[k], dtype=np.float64).ravel() for k in (a, b)]
                 )
                 ok = (corners >= 0) & (corners < len(V))
                 corner_uv = np.zeros((len(corners), 2))
@@ -275,14 +284,41 @@ def _read_ply(data):
     return V, corners, counts, corner_uv
 
 
+def _read_ply_meshio(data, first_error):
+    """Binary PLY with mixed polygon sizes through meshio (faces stay in file order)."""
+    try:
+        from meshio.ply._ply import read_buffer
+    except ImportError:
+        raise MeshError(
+            f"cannot read this binary PLY ({first_error}); if its faces mix polygon sizes, "
+            "install meshio or save it as OBJ"
+        ) from None
+    m = read_buffer(io.BytesIO(data))
+    V = np.asarray(m.points, dtype=np.float64)[:, :3]
+    blocks = [np.asarray(c.data, dtype=np.int64) for c in m.cells]
+    blocks = [b.reshape(len(b), -1) for b in blocks]
+    corners = np.concatenate([b.ravel() for b in blocks]) if blocks else np.zeros(0, np.int64)
+    counts = (
+        np.concatenate([np.full(len(b), b.shape[1], dtype=np.int64) for b in blocks])
+        if blocks
+        else np.zeros(0, np.int64)
+    )
+    corner_uv = None
+    names = set(m.point_data)
+    for a, b in (("texture_u", "texture_v"), ("u", "v"), ("s", "t")):
+        if a in names and b in names:
+            vuv = np.column_stack([np.asarray(m.point_data[k], dtype=np.float64).ravel() for k in (a, b)])
+            ok = (corners >= 0) & (corners < len(V))
+            corner_uv = np.zeros((len(corners), 2))
+            corner_uv[ok] = vuv[corners[ok]]
+            break
+    return V, corners, counts, corner_uv
+
+
 def _names(data):
     if isinstance(data, dict):
         return set(data.keys())
     return set(data.dtype.names or ())
-
-
-def _column(data, name):
-    return data[name]
 
 
 def _flat_lists(col, dtype):

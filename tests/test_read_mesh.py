@@ -209,6 +209,24 @@ def test_ply_binary_keeps_order(tmp_path):
     assert np.array_equal(m.V, V) and np.array_equal(m.F, F) and m.uv is None
 
 
+def test_ply_binary_mixed_polygons(tmp_path):
+    pytest.importorskip("meshio")
+    V = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0.5, 0]], float)
+    head = (
+        "ply\nformat binary_little_endian 1.0\nelement vertex 5\nproperty double x\n"
+        "property double y\nproperty double z\nelement face 3\n"
+        "property list uchar int vertex_indices\nend_header\n"
+    ).encode()
+    body = V.astype("<f8").tobytes() + struct.pack("<B4i", 4, 0, 1, 2, 3)
+    body += struct.pack("<B3i", 3, 1, 4, 2) + struct.pack("<B3i", 3, 2, 4, 3)
+    p = tmp_path / "mixed.ply"
+    p.write_bytes(head + body)
+    m = read_mesh(p)
+    assert np.array_equal(m.V, V)
+    assert np.array_equal(m.F, [[0, 1, 2], [0, 2, 3], [1, 4, 2], [2, 4, 3]])
+    assert np.array_equal(m.face_polygon, [0, 0, 1, 2])
+
+
 # --------------------------------------------------------------------------- errors
 
 
