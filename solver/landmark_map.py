@@ -77,72 +77,117 @@ def _landmark_parts(x):
     raise LandmarkError(f"landmark {x!r} is neither a vertex id nor a (face, bary) point")
 
 
-def _insert_points(uv, F, b):
-    """Make every landmark a vertex, splitting faces (or edges) at face points.
+class _Landmarks:
+    """Landmarks as constraints of the Beltrami solve.
 
-    Returns the refined mesh and the landmark vertex ids in it.
+    A vertex landmark is a Dirichlet vertex. A point inside a face is held exactly by
+    tying one corner of its face to the other two (`w_e = (q - b_1 w_1 - b_2 w_2) / b_e`),
+    so the PL map of the given mesh sends the point itself to its target.
     """
-    uv = np.asarray(uv, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
-    n, m = len(uv), len(F)
-    pts = list(uv)
-    faces = [tuple(f) for f in F]
-    parent = list(range(m))
-    ids = []
-    for j, x in enumerate(b):
-        f, bary = _landmark_parts(x)
-        if bary is None:
-            if not 0 <= f < n:
-                raise LandmarkError(f"landmark {j} is vertex {f} but the mesh has {n} vertices")
-            ids.append(f)
-            continue
-        if not 0 <= f < m:
-            raise LandmarkError(f"landmark {j} is in face {f} but the mesh has {m} faces")
-        if bary.shape != (3,) or np.any(bary < -1e-12) or abs(bary.sum() - 1) > 1e-6:
-            raise LandmarkError(f"landmark {j} has barycentric coordinates {bary.tolist()}; need 3 non-negative numbers summing to 1")
-        bary = np.clip(bary, 0, None) / np.clip(bary, 0, None).sum()
-        if bary.max() > 1 - 1e-9:
-            ids.append(int(F[f][int(np.argmax(bary))]))
-            continue
-        x_pt = bary @ uv[F[f]]
-        # locate the point among the current children of face f
-        best, best_bc = None, None
-        for c in [i for i, pf in enumerate(parent) if pf == f]:
-            P = np.array([pts[v] for v in faces[c]])
-            T = np.column_stack([P[1] - P[0], P[2] - P[0]])
-            l12 = np.linalg.solve(T, x_pt - P[0])
-            bc = np.r_[1 - l12.sum(), l12]
-            if best_bc is None or bc.min() > best_bc.min():
-                best, best_bc = c, bc
-        vid = len(pts)
-        pts.append(x_pt)
-        ids.append(vid)
-        a, bb, cc = faces[best]
-        tiny = best_bc < 1e-9
-        if not tiny.any():
-            faces[best] = (a, bb, vid)
-            faces.append((bb, cc, vid))
-            faces.append((cc, a, vid))
-            parent += [parent[best], parent[best]]
-            continue
-        # on an edge: split this face and its neighbour across that edge in two each
-        k = int(np.argmax(tiny))
-        tri = faces[best]
-        e0, e1 = tri[(k + 1) % 3], tri[(k + 2) % 3]
-        opp = tri[k]
-        faces[best] = (opp, e0, vid)
-        faces.append((e1, opp, vid))
-        parent.append(parent[best])
-        for c, t in enumerate(faces):
-            if c != best and e1 in t and e0 in t and vid not in t:
-                i1 = t.index(e1)
-                if t[(i1 + 1) % 3] == e0:
-                    o = t[(i1 + 2) % 3]
-                    faces[c] = (e1, vid, o)
-                    faces.append((vid, e0, o))
-                    parent.append(parent[c])
-                    break
-    return np.array(pts), np.array(faces, dtype=np.int64), np.array(ids, dtype=np.int64)
+
+    def __init__(self, uv, F, b, bnd):
+        n, m = len(uv), len(F)
+        on_bnd = np.zeros(n, bool)
+        on_bnd[bnd] = True
+        self.kind = []  # per landmark: ("v", vertex) or ("f", face, bary)
+        for j, x in enumerate(b):
+            f, bary = _landmark_parts(x)
+            if bary is None:
+                if not 0 <= f < n:
+                    raise LandmarkError(f"landmark {j} is vertex {f} but the mesh has {n} vertices")
+                if on_bnd[f]:
+                    raise LandmarkError(f"landmark {j} (vertex {f}) is on the boundary; landmarks must be interior")
+                self.kind.append(("v", f))
+                continue
+            if not 0 <= f < m:
+                raise LandmarkError(f"landmark {j} is in face {f} but the mesh has {m} faces")
+            if bary.shape != (3,) or not np.all(np.isfinite(bary)) or np.any(bary < -1e-9) \
+                    or abs(bary.sum() - 1) > 1e-6:
+                raise LandmarkError(f"landmark {j} has barycentric coordinates {np.round(bary, 9).tolist()}; "
+                                    "need 3 non-negative numbers summing to 1")
+            bary = np.clip(bary, 0, None)
+            bary = bary / bary.sum()
+            corners = F[f]
+            if bary.max() > 1 - 1e-9:
+                v = int(corners[np.argmax(bary)])
+                if on_bnd[v]:
+                    raise LandmarkError(f"landmark {j} (at vertex {v} of face {f}) is on the boundary")
+                self.kind.append(("v", v))
+                continue
+            support = corners[bary > 1e-12]
+            if np.all(on_bnd[support]) and len(support) <= 2:
+                raise LandmarkError(f"landmark {j} (face {f}, bary {np.round(bary, 6).tolist()}) lies on the boundary")
+            self.kind.append(("f", f, bary))
+        verts = [k[1] for k in self.kind if k[0] == "v"]
+        if len(set(verts)) < len(verts):
+            dup = [v for v in verts if verts.count(v) > 1][0]
+            raise LandmarkError(f"two landmarks are on vertex {dup}")
+        # choose the eliminated corner of every face point: interior, not a landmark,
+        # not used by another tie
+        used = set(verts)
+        self.vidx = [j for j, k in enumerate(self.kind) if k[0] == "v"]
+        self.vid = np.array(verts, dtype=np.int64)
+        self.fidx, self.elim, self.others, self.eb, self.ob = [], [], [], [], []
+        claimed = set()
+        for j, k in enumerate(self.kind):
+            if k[0] != "f":
+                continue
+            f, bary = k[1], k[2]
+            corners = F[f]
+            order = np.argsort(-bary)
+            pick = None
+            for c in order:
+                v = int(corners[c])
+                rest = [int(corners[i]) for i in range(3) if i != c]
+                if on_bnd[v] or v in used or v in claimed or bary[c] < 0.2:
+                    continue
+                if any(r in claimed for r in rest):
+                    continue
+                pick = c
+                break
+            if pick is None:
+                raise LandmarkError(f"landmark {j} (inside face {f}) shares its face with other landmarks or "
+                                    "the boundary too closely; move it or refine the mesh there")
+            rest_i = [i for i in range(3) if i != pick]
+            self.fidx.append(j)
+            self.elim.append(int(corners[pick]))
+            self.others.append([int(corners[i]) for i in rest_i])
+            self.eb.append(bary[pick])
+            self.ob.append(bary[rest_i])
+            claimed.add(int(corners[pick]))
+            used.update(int(corners[i]) for i in rest_i)
+        self.elim = np.array(self.elim, dtype=np.int64)
+        self.others = np.array(self.others, dtype=np.int64).reshape(-1, 2)
+        self.eb = np.array(self.eb)
+        self.ob = np.array(self.ob).reshape(-1, 2)
+        self.F = F
+        self.p = self.image(uv[:, 0] + 1j * uv[:, 1])
+
+    def __len__(self):
+        return len(self.kind)
+
+    def image(self, z):
+        """Images (k,) complex of the landmarks under the PL map with vertex values `z`."""
+        out = np.empty(len(self.kind), dtype=np.complex128)
+        for j, k in enumerate(self.kind):
+            out[j] = z[k[1]] if k[0] == "v" else k[2] @ z[self.F[k[1]]]
+        return out
+
+    def constraints(self, targets):
+        """`(b, bc, ties)` for :meth:`LinearBeltramiSolver.solve` with landmarks at `targets` (k,2)."""
+        b = self.vid
+        bc = targets[self.vidx]
+        if not len(self.elim):
+            return b, bc, None
+        q = targets[self.fidx]
+        coef = -self.ob / self.eb[:, None]
+        const = q / self.eb[:, None]
+        return b, bc, (self.elim, self.others, coef, const)
+
+    def pin(self, w, targets):
+        """Put the vertex landmarks exactly on their targets (in place)."""
+        w[self.vid] = targets[self.vidx]
+        return w
 
 
 def _check_inputs(uv, F, b, bc):
@@ -241,16 +286,11 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     t_start = time.perf_counter()
     seconds = {"align": 0.0, "rows": 0.0, "convex": 0.0, "beltrami": 0.0}
-    uv0, F0, bc = _check_inputs(uv, F, b, bc)
-    n0 = len(uv0)
-    uvw, Fw, lm = _insert_points(uv0, F0, b)
-    bnd = boundary_loop(Fw)
-    on_bnd = np.isin(lm, bnd)
-    if on_bnd.any():
-        j = int(np.argmax(on_bnd))
-        raise LandmarkError(f"landmark {j} (vertex {int(lm[j])}) is on the boundary; landmarks must be interior")
-    zs = uvw[:, 0] + 1j * uvw[:, 1]
-    p = zs[lm]
+    uv, F, bc = _check_inputs(uv, F, b, bc)
+    bnd = boundary_loop(F)
+    L = _Landmarks(uv, F, b, bnd)
+    zs = uv[:, 0] + 1j * uv[:, 1]
+    p = L.p
     q = bc[:, 0] + 1j * bc[:, 1]
     _distinct(p, "landmarks")
     _distinct(q, "targets")
@@ -263,26 +303,25 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     history = []
 
     def result(w, k, its):
-        w_out = w[:n0]
-        mu_out = beltrami_coefficient(uv0, F0, w_out)
         seconds["total"] = time.perf_counter() - t_start
-        return LandmarkMap(w=w_out, mu=mu_out, k=k, iterations=its, history=history, seconds=seconds)
+        return LandmarkMap(w=w, mu=beltrami_coefficient(uv, F, w), k=k, iterations=its, history=history,
+                           seconds=seconds)
 
     def lm_err(w):
-        return float(np.max(np.abs(w[lm, 0] + 1j * w[lm, 1] - q)))
+        return float(np.max(np.abs(L.image(w[:, 0] + 1j * w[:, 1]) - q)))
 
-    if len(lm) == 1:
-        mu = beltrami_coefficient(uvw, Fw, w)
-        if not _fold_free(w, Fw, bnd):
+    if len(L) == 1:
+        mu = beltrami_coefficient(uv, F, w)
+        if not _fold_free(w, F, bnd):
             raise SolveError("the Moebius map folds the mesh; refine it")
         yield LandmarkMapState(1, 1, 0, float(np.abs(mu).max()), float(np.median(np.abs(mu))), lm_err(w), "moebius")
         return result(w, 0.0, 0)
 
     t0 = time.perf_counter()
-    A = quadratic_differential_rows(uvw, Fw, p)
+    A = quadratic_differential_rows(uv, F, p)
     seconds["rows"] += time.perf_counter() - t0
-    solver = LinearBeltramiSolver(uvw, Fw)
-    area = 0.5 * _signed_area2(uvw, Fw)
+    solver = LinearBeltramiSolver(uv, F)
+    area = 0.5 * _signed_area2(uv, F)
 
     dual = {"lam": None}
 
@@ -293,33 +332,33 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         elif method == "teichmuller":
             nu = teichmuller_step(A, mu, method=convex)
         else:
-            Zw = triangle_coordinates(w, Fw)
-            fz, _ = _affine(uvw, Fw, Zw)
+            fz, _ = _affine(uv, F, triangle_coordinates(w, F))
             nu = harmonic_step(A, mu, np.abs(fz) ** 2 * area, bound=bound, method=convex)
         seconds["convex"] += time.perf_counter() - t0
         return nu
 
     def beltrami(nu, targets, w):
         t0 = time.perf_counter()
-        w_new, _ = solver.slide_step(nu, lm, targets, w, bnd)
+        b_, bc_, ties = L.constraints(targets)
+        w_new, _ = solver.slide_step(nu, b_, bc_, w, bnd, ties=ties)
         seconds["beltrami"] += time.perf_counter() - t0
         return w_new
 
-    p_aligned = f[lm]
+    p_aligned = L.image(f)
     n_stages = _n_stages(p_aligned, q)
     its = 0
     k = 0.0
     s_done = 0.0  # fraction of the motion done
     stage = 0
     step = 1.0 / n_stages
-    mu = beltrami_coefficient(uvw, Fw, w)
+    mu = beltrami_coefficient(uv, F, w)
     while s_done < 1.0 - 1e-12:
         s_next = min(1.0, s_done + step)
         targets = np.column_stack([(p_aligned + s_next * (q - p_aligned)).real,
                                    (p_aligned + s_next * (q - p_aligned)).imag])
         # Carry the landmarks to the next targets with a smooth warp of the disk.
-        w_try = _warp(w, lm, targets)
-        if not _fold_free(w_try, Fw, bnd):
+        w_try = _warp(w, L, targets)
+        if not _fold_free(w_try, F, bnd):
             step /= 2
             if step < 1e-4:
                 raise SolveError("could not move the landmarks without folding the map, even in 10000 stages")
@@ -333,18 +372,18 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         best = None
         recent = []
         for it in range(1, rounds + 1):
-            mu = beltrami_coefficient(uvw, Fw, w)
+            mu = beltrami_coefficient(uv, F, w)
             nu = convex_step(mu, w)
             if method == "harmonic":
                 # the energy step is a fixed-point iteration in f_z: halve the update
                 nu = mu + 0.5 * (nu - mu)
             w_new = beltrami(nu, targets, w)
-            if not _fold_free(w_new, Fw, bnd):
+            if not _fold_free(w_new, F, bnd):
                 # damp the update towards the current coefficient
                 ok = False
                 for damp in (0.5, 0.25, 0.125):
                     w_new = beltrami(mu + damp * (nu - mu), targets, w)
-                    if _fold_free(w_new, Fw, bnd):
+                    if _fold_free(w_new, F, bnd):
                         ok = True
                         break
                 if not ok:
@@ -352,10 +391,10 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
             w = w_new
             its += 1
             k = float(np.abs(nu).max())
-            mu = beltrami_coefficient(uvw, Fw, w)
+            mu = beltrami_coefficient(uv, F, w)
             amu = np.abs(mu)
             rec = dict(stage=stage, iteration=it, mu_max=float(amu.max()), mu_median=float(np.median(amu)),
-                       k=k, energy=_energy(uvw, Fw, w, area), landmark_error=lm_err(w))
+                       k=k, energy=_energy(uv, F, w, area), landmark_error=lm_err(w))
             history.append(rec)
             yield LandmarkMapState(stage, n_est, it, rec["mu_max"], rec["mu_median"], rec["landmark_error"],
                                    energy=rec["energy"])
@@ -374,8 +413,9 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         if step < 1.0 / n_stages:
             step = min(1.0 / n_stages, 2 * step)
 
-    w = _finish(w, uvw, Fw, lm, q, bnd)
-    if not _fold_free(w, Fw, bnd) or not _fold_free(w[:n0], F0, boundary_loop(F0)):
+    w = L.pin(w, bc)
+    w[bnd] /= np.linalg.norm(w[bnd], axis=1, keepdims=True)
+    if not _fold_free(w, F, bnd):
         raise SolveError("the final map folds; the mesh may be too coarse around the landmarks")
     return result(w, k, its)
 
@@ -386,13 +426,14 @@ def _energy(uv, F, w, area):
     return float(np.sum((np.abs(a) ** 2 + np.abs(b) ** 2) * area))
 
 
-def _warp(w, lm, targets):
+def _warp(w, L, targets):
     """Compose the map with a smooth deformation of the disk taking its landmark images to
-    `targets` exactly: Gaussian bumps centred on the landmarks, damped by `1 - |w|^2` so
-    that the circle stays fixed. (A Dirichlet solve would instead pull single vertices and
-    fold their fans on fine meshes.)"""
+    `targets`: Gaussian bumps centred on the landmarks, damped by `1 - |w|^2` so that the
+    circle stays fixed. (A Dirichlet solve would instead pull single vertices and fold
+    their fans on fine meshes.) Vertex landmarks land exactly; points inside faces nearly,
+    and the next Beltrami solve puts them exactly."""
     z = w[:, 0] + 1j * w[:, 1]
-    a = z[lm]
+    a = L.image(z)
     q = targets[:, 0] + 1j * targets[:, 1]
     k = len(a)
     sep = np.abs(a[:, None] - a[None, :]) + 10 * np.eye(k)
@@ -407,22 +448,14 @@ def _warp(w, lm, targets):
     chunk = 200000
     for s in range(0, len(z), chunk):
         out[s:s + chunk] = z[s:s + chunk] + basis(z[s:s + chunk]) @ c
-    out[lm] = q
-    return np.column_stack([out.real, out.imag])
+    out = np.column_stack([out.real, out.imag])
+    return L.pin(out, targets)
 
 
 def _affine(uv, F, Zw):
     from .beltrami_coefficient import affine_coefficients
 
     return affine_coefficients(triangle_coordinates(uv, F), Zw)
-
-
-def _finish(w, uv, F, lm, q, bnd):
-    w = w.copy()
-    w[lm, 0], w[lm, 1] = q.real, q.imag
-    r = np.linalg.norm(w[bnd], axis=1, keepdims=True)
-    w[bnd] = w[bnd] / r
-    return w
 
 
 def landmark_map(uv, F, b, bc, method="teichmuller", callback=None, **options):

@@ -73,13 +73,15 @@ class LinearBeltramiSolver:
         self.factorizations = 0
         self.cg_iterations = 0
 
-    def stiffness(self, mu):
+    def stiffness(self, mu, weights=None):
         """The stiffness matrix `K(mu)` (n,n), symmetric positive semi-definite.
 
         Parameters
         ----------
         mu : (m,) complex128
             Beltrami coefficient per face, `|mu| < 1`.
+        weights : (m,) float64, optional
+            Positive per-face weights of the energy (default 1).
 
         Returns
         -------
@@ -93,9 +95,10 @@ class LinearBeltramiSolver:
         if np.any(s <= 0):
             f = int(np.argmax(s <= 0))
             raise SolveError(f"|mu| >= 1 on face {f} (|mu| = {abs(mu[f]):.4g}): not a diffeomorphism")
-        a11 = ((r - 1) ** 2 + t * t) / s * self.area
-        a12 = -2 * t / s * self.area
-        a22 = ((1 + r) ** 2 + t * t) / s * self.area
+        wa = self.area if weights is None else self.area * weights
+        a11 = ((r - 1) ** 2 + t * t) / s * wa
+        a12 = -2 * t / s * wa
+        a22 = ((1 + r) ** 2 + t * t) / s * wa
         gx, gy = self._gx, self._gy
         vals = (a11[:, None, None] * gx[:, :, None] * gx[:, None, :]
                 + a12[:, None, None] * (gx[:, :, None] * gy[:, None, :] + gy[:, :, None] * gx[:, None, :])
@@ -103,17 +106,26 @@ class LinearBeltramiSolver:
         data = np.bincount(self._slot, weights=vals.ravel(), minlength=self._nnz)
         return sp.csr_matrix((data, self._indices, self._indptr), shape=(self.n, self.n))
 
-    def _area_form(self):
-        # Signed image area = 1/2 sum over boundary edges (i -> j) of u_i v_j - u_j v_i
-        # = 1/2 [u; v]^T [[0, C], [C^T, 0]] [u; v] with C antisymmetric; returns twice it.
-        if getattr(self, "_area", None) is None:
+    def _area_form(self, weights=None):
+        # Twice the signed image area as a quadratic form in [u; v]:
+        # area = 1/2 [u; v]^T [[0, C], [C^T, 0]] [u; v] with C antisymmetric, summed over
+        # the directed edges of the faces (interior edges cancel: only the boundary
+        # remains). With per-face weights each face keeps its own edges.
+        if weights is None and getattr(self, "_area", None) is not None:
+            return self._area
+        n = self.n
+        if weights is None:
             bnd = boundary_loop(self.F)
-            i, j = bnd, np.roll(bnd, -1)
-            n = self.n
-            C = sp.csr_matrix((np.r_[np.full(len(i), 0.5), np.full(len(i), -0.5)],
-                               (np.r_[i, j], np.r_[j, i])), shape=(n, n))
-            self._area = sp.bmat([[None, C], [C.T, None]], format="csr")
-        return self._area
+            i, j, val = bnd, np.roll(bnd, -1), np.full(len(bnd), 0.5)
+        else:
+            i = self.F.ravel()
+            j = np.roll(self.F, -1, axis=1).ravel()
+            val = 0.5 * np.repeat(np.asarray(weights, dtype=np.float64), 3)
+        C = sp.csr_matrix((np.r_[val, -val], (np.r_[i, j], np.r_[j, i])), shape=(n, n))
+        form = sp.bmat([[None, C], [C.T, None]], format="csr")
+        if weights is None:
+            self._area = form
+        return form
 
     def _solve_system(self, M, rhs, key, guess, Pm, c):
         # Refactoring costs far more than a triangular solve, and successive solves of an
@@ -135,7 +147,8 @@ class LinearBeltramiSolver:
         self._pre = (key, lu)
         return lu.solve(rhs)
 
-    def solve(self, mu, b, bc, slide=None, slide_points=None, slide_dirs=None, guess=None):
+    def solve(self, mu, b, bc, slide=None, slide_points=None, slide_dirs=None, guess=None, weights=None,
+              ties=None):
         """Map with Beltrami coefficient `mu`, Dirichlet vertices and sliding vertices.
 
         Parameters
@@ -148,6 +161,15 @@ class LinearBeltramiSolver:
         slide : (s,) int, optional
             Vertices constrained to lines `slide_points + t * slide_dirs` (t free).
         slide_points, slide_dirs : (s,2) float64, optional
+        guess : (n,2) float64, optional
+            A nearby map (e.g. the previous iterate) to start the iterative solve from.
+        weights : (m,) float64, optional
+            Per-face weights of the Beltrami energy.
+        ties : tuple (e, o, coef, const), optional
+            Points inside faces held fixed: vertex `e[i]` is tied to its two face
+            neighbours `o[i]` (t,2) by `w[e] = const[i] + coef[i,0] w[o0] + coef[i,1] w[o1]`
+            (`const` (t,2)), so that a barycentric point of the face maps exactly to its
+            target. Tied vertices must be otherwise free; `o` must not be tied.
 
         Returns
         -------
@@ -160,13 +182,20 @@ class LinearBeltramiSolver:
         slide = np.zeros(0, np.int64) if slide is None else np.asarray(slide, dtype=np.int64)
         P = np.zeros((0, 2)) if slide_points is None else np.asarray(slide_points, dtype=np.float64)
         D = np.zeros((0, 2)) if slide_dirs is None else np.asarray(slide_dirs, dtype=np.float64)
-        K = self.stiffness(mu)
+        K = self.stiffness(mu, weights)
         n = self.n
         role = np.zeros(n, dtype=np.int8)  # 0 free, 1 fixed, 2 sliding
         role[b] = 1
         if np.any(role[slide] != 0):
             raise LandmarkError("a vertex is both fixed and sliding")
         role[slide] = 2
+        if ties is not None:
+            te, to, tcoef, tconst = (np.asarray(t) for t in ties)
+            if np.any(role[te] != 0):
+                raise LandmarkError("a tied vertex is also fixed or sliding")
+            role[te] = 3
+            if np.any(role[to] == 3):
+                raise LandmarkError("a face point's tie leans on another tied vertex")
         free = np.flatnonzero(role == 0)
         nf, ns = len(free), len(slide)
         # w = Pm x + c with x = [u_free, v_free, t_slide]; minimise w^T blkdiag(K,K) w.
@@ -177,16 +206,29 @@ class LinearBeltramiSolver:
         c = np.zeros(2 * n)
         c[b], c[n + b] = bc[:, 0], bc[:, 1]
         c[slide], c[n + slide] = P[:, 0], P[:, 1]
+        if ties is not None:
+            # rows of a tied vertex are combinations of its neighbours' rows
+            ri = np.r_[np.arange(2 * n), te, te, n + te, n + te]
+            ci = np.r_[np.arange(2 * n), to[:, 0], to[:, 1], n + to[:, 0], n + to[:, 1]]
+            vi = np.r_[np.ones(2 * n), tcoef[:, 0], tcoef[:, 1], tcoef[:, 0], tcoef[:, 1]]
+            keep = np.ones(len(ri), bool)
+            keep[np.r_[te, n + te]] = False  # the identity rows of tied vertices go
+            T = sp.csr_matrix((vi[keep], (ri[keep], ci[keep])), shape=(2 * n, 2 * n))
+            Pm = (T @ Pm).tocsr()
+            c = T @ c
+            c[te] += tconst[:, 0]
+            c[n + te] += tconst[:, 1]
         Q = sp.block_diag((K, K), format="csr")
         if ns:
             # Minimise the Beltrami energy E_mu(w) - 2 Area(w) rather than E_mu alone:
             # with the boundary free to move, the area term cancels the resistance of
             # E_mu to tangential motion (E_mu - 2 Area = 4 int |f_zbar - mu f_z|^2/(1-|mu|^2)
             # vanishes on the exact solution), so sliding converges in a few rounds.
-            Q = Q - self._area_form()
+            Q = Q - self._area_form(weights)
         M = (Pm.T @ Q @ Pm).tocsr()
         rhs = -(Pm.T @ (Q @ c))
-        x = self._solve_system(M, rhs, (b.tobytes(), slide.tobytes()), guess, Pm, c)
+        key = (b.tobytes(), slide.tobytes(), None if ties is None else np.asarray(ties[0]).tobytes())
+        x = self._solve_system(M, rhs, key, guess, Pm, c)
         w = Pm @ x + c
         if not np.all(np.isfinite(w)):
             raise SolveError("linear Beltrami system is singular (too few constraints?)")
@@ -223,11 +265,12 @@ class LinearBeltramiSolver:
                 break
         return w
 
-    def slide_step(self, mu, b, bc, w, bnd):
+    def slide_step(self, mu, b, bc, w, bnd, weights=None, ties=None):
         """One tangent-line round of :meth:`solve_disk`; returns `(w, boundary_move)`."""
         nb = w[bnd] / np.linalg.norm(w[bnd], axis=1, keepdims=True)
         dirs = np.column_stack([-nb[:, 1], nb[:, 0]])
-        w = self.solve(mu, b, bc, slide=bnd, slide_points=nb, slide_dirs=dirs, guess=w)
+        w = self.solve(mu, b, bc, slide=bnd, slide_points=nb, slide_dirs=dirs, guess=w, weights=weights,
+                       ties=ties)
         proj = w[bnd] / np.linalg.norm(w[bnd], axis=1, keepdims=True)
         move = float(np.max(np.linalg.norm(proj - nb, axis=1)))
         w[bnd] = proj
