@@ -313,9 +313,11 @@ def test_conte69_single_triangle_vertices_are_accepted(data_dir):
 def test_validation_of_300k_faces_is_fast():
     V, F = disk_mesh(224, z=lambda x, y: np.sin(3 * x) * 0.1, jitter=0.2, seed=1)
     assert len(F) > 300_000
+    # CPU time of this process (single-threaded numpy), so other busy processes on the
+    # machine do not make the test flaky; best of 5.
     best = np.inf
-    for _ in range(3):
-        t = time.perf_counter()
+    for _ in range(5):
+        t = time.process_time()
         validate_mesh(V, F)
-        best = min(best, time.perf_counter() - t)
-    assert best < VALIDATE_300K_SECONDS, f"validate_mesh took {best:.3f} s on {len(F)} faces"
+        best = min(best, time.process_time() - t)
+    assert best < VALIDATE_300K_SECONDS, f"validate_mesh took {best:.3f} s CPU on {len(F)} faces"
