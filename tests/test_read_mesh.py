@@ -315,3 +315,15 @@ def test_obj_unparseable_face_line(tmp_path):
     p = tmp_path / "bad.obj"
     p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 x\n")
     expect(p)
+
+
+def test_import_solver_does_not_load_trimesh():
+    # the Blender extension ships without trimesh: only read_mesh needs it, lazily
+    import subprocess
+    import sys
+
+    from conftest import REPO
+
+    code = "import sys, solver; print('trimesh' in sys.modules, 'meshio' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "False"]
