@@ -1,0 +1,266 @@
+"""End to end: build the extension zips, install the Linux one into a bpy that has only
+Blender's own Python packages, and register two shared ICT faces through the operator.
+
+The child process runs ``python -I -S`` with ``sys.path`` = the standard library plus a
+folder of links to ``bpy`` and the packages bpy itself ships with (numpy, requests,
+zstandard, ...), never scipy, clarabel, cvxpy, osqp or scs: those can only come from the
+wheels inside the zip, which Blender installs into its extensions' ``site-packages``.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from conftest import DATA, REPO, require_data
+
+SITE = Path(sys.prefix) / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}" / "site-packages"
+# bpy and what the bpy wheel depends on (Blender ships these with its own Python).
+BLENDER_OWN = ["bpy", "numpy", "numpy.libs", "requests", "certifi", "charset_normalizer", "idna",
+               "urllib3", "zstandard", "Cython", "cython.py", "pyximport"]
+BUNDLED = {"scipy", "clarabel", "cvxpy", "osqp", "scs", "cffi", "pycparser", "jinja2",
+           "markupsafe", "joblib", "cloudpickle"}
+ZIP_TOP_LEVEL = {"__init__.py", "blender_manifest.toml", "lcd_addon", "solver", "wheels"}
+MAX_ZIP = 100 * 1024 * 1024
+
+# Tolerances, relative to the target's bounding-box diagonal (float32 storage in Blender).
+ON_SURFACE_REL = 2e-6
+LANDMARK_REL = 2e-6
+UV_ABS = 1e-5
+MU_REL = 1e-3        # |mu| from float32 shape-key coordinates: 99.9% of faces agree to 3e-4
+MU_MEDIAN = 1e-5
+
+
+@pytest.fixture(scope="module")
+def zips(tmp_path_factory):
+    pytest.importorskip("bpy")
+    out = tmp_path_factory.mktemp("zips")
+    r = subprocess.run([sys.executable, str(REPO / "scripts" / "build_extension.py"),
+                        "--out", str(out)], capture_output=True, text=True, cwd=REPO)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return {z.name: z for z in out.glob("lcd-*.zip")}
+
+
+def test_zips_per_platform_small_and_clean(zips):
+    assert sorted(zips) == ["lcd-0.1.0-linux_x64.zip", "lcd-0.1.0-macos_arm64.zip",
+                            "lcd-0.1.0-macos_x64.zip", "lcd-0.1.0-windows_x64.zip"]
+    tags = {"linux_x64": "linux", "windows_x64": "win_amd64", "macos_arm64": "macosx",
+            "macos_x64": "macosx"}
+    for name, path in zips.items():
+        assert path.stat().st_size <= MAX_ZIP, name
+        with zipfile.ZipFile(path) as z:
+            names = z.namelist()
+        top = {n.split("/", 1)[0] for n in names}
+        assert top == ZIP_TOP_LEVEL, (name, top - ZIP_TOP_LEVEL)
+        assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
+        wheels = [n.split("/", 1)[1] for n in names if n.startswith("wheels/")]
+        dists = [w.split("-")[0].lower() for w in wheels]
+        assert sorted(dists) == sorted(BUNDLED), (name, dists)       # one of each, no numpy
+        plat = name[len("lcd-0.1.0-"):-len(".zip")]
+        for w in wheels:
+            assert w.endswith("none-any.whl") or tags[plat] in w, (name, w)
+            if plat == "macos_arm64":
+                assert "x86_64" not in w, w
+            if plat == "macos_x64":
+                assert "arm64" not in w, w
+
+
+CHILD = r'''
+import json, sys
+sys.path.insert(0, SITE)
+out = {}
+try:
+    import scipy
+    out["scipy_before"] = scipy.__file__
+except ImportError:
+    out["scipy_before"] = None
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+from mathutils.bvhtree import BVHTree
+
+r = bpy.ops.extensions.package_install_files(filepath=ZIP, repo="user_default",
+                                              enable_on_install=True)
+out["install"] = sorted(r)
+out["enabled"] = "bl_ext.user_default.lcd" in bpy.context.preferences.addons
+import scipy, cvxpy, clarabel, osqp, scs
+out["modules"] = {m.__name__: m.__file__ for m in (scipy, cvxpy, clarabel, osqp, scs)}
+from bl_ext.user_default.lcd.solver.beltrami_coefficient import beltrami_coefficient
+
+bpy.ops.wm.read_homefile(use_empty=True)
+
+def load(rel, name, loc, rot, scale):
+    bpy.ops.wm.obj_import(filepath=DATA + "/" + rel, forward_axis="Y", up_axis="Z")
+    obj = bpy.context.selected_objects[0]
+    obj.name = name
+    obj.location, obj.rotation_euler, obj.scale = loc, rot, (scale,) * 3
+    lm = json.load(open(DATA + "/" + rel.replace(".obj", ".landmarks.json")))
+    for k, v in lm.items():
+        obj.vertex_groups.new(name="LM_" + k).add([v], 1.0, "REPLACE")
+    return obj, lm
+
+def arr(collection, attr, width, dtype=np.float32):
+    a = np.empty(len(collection) * width, dtype)
+    collection.foreach_get(attr, a)
+    return a.reshape(len(collection), width).astype(float) if width > 1 else a
+
+def snapshot(obj):
+    me = obj.data
+    return dict(uv=sorted(l.name for l in me.uv_layers),
+                attributes=sorted(a.name for a in me.attributes),
+                shape_keys=[k.name for k in me.shape_keys.key_blocks] if me.shape_keys else [],
+                co=arr(me.vertices, "co", 3).round(6).tolist())
+
+def world(M, P):
+    M = np.array(M)
+    return P @ M[:3, :3].T + M[:3, 3]
+
+A, lm_a = load("ict/ict_neutral_face.obj", "A", (1, 2, 3), (0.2, 0.1, -0.3), 2.0)
+B, lm_b = load("ict/ict_random00_seed2024_smile.obj", "B", (-40, 5, 10), (0.5, -0.4, 0.2), 0.7)
+bpy.ops.mesh.primitive_uv_sphere_add(segments=32, ring_count=16, radius=10)
+ball = bpy.context.active_object
+ball.name = "Ball"
+for i, k in enumerate(lm_b):
+    ball.vertex_groups.new(name="LM_" + k).add([40 + 3 * i], 1.0, "REPLACE")
+bpy.context.view_layer.update()
+
+before = snapshot(A)
+try:
+    bpy.ops.lcd.register(source="A", target="Ball")
+    out["closed_error"] = None
+except RuntimeError as ex:
+    out["closed_error"] = str(ex)
+out["closed_unchanged"] = snapshot(A) == before and snapshot(B)["shape_keys"] == []
+
+bpy.ops.ed.undo_push(message="before LCD")
+import time
+t = time.perf_counter()
+out["register"] = sorted(bpy.ops.lcd.register("EXEC_DEFAULT", True, source="A", target="B"))
+out["register_seconds"] = time.perf_counter() - t
+s = bpy.context.scene.lcd.summary
+out["summary"] = {k: getattr(s, k) for k in ("landmark_error", "landmark_error_relative",
+                  "mu_max", "mu_mean", "folded_faces", "flipped_faces", "seconds",
+                  "solver_seconds", "io_seconds")}
+me = A.data
+out["layers"] = snapshot(A)
+del out["layers"]["co"]
+
+MA, MB = np.array(A.matrix_world), np.array(B.matrix_world)
+Va, Vb = arr(me.vertices, "co", 3), arr(B.data.vertices, "co", 3)
+K = arr(me.shape_keys.key_blocks["LCD_Target"].data, "co", 3)
+Kw = world(MA, K)
+Vbw = world(MB, Vb)
+diag = float(np.linalg.norm(Vbw.max(0) - Vbw.min(0)))
+out["diag"] = diag
+
+# On the target surface: nearest point of the target (its local frame, scale 0.7).
+B.data.calc_loop_triangles()
+Fb = arr(B.data.loop_triangles, "vertices", 3, np.int32).astype(int)
+tree = BVHTree.FromPolygons(Vb.tolist(), Fb.tolist())
+Kb = world(np.linalg.inv(MB), Kw)
+scale_b = 0.7
+dist = np.array([tree.find_nearest(p)[3] for p in Kb.tolist()]) * scale_b
+out["surface_dist_max_rel"] = float(dist.max() / diag)
+
+out["landmark_err_rel"] = {k: float(np.linalg.norm(Kw[lm_a[k]] - Vbw[lm_b[k]]) / diag)
+                           for k in lm_a}
+
+# UVs at the landmarks.
+uv_a = arr(me.uv_layers["LCD_Transfer"].uv, "vector", 2)
+uv_b = arr(B.data.uv_layers["UVMap"].uv, "vector", 2)
+lv_a = arr(me.loops, "vertex_index", 1, np.int32)
+lv_b = arr(B.data.loops, "vertex_index", 1, np.int32)
+uv_err = {}
+for k in lm_a:
+    want = uv_b[lv_b == lm_b[k]]
+    uv_err[k] = max(float(np.min(np.linalg.norm(want - u, axis=1))) for u in uv_a[lv_a == lm_a[k]])
+out["uv_err"] = uv_err
+
+# |mu| of basis -> shape key (local frames; the transforms are similarities), with the
+# folds judged independently: image triangle normal against the target's face normal at
+# the nearest target point of the image triangle's centroid.
+me.calc_loop_triangles()
+Fa = arr(me.loop_triangles, "vertices", 3, np.int32).astype(int)
+mu = np.abs(beltrami_coefficient(Va, Fa, K))
+written = arr(me.attributes["lcd_mu_abs"].data, "value", 1)
+cen = Kb[Fa].mean(axis=1)
+nrm = np.array([tree.find_nearest(p)[1] for p in cen.tolist()])
+img = np.cross(Kb[Fa[:, 1]] - Kb[Fa[:, 0]], Kb[Fa[:, 2]] - Kb[Fa[:, 0]])
+folded = np.einsum("ij,ij->i", img, nrm) < 0
+expect = np.where(folded, 1 / np.maximum(mu, 1e-300), mu)
+diff = np.abs(written - expect) / np.maximum(1, expect)
+agree = folded == (written >= 1)
+out["mu_diff_median"] = float(np.median(diff))
+out["mu_close_share"] = float(np.mean(diff[agree] < MU_TOL))     # where both see the same fold
+out["mu_diff_percentiles"] = np.percentile(diff[agree], [50, 90, 99, 99.5, 99.9]).tolist()
+out["folded_test"] = int(folded.sum())
+out["folded_written"] = int((written >= 1).sum())
+out["folded_agree_share"] = float(np.mean(folded == (written >= 1)))
+
+# Undo restores the source.
+bpy.ops.ed.undo()
+A = bpy.data.objects["A"]
+out["undo_restored"] = snapshot(A) == before
+print("RESULT:" + json.dumps(out))
+'''
+
+
+@pytest.fixture(scope="module")
+def installed_run(zips, tmp_path_factory):
+    require_data()
+    tmp = tmp_path_factory.mktemp("blender_env")
+    site = tmp / "site"
+    site.mkdir()
+    for name in BLENDER_OWN:
+        if (SITE / name).exists():
+            (site / name).symlink_to(SITE / name)
+    assert not any((site / b).exists() for b in BUNDLED)
+    script = tmp / "child.py"
+    script.write_text(f"SITE = {str(site)!r}\nZIP = {str(zips['lcd-0.1.0-linux_x64.zip'])!r}\n"
+                      f"DATA = {str(DATA)!r}\nMU_TOL = {MU_REL!r}\n" + CHILD)
+    env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(tmp),
+           "BLENDER_USER_RESOURCES": str(tmp / "blender_user")}
+    r = subprocess.run([sys.executable, "-I", "-S", str(script)], capture_output=True, text=True,
+                       env=env, cwd=tmp, timeout=600)
+    lines = [l for l in r.stdout.splitlines() if l.startswith("RESULT:")]
+    assert r.returncode == 0 and lines, r.stdout[-3000:] + r.stderr[-3000:]
+    return json.loads(lines[-1][len("RESULT:"):]), tmp
+
+
+def test_solver_packages_come_only_from_the_zip(installed_run):
+    out, tmp = installed_run
+    assert out["scipy_before"] is None                 # not importable before the install
+    assert out["install"] == ["FINISHED"] and out["enabled"]
+    ext_site = str(tmp / "blender_user" / "extensions" / ".local")
+    for name, path in out["modules"].items():
+        assert path.startswith(ext_site), (name, path)
+
+
+def test_closed_target_is_refused_and_the_source_unchanged(installed_run):
+    out, _ = installed_run
+    assert out["closed_error"] is not None and "boundary" in out["closed_error"]
+    assert out["closed_unchanged"]
+
+
+def test_installed_register_outputs_match_the_target(installed_run):
+    out, _ = installed_run
+    assert out["register"] == ["FINISHED"]
+    lay = out["layers"]
+    assert "LCD_Transfer" in lay["uv"] and lay["shape_keys"] == ["Basis", "LCD_Target"]
+    assert {"lcd_mu_abs", "lcd_mu", "lcd_mu_color"} <= set(lay["attributes"])
+    assert out["surface_dist_max_rel"] < ON_SURFACE_REL
+    assert max(out["landmark_err_rel"].values()) < LANDMARK_REL, out["landmark_err_rel"]
+    assert max(out["uv_err"].values()) < UV_ABS, out["uv_err"]
+    assert out["mu_diff_median"] < MU_MEDIAN and out["mu_close_share"] > 0.999
+    assert out["folded_written"] == out["summary"]["folded_faces"]
+    assert out["folded_agree_share"] > 0.98       # fold tests differ near the eye and mouth fans
+
+
+def test_undo_restores_the_installed_run(installed_run):
+    out, _ = installed_run
+    assert out["undo_restored"]
