@@ -68,20 +68,19 @@ class LinearBeltramiSolver:
         self._indptr = np.searchsorted(ukey // self.n, np.arange(self.n + 1)).astype(np.int32)
         self._nnz = len(ukey)
         self._pre = None
+        self._area = None
         self.rtol = 1e-9
         self.max_cg = 25
         self.factorizations = 0
         self.cg_iterations = 0
 
-    def stiffness(self, mu, weights=None):
+    def stiffness(self, mu):
         """The stiffness matrix `K(mu)` (n,n), symmetric positive semi-definite.
 
         Parameters
         ----------
         mu : (m,) complex128
             Beltrami coefficient per face, `|mu| < 1`.
-        weights : (m,) float64, optional
-            Positive per-face weights of the energy (default 1).
 
         Returns
         -------
@@ -95,10 +94,9 @@ class LinearBeltramiSolver:
         if np.any(s <= 0):
             f = int(np.argmax(s <= 0))
             raise SolveError(f"|mu| >= 1 on face {f} (|mu| = {abs(mu[f]):.4g}): not a diffeomorphism")
-        wa = self.area if weights is None else self.area * weights
-        a11 = ((r - 1) ** 2 + t * t) / s * wa
-        a12 = -2 * t / s * wa
-        a22 = ((1 + r) ** 2 + t * t) / s * wa
+        a11 = ((r - 1) ** 2 + t * t) / s * self.area
+        a12 = -2 * t / s * self.area
+        a22 = ((1 + r) ** 2 + t * t) / s * self.area
         gx, gy = self._gx, self._gy
         vals = (a11[:, None, None] * gx[:, :, None] * gx[:, None, :]
                 + a12[:, None, None] * (gx[:, :, None] * gy[:, None, :] + gy[:, :, None] * gx[:, None, :])
@@ -106,26 +104,17 @@ class LinearBeltramiSolver:
         data = np.bincount(self._slot, weights=vals.ravel(), minlength=self._nnz)
         return sp.csr_matrix((data, self._indices, self._indptr), shape=(self.n, self.n))
 
-    def _area_form(self, weights=None):
-        # Twice the signed image area as a quadratic form in [u; v]:
-        # area = 1/2 [u; v]^T [[0, C], [C^T, 0]] [u; v] with C antisymmetric, summed over
-        # the directed edges of the faces (interior edges cancel: only the boundary
-        # remains). With per-face weights each face keeps its own edges.
-        if weights is None and getattr(self, "_area", None) is not None:
-            return self._area
-        n = self.n
-        if weights is None:
+    def _area_form(self):
+        # Twice the signed image area as a quadratic form in [u; v]: area = 1/2 sum over
+        # boundary edges (i -> j) of u_i v_j - u_j v_i = 1/2 [u; v]^T [[0, C], [C^T, 0]] [u; v]
+        # with C antisymmetric.
+        if self._area is None:
             bnd = boundary_loop(self.F)
-            i, j, val = bnd, np.roll(bnd, -1), np.full(len(bnd), 0.5)
-        else:
-            i = self.F.ravel()
-            j = np.roll(self.F, -1, axis=1).ravel()
-            val = 0.5 * np.repeat(np.asarray(weights, dtype=np.float64), 3)
-        C = sp.csr_matrix((np.r_[val, -val], (np.r_[i, j], np.r_[j, i])), shape=(n, n))
-        form = sp.bmat([[None, C], [C.T, None]], format="csr")
-        if weights is None:
-            self._area = form
-        return form
+            i, j = bnd, np.roll(bnd, -1)
+            val = np.full(len(bnd), 0.5)
+            C = sp.csr_matrix((np.r_[val, -val], (np.r_[i, j], np.r_[j, i])), shape=(self.n, self.n))
+            self._area = sp.bmat([[None, C], [C.T, None]], format="csr")
+        return self._area
 
     def _solve_system(self, M, rhs, key, guess, Pm, c):
         # Refactoring costs far more than a triangular solve, and successive solves of an
@@ -147,8 +136,7 @@ class LinearBeltramiSolver:
         self._pre = (key, lu)
         return lu.solve(rhs)
 
-    def solve(self, mu, b, bc, slide=None, slide_points=None, slide_dirs=None, guess=None, weights=None,
-              ties=None):
+    def solve(self, mu, b, bc, slide=None, slide_points=None, slide_dirs=None, guess=None, ties=None):
         """Map with Beltrami coefficient `mu`, Dirichlet vertices and sliding vertices.
 
         Parameters
@@ -163,8 +151,6 @@ class LinearBeltramiSolver:
         slide_points, slide_dirs : (s,2) float64, optional
         guess : (n,2) float64, optional
             A nearby map (e.g. the previous iterate) to start the iterative solve from.
-        weights : (m,) float64, optional
-            Per-face weights of the Beltrami energy.
         ties : tuple (e, o, coef, const), optional
             Points inside faces held fixed: vertex `e[i]` is tied to its two face
             neighbours `o[i]` (t,2) by `w[e] = const[i] + coef[i,0] w[o0] + coef[i,1] w[o1]`
@@ -182,7 +168,7 @@ class LinearBeltramiSolver:
         slide = np.zeros(0, np.int64) if slide is None else np.asarray(slide, dtype=np.int64)
         P = np.zeros((0, 2)) if slide_points is None else np.asarray(slide_points, dtype=np.float64)
         D = np.zeros((0, 2)) if slide_dirs is None else np.asarray(slide_dirs, dtype=np.float64)
-        K = self.stiffness(mu, weights)
+        K = self.stiffness(mu)
         n = self.n
         role = np.zeros(n, dtype=np.int8)  # 0 free, 1 fixed, 2 sliding
         role[b] = 1
@@ -224,7 +210,7 @@ class LinearBeltramiSolver:
             # with the boundary free to move, the area term cancels the resistance of
             # E_mu to tangential motion (E_mu - 2 Area = 4 int |f_zbar - mu f_z|^2/(1-|mu|^2)
             # vanishes on the exact solution), so sliding converges in a few rounds.
-            Q = Q - self._area_form(weights)
+            Q = Q - self._area_form()
         M = (Pm.T @ Q @ Pm).tocsr()
         rhs = -(Pm.T @ (Q @ c))
         key = (b.tobytes(), slide.tobytes(), None if ties is None else np.asarray(ties[0]).tobytes())
@@ -265,12 +251,11 @@ class LinearBeltramiSolver:
                 break
         return w
 
-    def slide_step(self, mu, b, bc, w, bnd, weights=None, ties=None):
+    def slide_step(self, mu, b, bc, w, bnd, ties=None):
         """One tangent-line round of :meth:`solve_disk`; returns `(w, boundary_move)`."""
         nb = w[bnd] / np.linalg.norm(w[bnd], axis=1, keepdims=True)
         dirs = np.column_stack([-nb[:, 1], nb[:, 0]])
-        w = self.solve(mu, b, bc, slide=bnd, slide_points=nb, slide_dirs=dirs, guess=w, weights=weights,
-                       ties=ties)
+        w = self.solve(mu, b, bc, slide=bnd, slide_points=nb, slide_dirs=dirs, guess=w, ties=ties)
         proj = w[bnd] / np.linalg.norm(w[bnd], axis=1, keepdims=True)
         move = float(np.max(np.linalg.norm(proj - nb, axis=1)))
         w[bnd] = proj
