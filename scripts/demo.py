@@ -198,7 +198,8 @@ def main(argv=None):
     axs[1].set_xlabel("|mu| per source face (source surface -> target surface)")
     axs[1].set_ylabel("faces")
     axs[1].legend(fontsize=9)
-    axs[1].set_title(f"max |mu| {s['mu_max']:.3f} (incl. the conformal maps' share)", fontsize=11)
+    axs[1].set_title(f"|mu| nearly constant, as for an extremal map (max {s['mu_max']:.3f}: faces\n"
+                     "whose straight image cuts across the target's sharp features)", fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "mu.png", dpi=110)
     plt.close(fig)

@@ -9,22 +9,24 @@ from .errors import MeshError
 # Barycentric slack accepted as "inside" (points on an edge or at a vertex land in
 # either neighbour; the clamped coordinates then agree to rounding).
 _INSIDE_TOL = 1e-10
+# Points in a grid cell listing more faces than this go to the k-d tree instead.
+_GRID_CAP = 48
 
 
-def locate_points(uv, F, P, *, k=8):
-    """Face and barycentric coordinates of every query point in a planar triangulation.
+class PointLocator:
+    """Point location in a planar triangulation, built once and queried many times.
 
     A point inside the triangulation gets the face that contains it. A point outside it
     (a disk map's point on the unit circle lies slightly outside the inscribed boundary
     polygon) is snapped to the closest point of the boundary: its face is the boundary
     face owning the closest boundary edge and its barycentric coordinates are those of
-    that closest point (clamped, so all are >= 0).
+    that closest point (so all are >= 0).
 
-    Vectorised: candidate faces come from a uniform grid of about ``m`` cells holding every
-    face whose bounding box meets the cell; points in crowded cells and points not found
-    there get candidates from a k-d tree over the face centroids (the ``k`` nearest, then
-    more); points outside every face are snapped to the boundary (a point inside the
-    boundary polygon that all of this missed is checked against every face).
+    Vectorised throughout: candidate faces come from a uniform grid of about ``m`` cells
+    holding every face whose bounding box meets the cell; points in crowded cells or not
+    found there get candidates from a k-d tree over the face centroids (the ``k`` nearest);
+    the points left are snapped to the boundary, except those on its inner side (never seen
+    on sound meshes), which get more k-d candidates and then every face.
 
     Parameters
     ----------
@@ -33,67 +35,60 @@ def locate_points(uv, F, P, *, k=8):
         oriented.
     F : (m,3) int64
         Faces.
-    P : (p,2) float64
-        Query points.
-    k : int, optional
-        Candidate faces tried first per point.
-
-    Returns
-    -------
-    face : (p,) int64
-        Face containing (or closest to) each point.
-    bary : (p,3) float64
-        Barycentric coordinates in that face: every entry >= 0, rows sum to 1.
-    distance : (p,) float64
-        Distance from each point to its located position (0 inside the triangulation).
     """
-    uv = np.asarray(uv, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
-    P = np.asarray(P, dtype=np.float64)
-    if uv.ndim != 2 or uv.shape[1] != 2:
-        raise MeshError(f"uv must be (n,2) float, got shape {uv.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
-        raise MeshError(f"F must be (m,3) int with m >= 1, got shape {F.shape}")
-    if P.ndim != 2 or P.shape[1] != 2:
-        raise MeshError(f"query points must be (p,2) float, got shape {P.shape}")
-    if not np.all(np.isfinite(P)):
-        bad = int(np.argmax(~np.all(np.isfinite(P), axis=1)))
-        raise MeshError(f"query point {bad} is not finite: {P[bad].tolist()}")
 
-    m = len(F)
-    p = len(P)
-    face = np.full(p, -1, dtype=np.int64)
-    bary = np.zeros((p, 3))
-    dist = np.zeros(p)
-    if p == 0:
-        return face, bary, dist
+    def __init__(self, uv, F):
+        uv = np.asarray(uv, dtype=np.float64)
+        F = np.asarray(F, dtype=np.int64)
+        if uv.ndim != 2 or uv.shape[1] != 2:
+            raise MeshError(f"uv must be (n,2) float, got shape {uv.shape}")
+        if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
+            raise MeshError(f"F must be (m,3) int with m >= 1, got shape {F.shape}")
+        self.uv, self.F = uv, F
+        m = len(F)
+        # Per-face affine inverse: (b1, b2) = Minv @ (x - a); b0 = 1 - b1 - b2.
+        A = uv[F[:, 0]]
+        E1 = uv[F[:, 1]] - A
+        E2 = uv[F[:, 2]] - A
+        det = E1[:, 0] * E2[:, 1] - E1[:, 1] * E2[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = 1.0 / det
+        inv[~np.isfinite(inv)] = 0.0
+        self._A = A
+        self._M = np.stack([E2[:, 1] * inv, -E2[:, 0] * inv, -E1[:, 1] * inv, E1[:, 0] * inv], axis=1)
+        self._centroid = (A + uv[F[:, 1]] + uv[F[:, 2]]) / 3.0
+        self._tree = None
+        self._edges = None
+        # Uniform grid: the faces whose bounding box meets each cell (CSR by cell).
+        lo = uv.min(axis=0)
+        span = np.maximum(uv.max(axis=0) - lo, 1e-300)
+        h = float(np.sqrt(span[0] * span[1] / m))
+        if not h > 0:
+            h = float(span.max()) / np.sqrt(m)
+        g = np.maximum(np.ceil(span / h).astype(np.int64), 1)
+        T = uv[F]
+        cmin = np.clip(np.floor((T.min(axis=1) - lo) / h).astype(np.int64), 0, g - 1)
+        cmax = np.clip(np.floor((T.max(axis=1) - lo) / h).astype(np.int64), 0, g - 1)
+        nx = cmax[:, 0] - cmin[:, 0] + 1
+        ncell = nx * (cmax[:, 1] - cmin[:, 1] + 1)
+        ef = np.repeat(np.arange(m), ncell)
+        loc = np.arange(len(ef)) - np.repeat(np.cumsum(ncell) - ncell, ncell)
+        cell = (cmin[ef, 0] + loc % nx[ef]) * g[1] + cmin[ef, 1] + loc // nx[ef]
+        self._cell_faces = ef[np.argsort(cell, kind="stable")]
+        self._counts = np.bincount(cell, minlength=int(g[0] * g[1]))
+        self._cstart = np.cumsum(self._counts) - self._counts
+        self._lo, self._h, self._g = lo, h, g
 
-    # Per-face affine inverse: bary_1,2 = Minv @ (x - a); bary_0 = 1 - bary_1 - bary_2.
-    A = uv[F[:, 0]]
-    E1 = uv[F[:, 1]] - A
-    E2 = uv[F[:, 2]] - A
-    det = E1[:, 0] * E2[:, 1] - E1[:, 1] * E2[:, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / det
-    inv[~np.isfinite(inv)] = 0.0
-    Minv = np.empty((m, 2, 2))
-    Minv[:, 0, 0] = E2[:, 1] * inv
-    Minv[:, 0, 1] = -E2[:, 0] * inv
-    Minv[:, 1, 0] = -E1[:, 1] * inv
-    Minv[:, 1, 1] = E1[:, 0] * inv
-    centroid = (A + uv[F[:, 1]] + uv[F[:, 2]]) / 3.0
-
-    def bary_of(pts, faces):
-        d = pts - A[faces]
-        M = Minv[faces]
-        b1 = M[..., 0, 0] * d[..., 0] + M[..., 0, 1] * d[..., 1]
-        b2 = M[..., 1, 0] * d[..., 0] + M[..., 1, 1] * d[..., 1]
+    def _bary(self, pts, faces):
+        d = pts - self._A[faces]
+        M = self._M[faces]
+        b1 = M[..., 0] * d[..., 0] + M[..., 1] * d[..., 1]
+        b2 = M[..., 2] * d[..., 0] + M[..., 3] * d[..., 1]
         return np.stack([1.0 - b1 - b2, b1, b2], axis=-1)
 
-    def try_candidates(idx, cand):
-        # idx (q,) point ids, cand (q,c) face ids; keeps the candidate with the largest
-        # smallest barycentric coordinate, accepts it if that is >= -tol.
-        B = bary_of(P[idx][:, None, :], cand)
+    def _try(self, P, idx, cand, face, bary):
+        """Best of the candidate faces cand (q,c) for points idx; returns those not inside any."""
+        B = self._bary(P[idx][:, None, :], cand)
         score = B.min(axis=2)
         best = np.argmax(score, axis=1)
         rows = np.arange(len(idx))
@@ -102,90 +97,119 @@ def locate_points(uv, F, P, *, k=8):
         bary[idx[ok]] = B[rows, best][ok]
         return idx[~ok]
 
-    todo = _grid_candidates(uv, F, P, bary_of, face, bary)
-    tree = None
-    if len(todo):
-        tree = cKDTree(centroid)
-        _, cand = tree.query(P[todo], k=min(k, m))
-        todo = try_candidates(todo, np.asarray(cand).reshape(len(todo), -1))
-    if len(todo):
-        E = boundary_edges(F)
-        if len(E) == 0:
-            raise MeshError(
-                f"{len(todo)} points lie outside a triangulation without boundary, e.g. point "
-                f"{int(todo[0])} at {P[todo[0]].tolist()}")
-        # Points inside the boundary polygon that the first candidates missed (rare): more
-        # candidates, then every face. Points outside it: the closest boundary point.
-        fo, bo, do, outward = _snap_to_boundary(uv, F, E, P[todo])
-        inner = todo[(do > 0) & ~outward]
-        for kk in sorted({min(64, m), min(512, m)}):
-            if len(inner):
-                _, cand = tree.query(P[inner], k=kk)
-                inner = try_candidates(inner, np.asarray(cand).reshape(len(inner), -1))
-        chunk = max(1, 2_000_000 // m)
-        for s in range(0, len(inner), chunk):
-            try_candidates(inner[s:s + chunk], np.broadcast_to(np.arange(m), (len(inner[s:s + chunk]), m)))
-        left = face[todo] < 0
-        todo, fo, bo, do = todo[left], fo[left], bo[left], do[left]
-        face[todo] = fo
-        bary[todo] = bo
-        dist[todo] = do
+    def _grid(self, P, face, bary):
+        pc = np.floor((P - self._lo) / self._h).astype(np.int64)
+        on_grid = np.all((pc >= 0) & (pc < self._g), axis=1)
+        pc = np.clip(pc, 0, self._g - 1)
+        pcell = pc[:, 0] * self._g[1] + pc[:, 1]
+        cnt = self._counts[pcell]
+        pid = np.flatnonzero((cnt > 0) & (cnt <= _GRID_CAP) & on_grid)
+        c = cnt[pid]
+        pair_pt = np.repeat(pid, c)
+        off = np.arange(len(pair_pt)) - np.repeat(np.cumsum(c) - c, c)
+        pair_face = self._cell_faces[np.repeat(self._cstart[pcell[pid]], c) + off]
+        B = self._bary(P[pair_pt], pair_face)
+        hit = np.flatnonzero(B.min(axis=1) >= -_INSIDE_TOL)
+        if len(hit):
+            pts = pair_pt[hit]
+            first = hit[np.r_[True, pts[1:] != pts[:-1]]]
+            face[pair_pt[first]] = pair_face[first]
+            bary[pair_pt[first]] = B[first]
 
-    bary = np.clip(bary, 0.0, None)
-    bary /= bary.sum(axis=1, keepdims=True)
-    return face, bary, dist
+    def locate(self, P, k=8):
+        """Face and barycentric coordinates of every query point.
+
+        Parameters
+        ----------
+        P : (p,2) float64
+            Query points.
+        k : int, optional
+            k-d tree candidates tried for a point the grid did not place.
+
+        Returns
+        -------
+        face : (p,) int64
+            Face containing (or closest to) each point.
+        bary : (p,3) float64
+            Barycentric coordinates in that face: every entry >= 0, rows sum to 1.
+        distance : (p,) float64
+            Distance from each point to its located position (0 inside the triangulation).
+        """
+        P = np.asarray(P, dtype=np.float64)
+        if P.ndim != 2 or P.shape[1] != 2:
+            raise MeshError(f"query points must be (p,2) float, got shape {P.shape}")
+        finite = np.isfinite(P).all(axis=1)
+        if not finite.all():
+            bad = int(np.argmax(~finite))
+            raise MeshError(f"query point {bad} is not finite: {P[bad].tolist()}")
+        uv, F = self.uv, self.F
+        m, p = len(F), len(P)
+        face = np.full(p, -1, dtype=np.int64)
+        bary = np.zeros((p, 3))
+        dist = np.zeros(p)
+        if p == 0:
+            return face, bary, dist
+        self._grid(P, face, bary)
+        todo = np.flatnonzero(face < 0)
+        if len(todo):
+            if self._tree is None:
+                self._tree = cKDTree(self._centroid)
+            _, cand = self._tree.query(P[todo], k=min(k, m))
+            todo = self._try(P, todo, np.asarray(cand).reshape(len(todo), -1), face, bary)
+        if len(todo):
+            if self._edges is None:
+                self._edges = boundary_edges(F)
+            E = self._edges
+            if len(E) == 0:
+                raise MeshError(
+                    f"{len(todo)} points lie outside a triangulation without boundary, e.g. point "
+                    f"{int(todo[0])} at {P[todo[0]].tolist()}")
+            fo, bo, do, outward = _snap_to_boundary(uv, F, E, P[todo])
+            inner = todo[(do > 0) & ~outward]
+            for kk in sorted({min(64, m), min(512, m)}):
+                if len(inner):
+                    _, cand = self._tree.query(P[inner], k=kk)
+                    inner = self._try(P, inner, np.asarray(cand).reshape(len(inner), -1), face, bary)
+            chunk = max(1, 2_000_000 // m)
+            for s in range(0, len(inner), chunk):
+                ids = inner[s:s + chunk]
+                self._try(P, ids, np.broadcast_to(np.arange(m), (len(ids), m)), face, bary)
+            left = face[todo] < 0
+            todo = todo[left]
+            face[todo] = fo[left]
+            bary[todo] = bo[left]
+            dist[todo] = do[left]
+        bary = np.clip(bary, 0.0, None)
+        bary /= bary.sum(axis=1, keepdims=True)
+        return face, bary, dist
 
 
-_GRID_CAP = 48  # points in a cell listing more faces than this go to the k-d tree
+def locate_points(uv, F, P, *, k=8):
+    """Face and barycentric coordinates of every query point in a planar triangulation.
 
+    One-off wrapper of :class:`PointLocator` (build it once to query several point sets).
 
-def _grid_candidates(uv, F, P, bary_of, face, bary):
-    """Locate points with a uniform grid; fills face/bary, returns the unresolved ids."""
-    m = len(F)
-    lo = uv.min(axis=0)
-    span = np.maximum(uv.max(axis=0) - lo, 1e-300)
-    h = float(np.sqrt(span[0] * span[1] / max(m, 1)))
-    if not h > 0:
-        h = float(span.max()) / max(np.sqrt(m), 1.0)
-    g = np.maximum(np.ceil(span / h).astype(np.int64), 1)
-    T = uv[F]
-    cmin = np.clip(np.floor((T.min(axis=1) - lo) / h).astype(np.int64), 0, g - 1)
-    cmax = np.clip(np.floor((T.max(axis=1) - lo) / h).astype(np.int64), 0, g - 1)
-    nx = cmax[:, 0] - cmin[:, 0] + 1
-    ny = cmax[:, 1] - cmin[:, 1] + 1
-    ncell = nx * ny
-    ef = np.repeat(np.arange(m), ncell)
-    start = np.cumsum(ncell) - ncell
-    loc = np.arange(len(ef)) - np.repeat(start, ncell)
-    ci = cmin[ef, 0] + loc % nx[ef]
-    cj = cmin[ef, 1] + loc // nx[ef]
-    cell = ci * g[1] + cj
-    order = np.argsort(cell, kind="stable")
-    cell_faces = ef[order]
-    counts = np.bincount(cell, minlength=int(g[0] * g[1]))
-    cstart = np.cumsum(counts) - counts
+    Parameters
+    ----------
+    uv : (n,2) float64
+        Vertex positions of the planar triangulation, positively oriented.
+    F : (m,3) int64
+        Faces.
+    P : (p,2) float64
+        Query points.
+    k : int, optional
+        k-d tree candidates tried for a point the grid did not place.
 
-    pc = np.floor((P - lo) / h).astype(np.int64)
-    outside_grid = np.any((pc < 0) | (pc >= g), axis=1)
-    pc = np.clip(pc, 0, g - 1)
-    pcell = pc[:, 0] * g[1] + pc[:, 1]
-    cnt = counts[pcell]
-    use = (cnt > 0) & (cnt <= _GRID_CAP) & ~outside_grid
-    pid = np.flatnonzero(use)
-    c = cnt[pid]
-    pair_pt = np.repeat(pid, c)
-    pstart = np.cumsum(c) - c
-    off = np.arange(len(pair_pt)) - np.repeat(pstart, c)
-    pair_face = cell_faces[np.repeat(cstart[pcell[pid]], c) + off]
-    B = bary_of(P[pair_pt], pair_face)
-    ok = B.min(axis=1) >= -_INSIDE_TOL
-    hit = np.flatnonzero(ok)
-    if len(hit):
-        pts = pair_pt[hit]
-        first = hit[np.r_[True, pts[1:] != pts[:-1]]]
-        face[pair_pt[first]] = pair_face[first]
-        bary[pair_pt[first]] = B[first]
-    return np.flatnonzero(face < 0)
+    Returns
+    -------
+    face : (p,) int64
+    bary : (p,3) float64
+        Every entry >= 0, rows sum to 1.
+    distance : (p,) float64
+        0 inside the triangulation; outside, the distance to the boundary point it was
+        snapped to.
+    """
+    return PointLocator(uv, F).locate(P, k=k)
 
 
 def _snap_to_boundary(uv, F, E, Q):

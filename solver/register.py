@@ -19,7 +19,7 @@ from .disk_conformal_map import disk_conformal_map
 from .errors import LandmarkError, MeshError
 from .landmark_map import iter_landmark_map
 from .landmarks import landmark_positions, match_landmarks, validate_landmarks
-from .locate_points import locate_points
+from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
 from .transfer import transfer_corner_uvs, transfer_positions
 from .validate import validate_mesh
@@ -255,7 +255,8 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
 
     # --- dense correspondence -------------------------------------------------------
     yield Progress("correspondence", done, f"locating {len(V_s)} source vertices in the target disk")
-    face, bary, dist = locate_points(uv_td, F_t, disk_map)
+    locator = PointLocator(uv_td, F_t)
+    face, bary, dist = locator.locate(disk_map)
     lap("correspondence")
     done += _WEIGHTS["correspondence"]
 
@@ -267,7 +268,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
 
     # The registration at each landmark: f at the source landmark, then phi_T^{-1}.
     f_p = landmark_positions(b_s, disk_map, F_s)
-    lf, lb, _ = locate_points(uv_td, F_t, f_p)
+    lf, lb, _ = locator.locate(f_p)
     lm_img = transfer_positions(V_t, F_t, lf, lb)
     lm_t = landmark_positions(b_t, V_t, F_t)
     err = np.linalg.norm(lm_img - lm_t, axis=1)
@@ -325,9 +326,8 @@ def _registration_beltrami(V_s, F_s, V_t, F_t, positions, face, bary):
     """
     mu = beltrami_coefficient(V_s, F_s, positions)
     fn = np.cross(V_t[F_t[:, 1]] - V_t[F_t[:, 0]], V_t[F_t[:, 2]] - V_t[F_t[:, 0]])
-    vn = np.zeros_like(V_t)
-    for c in range(3):
-        np.add.at(vn, F_t[:, c], fn)
+    idx = F_t.T.ravel()
+    vn = np.stack([np.bincount(idx, np.tile(fn[:, j], 3), minlength=len(V_t)) for j in range(3)], axis=1)
     n_at = np.einsum("ij,ijk->ik", bary, vn[F_t[face]])  # target normal at each source vertex
     P = positions[F_s]
     img_n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
