@@ -41,6 +41,10 @@ def _newton(fun, x0, tol=1e-24, max_iter=100):
         dec = -g @ step
         if dec <= tol * max(abs(f), 1e-300):
             break
+        if dec <= 1e-13 * abs(f):
+            # the decrease is below the rounding of f: the line search cannot see it,
+            # so take the (tiny) full step, which polishes the gradient, and stop
+            return x + step
         t = 1.0
         while True:
             fn, gn, Hn = fun(x + t * step)

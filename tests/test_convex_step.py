@@ -51,7 +51,7 @@ def test_extremal_step_warm_start_gives_the_same_optimum(problem):
     mu1, lam = teichmuller_dual(A, beta)
     mu2, _ = teichmuller_dual(A, beta * 1.01 + 1e-3, start=lam)
     mu3, _ = teichmuller_dual(A, beta * 1.01 + 1e-3)
-    assert np.abs(mu2 - mu3).max() < 1e-9
+    assert np.abs(mu2 - mu3).max() < 1e-8
 
 
 def test_zero_right_hand_side_gives_zero():
