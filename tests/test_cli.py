@@ -357,3 +357,24 @@ def test_register_quiet_prints_nothing(case):
     assert p.returncode == 0, p.stderr
     assert p.stderr.strip() == ""
     assert case.out.exists()
+
+
+@needs_register
+def test_register_with_face_point_landmarks(case):
+    from tolerances import LANDMARK_REL
+
+    a = case.tmp / "Af.json"
+    b = case.tmp / "Bf.json"
+    a.write_text(json.dumps({"a": 0, "b": 4, "c": {"face": 40, "bary": [0.2, 0.3, 0.5]}, "d": 27}))
+    b.write_text(json.dumps({"a": {"face": 2, "bary": [0.6, 0.2, 0.2]}, "b": 4,
+                             "c": {"face": 40, "bary": [0.5, 0.3, 0.2]}, "d": 27}))
+    summary = case.tmp / "out" / "S.json"
+    p = case.register(None, None, a, b, "--quiet", "--summary", summary)
+    assert p.returncode == 0, p.stderr
+    S = json.loads(summary.read_text())
+    from solver.read_mesh import read_mesh
+
+    Vt = read_mesh(case.tgt).V
+    diag = np.linalg.norm(Vt.max(0) - Vt.min(0))
+    assert S["landmark_error"] <= LANDMARK_REL * diag
+    assert S["flipped_faces"] == 0
