@@ -338,3 +338,26 @@ def test_ict_pair_beats_the_closest_point_baseline():
     ours = np.linalg.norm(reg.positions - tgt.V, axis=1).mean()
     theirs = np.linalg.norm(base - tgt.V, axis=1).mean()
     assert ours <= theirs, f"mean error {ours:.4f} > baseline {theirs:.4f}"
+
+
+def test_register_with_face_point_landmarks_is_exact_there():
+    from solver.landmarks import FacePoint
+    from solver.register import register
+
+    (V_s, F_s, _, L_s), (V_t, F_t, uv_t, L_t) = _demo_pair()
+    L_s, L_t = dict(L_s), dict(L_t)
+    fs = int(np.argwhere((F_s == L_s["nose_tip"]).any(axis=1))[0][0])
+    L_s["nose_tip"] = FacePoint(fs, (0.2, 0.3, 0.5))
+    ft = int(np.argwhere((F_t == L_t["mouth_left"]).any(axis=1))[0][0])
+    L_t["mouth_left"] = FacePoint(ft, (0.3, 0.3, 0.4))
+    reg = register(V_s, F_s, V_t, F_t, L_s, L_t, uv_t=uv_t)
+    s = reg.summary
+    assert s["flipped_faces"] == 0
+    assert s["landmark_error_relative"] <= LANDMARK_REL
+    # Independently: f at the source face point, located in the target disk, lifted to 3D.
+    fp = np.einsum("j,jk->k", np.array([0.2, 0.3, 0.5]), reg.disk_map[F_s[fs]])
+    face, bary, _ = locate_points(reg.target_disk, F_t, fp[None])
+    hit = transfer_positions(V_t, F_t, face, bary)[0]
+    assert np.linalg.norm(hit - V_t[L_t["nose_tip"]]) <= LANDMARK_REL * _diag(V_t)
+    target_mouth = np.einsum("j,jk->k", np.array([0.3, 0.3, 0.4]), V_t[F_t[ft]])
+    assert np.linalg.norm(reg.positions[L_s["mouth_left"]] - target_mouth) <= LANDMARK_REL * _diag(V_t)
