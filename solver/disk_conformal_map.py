@@ -1,0 +1,413 @@
+"""Conformal parameterisation of a disk-topology triangle mesh onto the unit disk.
+
+Method, in two stages:
+
+1. **Conformal energy minimisation with the boundary on the circle.** The discrete
+   conformal energy ``E_C = E_D - A`` (Dirichlet energy minus the signed image area,
+   ``= 2 sum_t area_t |f_zbar|^2``, the LSCM energy) is minimised over maps whose boundary
+   vertices lie on the unit circle in their order, the interior being the cotangent-harmonic
+   extension of the boundary. This is the disk case of the conformal energy minimisation
+   (CEM) of M.-H. Yueh, W.-W. Lin, C.-T. Wu and S.-T. Yau, "An efficient energy
+   minimization for conformal parameterizations", J. Sci. Comput. 73 (2017) 203-227. Our
+   boundary update is a Newton step in the boundary angles whose Hessian is that of the
+   exact conformal map (the Dirichlet-to-Neumann operator of the disk, ``|k| - 1`` on the
+   Fourier mode ``k``), applied by FFT; the modes ``k = 0, +-1`` are the disk Moebius maps
+   and are fixed separately (the image's area-weighted centroid is kept at 0).
+2. **Beltrami least squares.** With the boundary fixed, a few Gauss-Newton steps on
+   ``sum_t |mu_t|^2`` (every face counts the same, as in the mean of ``|mu|``) move the
+   interior vertices; the Gauss-Newton matrix of ``mu ~ 0`` is the cotangent stiffness
+   weighted by ``1 / (image area)`` per triangle. Each step is backtracked until no
+   triangle flips, so the result is flip-free whenever its starting point is.
+
+The starting interior is flip-free by construction when every cotangent weight is
+positive (Tutte / Floater: a convex combination map onto a convex polygon is an
+embedding). If the cotangent-harmonic interior flips a triangle (negative weights on a
+non-Delaunay mesh), it is recomputed with the weights clamped positive, which is again an
+embedding. The final map is checked; :class:`~solver.errors.SolveError` is raised if a
+triangle is still flipped or degenerate.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+from .boundary_loop import boundary_loop
+from .errors import MeshError, SolveError
+
+#: Boundary Newton iterations stop when no angle moves more than this (radians).
+_ANGLE_TOL = 1e-7
+#: ... or when the conformal energy falls by less than this fraction in one iteration.
+_ENERGY_RTOL = 1e-6
+#: At most this many boundary quasi-Newton iterations.
+_MAX_BOUNDARY_ITERATIONS = 30
+#: Gauss-Newton steps on sum |mu|^2 with the boundary fixed.
+_BELTRAMI_STEPS = 2
+#: Cotangents are clipped to +-this (a 1e-5 rad angle) so that needle triangles stay finite.
+_COT_CLIP = 1e5
+
+
+def disk_conformal_map(V, F):
+    """Conformal map of a disk-topology triangle mesh onto the unit disk.
+
+    Parameters
+    ----------
+    V : (n,3) or (n,2) float64
+        Vertex positions.
+    F : (m,3) int64
+        Triangles, consistently oriented, forming one topological disk (validate with
+        :func:`solver.validate.validate_mesh` first). Boundary vertices touching a single
+        triangle are fine.
+
+    Returns
+    -------
+    uv : (n,2) float64
+        Image of every vertex. Boundary vertices lie on the unit circle (``|w| = 1`` to
+        1e-15) in the order of :func:`solver.boundary_loop.boundary_loop` (counter-clockwise),
+        every image triangle is positively oriented, and the area-weighted centroid of the
+        image is near 0 (the disk Moebius normalisation).
+
+    Raises
+    ------
+    MeshError
+        If the arrays have the wrong shape or the mesh has not exactly one boundary loop.
+    SolveError
+        If no flip-free map could be produced (degenerate input triangles).
+
+    Notes
+    -----
+    See the module docstring for the method (conformal energy minimisation on the circle,
+    Yueh et al. 2017, then Gauss-Newton on ``sum |mu|^2``).
+    """
+    V, F = _coerce(V, F)
+    n = len(V)
+    loop = boundary_loop(F)
+    if len(loop) < 3:
+        raise MeshError(f"boundary loop has {len(loop)} vertices; a disk needs at least 3")
+    is_b = np.zeros(n, dtype=bool)
+    is_b[loop] = True
+    inner = np.flatnonzero(~is_b)
+    if len(inner) == 0:
+        uv = _unit(_arc_length_angles(V, loop))
+        out = np.zeros((n, 2))
+        out[loop] = np.c_[uv.real, uv.imag]
+        _check(out, F, loop)
+        return out
+    Z, area = _flat_triangles(V, F)
+    cot = _cotangents(Z)
+    L = _stiffness(F, cot, n)
+    pos = np.full(n, -1, dtype=np.int64)
+    pos[inner] = np.arange(len(inner))
+    L_ii, L_ib, L_bi, L_bb = _blocks(L, inner, loop)
+    # L_ii is symmetric positive definite (a Dirichlet block of a P1 stiffness matrix):
+    # factored once (see _Factor), every boundary iteration reuses the factor.
+    lu = _Factor(L_ii)
+    mass = np.bincount(F.ravel(), np.repeat(area / 3.0, 3), minlength=n)
+
+    theta, w_in = _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass[loop], mass[inner])
+    w = np.empty(n, dtype=np.complex128)
+    w[loop] = _unit(theta)
+    w[inner] = w_in
+    if not np.all(_signed_areas(w, F) > 0):
+        # Negative cotangent weights can fold a harmonic map; positive weights cannot.
+        Lp = _stiffness(F, cot, n, clamp=True)
+        Lp_ii, Lp_ib, _, _ = _blocks(Lp, inner, loop)
+        w[inner] = _Factor(Lp_ii, like=lu).solve(-(Lp_ib @ w[loop]))
+        if not np.all(_signed_areas(w, F) > 0):
+            raise SolveError(
+                f"harmonic start map folds {int(np.sum(_signed_areas(w, F) <= 0))} of "
+                f"{len(F)} triangles even with positive weights (degenerate triangles?)"
+            )
+    w = _beltrami_least_squares(w, Z, F, cot, n, inner, loop, _BELTRAMI_STEPS, lu)
+    uv = np.c_[w.real, w.imag]
+    _check(uv, F, loop)
+    return uv
+
+
+def _coerce(V, F):
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F)
+    if V.ndim != 2 or V.shape[1] not in (2, 3):
+        raise MeshError(f"V must be (n,3) or (n,2) float, got shape {V.shape}")
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise MeshError(f"F must be (m,3) int, got shape {F.shape}")
+    F = F.astype(np.int64, copy=False)
+    if len(F) == 0:
+        raise MeshError("F has no faces")
+    if F.min() < 0 or F.max() >= len(V):
+        raise MeshError(
+            f"F indices must be in [0, {len(V) - 1}], got range [{F.min()}, {F.max()}]"
+        )
+    if V.shape[1] == 2:
+        V = np.c_[V, np.zeros(len(V))]
+    return V, F
+
+
+def _flat_triangles(V, F):
+    """Corners of each triangle laid flat, positively oriented, and the areas."""
+    P = V[F]
+    e1 = P[:, 1] - P[:, 0]
+    e2 = P[:, 2] - P[:, 0]
+    l1 = np.sqrt(np.einsum("ij,ij->i", e1, e1))
+    cr = np.cross(e1, e2)
+    area2 = np.sqrt(np.einsum("ij,ij->i", cr, cr))
+    bad = np.flatnonzero((l1 <= 0) | (area2 <= 0))
+    if len(bad):
+        raise MeshError(
+            f"{len(bad)} faces have zero area (first: face {int(bad[0])} "
+            f"{tuple(F[bad[0]].tolist())}); remove them"
+        )
+    Z = np.zeros((len(F), 3), dtype=np.complex128)
+    Z[:, 1] = l1
+    Z[:, 2] = (np.einsum("ij,ij->i", e1, e2) + 1j * area2) / l1
+    return Z, 0.5 * area2
+
+
+def _cotangents(Z):
+    """(m,3) cotangent of the angle at each corner of the flat triangles."""
+    cot = np.empty(Z.shape)
+    for k in range(3):
+        a = Z[:, (k + 1) % 3] - Z[:, k]
+        b = Z[:, (k + 2) % 3] - Z[:, k]
+        p = np.conj(a) * b
+        cot[:, k] = p.real / p.imag
+    return np.clip(cot, -_COT_CLIP, _COT_CLIP)
+
+
+def _stiffness(F, cot, n, weight=None, clamp=False):
+    """P1 stiffness (cotangent Laplacian) ``K_ij = -(cot a + cot b)/2``, K 1 = 0.
+
+    ``weight`` (m,) scales each triangle's contribution. ``clamp`` makes every off-diagonal
+    weight positive (at least 1e-3 of the mean |weight|), for a Tutte embedding.
+    """
+    c = 0.5 * cot if weight is None else 0.5 * cot * weight[:, None]
+    i = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
+    j = np.concatenate([F[:, 2], F[:, 0], F[:, 1]])
+    c = c.T.ravel()
+    K = sp.csr_matrix((-np.concatenate([c, c]), (np.concatenate([i, j]), np.concatenate([j, i]))),
+                      shape=(n, n))
+    K.sum_duplicates()
+    if clamp:
+        floor = 1e-3 * np.mean(np.abs(K.data))
+        K.data = np.minimum(K.data, -floor)
+    K = K - sp.diags(np.asarray(K.sum(axis=1)).ravel())
+    return K.tocsr()
+
+
+def _blocks(K, inner, loop):
+    K_i = K[inner]
+    K_b = K[loop]
+    return K_i[:, inner].tocsc(), K_i[:, loop].tocsr(), K_b[:, inner].tocsr(), K_b[:, loop].tocsr()
+
+
+class _Factor:
+    """Sparse LU of a symmetric positive definite matrix, solving complex right-hand sides.
+
+    scipy has no sparse Cholesky; SuperLU with a minimum-degree ordering of ``A^T + A``,
+    diagonal pivots (``SymmetricMode``) and no row pivoting factors an SPD matrix stably.
+    ``like`` reuses another factor's ordering for a matrix with the same pattern (saves
+    the ordering time; the fill is the same).
+    """
+
+    def __init__(self, A, like=None):
+        opts = {"SymmetricMode": True}
+        if like is None:
+            self.order = None
+            self.lu = sla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                               options=opts)
+        else:
+            self.order = like.order if like.order is not None else np.argsort(like.lu.perm_c)
+            p = self.order
+            self.lu = sla.splu(A.tocsr()[p][:, p].tocsc(), permc_spec="NATURAL",
+                               diag_pivot_thresh=0.0, options=opts)
+
+    def solve(self, rhs):
+        """Solve ``A x = rhs`` for complex ``rhs`` (its real and imaginary parts at once)."""
+        b = np.empty((len(rhs), 2))
+        b[:, 0] = rhs.real
+        b[:, 1] = rhs.imag
+        if self.order is None:
+            x = self.lu.solve(b)
+        else:
+            x = np.empty_like(b)
+            x[self.order] = self.lu.solve(b[self.order])
+        return x[:, 0] + 1j * x[:, 1]
+
+
+def _unit(theta):
+    return np.cos(theta) + 1j * np.sin(theta)
+
+
+def _arc_length_angles(V, loop):
+    d = V[np.roll(loop, -1)] - V[loop]
+    el = np.sqrt(np.einsum("ij,ij->i", d, d))
+    return 2 * np.pi * np.concatenate([[0.0], np.cumsum(el)[:-1]]) / el.sum()
+
+
+def _signed_areas(w, F):
+    W = w[F]
+    return 0.5 * np.imag(np.conj(W[:, 1] - W[:, 0]) * (W[:, 2] - W[:, 0]))
+
+
+def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
+    """Minimise ``E_D - A`` over boundary angles (interior harmonic); see module docstring.
+
+    Quasi-Newton (L-BFGS) in the boundary angles whose initial inverse Hessian is that of
+    the exact conformal map, ``1 / (|k| - 1)`` on Fourier mode ``k`` of the angle
+    perturbation, applied by FFT on a uniform grid; the modes ``k = 0, +-1`` (disk Moebius
+    maps) are left out of every step and fixed by keeping the centroid at 0.
+
+    Returns the boundary angles (nb,) (increasing, span 2 pi) and the interior image.
+    """
+    nb = len(loop)
+    n_grid = 1 << int(np.ceil(np.log2(8 * nb)))
+    grid = np.arange(n_grid) * (2 * np.pi / n_grid)
+    k = np.arange(n_grid // 2 + 1)
+    inv_h = np.zeros(len(k))
+    inv_h[2:] = 1.0 / (k[2:] - 1.0)
+    m_tot = mass_b.sum() + mass_i.sum()
+
+    def evaluate(th):
+        wb = _unit(th)
+        wi = lu.solve(-(L_ib @ wb))
+        gd = L_bb @ wb + L_bi @ wi
+        e_d = 0.5 * np.real(np.vdot(wb, gd))
+        nxt, prv = np.roll(wb, -1), np.roll(wb, 1)
+        area = 0.5 * np.sum(np.imag(np.conj(wb) * nxt))
+        g = gd + 0.5j * (nxt - prv)  # gradient of E_D - A in (x + i y)
+        return wb, wi, e_d - area, np.real(np.conj(g) * 1j * wb)
+
+    def precondition(th, g):
+        # g_b ~ (L2 gradient density) * (node spacing); Newton step of the disk's Hessian.
+        h = 0.5 * (np.roll(th, -1) - np.roll(th, 1))
+        h[0] += np.pi
+        h[-1] += np.pi
+        r = np.interp(grid, th, g / h, period=2 * np.pi)
+        r = np.fft.irfft(np.fft.rfft(r) * inv_h, n_grid)
+        return np.interp(th, grid, r, period=2 * np.pi)
+
+    def centred(th, wb, wi):
+        c = (mass_b @ wb + mass_i @ wi) / m_tot
+        if abs(c) < 1e-9:
+            return None
+        wm = (wb - c) / (1 - np.conj(c) * wb)
+        return np.angle(wm[0]) + np.concatenate([[0.0], np.cumsum(np.angle(wm[1:] / wm[:-1]))])
+
+    theta = _arc_length_angles(V, loop)
+    wb, wi, energy, g = evaluate(theta)
+    th_c = centred(theta, wb, wi)
+    if th_c is not None:
+        theta = th_c
+        wb, wi, energy, g = evaluate(theta)
+    S, Y = [], []
+    for _ in range(_MAX_BOUNDARY_ITERATIONS):
+        # L-BFGS two-loop recursion with the FFT preconditioner as the initial inverse Hessian.
+        q = g.copy()
+        coef = []
+        for s_, y_ in reversed(list(zip(S, Y))):
+            a = (s_ @ q) / (y_ @ s_)
+            coef.append(a)
+            q -= a * y_
+        r = precondition(theta, q)
+        for (s_, y_), a in zip(zip(S, Y), reversed(coef)):
+            r += s_ * (a - (y_ @ r) / (y_ @ s_))
+        d = -r
+        slope = g @ d
+        if not slope < 0:
+            S, Y = [], []
+            d = -precondition(theta, g)
+            slope = g @ d
+            if not slope < 0:
+                break
+        t = 1.0
+        accepted = False
+        while t > 1e-6:
+            th_new = theta + t * d
+            if np.all(np.diff(th_new) > 0) and th_new[-1] - th_new[0] < 2 * np.pi:
+                wb_n, wi_n, e_n, g_n = evaluate(th_new)
+                if e_n <= energy + 1e-4 * t * slope:
+                    accepted = True
+                    break
+            t *= 0.5
+        if not accepted:
+            break
+        s_, y_ = th_new - theta, g_n - g
+        if t < 1.0:
+            S, Y = [], []  # far from the quadratic regime: curvature pairs would mislead
+        elif y_ @ s_ > 0:
+            S.append(s_)
+            Y.append(y_)
+            S, Y = S[-6:], Y[-6:]
+        decrease = energy - e_n
+        theta, wb, wi, energy, g = th_new, wb_n, wi_n, e_n, g_n
+        if decrease <= _ENERGY_RTOL * energy or np.max(np.abs(s_)) < _ANGLE_TOL:
+            break
+    th_c = centred(theta, wb, wi)
+    if th_c is not None:
+        theta = th_c
+        wb, wi, energy, g = evaluate(theta)
+    return theta, wi
+
+
+def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
+    """Gauss-Newton on ``sum_t |mu_t|^2`` over interior vertices, never flipping a triangle."""
+    e1 = Z[:, 1] - Z[:, 0]
+    e2 = Z[:, 2] - Z[:, 0]
+    den = e1 * np.conj(e2) - np.conj(e1) * e2
+    alpha = np.stack([np.conj(e1) - np.conj(e2), np.conj(e2), -np.conj(e1)], axis=1) / den[:, None]
+    beta = np.stack([e2 - e1, -e2, e1], axis=1) / den[:, None]
+    flat = F.ravel()
+
+    def objective(ww):
+        W = ww[F]
+        fz = np.einsum("ij,ij->i", alpha, W)
+        fzb = np.einsum("ij,ij->i", beta, W)
+        mu = fzb / fz
+        return float(np.sum(mu.real ** 2 + mu.imag ** 2)), mu, fz
+
+    def gradient(mu, fz):
+        # d|mu|^2 / d(x + i y) = 2 mu conj(dmu/dw), mu holomorphic in w.
+        dmu = (beta - mu[:, None] * alpha) / fz[:, None]
+        gk = (2 * mu[:, None] * np.conj(dmu)).ravel()
+        return np.bincount(flat, gk.real, n) + 1j * np.bincount(flat, gk.imag, n)
+
+    val, mu, fz = objective(w)
+    # Gauss-Newton model at mu ~ 0: sum_t |dmu_t . dw|^2 = sum_t c_t area_t |dw_zbar|^2 with
+    # c_t = 1 / (area_t |f_z|^2) (about 1 / image area); for the anti-conformal part that
+    # drives the descent, area_t |dw_zbar|^2 is the Dirichlet energy of dw on t, so the model
+    # Hessian is the stiffness matrix with per-triangle weights c_t (SPD, same pattern as L).
+    area = 0.25 * np.abs(den)
+    P_ii = _blocks(_stiffness(F, cot, n, weight=1.0 / (area * np.abs(fz) ** 2)), inner, loop)[0]
+    lu = _Factor(P_ii, like=like)
+    for _ in range(steps):
+        g = gradient(mu, fz)[inner]
+        d = -lu.solve(g)
+        slope = np.real(np.vdot(g, d))
+        if slope >= 0:
+            break
+        t = 1.0
+        while t > 1e-4:
+            trial = w.copy()
+            trial[inner] += t * d
+            if np.all(_signed_areas(trial, F) > 0):
+                v_n, mu_n, fz_n = objective(trial)
+                if v_n <= val + 1e-4 * t * slope:
+                    break
+            t *= 0.5
+        else:
+            break
+        w, val, mu, fz = trial, v_n, mu_n, fz_n
+    return w
+
+
+def _check(uv, F, loop):
+    w = uv[:, 0] + 1j * uv[:, 1]
+    a = _signed_areas(w, F)
+    bad = np.flatnonzero(~(a > 0))
+    if len(bad):
+        raise SolveError(
+            f"disk map folds or collapses {len(bad)} of {len(F)} triangles "
+            f"(first: face {int(bad[0])}, signed area {a[bad[0]]:.3g})"
+        )
+    ang = np.angle(w[np.roll(loop, -1)] / w[loop])
+    if not (np.all(ang > 0) and abs(ang.sum() - 2 * np.pi) < 1e-6):
+        raise SolveError("disk map boundary is not in counter-clockwise order around the circle")
