@@ -86,8 +86,10 @@ class Registration(NamedTuple):
         the target has no UVs).
     mu : (m_s,) complex128
         Beltrami coefficient of the registration (source surface -> target surface, the PL
-        map taking source vertices to ``positions``) per source face; `|mu| >= 1` marks a face
-        folded on the target surface (its image's normal against the target's). `|mu|` is frame free;
+        map taking source vertices to ``positions``) per source face, as
+        :func:`~solver.beltrami_coefficient.beltrami_coefficient` gives it: each image triangle
+        is laid flat positively oriented, so `|mu| < 1` unless degenerate (folds on the surface
+        are counted in ``summary['surface_folds']``). `|mu|` is frame free;
         `arg mu` is measured in each source face's own frame: the face laid flat with its
         corner 0 at the origin and the edge from corner 0 to corner 1 along the positive real
         axis (the target triangle's frame does not affect `mu`).
@@ -98,8 +100,8 @@ class Registration(NamedTuple):
         landmark and the target landmark, target units), ``landmark_error_relative`` (the same
         over the target's bounding box diagonal), ``landmark_error_disk`` (in the target
         disk), ``flipped_faces`` (source faces whose disk map has non-positive signed area),
-        ``surface_folds`` (faces with `|mu| >= 1`: folded or degenerate on
-        the target surface), ``mu_max``, ``mu_mean`` (of ``mu``), ``disk_mu_max``, ``disk_mu_mean`` (of `f`),
+        ``surface_folds`` (morphed faces facing away from the target surface
+        where they land; `mu` cannot show these, see above), ``mu_max``, ``mu_mean`` (of ``mu``), ``disk_mu_max``, ``disk_mu_mean`` (of `f`),
         ``iterations``, ``method``, ``outside_points`` (source vertices snapped onto the target
         disk's boundary polygon), ``seconds`` (per stage, plus ``total`` and ``teichmuller``:
         the landmark map stage, whichever method).
@@ -264,7 +266,8 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     yield Progress("transfer", done, "morph, UVs and distortion")
     positions = transfer_positions(V_t, F_t, face, bary)
     uv = None if uv_t is None else transfer_corner_uvs(uv_t, F_s, face, bary)
-    mu = _registration_beltrami(V_s, F_s, V_t, F_t, positions, face, bary)
+    mu = beltrami_coefficient(V_s, F_s, positions)
+    folds = _surface_folds(F_s, V_t, F_t, positions, disk_map, locator)
 
     # The registration at each landmark: f at the source landmark, then phi_T^{-1}.
     f_p = landmark_positions(b_s, disk_map, F_s)
@@ -284,7 +287,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
         "landmark_error_disk": float(np.linalg.norm(f_p - q, axis=1).max()),
         "landmark_errors": {nm: float(e) for nm, e in zip(names, err)},
         "flipped_faces": int(np.count_nonzero(_signed_areas(disk_map, F_s) <= 0)),
-        "surface_folds": int(np.count_nonzero(np.abs(mu) >= 1)),
+        "surface_folds": folds,
         "mu_max": float(np.abs(mu).max()),
         "mu_mean": float(np.abs(mu).mean()),
         "disk_mu_max": float(np.abs(disk_mu).max()),
@@ -315,26 +318,21 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     return reg
 
 
-def _registration_beltrami(V_s, F_s, V_t, F_t, positions, face, bary):
-    """Beltrami coefficient of the PL map source surface -> morph, folds included.
+def _surface_folds(F_s, V_t, F_t, positions, disk_map, locator):
+    """Source faces whose morphed triangle faces away from the target surface.
 
-    :func:`beltrami_coefficient` lays each image triangle flat with positive orientation,
-    so a triangle flipped on the target surface would look unfolded. Its orientation is
-    checked against the target's normal where its corners land (the area-weighted vertex
-    normals of the target, interpolated); a flipped one gets the coefficient of the map
-    followed by a reflection, `1 / conj(mu)`, whose modulus is >= 1.
+    A morphed triangle (straight between its corners' images) is compared with the target
+    face that contains the image of the source face's centroid: a negative dot product of
+    their normals counts as a fold. (Comparing with interpolated vertex normals instead
+    would flag the identity map itself where the target creases sharply, e.g. eyelids.)
     """
-    mu = beltrami_coefficient(V_s, F_s, positions)
-    fn = np.cross(V_t[F_t[:, 1]] - V_t[F_t[:, 0]], V_t[F_t[:, 2]] - V_t[F_t[:, 0]])
-    idx = F_t.T.ravel()
-    vn = np.stack([np.bincount(idx, np.tile(fn[:, j], 3), minlength=len(V_t)) for j in range(3)], axis=1)
-    n_at = np.einsum("ij,ijk->ik", bary, vn[F_t[face]])  # target normal at each source vertex
+    c = disk_map[F_s].mean(axis=1)
+    tf, _, _ = locator.locate(c)
+    T = V_t[F_t[tf]]
+    n_t = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
     P = positions[F_s]
-    img_n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    flipped = np.einsum("ij,ij->i", img_n, n_at[F_s].sum(axis=1)) < 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mu[flipped] = np.where(np.abs(mu[flipped]) > 0, 1.0 / np.conj(mu[flipped]), np.inf)
-    return mu
+    n_s = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    return int(np.count_nonzero(np.einsum("ij,ij->i", n_s, n_t) < 0))
 
 
 def _signed_areas(uv, F):
