@@ -3,6 +3,7 @@
 Pure numpy/scipy/clarabel/cvxpy; never imports bpy. This module only re-exports.
 """
 
+from .disk_conformal_map import disk_conformal_map
 from .errors import LCDError, LandmarkError, MeshError, SolveError
 from .landmarks import (
     FacePoint,
@@ -20,3 +21,4 @@ __all__ = ["LCDError", "LandmarkError", "MeshError", "SolveError"]
 __all__ += ["FacePoint", "landmark_from_weights", "landmark_positions", "match_landmarks",
             "read_landmarks", "validate_landmarks", "Mesh", "read_mesh", "validate_mesh"]
 __all__ += ["Progress", "Registration", "iter_register", "register"]
+__all__ += ["disk_conformal_map"]
