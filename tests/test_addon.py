@@ -662,3 +662,51 @@ def test_modal_run_finishes_like_execute(fresh):
     modal_key = shape_key_co(src, "LCD_Target")
     assert bpy.ops.lcd.register(source="Src", target="Tgt") == {"FINISHED"}
     assert np.abs(shape_key_co(src, "LCD_Target") - modal_key).max() < 1e-6
+
+
+# ---------------------------------------------------------------- scripts
+
+def _write_obj(path, V, F):
+    lines = [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in V]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in F]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_batch_register_fits_the_template_to_every_scan(fresh, tmp_path):
+    import json
+
+    sys.path.insert(0, str(REPO / "scripts"))
+    try:
+        batch = importlib.import_module("batch_register")
+    finally:
+        sys.path.remove(str(REPO / "scripts"))
+    m = shared_mesh("mediapipe/canonical_face_model.obj")
+    lm = shared_landmarks("mediapipe/canonical_face_model.obj")
+    scans = []
+    for i, (sx, bend) in enumerate([(1.1, 0.3), (0.9, -0.2)]):
+        V = m.V.copy()
+        V[:, 0] *= sx
+        V[:, 2] += bend * np.sin(V[:, 0] / 4)
+        p = tmp_path / f"scan{i}.obj"
+        _write_obj(p, V, m.F)
+        (tmp_path / f"scan{i}.landmarks.json").write_text(json.dumps(lm))
+        scans.append((p, V))
+    bad = tmp_path / "nolandmarks.obj"
+    _write_obj(bad, m.V, m.F)
+    template = REPO.parent / "shared" / "data" / "mediapipe" / "canonical_face_model.obj"
+    out = tmp_path / "out"
+    status = batch.main(["--template", str(template), "--scans", *[str(p) for p, _ in scans],
+                         str(bad), "--out", str(out)])
+    assert status == 1                                   # the scan without landmarks failed
+    summary = json.loads((out / "summary.json").read_text())
+    assert "no landmark pairs" in summary["nolandmarks"]["error"]
+    assert (out / "batch.blend").exists()
+    from solver.read_mesh import read_mesh
+    for p, V in scans:
+        entry = summary[p.stem]
+        assert "error" not in entry and entry["mu_max"] < 1
+        fit = read_mesh(out / entry["obj"])
+        assert fit.V.shape == m.V.shape and fit.uv is not None      # template topology + UVs
+        diag = np.linalg.norm(V.max(0) - V.min(0))
+        for name, vid in lm.items():
+            assert np.linalg.norm(fit.V[vid] - V[vid]) < 1e-5 * diag, (p.name, name)
