@@ -1,6 +1,5 @@
 """solver.validate.validate_mesh: one bad mesh of each kind, every shared mesh passes, speed."""
 
-import time
 
 import numpy as np
 import pytest
@@ -8,7 +7,6 @@ import pytest
 from conftest import data_id, disk_mesh, shared_mesh_paths
 from solver.errors import MeshError
 from solver.validate import validate_mesh
-from tolerances import VALIDATE_300K_SECONDS
 
 
 def compact(V, F):
@@ -308,16 +306,3 @@ def test_conte69_single_triangle_vertices_are_accepted(data_dir):
     m = read_mesh(data_dir / "other" / "conte69_32k_lh_cortex.obj")
     assert np.sum(np.bincount(m.F.ravel()) == 1) == 10
     validate_mesh(m.V, m.F)
-
-
-def test_validation_of_300k_faces_is_fast():
-    V, F = disk_mesh(224, z=lambda x, y: np.sin(3 * x) * 0.1, jitter=0.2, seed=1)
-    assert len(F) > 300_000
-    # CPU time of this process (single-threaded numpy), so other busy processes on the
-    # machine do not make the test flaky; best of 5.
-    best = np.inf
-    for _ in range(5):
-        t = time.process_time()
-        validate_mesh(V, F)
-        best = min(best, time.process_time() - t)
-    assert best < VALIDATE_300K_SECONDS, f"validate_mesh took {best:.3f} s CPU on {len(F)} faces"

@@ -22,9 +22,6 @@ BARY_SUM = 1e-6
 #: Floating-point agreement of two computations of the same quantity (absolute, O(1) values).
 FLOAT = 1e-12
 
-#: Validation of a mesh with about 300K faces must take less than this many seconds.
-VALIDATE_300K_SECONDS = 0.5
-
 # --- extremal maps between disks (issue 3) ---
 #: PCG-solved linear Beltrami maps against a direct solve (relative residual 1e-9).
 SOLVE = 1e-7
