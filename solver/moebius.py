@@ -72,10 +72,27 @@ def fit_disk_moebius(p, q):
         d = unpack(x)(p) - q
         return np.r_[d.real, d.imag]
 
+    # Starts: the best rotation alone, and the map taking the landmarks' centroid to the
+    # targets' centroid followed by its best rotation (both in closed form); a few more
+    # rotations guard against a poor local minimum when the sets are far apart.
+    def rotation_start(a):
+        m = DiskMoebius(a=a)
+        return float(np.angle(np.sum(q * np.conj(m(p)))))
+
+    starts = [(0j, rotation_start(0j))]
+    pc, qc = p.mean(), q.mean()
+    if abs(pc) < 1 and abs(qc) < 1:
+        a = (pc - qc) / (1 - qc * np.conj(pc))
+        starts.append((a, rotation_start(a)))
+    starts += [(0j, th) for th in (starts[0][1] + np.pi / 2, starts[0][1] + np.pi, starts[0][1] - np.pi / 2)]
     best = None
-    for th0 in np.linspace(-np.pi, np.pi, 8, endpoint=False):
-        sol = least_squares(resid, np.array([0.0, 0.0, th0]), method="lm", xtol=1e-15, ftol=1e-15)
-        if best is None or sol.cost < best.cost:
+    for a, th0 in starts:
+        r = abs(a)
+        s = a * (np.arctanh(min(r, 0.999)) / r if r > 1e-12 else 1.0)
+        sol = least_squares(resid, np.array([s.real, s.imag, th0]), method="lm", xtol=1e-15, ftol=1e-15)
+        if best is None or sol.cost < best.cost - 1e-15:
             best = sol
+        if best.cost < 1e-20:
+            break
     M = unpack(best.x)
     return DiskMoebius(a=complex(M.a), theta=float(np.angle(np.exp(1j * M.theta))))
