@@ -41,7 +41,11 @@ _ENERGY_RTOL = 1e-6
 #: At most this many boundary quasi-Newton iterations.
 _MAX_BOUNDARY_ITERATIONS = 30
 #: Gauss-Newton steps on sum |mu|^2 with the boundary fixed.
-_BELTRAMI_STEPS = 2
+_BELTRAMI_STEPS = 5
+#: Weight of the quartic term: the interior minimises sum |mu|^2 + _KAPPA |mu|^4.
+_KAPPA = 3.0
+#: L-BFGS memory (pairs) of both quasi-Newton loops.
+_MEMORY = 6
 #: Cotangents are clipped to +-this (a 1e-5 rad angle) so that needle triangles stay finite.
 _COT_CLIP = 1e5
 
@@ -336,7 +340,7 @@ def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
         elif y_ @ s_ > 0:
             S.append(s_)
             Y.append(y_)
-            S, Y = S[-6:], Y[-6:]
+            S, Y = S[-_MEMORY:], Y[-_MEMORY:]
         decrease = energy - e_n
         theta, wb, wi, energy, g = th_new, wb_n, wi_n, e_n, g_n
         if decrease <= _ENERGY_RTOL * energy or np.max(np.abs(s_)) < _ANGLE_TOL:
@@ -362,12 +366,14 @@ def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
         fz = np.einsum("ij,ij->i", alpha, W)
         fzb = np.einsum("ij,ij->i", beta, W)
         mu = fzb / fz
-        return float(np.sum(mu.real ** 2 + mu.imag ** 2)), mu, fz
+        a2 = mu.real ** 2 + mu.imag ** 2
+        return float(np.sum(a2 + _KAPPA * a2 ** 2)), mu, fz
 
     def gradient(mu, fz):
         # d|mu|^2 / d(x + i y) = 2 mu conj(dmu/dw), mu holomorphic in w.
         dmu = (beta - mu[:, None] * alpha) / fz[:, None]
-        gk = (2 * mu[:, None] * np.conj(dmu)).ravel()
+        a2 = mu.real ** 2 + mu.imag ** 2
+        gk = ((2 * (1 + 2 * _KAPPA * a2) * mu)[:, None] * np.conj(dmu)).ravel()
         return np.bincount(flat, gk.real, n) + 1j * np.bincount(flat, gk.imag, n)
 
     val, mu, fz = objective(w)
@@ -376,14 +382,30 @@ def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
     # drives the descent, area_t |dw_zbar|^2 is the Dirichlet energy of dw on t, so the model
     # Hessian is the stiffness matrix with per-triangle weights c_t (SPD, same pattern as L).
     area = 0.25 * np.abs(den)
-    P_ii = _blocks(_stiffness(F, cot, n, weight=1.0 / (area * np.abs(fz) ** 2)), inner, loop)[0]
+    a2 = np.abs(mu) ** 2
+    P_ii = _blocks(_stiffness(F, cot, n, weight=(1 + 2 * _KAPPA * a2) / (area * np.abs(fz) ** 2)), inner, loop)[0]
     lu = _Factor(P_ii, like=like)
+    g = gradient(mu, fz)[inner]
+    S, Y = [], []
     for _ in range(steps):
-        g = gradient(mu, fz)[inner]
-        d = -lu.solve(g)
-        slope = np.real(np.vdot(g, d))
-        if slope >= 0:
-            break
+        # L-BFGS two-loop recursion, the Gauss-Newton matrix as the initial Hessian.
+        q = g.copy()
+        coef = []
+        for s_, y_ in reversed(list(zip(S, Y))):
+            a = _rdot(s_, q) / _rdot(y_, s_)
+            coef.append(a)
+            q -= a * y_
+        r = lu.solve(q)
+        for (s_, y_), a in zip(zip(S, Y), reversed(coef)):
+            r += s_ * (a - _rdot(y_, r) / _rdot(y_, s_))
+        d = -r
+        slope = _rdot(g, d)
+        if not slope < 0:
+            S, Y = [], []
+            d = -lu.solve(g)
+            slope = _rdot(g, d)
+            if not slope < 0:
+                break
         t = 1.0
         while t > 1e-4:
             trial = w.copy()
@@ -395,8 +417,19 @@ def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
             t *= 0.5
         else:
             break
-        w, val, mu, fz = trial, v_n, mu_n, fz_n
+        g_n = gradient(mu_n, fz_n)[inner]
+        s_, y_ = t * d, g_n - g
+        if _rdot(y_, s_) > 0:
+            S.append(s_)
+            Y.append(y_)
+            S, Y = S[-_MEMORY:], Y[-_MEMORY:]
+        w, val, mu, fz, g = trial, v_n, mu_n, fz_n, g_n
     return w
+
+
+def _rdot(a, b):
+    """Real inner product of complex vectors (as vectors of R^2n)."""
+    return float(np.real(np.vdot(a, b)))
 
 
 def _check(uv, F, loop):
