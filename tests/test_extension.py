@@ -55,7 +55,8 @@ def test_zips_per_platform_small_and_clean(zips):
         with zipfile.ZipFile(path) as z:
             names = z.namelist()
         top = {n.split("/", 1)[0] for n in names}
-        assert top == ZIP_TOP_LEVEL, (name, top - ZIP_TOP_LEVEL)
+        extra = {t for t in top - ZIP_TOP_LEVEL if not t.startswith(("LICENSE", "COPYING"))}
+        assert ZIP_TOP_LEVEL <= top and not extra, (name, extra)
         assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
         wheels = [n.split("/", 1)[1] for n in names if n.startswith("wheels/")]
         dists = [w.split("-")[0].lower() for w in wheels]
@@ -128,6 +129,7 @@ ball.name = "Ball"
 for i, k in enumerate(lm_b):
     ball.vertex_groups.new(name="LM_" + k).add([40 + 3 * i], 1.0, "REPLACE")
 bpy.context.view_layer.update()
+bpy.ops.wm.save_as_mainfile(filepath=SCENE, copy=True)      # for the headless command test
 
 before = snapshot(A)
 try:
@@ -206,8 +208,41 @@ out["folded_agree_share"] = float(np.mean(folded == (written >= 1)))
 bpy.ops.ed.undo()
 A = bpy.data.objects["A"]
 out["undo_restored"] = snapshot(A) == before
+bpy.ops.wm.save_userpref()          # as `blender --command extension install-file -e` does
 print("RESULT:" + json.dumps(out))
 '''
+
+
+# The README's headless command, run in a new process that only has the saved preferences
+# (the extension installed and enabled there) and the saved scene.
+HEADLESS = r'''
+import json, sys
+sys.path.insert(0, SITE)
+import bpy
+# A Blender binary loads the user preferences (and so enables the extension) at start-up;
+# the bpy module starts from factory settings, so load them as Blender would.
+bpy.ops.wm.read_userpref()
+bpy.ops.wm.open_mainfile(filepath=SCENE)
+exec(EXPR)
+bpy.ops.wm.open_mainfile(filepath=SCENE)
+me = bpy.data.objects["A"].data
+print("RESULT:" + json.dumps({
+    "shape_keys": [k.name for k in me.shape_keys.key_blocks] if me.shape_keys else [],
+    "uv": [l.name for l in me.uv_layers],
+    "target_keys": bool(bpy.data.objects["B"].data.shape_keys)}))
+'''
+README_EXPR = ("import bpy; bpy.ops.lcd.register(source='A', target='B'); "
+               "bpy.ops.wm.save_mainfile()")
+
+
+def _run_child(code, tmp, env):
+    script = tmp / "child.py"
+    script.write_text(code)
+    r = subprocess.run([sys.executable, "-I", "-S", str(script)], capture_output=True, text=True,
+                       env=env, cwd=tmp, timeout=600)
+    lines = [l for l in r.stdout.splitlines() if l.startswith("RESULT:")]
+    assert r.returncode == 0 and lines, r.stdout[-3000:] + r.stderr[-3000:]
+    return json.loads(lines[-1][len("RESULT:"):])
 
 
 @pytest.fixture(scope="module")
@@ -220,16 +255,15 @@ def installed_run(zips, tmp_path_factory):
         if (SITE / name).exists():
             (site / name).symlink_to(SITE / name)
     assert not any((site / b).exists() for b in BUNDLED)
-    script = tmp / "child.py"
-    script.write_text(f"SITE = {str(site)!r}\nZIP = {str(zips['lcd-0.1.0-linux_x64.zip'])!r}\n"
-                      f"DATA = {str(DATA)!r}\nMU_TOL = {MU_REL!r}\n" + CHILD)
     env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(tmp),
            "BLENDER_USER_RESOURCES": str(tmp / "blender_user")}
-    r = subprocess.run([sys.executable, "-I", "-S", str(script)], capture_output=True, text=True,
-                       env=env, cwd=tmp, timeout=600)
-    lines = [l for l in r.stdout.splitlines() if l.startswith("RESULT:")]
-    assert r.returncode == 0 and lines, r.stdout[-3000:] + r.stderr[-3000:]
-    return json.loads(lines[-1][len("RESULT:"):]), tmp
+    scene = tmp / "scene.blend"
+    out = _run_child(f"SITE = {str(site)!r}\nZIP = {str(zips['lcd-0.1.0-linux_x64.zip'])!r}\n"
+                     f"DATA = {str(DATA)!r}\nMU_TOL = {MU_REL!r}\nSCENE = {str(scene)!r}\n"
+                     + CHILD, tmp, env)
+    out["headless"] = _run_child(f"SITE = {str(site)!r}\nSCENE = {str(scene)!r}\n"
+                                 f"EXPR = {README_EXPR!r}\n" + HEADLESS, tmp, env)
+    return out, tmp
 
 
 def test_solver_packages_come_only_from_the_zip(installed_run):
@@ -264,3 +298,10 @@ def test_installed_register_outputs_match_the_target(installed_run):
 def test_undo_restores_the_installed_run(installed_run):
     out, _ = installed_run
     assert out["undo_restored"]
+
+
+def test_readme_headless_command_registers_and_saves(installed_run):
+    out, _ = installed_run
+    h = out["headless"]
+    assert h["shape_keys"] == ["Basis", "LCD_Target"] and "LCD_Transfer" in h["uv"]
+    assert not h["target_keys"]
