@@ -9,15 +9,24 @@ Method, in two stages:
    extension of the boundary. This is the disk case of the conformal energy minimisation
    (CEM) of M.-H. Yueh, W.-W. Lin, C.-T. Wu and S.-T. Yau, "An efficient energy
    minimization for conformal parameterizations", J. Sci. Comput. 73 (2017) 203-227. Our
-   boundary update is a Newton step in the boundary angles whose Hessian is that of the
-   exact conformal map (the Dirichlet-to-Neumann operator of the disk, ``|k| - 1`` on the
-   Fourier mode ``k``), applied by FFT; the modes ``k = 0, +-1`` are the disk Moebius maps
-   and are fixed separately (the image's area-weighted centroid is kept at 0).
-2. **Beltrami least squares.** With the boundary fixed, a few Gauss-Newton steps on
-   ``sum_t |mu_t|^2`` (every face counts the same, as in the mean of ``|mu|``) move the
-   interior vertices; the Gauss-Newton matrix of ``mu ~ 0`` is the cotangent stiffness
-   weighted by ``1 / (image area)`` per triangle. Each step is backtracked until no
-   triangle flips, so the result is flip-free whenever its starting point is.
+   boundary update is quasi-Newton (L-BFGS) in the boundary angles, with the Hessian of the
+   exact conformal map as the initial Hessian (the Dirichlet-to-Neumann operator of the
+   disk: ``|k| - 1`` on Fourier mode ``k`` of the angle perturbation), applied by FFT; one
+   factorisation of the interior Laplacian serves every iteration. The modes
+   ``k = 0, +-1`` are the disk Moebius maps: they are left out of the steps and fixed by
+   keeping the image's area-weighted centroid at 0.
+2. **Beltrami least squares.** With the boundary fixed, a few quasi-Newton steps on
+   ``sum_t |mu_t|^2 + 3 |mu_t|^4`` (every face counts the same, as in the mean of ``|mu|``;
+   the quartic term holds the largest ``|mu|`` down) move the interior vertices. The initial
+   Hessian of the L-BFGS recursion is the Gauss-Newton matrix at ``mu ~ 0``: the cotangent
+   stiffness with per-triangle weights ``(1 + 6|mu_t|^2) / (image area)``, factored once.
+   Each step is backtracked until no triangle flips, so the result is flip-free whenever
+   its starting point is. (The cotangent-harmonic interior of stage 1 minimises the
+   image-area weighted ``sum_t area_t |f_zbar|^2`` instead, which lets small image triangles
+   keep larger ``|mu|``.) This refinement is ours; it plays the part of the quasi-conformal
+   correction of Choi and Lui's fast disk conformal map (P. T. Choi and L. M. Lui, J. Sci.
+   Comput. 65 (2015) 1065-1090), whose published code this beats on both ``max |mu|`` and
+   ``mean |mu|`` (see benchmarks/bench_disk_conformal_map.py).
 
 The starting interior is flip-free by construction when every cotangent weight is
 positive (Tutte / Floater: a convex combination map onto a convex polygon is an
@@ -40,7 +49,7 @@ _ANGLE_TOL = 1e-7
 _ENERGY_RTOL = 1e-6
 #: At most this many boundary quasi-Newton iterations.
 _MAX_BOUNDARY_ITERATIONS = 30
-#: Gauss-Newton steps on sum |mu|^2 with the boundary fixed.
+#: Quasi-Newton steps on sum |mu|^2 + _KAPPA |mu|^4 with the boundary fixed.
 _BELTRAMI_STEPS = 5
 #: Weight of the quartic term: the interior minimises sum |mu|^2 + _KAPPA |mu|^4.
 _KAPPA = 3.0
@@ -80,7 +89,8 @@ def disk_conformal_map(V, F):
     Notes
     -----
     See the module docstring for the method (conformal energy minimisation on the circle,
-    Yueh et al. 2017, then Gauss-Newton on ``sum |mu|^2``).
+    Yueh et al. 2017, then quasi-Newton on ``sum |mu|^2 + 3 |mu|^4`` over the interior).
+    Cost: two sparse factorisations of the interior system and about 10-20 solves.
     """
     V, F = _coerce(V, F)
     n = len(V)
@@ -140,6 +150,12 @@ def _coerce(V, F):
     if F.min() < 0 or F.max() >= len(V):
         raise MeshError(
             f"F indices must be in [0, {len(V) - 1}], got range [{F.min()}, {F.max()}]"
+        )
+    unused = np.flatnonzero(np.bincount(F.ravel(), minlength=len(V)) == 0)
+    if len(unused):
+        raise MeshError(
+            f"{len(unused)} vertices belong to no face (first: vertex {int(unused[0])}); "
+            "remove them"
         )
     if V.shape[1] == 2:
         V = np.c_[V, np.zeros(len(V))]
@@ -213,6 +229,14 @@ class _Factor:
     """
 
     def __init__(self, A, like=None):
+        try:
+            self._factor(A, like)
+        except RuntimeError as e:  # SuperLU: "Factor is exactly singular"
+            raise SolveError(
+                f"cannot factor the {A.shape[0]}x{A.shape[0]} interior system: {e}"
+            ) from e
+
+    def _factor(self, A, like):
         opts = {"SymmetricMode": True}
         if like is None:
             self.order = None
@@ -294,7 +318,8 @@ def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
         if abs(c) < 1e-9:
             return None
         wm = (wb - c) / (1 - np.conj(c) * wb)
-        return np.angle(wm[0]) + np.concatenate([[0.0], np.cumsum(np.angle(wm[1:] / wm[:-1]))])
+        gaps = np.mod(np.angle(wm[1:] / wm[:-1]), 2 * np.pi)  # the map keeps the order
+        return np.angle(wm[0]) + np.concatenate([[0.0], np.cumsum(gaps)])
 
     theta = _arc_length_angles(V, loop)
     wb, wi, energy, g = evaluate(theta)
@@ -353,7 +378,10 @@ def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
 
 
 def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
-    """Gauss-Newton on ``sum_t |mu_t|^2`` over interior vertices, never flipping a triangle."""
+    """L-BFGS on ``sum_t |mu_t|^2 + _KAPPA |mu_t|^4`` over the interior, never flipping.
+
+    ``w`` (n,) complex is a flip-free start; ``like`` a factor whose ordering is reused.
+    """
     e1 = Z[:, 1] - Z[:, 0]
     e2 = Z[:, 2] - Z[:, 0]
     den = e1 * np.conj(e2) - np.conj(e1) * e2
@@ -377,13 +405,15 @@ def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
         return np.bincount(flat, gk.real, n) + 1j * np.bincount(flat, gk.imag, n)
 
     val, mu, fz = objective(w)
-    # Gauss-Newton model at mu ~ 0: sum_t |dmu_t . dw|^2 = sum_t c_t area_t |dw_zbar|^2 with
-    # c_t = 1 / (area_t |f_z|^2) (about 1 / image area); for the anti-conformal part that
-    # drives the descent, area_t |dw_zbar|^2 is the Dirichlet energy of dw on t, so the model
-    # Hessian is the stiffness matrix with per-triangle weights c_t (SPD, same pattern as L).
+    # Gauss-Newton model at mu ~ 0: sum_t phi'_t |dmu_t . dw|^2 = sum_t phi'_t c_t area_t
+    # |dw_zbar|^2 with c_t = 1 / (area_t |f_z|^2) (about 1 / image area) and phi'_t =
+    # 1 + 2 kappa |mu_t|^2; for the anti-conformal part that drives the descent,
+    # area_t |dw_zbar|^2 is the Dirichlet energy of dw on t, so the model Hessian is the
+    # stiffness matrix with per-triangle weights phi'_t c_t (SPD, the pattern of L).
     area = 0.25 * np.abs(den)
     a2 = np.abs(mu) ** 2
-    P_ii = _blocks(_stiffness(F, cot, n, weight=(1 + 2 * _KAPPA * a2) / (area * np.abs(fz) ** 2)), inner, loop)[0]
+    weight = (1 + 2 * _KAPPA * a2) / (area * np.abs(fz) ** 2)
+    P_ii = _blocks(_stiffness(F, cot, n, weight=weight), inner, loop)[0]
     lu = _Factor(P_ii, like=like)
     g = gradient(mu, fz)[inner]
     S, Y = [], []

@@ -15,6 +15,20 @@ from solver.boundary_loop import boundary_loop
 from solver.disk_conformal_map import disk_conformal_map
 from solver.errors import MeshError
 
+#: A planar mesh of the unit disk is mapped by an exact disk Moebius map (round-off only).
+EXACT_MOEBIUS = 1e-9
+#: A Moebius image of such a mesh: its vertices move by this much at most from the nearest
+#: Moebius map of the input, and max |mu| stays below MESH_MOEBIUS_MU (discretisation).
+MESH_MOEBIUS = 2e-4
+MESH_MOEBIUS_MU = 1e-3
+#: A 3000-face spherical cap against stereographic projection (flat triangles on a sphere).
+CAP_POSITION = 1e-3
+CAP_MEAN_MU = 0.015
+#: Same |mu| for a rotated, scaled, translated copy of the surface.
+SIMILARITY_MU = 1e-6
+#: The triangles' areas add up to the boundary polygon's area (relative).
+AREA_SUM_REL = 1e-9
+
 #: max |mu| and mean |mu| of Choi and Lui's published MATLAB code (fast disk conformal
 #: map) on the same meshes (issue 2): ours must be no worse.
 CHOI_BARS = {
@@ -43,13 +57,13 @@ def _check_disk_map(uv, F):
     assert np.max(np.abs(np.abs(w[loop]) - 1.0)) < CIRCLE
     gaps = np.angle(w[np.roll(loop, -1)] / w[loop])
     assert np.all(gaps > 0), "boundary not counter-clockwise in the loop's order"
-    assert abs(gaps.sum() - 2 * np.pi) < 1e-9, "boundary winds more than once"
+    assert abs(gaps.sum() - 2 * np.pi) < CIRCLE, "boundary winds more than once"
     area = _signed_areas(uv, F)
     assert np.all(area > 0), f"{int(np.sum(area <= 0))} folded triangles"
     # One-to-one onto the inscribed polygon: the triangles' (absolute) areas add up to the
     # polygon's area, which is pi minus sum (gap - sin gap)/2 <= sum gap^3/12.
     poly = 0.5 * np.sum(np.sin(gaps))
-    assert abs(np.abs(area).sum() - poly) < 1e-9 * poly
+    assert abs(np.abs(area).sum() - poly) < AREA_SUM_REL * poly
     assert 0 <= np.pi - poly <= np.sum(gaps ** 3) / 12 + 1e-12
     interior = np.ones(n, bool)
     interior[loop] = False
@@ -98,9 +112,9 @@ def test_planar_unit_disk_maps_by_a_moebius_map():
     _check_disk_map(uv, F)
     z, w = _complex(uv0), _complex(uv)
     M = _fit_disk_moebius(z, w)
-    assert np.max(np.abs(M(z) - w)) < 1e-9
+    assert np.max(np.abs(M(z) - w)) < EXACT_MOEBIUS
     mu = np.abs(beltrami_coefficient(V, F, uv))
-    assert mu.max() < 1e-9
+    assert mu.max() < EXACT_MOEBIUS
 
 
 def test_moebius_image_of_planar_disk_maps_by_a_moebius_map():
@@ -116,8 +130,8 @@ def test_moebius_image_of_planar_disk_maps_by_a_moebius_map():
     _check_disk_map(uv, F)
     w = _complex(uv)
     M = _fit_disk_moebius(z, w)
-    assert np.max(np.abs(M(z) - w)) < 2e-4
-    assert np.abs(beltrami_coefficient(V, F, uv)).max() < 1e-3
+    assert np.max(np.abs(M(z) - w)) < MESH_MOEBIUS
+    assert np.abs(beltrami_coefficient(V, F, uv)).max() < MESH_MOEBIUS_MU
 
 
 def test_spherical_cap_maps_by_stereographic_projection():
@@ -131,8 +145,8 @@ def test_spherical_cap_maps_by_stereographic_projection():
     _check_disk_map(uv, F)
     w = _complex(uv)
     M = _fit_disk_moebius(s / 0.8, w)
-    assert np.max(np.abs(M(s / 0.8) - w)) < 1e-3
-    assert np.mean(np.abs(beltrami_coefficient(V, F, uv))) < 0.015
+    assert np.max(np.abs(M(s / 0.8) - w)) < CAP_POSITION
+    assert np.mean(np.abs(beltrami_coefficient(V, F, uv))) < CAP_MEAN_MU
 
 
 def test_rotation_and_scale_of_the_surface_do_not_change_mu():
@@ -145,8 +159,8 @@ def test_rotation_and_scale_of_the_surface_do_not_change_mu():
     uv2 = disk_conformal_map(37.0 * V @ R.T + [1, 2, 3], F)
     mu1 = np.abs(beltrami_coefficient(V, F, uv1))
     mu2 = np.abs(beltrami_coefficient(V, F, uv2))
-    assert np.max(np.abs(mu1 - mu2)) < 1e-6
-    assert np.max(np.abs(np.abs(_complex(uv1)) - np.abs(_complex(uv2)))) < 1e-6
+    assert np.max(np.abs(mu1 - mu2)) < SIMILARITY_MU
+    assert np.max(np.abs(np.abs(_complex(uv1)) - np.abs(_complex(uv2)))) < SIMILARITY_MU
 
 
 def _cot_harmonic_uniform_boundary(V, F):
@@ -216,8 +230,10 @@ def test_bad_arrays_raise_mesh_error(V, F, match):
 def test_annulus_and_closed_mesh_raise_mesh_error():
     V, F = disk_mesh(3)
     keep = ~np.isin(F, [0]).any(axis=1)  # remove the centre fan: an annulus
-    with pytest.raises(MeshError, match="2 boundary loops"):
+    with pytest.raises(MeshError, match="belong to no face"):
         disk_conformal_map(V, F[keep])
+    with pytest.raises(MeshError, match="2 boundary loops"):
+        disk_conformal_map(V[1:], F[keep] - 1)
     V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
     F = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
     with pytest.raises(MeshError, match="closed"):
