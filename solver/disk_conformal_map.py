@@ -46,7 +46,7 @@ from .errors import MeshError, SolveError
 #: Boundary Newton iterations stop when no angle moves more than this (radians).
 _ANGLE_TOL = 1e-7
 #: ... or when the conformal energy falls by less than this fraction in one iteration.
-_ENERGY_RTOL = 1e-6
+_ENERGY_RTOL = 1e-5
 #: At most this many boundary quasi-Newton iterations.
 _MAX_BOUNDARY_ITERATIONS = 30
 #: Quasi-Newton steps on sum |mu|^2 + _KAPPA |mu|^4 with the boundary fixed.
