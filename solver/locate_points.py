@@ -116,7 +116,7 @@ class PointLocator:
             face[pair_pt[first]] = pair_face[first]
             bary[pair_pt[first]] = B[first]
 
-    def locate(self, P, k=8):
+    def locate(self, P, k=8, hint=None):
         """Face and barycentric coordinates of every query point.
 
         Parameters
@@ -125,6 +125,9 @@ class PointLocator:
             Query points.
         k : int, optional
             k-d tree candidates tried for a point the grid did not place.
+        hint : (p,c) int64, optional
+            Candidate faces to try first for each point (e.g. the faces where the corners
+            of a triangle landed, for its centroid).
 
         Returns
         -------
@@ -149,7 +152,19 @@ class PointLocator:
         dist = np.zeros(p)
         if p == 0:
             return face, bary, dist
-        self._grid(P, face, bary)
+        if hint is not None:
+            hint = np.asarray(hint, dtype=np.int64).reshape(p, -1)
+            if hint.size and (hint.min() < 0 or hint.max() >= m):
+                raise MeshError(f"hint faces must be in 0..{m - 1}")
+            self._try(P, np.arange(p), hint, face, bary)
+            rest = np.flatnonzero(face < 0)
+            if len(rest):
+                sub_f = np.full(len(rest), -1, dtype=np.int64)
+                sub_b = np.zeros((len(rest), 3))
+                self._grid(P[rest], sub_f, sub_b)
+                face[rest], bary[rest] = sub_f, sub_b
+        else:
+            self._grid(P, face, bary)
         todo = np.flatnonzero(face < 0)
         if len(todo):
             if self._tree is None:

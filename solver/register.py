@@ -267,7 +267,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     positions = transfer_positions(V_t, F_t, face, bary)
     uv = None if uv_t is None else transfer_corner_uvs(uv_t, F_s, face, bary)
     mu = beltrami_coefficient(V_s, F_s, positions)
-    folds = _surface_folds(F_s, V_t, F_t, positions, disk_map, locator)
+    folds = _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator)
 
     # The registration at each landmark: f at the source landmark, then phi_T^{-1}.
     f_p = landmark_positions(b_s, disk_map, F_s)
@@ -318,16 +318,17 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     return reg
 
 
-def _surface_folds(F_s, V_t, F_t, positions, disk_map, locator):
+def _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):
     """Source faces whose morphed triangle faces away from the target surface.
 
     A morphed triangle (straight between its corners' images) is compared with the target
     face that contains the image of the source face's centroid: a negative dot product of
-    their normals counts as a fold. (Comparing with interpolated vertex normals instead
-    would flag the identity map itself where the target creases sharply, e.g. eyelids.)
+    their normals counts as a fold. (Comparing with interpolated vertex normals, or with the
+    faces the corners land in, would flag the identity map itself where the target creases
+    sharply, e.g. at the eyelids.)
     """
     c = disk_map[F_s].mean(axis=1)
-    tf, _, _ = locator.locate(c)
+    tf, _, _ = locator.locate(c, hint=face[F_s])
     T = V_t[F_t[tf]]
     n_t = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
     P = positions[F_s]

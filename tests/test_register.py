@@ -107,6 +107,24 @@ def test_locate_points_snaps_outside_points_to_the_closest_boundary_point():
     assert np.all(bary.min(axis=1) == 0)
 
 
+def test_point_locator_hints_do_not_change_the_answer():
+    from solver.locate_points import PointLocator
+
+    uv, F = _random_disk(seed=6)
+    loc = PointLocator(uv, F)
+    rng = np.random.default_rng(7)
+    P = np.r_[uv[F].mean(axis=1), rng.uniform(-1.2, 1.2, (2000, 2))]
+    f0, b0, d0 = loc.locate(P)
+    hint = rng.integers(0, len(F), (len(P), 3))
+    hint[: len(F), 0] = np.arange(len(F))  # the right face among wrong ones
+    f1, b1, d1 = loc.locate(P, hint=hint)
+    assert np.all(f1[: len(F)] == np.arange(len(F)))
+    assert np.abs(transfer_positions(uv, F, f1, b1) - transfer_positions(uv, F, f0, b0)).max() < 1e-13
+    assert np.allclose(d0, d1, atol=1e-13)
+    with pytest.raises(MeshError, match="hint"):
+        loc.locate(P[:2], hint=np.array([[0], [len(F)]]))
+
+
 def test_locate_points_rejects_bad_shapes():
     uv, F = _random_disk(n_interior=50, n_boundary=20)
     with pytest.raises(MeshError, match="query points"):
@@ -285,6 +303,7 @@ def test_register_a_mesh_to_itself_is_the_identity():
     assert np.abs(reg.mu).max() < 1e-3
     assert np.abs(reg.uv - uv).max() < 1e-6
     assert reg.summary["flipped_faces"] == 0
+    assert reg.summary["surface_folds"] == 0
 
 
 def test_iter_register_returns_the_registration():
