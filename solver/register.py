@@ -15,6 +15,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from .beltrami_coefficient import beltrami_coefficient
+from .boundary_loop import boundary_loop
 from .disk_conformal_map import disk_conformal_map
 from .errors import LandmarkError, MeshError
 from .landmark_map import iter_landmark_map
@@ -223,8 +224,8 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     q = landmark_positions(b_t, uv_td, F_t)
     M = fit_disk_moebius(p, q)
     uv_s = np.asarray(M(uv_s), dtype=np.float64)
-    # Boundary vertices stay on the circle up to rounding; put them back exactly.
-    bnd = np.linalg.norm(uv_s, axis=1) > 1.0 - 1e-12
+    # A disk automorphism keeps the circle; put boundary vertices back on it exactly.
+    bnd = boundary_loop(F_s)
     uv_s[bnd] /= np.linalg.norm(uv_s[bnd], axis=1, keepdims=True)
     lap("align")
     done += _WEIGHTS["align"]
@@ -276,7 +277,8 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     lm_t = landmark_positions(b_t, V_t, F_t)
     err = np.linalg.norm(lm_img - lm_t, axis=1)
     diag = float(np.linalg.norm(V_t.max(axis=0) - V_t.min(axis=0)))
-    disk_mu = np.asarray(getattr(lm, "mu", beltrami_coefficient(uv_s, F_s, disk_map)))
+    disk_mu = getattr(lm, "mu", None)
+    disk_mu = beltrami_coefficient(uv_s, F_s, disk_map) if disk_mu is None else np.asarray(disk_mu)
     lap("transfer")
     seconds["total"] = time.perf_counter() - t_start
 
