@@ -82,3 +82,23 @@ def test_mu_colors_ramp_and_clip():
     assert c.shape == (4, 4) and np.all(c[:, 3] == 1)
     assert np.allclose(c[2], c[3])                        # clipped above the range
     assert c[0, 2] > c[0, 0] and c[2, 0] > c[2, 2]        # blue at 0, red at the top
+
+
+def test_polygon_mu_rotates_with_the_first_edge():
+    """Each triangle its own polygon, first edge any of its edges at angle theta in the plane:
+    mu in that frame is mu0 * exp(-2i theta)."""
+    P, quads = _quad_grid(4)
+    rng = np.random.default_rng(7)
+    P = P + rng.uniform(-0.05, 0.05, P.shape)
+    F = np.r_[quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]
+    k = rng.integers(3, size=len(F))
+    first_edge = np.c_[F[np.arange(len(F)), k], F[np.arange(len(F)), (k + 1) % 3]]
+    R1 = _rotation([0.3, -1, 2], 2.2)
+    V = np.c_[P, np.zeros(len(P))] @ R1.T
+    z = P[:, 0] + 1j * P[:, 1]
+    mu0 = 0.35 - 0.25j
+    W = 0.8 * z + 0.8 * mu0 * np.conj(z)
+    mu = beltrami_coefficient(V, F, np.c_[W.real, W.imag])
+    got = fv.polygon_mu(V, F, np.arange(len(F)), first_edge, mu, len(F))
+    e = z[first_edge[:, 1]] - z[first_edge[:, 0]]
+    assert np.allclose(got, mu0 * np.exp(-2j * np.angle(e)), atol=1e-12)
