@@ -47,6 +47,9 @@ from .errors import MeshError, SolveError
 _ANGLE_TOL = 1e-7
 #: ... or when the conformal energy falls by less than this fraction in one iteration.
 _ENERGY_RTOL = 1e-5
+#: No boundary gap (angle between consecutive boundary vertices) below this fraction of
+#: the uniform gap 2 pi / nb (unless the arc-length start already has a smaller one).
+_MIN_GAP = 1e-4
 #: At most this many boundary quasi-Newton iterations.
 _MAX_BOUNDARY_ITERATIONS = 30
 #: Quasi-Newton steps on sum |mu|^2 + _KAPPA |mu|^4 with the boundary fixed.
@@ -121,16 +124,21 @@ def disk_conformal_map(V, F):
     w = np.empty(n, dtype=np.complex128)
     w[loop] = _unit(theta)
     w[inner] = w_in
-    if not np.all(_signed_areas(w, F) > 0):
-        # Negative cotangent weights can fold a harmonic map; positive weights cannot.
-        Lp = _stiffness(F, cot, n, clamp=True)
-        Lp_ii, Lp_ib, _, _ = _blocks(Lp, inner, loop)
+    # Negative cotangent weights (non-Delaunay edges) can fold a harmonic map; positive
+    # weights cannot (Tutte / Floater, the boundary being a strictly convex polygon). The
+    # clamped cotangent weights stay close to conformal; uniform weights are the
+    # best-conditioned embedding when those round a needle triangle to zero area.
+    for fallback in ("clamped cotangent", "uniform"):
+        if np.all(_signed_areas(w, F) > 0):
+            break
+        c = cot if fallback == "clamped cotangent" else np.ones_like(cot)
+        Lp_ii, Lp_ib, _, _ = _blocks(_stiffness(F, c, n, clamp=True), inner, loop)
         w[inner] = _Factor(Lp_ii, like=lu).solve(-(Lp_ib @ w[loop]))
-        if not np.all(_signed_areas(w, F) > 0):
-            raise SolveError(
-                f"harmonic start map folds {int(np.sum(_signed_areas(w, F) <= 0))} of "
-                f"{len(F)} triangles even with positive weights (degenerate triangles?)"
-            )
+    if not np.all(_signed_areas(w, F) > 0):
+        raise SolveError(
+            f"harmonic start map folds {int(np.sum(_signed_areas(w, F) <= 0))} of "
+            f"{len(F)} triangles even with uniform positive weights (degenerate triangles?)"
+        )
     w = _beltrami_least_squares(w, Z, F, cot, n, inner, loop, _BELTRAMI_STEPS, lu)
     uv = np.c_[w.real, w.imag]
     _check(uv, F, loop)
@@ -322,6 +330,9 @@ def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
         return np.angle(wm[0]) + np.concatenate([[0.0], np.cumsum(gaps)])
 
     theta = _arc_length_angles(V, loop)
+    # The conformal boundary can squeeze arcs exponentially (spikes, cortex folds); keep
+    # every gap above a floor so that no boundary triangle degenerates in floating point.
+    gap_min = min(_MIN_GAP * 2 * np.pi / nb, 0.5 * np.min(np.diff(theta, append=2 * np.pi)))
     wb, wi, energy, g = evaluate(theta)
     th_c = centred(theta, wb, wi)
     if th_c is not None:
@@ -351,7 +362,7 @@ def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
         accepted = False
         while t > 1e-6:
             th_new = theta + t * d
-            if np.all(np.diff(th_new) > 0) and th_new[-1] - th_new[0] < 2 * np.pi:
+            if np.min(np.diff(th_new, append=th_new[0] + 2 * np.pi)) > gap_min:
                 wb_n, wi_n, e_n, g_n = evaluate(th_new)
                 if e_n <= energy + 1e-4 * t * slope:
                     accepted = True

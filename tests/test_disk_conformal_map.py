@@ -197,6 +197,20 @@ def test_no_fold_where_the_cotangent_harmonic_map_folds():
     _check_disk_map(uv, F)
 
 
+def test_spikes_at_the_boundary_do_not_collapse_a_boundary_arc():
+    """Random spikes near the boundary squeeze the conformal boundary arcs exponentially;
+    two boundary vertices must never merge (a zero-area boundary triangle)."""
+    for seed in (12, 131, 133):  # cases that once merged two boundary vertices
+        rng = np.random.default_rng(seed)
+        rings, amp = int(rng.integers(3, 12)), rng.uniform(0.1, 5)
+        V, F = disk_mesh(rings, jitter=rng.uniform(0, 0.45), seed=seed)
+        V[:, 2] = amp * rng.standard_normal(len(V)) * (rng.uniform(size=len(V)) < rng.uniform(0.05, 0.5))
+        uv = disk_conformal_map(V, F)
+        _check_disk_map(uv, F)
+        w = _complex(uv)[boundary_loop(F)]
+        assert np.min(np.abs(np.angle(np.roll(w, -1) / w))) > 1e-6
+
+
 def test_single_triangle_and_ear_vertices():
     """A lone triangle (no interior vertex) and a disk with an ear (a boundary vertex
     touching one triangle) both map onto the circle without folds."""
