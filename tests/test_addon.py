@@ -393,6 +393,30 @@ def test_register_writes_every_output(fresh):
             assert np.min(np.linalg.norm(want - u, axis=1)) < 1e-5, name
 
 
+def test_register_accounts_for_both_transforms(fresh):
+    """Non-uniform scales, rotations and offsets on both objects: the shape key, taken to
+    world space with the source's matrix, sits on the target as the scene shows it."""
+    from mathutils import Vector
+    from mathutils.bvhtree import BVHTree
+
+    src, tgt, lm = face_pair(fresh)
+    src.location, src.rotation_euler, src.scale = (-4, 1, 2), (0.1, 0.5, -0.3), (1.5, 0.8, 1.1)
+    tgt.scale = (0.6, 0.45, 0.5)
+    bpy.context.view_layer.update()
+    assert bpy.ops.lcd.register(source="Src", target="Tgt") == {"FINISHED"}
+    K = world(src, shape_key_co(src, "LCD_Target"))
+    Vt = world(tgt, co(tgt))
+    diag = np.linalg.norm(Vt.max(0) - Vt.min(0))
+    for name, vid in lm.items():
+        assert np.linalg.norm(K[vid] - Vt[vid]) < F32_REL * diag, name
+    Ft = fresh.mesh_data.loop_triangles(tgt.data).F
+    tree = BVHTree.FromPolygons(Vt.tolist(), Ft.tolist())
+    dist = np.array([tree.find_nearest(Vector(p))[3] for p in K])
+    assert dist.max() < F32_REL * diag
+    # Not trivially so: the source's own local coordinates are far from the target.
+    assert np.abs(shape_key_co(src, "LCD_Target") - Vt).max() > 0.1 * diag
+
+
 def test_register_maps_polygons_and_corners(fresh):
     """On quads, per-corner UVs follow the loops and per-face mu is the worst triangle's."""
     src, tgt, lm = face_pair(fresh, target_transform=False)
