@@ -1,6 +1,6 @@
 """The demo in Blender: a .blend with every output of the operator and a Cycles render.
 
-    python scripts/demo_blender.py --demo out/demo [--samples 24] [--width 1280]
+    python scripts/demo_blender.py --demo out/demo [--samples 16] [--width 960]
 
 Reads what ``scripts/demo.py`` wrote into ``--demo`` (``source_face.obj``,
 ``target_face.obj`` with its UVs, their ``*.landmarks.json`` and ``target_texture.png``),
@@ -125,8 +125,8 @@ def stage(src, tgt, width, samples):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--demo", default="out/demo", help="folder scripts/demo.py wrote")
-    ap.add_argument("--samples", type=int, default=24, help="Cycles samples per pixel")
-    ap.add_argument("--width", type=int, default=1280, help="render width in pixels (16:9)")
+    ap.add_argument("--samples", type=int, default=16, help="Cycles samples per pixel")
+    ap.add_argument("--width", type=int, default=960, help="render width in pixels (16:9)")
     ap.add_argument("--method", default="TEICHMULLER", choices=["TEICHMULLER", "HARMONIC"])
     args = ap.parse_args(argv)
     demo = Path(args.demo).resolve()
