@@ -208,7 +208,7 @@ class RegisterJob:
     def run(self, log=None):
         """Run the solver to the end, calling ``log(line)`` when the stage or 10% changes."""
         last = None
-        while not self.step(0.25):
+        while not self.step(0.0):          # one solver yield at a time
             if log is not None and self.progress is not None:
                 key = (self.progress.stage, int(10 * self.fraction))
                 if key != last:

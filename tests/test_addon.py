@@ -734,3 +734,15 @@ def test_batch_register_fits_the_template_to_every_scan(fresh, tmp_path):
         diag = np.linalg.norm(V.max(0) - V.min(0))
         for name, vid in lm.items():
             assert np.linalg.norm(fit.V[vid] - V[vid]) < 1e-5 * diag, (p.name, name)
+
+
+def test_invoke_in_background_runs_to_the_end_and_prints_progress(fresh, capfd):
+    src, tgt, lm = face_pair(fresh)
+    assert bpy.app.background
+    assert bpy.ops.lcd.register("INVOKE_DEFAULT", source="Src", target="Tgt") == {"FINISHED"}
+    assert "LCD_Target" in layers(src)["shape_keys"]
+    lines = [l for l in capfd.readouterr().out.splitlines() if l.startswith("LCD: ")]
+    stages = {l.split()[1] for l in lines}
+    assert "teichmuller" in stages and len(stages) >= 3
+    pct = [int(l.split()[2].rstrip("%")) for l in lines]
+    assert pct == sorted(pct)
