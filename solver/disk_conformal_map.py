@@ -50,6 +50,9 @@ _ENERGY_RTOL = 1e-5
 #: No boundary gap (angle between consecutive boundary vertices) below this fraction of
 #: the uniform gap 2 pi / nb (unless the arc-length start already has a smaller one).
 _MIN_GAP = 1e-4
+#: Recentre the image (a disk Moebius map) during the iterations once its area-weighted
+#: centroid is this far from 0.
+_RECENTRE = 1e-2
 #: At most this many boundary quasi-Newton iterations.
 _MAX_BOUNDARY_ITERATIONS = 30
 #: Quasi-Newton steps on sum |mu|^2 + _KAPPA |mu|^4 with the boundary fixed.
@@ -321,13 +324,20 @@ def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
         r = np.fft.irfft(np.fft.rfft(r) * inv_h, n_grid)
         return np.interp(th, grid, r, period=2 * np.pi)
 
-    def centred(th, wb, wi):
+    def centred(th, wb, wi, tol=1e-9):
+        # Angles of the boundary after the disk Moebius map that sends the image's
+        # area-weighted centroid c to 0 (at most |c| = 1/2 at a time: a folded harmonic
+        # map can put c anywhere), or None if c is within tol of 0 or a gap would fall
+        # below the floor.
         c = (mass_b @ wb + mass_i @ wi) / m_tot
-        if abs(c) < 1e-9:
+        if not abs(c) >= tol:
             return None
+        c *= min(1.0, 0.5 / abs(c))
         wm = (wb - c) / (1 - np.conj(c) * wb)
-        gaps = np.mod(np.angle(wm[1:] / wm[:-1]), 2 * np.pi)  # the map keeps the order
-        return np.angle(wm[0]) + np.concatenate([[0.0], np.cumsum(gaps)])
+        gaps = np.mod(np.angle(np.roll(wm, -1) / wm), 2 * np.pi)
+        if not (np.min(gaps) > gap_min and abs(np.sum(gaps) - 2 * np.pi) < 1e-9):
+            return None
+        return np.angle(wm[0]) + np.concatenate([[0.0], np.cumsum(gaps[:-1])])
 
     theta = _arc_length_angles(V, loop)
     # The conformal boundary can squeeze arcs exponentially (spikes, cortex folds); keep
@@ -379,6 +389,15 @@ def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
             S, Y = S[-_MEMORY:], Y[-_MEMORY:]
         decrease = energy - e_n
         theta, wb, wi, energy, g = th_new, wb_n, wi_n, e_n, g_n
+        # The discrete energy is not exactly Moebius invariant and falls towards the
+        # degenerate maps that crowd the mesh at one boundary point: recentre whenever the
+        # steps have moved the centroid visibly (and restart the curvature pairs).
+        th_c = centred(theta, wb, wi, tol=_RECENTRE)
+        if th_c is not None:
+            theta = th_c
+            wb, wi, energy, g = evaluate(theta)
+            S, Y = [], []
+            continue
         if decrease <= _ENERGY_RTOL * energy or np.max(np.abs(s_)) < _ANGLE_TOL:
             break
     th_c = centred(theta, wb, wi)
@@ -482,6 +501,6 @@ def _check(uv, F, loop):
             f"disk map folds or collapses {len(bad)} of {len(F)} triangles "
             f"(first: face {int(bad[0])}, signed area {a[bad[0]]:.3g})"
         )
-    ang = np.angle(w[np.roll(loop, -1)] / w[loop])
+    ang = np.mod(np.angle(w[np.roll(loop, -1)] / w[loop]), 2 * np.pi)  # a gap may pass pi
     if not (np.all(ang > 0) and abs(ang.sum() - 2 * np.pi) < 1e-6):
         raise SolveError("disk map boundary is not in counter-clockwise order around the circle")

@@ -55,7 +55,7 @@ def _check_disk_map(uv, F):
     loop = boundary_loop(F)
     w = _complex(uv)
     assert np.max(np.abs(np.abs(w[loop]) - 1.0)) < CIRCLE
-    gaps = np.angle(w[np.roll(loop, -1)] / w[loop])
+    gaps = np.mod(np.angle(w[np.roll(loop, -1)] / w[loop]), 2 * np.pi)  # a gap may pass pi
     assert np.all(gaps > 0), "boundary not counter-clockwise in the loop's order"
     assert abs(gaps.sum() - 2 * np.pi) < CIRCLE, "boundary winds more than once"
     area = _signed_areas(uv, F)
@@ -200,7 +200,8 @@ def test_no_fold_where_the_cotangent_harmonic_map_folds():
 def test_spikes_at_the_boundary_do_not_collapse_a_boundary_arc():
     """Random spikes near the boundary squeeze the conformal boundary arcs exponentially;
     two boundary vertices must never merge (a zero-area boundary triangle)."""
-    for seed in (12, 131, 133):  # cases that once merged two boundary vertices
+    for seed in (12, 131, 133, 576):  # cases that once merged two boundary vertices (or
+        # left half the circle empty: a boundary gap above pi)
         rng = np.random.default_rng(seed)
         rings, amp = int(rng.integers(3, 12)), rng.uniform(0.1, 5)
         V, F = disk_mesh(rings, jitter=rng.uniform(0, 0.45), seed=seed)
@@ -208,7 +209,7 @@ def test_spikes_at_the_boundary_do_not_collapse_a_boundary_arc():
         uv = disk_conformal_map(V, F)
         _check_disk_map(uv, F)
         w = _complex(uv)[boundary_loop(F)]
-        assert np.min(np.abs(np.angle(np.roll(w, -1) / w))) > 1e-6
+        assert np.min(np.mod(np.angle(np.roll(w, -1) / w), 2 * np.pi)) > 1e-6
 
 
 def test_single_triangle_and_ear_vertices():
