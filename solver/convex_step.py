@@ -145,7 +145,6 @@ def teichmuller_dual(A, beta, start=None):
 
 
 def _teichmuller_clarabel(A, beta):
-    import clarabel
     import scipy.sparse as sp
 
     J, m = A.shape
@@ -156,23 +155,30 @@ def _teichmuller_clarabel(A, beta):
     Aeq = np.zeros((J, 1 + 2 * m))
     Aeq[:, 1::2] = A.real
     Aeq[:, 2::2] = -A.imag
-    # SOC: s = (k, re mu, im mu) = -(-I) x
-    Asoc = -sp.identity(1 + 2 * m, format="csr")
+    # SOC per triangle: s = (k, re mu, im mu) = -(-I) x
     rows = np.r_[np.arange(0, 3 * m, 3), np.arange(1, 3 * m, 3), np.arange(2, 3 * m, 3)]
     cols = np.r_[np.zeros(m, int), 1 + 2 * np.arange(m), 2 + 2 * np.arange(m)]
     Asoc = sp.csr_matrix((-np.ones(3 * m), (rows, cols)), shape=(3 * m, 1 + 2 * m))
+    x = _clarabel(P, q, Aeq, beta, Asoc, np.zeros(3 * m), "extremal")
+    return x[1::2] + 1j * x[2::2]
+
+
+def _clarabel(P, q, Aeq, beta, Asoc, bsoc, what):
+    # min 1/2 x^T P x + q^T x  s.t.  Aeq x = beta,  bsoc - Asoc x in (SOC 3)^m
+    import clarabel
+    import scipy.sparse as sp
+
+    J, m = len(beta), Asoc.shape[0] // 3
     Acon = sp.vstack([sp.csr_matrix(Aeq), Asoc]).tocsc()
-    b = np.r_[beta, np.zeros(3 * m)]
     cones = [clarabel.ZeroConeT(J)] + [clarabel.SecondOrderConeT(3)] * m
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.tol_gap_abs = settings.tol_gap_rel = 1e-10
     settings.tol_feas = 1e-10
-    sol = clarabel.DefaultSolver(P, q, Acon, b, cones, settings).solve()
+    sol = clarabel.DefaultSolver(P, q, Acon, np.r_[beta, bsoc], cones, settings).solve()
     if str(sol.status) not in ("Solved", "AlmostSolved"):
-        raise SolveError(f"clarabel could not solve the extremal step: {sol.status}")
-    x = np.asarray(sol.x)
-    return x[1::2] + 1j * x[2::2]
+        raise SolveError(f"clarabel could not solve the {what} step: {sol.status}")
+    return np.asarray(sol.x)
 
 
 def _teichmuller_cvxpy(A, beta):
@@ -252,7 +258,6 @@ def _harmonic_dual(A, beta, w, bound):
 
 
 def _harmonic_clarabel(A, beta, w, bound):
-    import clarabel
     import scipy.sparse as sp
 
     J, m = A.shape
@@ -264,17 +269,7 @@ def _harmonic_clarabel(A, beta, w, bound):
     rows = np.r_[np.arange(1, 3 * m, 3), np.arange(2, 3 * m, 3)]
     cols = np.r_[2 * np.arange(m), 1 + 2 * np.arange(m)]
     Asoc = sp.csr_matrix((-np.ones(2 * m), (rows, cols)), shape=(3 * m, 2 * m))
-    b = np.r_[beta, np.tile([bound, 0.0, 0.0], m)]
-    Acon = sp.vstack([sp.csr_matrix(Aeq), Asoc]).tocsc()
-    cones = [clarabel.ZeroConeT(J)] + [clarabel.SecondOrderConeT(3)] * m
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    settings.tol_gap_abs = settings.tol_gap_rel = 1e-10
-    settings.tol_feas = 1e-10
-    sol = clarabel.DefaultSolver(P, q, Acon, b, cones, settings).solve()
-    if str(sol.status) not in ("Solved", "AlmostSolved"):
-        raise SolveError(f"clarabel could not solve the harmonic step: {sol.status}")
-    x = np.asarray(sol.x)
+    x = _clarabel(P, q, Aeq, beta, Asoc, np.tile([bound, 0.0, 0.0], m), "harmonic")
     return x[0::2] + 1j * x[1::2]
 
 

@@ -15,10 +15,12 @@ import numpy as np
 from .beltrami_coefficient import beltrami_coefficient, triangle_coordinates
 from .boundary_loop import boundary_loop
 from .convex_step import harmonic_step, teichmuller_dual, teichmuller_step
-from .errors import LandmarkError, MeshError, SolveError
+from .errors import LandmarkError, SolveError
 from .linear_beltrami_solver import LinearBeltramiSolver
 from .moebius import fit_disk_moebius
 from .quadratic_differentials import quadratic_differential_rows
+from .run_generator import run_generator
+from .validate import coerce_planar_mesh
 
 METHODS = ("teichmuller", "harmonic")
 
@@ -191,14 +193,7 @@ class _Landmarks:
 
 
 def _check_inputs(uv, F, b, bc):
-    uv = np.asarray(uv, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
-    if uv.ndim != 2 or uv.shape[1] != 2:
-        raise MeshError(f"uv must be (n,2) float, got shape {uv.shape}")
-    if F.ndim != 2 or F.shape[1] != 3:
-        raise MeshError(f"F must be (m,3) int, got shape {F.shape}")
-    if len(F) and (F.min() < 0 or F.max() >= len(uv)):
-        raise MeshError(f"F has indices outside 0..{len(uv) - 1}")
+    uv, F = coerce_planar_mesh(uv, F)
     bc = np.asarray(bc, dtype=np.float64).reshape(-1, 2)
     if len(b) == 0:
         raise LandmarkError("no landmarks given")
@@ -468,11 +463,4 @@ def landmark_map(uv, F, b, bc, method="teichmuller", callback=None, **options):
     -------
     LandmarkMap
     """
-    gen = iter_landmark_map(uv, F, b, bc, method=method, **options)
-    while True:
-        try:
-            state = next(gen)
-        except StopIteration as stop:
-            return stop.value
-        if callback is not None:
-            callback(state)
+    return run_generator(iter_landmark_map(uv, F, b, bc, method=method, **options), callback)

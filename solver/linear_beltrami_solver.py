@@ -15,6 +15,7 @@ import scipy.sparse.linalg as spla
 from .beltrami_coefficient import triangle_coordinates
 from .boundary_loop import boundary_loop
 from .errors import LandmarkError, MeshError, SolveError
+from .validate import coerce_planar_mesh
 
 
 def _factor(M):
@@ -41,12 +42,7 @@ class LinearBeltramiSolver:
     """
 
     def __init__(self, uv, F):
-        uv = np.asarray(uv, dtype=np.float64)
-        F = np.asarray(F, dtype=np.int64)
-        if uv.ndim != 2 or uv.shape[1] != 2:
-            raise MeshError(f"uv must be (n,2) float, got shape {uv.shape}")
-        if F.ndim != 2 or F.shape[1] != 3:
-            raise MeshError(f"F must be (m,3) int, got shape {F.shape}")
+        uv, F = coerce_planar_mesh(uv, F)
         self.uv = uv
         self.F = F
         self.n = len(uv)

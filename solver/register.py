@@ -22,6 +22,7 @@ from .landmark_map import iter_landmark_map
 from .landmarks import landmark_positions, match_landmarks, validate_landmarks
 from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
+from .run_generator import run_generator
 from .transfer import transfer_corner_uvs, transfer_positions
 from .validate import validate_mesh
 
@@ -155,14 +156,8 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
     SolveError
         If no fold-free landmark-matching map was found.
     """
-    gen = iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t=uv_t, method=method)
-    while True:
-        try:
-            state = next(gen)
-        except StopIteration as stop:
-            return stop.value
-        if callback is not None:
-            callback(state)
+    return run_generator(iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t=uv_t, method=method),
+                         callback)
 
 
 def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,

@@ -258,3 +258,33 @@ def _coerce(V, F):
         raise MeshError(f"F must be (m,3) int, got dtype {F.dtype}")
     F = np.ascontiguousarray(F.astype(np.int64))
     return V, F
+
+
+def coerce_planar_mesh(uv, F):
+    """Coerce a planar (disk) mesh for the disk-level solvers.
+
+    Parameters
+    ----------
+    uv : (n,2) array_like of float
+    F : (m,3) array_like of int
+
+    Returns
+    -------
+    uv : (n,2) float64
+    F : (m,3) int64
+
+    Raises
+    ------
+    MeshError
+        On a wrong shape or a face index outside the vertices.
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    if uv.ndim != 2 or uv.shape[1] != 2:
+        raise MeshError(f"uv must be (n,2) float, got shape {uv.shape}")
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise MeshError(f"F must be (m,3) int, got shape {F.shape}")
+    if len(F) and (F.min() < 0 or F.max() >= len(uv)):
+        bad = int(np.flatnonzero((F < 0) | (F >= len(uv)))[0] // 3)
+        raise MeshError(f"face {bad} is {tuple(F[bad].tolist())}: indices must be in 0..{len(uv) - 1}")
+    return uv, F
