@@ -306,3 +306,15 @@ def test_conte69_single_triangle_vertices_are_accepted(data_dir):
     m = read_mesh(data_dir / "other" / "conte69_32k_lh_cortex.obj")
     assert np.sum(np.bincount(m.F.ravel()) == 1) == 10
     validate_mesh(m.V, m.F)
+
+
+@pytest.mark.parametrize("uv,F,match", [
+    (np.zeros((4, 3)), [[0, 1, 2]], r"uv must be \(n,2\) float, got shape \(4, 3\)"),
+    (np.zeros((4, 2)), [[0, 1, 2, 3]], r"F must be \(m,3\) int, got shape \(1, 4\)"),
+    (np.zeros((4, 2)), [[0, 1, 2], [1, 2, 4]], r"face 1 is \(1, 2, 4\)"),
+])
+def test_planar_mesh_coercion_names_the_problem(uv, F, match):
+    from solver.validate import coerce_planar_mesh
+
+    with pytest.raises(MeshError, match=match):
+        coerce_planar_mesh(uv, F)
