@@ -66,13 +66,27 @@ def vertex_selection(mesh):
     return np.flatnonzero(sel).astype(np.int64)
 
 
-def loop_triangles(mesh):
+def _all_triangles(mesh):
+    # Polygons have >= 3 corners, so this many corners means every polygon is a triangle;
+    # corners are stored polygon after polygon (face offsets), so polygon p owns 3p..3p+2.
+    return len(mesh.loops) == 3 * len(mesh.polygons)
+
+
+def loop_triangles(mesh, fast=True):
     """Triangulate the polygons the way Blender does (``Mesh.loop_triangles``).
+
+    A mesh made of triangles only is read straight from its corners (the same triangles,
+    several times faster than the generic loop-triangle collection).
 
     Returns
     -------
     Triangles
     """
+    if fast and _all_triangles(mesh):
+        m = len(mesh.polygons)
+        return Triangles(loop_vertices(mesh).reshape(m, 3),
+                         np.arange(3 * m, dtype=np.int64).reshape(m, 3),
+                         np.arange(m, dtype=np.int64))
     mesh.calc_loop_triangles()
     tris = mesh.loop_triangles
     m = len(tris)
@@ -89,7 +103,11 @@ def loop_vertices(mesh):
     -------
     (n_loops,) int64
     """
-    return _get(mesh.loops, "vertex_index", len(mesh.loops), 1, np.int32).astype(np.int64)
+    n = len(mesh.loops)
+    attr = mesh.attributes.get(".corner_vert")      # Blender 4.x: a fast int attribute
+    if attr is not None and attr.data_type == "INT" and len(attr.data) == n:
+        return _get(attr.data, "value", n, 1, np.int32).astype(np.int64)
+    return _get(mesh.loops, "vertex_index", n, 1, np.int32).astype(np.int64)
 
 
 def polygon_loops(mesh):
@@ -100,6 +118,8 @@ def polygon_loops(mesh):
     loop_start, loop_total : (n_polys,) int64
     """
     n = len(mesh.polygons)
+    if _all_triangles(mesh):
+        return np.arange(0, 3 * n, 3, dtype=np.int64), np.full(n, 3, dtype=np.int64)
     start = _get(mesh.polygons, "loop_start", n, 1, np.int32).astype(np.int64)
     total = _get(mesh.polygons, "loop_total", n, 1, np.int32).astype(np.int64)
     return start, total
@@ -237,7 +257,6 @@ def write_shape_key(obj, name, co, basis_name="Basis"):
     if key is None:
         key = obj.shape_key_add(name=name, from_mix=False)
     _set(key.data, "co", co, 3, np.float32, f"shape key '{name}'")
-    mesh.update()
 
 
 _ATTRIBUTE_FIELD = {"FLOAT": ("value", 1), "FLOAT2": ("vector", 2), "FLOAT_COLOR": ("color", 4)}
