@@ -106,17 +106,15 @@ def disk_conformal_map(V, F):
     is_b = np.zeros(n, dtype=bool)
     is_b[loop] = True
     inner = np.flatnonzero(~is_b)
+    Z, area = _flat_triangles(V, F)
     if len(inner) == 0:
         uv = _unit(_arc_length_angles(V, loop))
         out = np.zeros((n, 2))
         out[loop] = np.c_[uv.real, uv.imag]
         _check(out, F, loop)
         return out
-    Z, area = _flat_triangles(V, F)
     cot = _cotangents(Z)
     L = _stiffness(F, cot, n)
-    pos = np.full(n, -1, dtype=np.int64)
-    pos[inner] = np.arange(len(inner))
     L_ii, L_ib, L_bi, L_bb = _blocks(L, inner, loop)
     # L_ii is symmetric positive definite (a Dirichlet block of a P1 stiffness matrix):
     # factored once (see _Factor), every boundary iteration reuses the factor.
@@ -156,6 +154,11 @@ def _coerce(V, F):
     if F.ndim != 2 or F.shape[1] != 3:
         raise MeshError(f"F must be (m,3) int, got shape {F.shape}")
     F = F.astype(np.int64, copy=False)
+    bad = np.flatnonzero(~np.isfinite(V).all(axis=1))
+    if len(bad):
+        raise MeshError(
+            f"V has non-finite coordinates at {len(bad)} vertices (first: {int(bad[0])})"
+        )
     if len(F) == 0:
         raise MeshError("F has no faces")
     if F.min() < 0 or F.max() >= len(V):

@@ -205,7 +205,8 @@ def test_spikes_at_the_boundary_do_not_collapse_a_boundary_arc():
         rng = np.random.default_rng(seed)
         rings, amp = int(rng.integers(3, 12)), rng.uniform(0.1, 5)
         V, F = disk_mesh(rings, jitter=rng.uniform(0, 0.45), seed=seed)
-        V[:, 2] = amp * rng.standard_normal(len(V)) * (rng.uniform(size=len(V)) < rng.uniform(0.05, 0.5))
+        height = amp * rng.standard_normal(len(V))  # (draw order kept: seeds name cases)
+        V[:, 2] = height * (rng.uniform(size=len(V)) < rng.uniform(0.05, 0.5))
         uv = disk_conformal_map(V, F)
         _check_disk_map(uv, F)
         w = _complex(uv)[boundary_loop(F)]
@@ -235,6 +236,8 @@ def test_single_triangle_and_ear_vertices():
         (np.zeros((3, 4)), np.array([[0, 1, 2]]), "V must be"),
         (np.zeros((3, 3)), np.array([[0, 1, 2, 0]]), "F must be"),
         (np.zeros((3, 3)), np.array([[0, 1, 3]]), "F indices"),
+        (np.array([[0.0, 0, 0], [1, 0, 0], [0, np.nan, 0]]), np.array([[0, 1, 2]]), "non-finite"),
+        (np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]]), np.array([[0, 1, 2]]), "zero area"),
     ],
 )
 def test_bad_arrays_raise_mesh_error(V, F, match):
