@@ -377,6 +377,13 @@ def test_register_writes_every_output(fresh):
     summary = bpy.context.scene.lcd.summary
     assert summary.has_result and summary.landmarks == 7
     assert summary.landmark_error < F32_REL * diag
+    log = []
+    assert fresh.panels.LCD_PT_result.poll(bpy.context)
+    fresh.panels.LCD_PT_result.draw(SimpleNamespace(layout=_Layout(log)), bpy.context)
+    labels = [kw.get("text") for name, _a, kw in log if name == "label"]
+    assert "Src -> Tgt (Teichmuller)" in labels
+    assert any(t.startswith("Landmarks: 7, error") for t in labels)
+    assert f"|mu| max {summary.mu_max:.3f}, mean {summary.mu_mean:.3f}" in labels
 
     # |mu| per face equals the distortion of basis -> shape key (all faces are triangles
     # here); a face folded on the target carries the reflected map's 1/|mu| >= 1.
