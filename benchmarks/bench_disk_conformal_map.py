@@ -3,13 +3,14 @@
 Prints, per mesh: faces, seconds (median of --repeat runs of disk_conformal_map, wall and
 process CPU), max |mu|, mean |mu| and the number of folded triangles; then the command
 line ``python -m solver disk MESH --out R.npz`` from process start to exit (median of
---repeat runs) on the two meshes of Choi and Lui's published code, beside that code's
-numbers (issue 2).
+--repeat runs, wall and CPU) on the two meshes of Choi and Lui's published code, beside
+that code's numbers (issue 2).
 
     .venv/bin/python benchmarks/bench_disk_conformal_map.py [--repeat 5] [--no-cli]
 """
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -54,15 +55,22 @@ def bench_mesh(path, repeat):
 
 
 def bench_cli(path, repeat):
-    times = []
+    """Median wall seconds and CPU seconds (user + sys) of the command, start to exit."""
+    wall, cpu = [], []
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "R.npz"
         for _ in range(repeat):
             t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "solver", "disk", str(path), "--out", str(out)],
-                           cwd=REPO, check=True, capture_output=True)
-            times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "solver", "disk", str(path), "--out", str(out)],
+                cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            _, status, usage = os.wait4(proc.pid, 0)
+            wall.append(time.perf_counter() - t0)
+            proc.returncode = os.waitstatus_to_exitcode(status)
+            if proc.returncode != 0:
+                raise RuntimeError(f"command failed with status {proc.returncode} on {path}")
+            cpu.append(usage.ru_utime + usage.ru_stime)
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def main(argv=None):
@@ -90,13 +98,15 @@ def main(argv=None):
         print("solver/cli.py not there yet: no command-line timings")
         return 0
     print()
-    print(f"{'command line: python -m solver disk MESH --out R.npz':56s} {'median s':>8s} "
-          f"{'Choi-Lui s':>10s} {'speed-up':>8s}")
+    print(f"{'command line: python -m solver disk MESH --out R.npz':56s} {'wall s':>7s} "
+          f"{'cpu s':>7s} {'Choi-Lui s':>10s} {'speed-up (wall)':>15s}")
     for rel, (_, _, choi_s) in CHOI.items():
         if not (DATA / rel).exists():
             continue
-        t = bench_cli(DATA / rel, args.repeat)
-        print(f"{rel:56s} {t:8.3f} {choi_s:10.1f} {choi_s / t:7.1f}x")
+        wall, cpu = bench_cli(DATA / rel, args.repeat)
+        print(f"{rel:56s} {wall:7.3f} {cpu:7.3f} {choi_s:10.1f} {choi_s / wall:14.1f}x")
+    print(f"(load average now {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs: wall times "
+          "include waiting for a CPU)")
     return 0
 
 
