@@ -403,7 +403,7 @@ def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
             continue
         if decrease <= _ENERGY_RTOL * energy or np.max(np.abs(s_)) < _ANGLE_TOL:
             break
-    th_c = centred(theta, wb, wi)
+    th_c = centred(theta, wb, wi, tol=1e-4)  # a last recentring, unless already close
     if th_c is not None:
         theta = th_c
         wb, wi, energy, g = evaluate(theta)
