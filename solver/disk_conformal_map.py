@@ -14,7 +14,10 @@ Method, in two stages:
    disk: ``|k| - 1`` on Fourier mode ``k`` of the angle perturbation), applied by FFT; one
    factorisation of the interior Laplacian serves every iteration. The modes
    ``k = 0, +-1`` are the disk Moebius maps: they are left out of the steps and fixed by
-   keeping the image's area-weighted centroid at 0.
+   keeping the image's area-weighted centroid at 0. Where the surface forces the
+   conformal boundary to crowd exponentially (spikes, long fingers), the gap between
+   consecutive boundary vertices is kept above 1e-4 of the uniform gap, so that no
+   boundary triangle degenerates in floating point.
 2. **Beltrami least squares.** With the boundary fixed, a few quasi-Newton steps on
    ``sum_t |mu_t|^2 + 3 |mu_t|^4`` (every face counts the same, as in the mean of ``|mu|``;
    the quartic term holds the largest ``|mu|`` down) move the interior vertices. The initial
