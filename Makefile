@@ -11,18 +11,26 @@ $(VENV)/.runtime: requirements.txt
 	$(PY) -m pip install --quiet -r requirements.txt
 	@touch $@
 
-$(VENV)/.test: $(VENV)/.runtime requirements-test.txt
+$(VENV)/.blender: $(VENV)/.runtime requirements-blender.txt
+	$(PY) -m pip install --quiet -r requirements-blender.txt
+	@touch $@
+
+$(VENV)/.test: $(VENV)/.blender requirements-test.txt
 	$(PY) -m pip install --quiet -r requirements-test.txt
 	@touch $@
 
-demo: $(VENV)/.runtime
+demo: $(VENV)/.blender
 	$(PY) scripts/demo.py --out out/demo
+	$(PY) scripts/demo_blender.py --demo out/demo
 
 test: $(VENV)/.test
 	$(PY) -m pytest -q tests
 
 bench: $(VENV)/.runtime
-	$(PY) benchmarks/run_all.py
+	$(PY) benchmarks/bench_disk_conformal_map.py
+	$(PY) benchmarks/bench_landmark_map.py
+	$(PY) benchmarks/bench_register.py
+	$(PY) benchmarks/bench_validate.py
 
 clean:
 	rm -rf out build dist
