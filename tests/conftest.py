@@ -5,12 +5,23 @@ Import the plain helpers directly in a test module (``from conftest import disk_
 pytest puts this folder on ``sys.path``.
 """
 
+import atexit
 import json
+import os
+import shutil
+import tempfile
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+# Blender as a module keeps preferences, extension repositories and the wheels of enabled
+# extensions under the user's config folder; give the test session its own, before any
+# test imports bpy, so tests never write into (or load packages from) the real one.
+_BLENDER_USER = tempfile.mkdtemp(prefix="lcd-tests-blender-user-")
+os.environ["BLENDER_USER_RESOURCES"] = _BLENDER_USER
+atexit.register(shutil.rmtree, _BLENDER_USER, ignore_errors=True)
 
 REPO = Path(__file__).resolve().parents[1]
 #: ../shared/data relative to the repository root (never copied into the repo).
