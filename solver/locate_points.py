@@ -37,7 +37,7 @@ class PointLocator:
         Faces.
     """
 
-    def __init__(self, uv, F):
+    def __init__(self, uv, F, _depth=0):
         uv = np.asarray(uv, dtype=np.float64)
         F = np.asarray(F, dtype=np.int64)
         if uv.ndim != 2 or uv.shape[1] != 2:
@@ -54,19 +54,20 @@ class PointLocator:
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / det
         inv[~np.isfinite(inv)] = 0.0
-        self._A = A
-        self._M = np.stack([E2[:, 1] * inv, -E2[:, 0] * inv, -E1[:, 1] * inv, E1[:, 0] * inv], axis=1)
+        # One row per face: corner 0 and the inverse edge matrix, gathered in one go.
+        self._AM = np.stack([A[:, 0], A[:, 1], E2[:, 1] * inv, -E2[:, 0] * inv,
+                             -E1[:, 1] * inv, E1[:, 0] * inv], axis=1)
         self._centroid = (A + uv[F[:, 1]] + uv[F[:, 2]]) / 3.0
         self._tree = None
         self._edges = None
         # Uniform grid: the faces whose bounding box meets each cell (CSR by cell).
-        lo = uv.min(axis=0)
-        span = np.maximum(uv.max(axis=0) - lo, 1e-300)
+        T = uv[F]
+        lo = T.min(axis=(0, 1))
+        span = np.maximum(T.max(axis=(0, 1)) - lo, 1e-300)
         h = float(np.sqrt(span[0] * span[1] / m))
         if not h > 0:
             h = float(span.max()) / np.sqrt(m)
         g = np.maximum(np.ceil(span / h).astype(np.int64), 1)
-        T = uv[F]
         cmin = np.clip(np.floor((T.min(axis=1) - lo) / h).astype(np.int64), 0, g - 1)
         cmax = np.clip(np.floor((T.max(axis=1) - lo) / h).astype(np.int64), 0, g - 1)
         nx = cmax[:, 0] - cmin[:, 0] + 1
@@ -78,13 +79,27 @@ class PointLocator:
         self._counts = np.bincount(cell, minlength=int(g[0] * g[1]))
         self._cstart = np.cumsum(self._counts) - self._counts
         self._lo, self._h, self._g = lo, h, g
+        # Where the map crowds faces (conformal maps shrink some regions a lot), a finer grid
+        # over just the faces of the crowded cells, recursively.
+        self._sub = None
+        crowded = np.flatnonzero(self._counts > _GRID_CAP)
+        if len(crowded) and _depth < 4:
+            c = self._counts[crowded]
+            rows = np.repeat(self._cstart[crowded], c) + np.arange(c.sum()) - np.repeat(np.cumsum(c) - c, c)
+            ids = np.unique(self._cell_faces[rows])
+            if len(ids) < 0.5 * m:
+                self._sub = PointLocator(uv, F[ids], _depth + 1)
+                self._sub_ids = ids
 
     def _bary(self, pts, faces):
-        d = pts - self._A[faces]
-        M = self._M[faces]
-        b1 = M[..., 0] * d[..., 0] + M[..., 1] * d[..., 1]
-        b2 = M[..., 2] * d[..., 0] + M[..., 3] * d[..., 1]
-        return np.stack([1.0 - b1 - b2, b1, b2], axis=-1)
+        M = self._AM[faces]
+        dx = pts[..., 0] - M[..., 0]
+        dy = pts[..., 1] - M[..., 1]
+        B = np.empty(M.shape[:-1] + (3,))
+        B[..., 1] = M[..., 2] * dx + M[..., 3] * dy
+        B[..., 2] = M[..., 4] * dx + M[..., 5] * dy
+        B[..., 0] = 1.0 - B[..., 1] - B[..., 2]
+        return B
 
     def _try(self, P, idx, cand, face, bary):
         """Best of the candidate faces cand (q,c) for points idx; returns those not inside any."""
@@ -103,6 +118,15 @@ class PointLocator:
         pc = np.clip(pc, 0, self._g - 1)
         pcell = pc[:, 0] * self._g[1] + pc[:, 1]
         cnt = self._counts[pcell]
+        if self._sub is not None:
+            dense = np.flatnonzero((cnt > _GRID_CAP) & on_grid)
+            if len(dense):
+                sf = np.full(len(dense), -1, dtype=np.int64)
+                sb = np.zeros((len(dense), 3))
+                self._sub._grid(P[dense], sf, sb)
+                ok = sf >= 0
+                face[dense[ok]] = self._sub_ids[sf[ok]]
+                bary[dense[ok]] = sb[ok]
         pid = np.flatnonzero((cnt > 0) & (cnt <= _GRID_CAP) & on_grid)
         c = cnt[pid]
         pair_pt = np.repeat(pid, c)

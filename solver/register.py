@@ -319,18 +319,24 @@ def _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):
     """Source faces whose morphed triangle faces away from the target surface.
 
     A morphed triangle (straight between its corners' images) is compared with the target
-    face that contains the image of the source face's centroid: a negative dot product of
-    their normals counts as a fold. (Comparing with interpolated vertex normals, or with the
-    faces the corners land in, would flag the identity map itself where the target creases
-    sharply, e.g. at the eyelids.)
+    surface where it lands: where the normals of the target faces its three corners land in
+    all agree with its own (positive dot products), it is not folded; otherwise it is judged
+    against the target face that contains the image of its centroid. (Interpolated vertex
+    normals, or the corners' faces alone, would flag the identity map itself where the
+    target creases sharply, e.g. at the eyelids.)
     """
-    c = disk_map[F_s].mean(axis=1)
-    tf, _, _ = locator.locate(c, hint=face[F_s])
-    T = V_t[F_t[tf]]
-    n_t = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    n_t = np.cross(V_t[F_t[:, 1]] - V_t[F_t[:, 0]], V_t[F_t[:, 2]] - V_t[F_t[:, 0]])
     P = positions[F_s]
     n_s = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    return int(np.count_nonzero(np.einsum("ij,ij->i", n_s, n_t) < 0))
+    corner_faces = face[F_s]
+    dots = np.einsum("ijk,ik->ij", n_t[corner_faces], n_s)
+    folded = np.zeros(len(F_s), dtype=bool)
+    unsure = np.flatnonzero(np.any(dots < 0, axis=1))
+    if len(unsure):
+        c = disk_map[F_s[unsure]].mean(axis=1)
+        tf, _, _ = locator.locate(c, hint=corner_faces[unsure])
+        folded[unsure] = np.einsum("ij,ij->i", n_t[tf], n_s[unsure]) < 0
+    return int(np.count_nonzero(folded))
 
 
 def _signed_areas(uv, F):

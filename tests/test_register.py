@@ -107,6 +107,30 @@ def test_locate_points_snaps_outside_points_to_the_closest_boundary_point():
     assert np.all(bary.min(axis=1) == 0)
 
 
+def test_locate_points_on_a_strongly_graded_mesh():
+    # Conformal maps crowd faces (here: density growing ~1000x towards the centre), which
+    # sends crowded grid cells to a finer sub-grid.
+    from solver.locate_points import PointLocator
+
+    rng = np.random.default_rng(8)
+    n = 20000
+    r = rng.random(n) ** 4 * 0.97
+    a = rng.uniform(0, 2 * np.pi, n)
+    t = np.linspace(0, 2 * np.pi, 150, endpoint=False)
+    uv = np.r_[np.c_[np.cos(t), np.sin(t)], np.c_[r * np.cos(a), r * np.sin(a)]]
+    F = Delaunay(uv).simplices.astype(np.int64)
+    e1, e2 = uv[F[:, 1]] - uv[F[:, 0]], uv[F[:, 2]] - uv[F[:, 0]]
+    neg = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
+    F[neg] = F[neg][:, ::-1]
+    loc = PointLocator(uv, F)
+    assert loc._sub is not None  # the case this test is about
+    P = np.r_[uv[F].mean(axis=1), rng.normal(0, 0.01, (5000, 2))]
+    face, bary, dist = loc.locate(P)
+    assert np.all(dist == 0)
+    assert np.all(_inside(uv, F, face, P))
+    assert np.abs(transfer_positions(uv, F, face, bary) - P).max() < 1e-13
+
+
 def test_point_locator_hints_do_not_change_the_answer():
     from solver.locate_points import PointLocator
 
