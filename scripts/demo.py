@@ -205,7 +205,7 @@ def main(argv=None):
     plt.close(fig)
 
     # 2. The target's texture carried onto the source.
-    fig, axs = plt.subplots(1, 3, figsize=(15, 6.2))
+    fig, axs = plt.subplots(1, 3, figsize=(15, 6.6))
     draw_face(axs[0], V_t, F_t, "target face with its texture", corner_uv=uv_t, texture=tex)
     draw_face(axs[1], V_s, F_s, "source face wearing the target's texture\n(transferred UVs)",
               corner_uv=reg.uv, texture=tex)
@@ -214,7 +214,7 @@ def main(argv=None):
     for ax, V, L in ((axs[0], V_t, L_t), (axs[1], V_s, L_s)):
         P = np.array([V[L[nm]] for nm in LANDMARK_NAMES])
         ax.scatter(P[:, 0], P[:, 1], s=60, facecolors="none", edgecolors="k", linewidths=1.0)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
     fig.savefig(out / "checkerboard.png", dpi=110)
     plt.close(fig)
 

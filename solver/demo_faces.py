@@ -42,9 +42,9 @@ def _height(x, y, s):
         z += 0.04 * _g(x, y, sg * 0.09, s["nose_y"] + 0.02, 0.05, 0.04)    # nostril wing
     # Nose: a ridge from between the eyes to the tip, widening downwards, and the tip.
     t = np.clip((ey - y) / (ey - s["nose_y"]), 0.0, 1.2)
-    ridge = np.where(y < ey + 0.05, t ** 1.3, 0.0) * np.exp(-((y - s["nose_y"]) / 0.5) ** 2 * 0.0)
+    ridge = np.where(y < ey + 0.05, t ** 1.3, 0.0)
     width = 0.05 + s["nose_w"] * t
-    fall = np.exp(-np.clip((s["nose_y"] - y) / 0.05, 0.0, None) ** 2)
+    fall = np.exp(-np.clip((s["nose_y"] - y) / 0.07, 0.0, None) ** 2)  # under the tip
     z += s["nose_h"] * ridge * np.exp(-(x / width) ** 2) * fall
     z += 0.05 * _g(x, y, 0.0, s["nose_y"], 0.06, 0.05)
     # Lips and mouth groove, chin.
