@@ -122,16 +122,17 @@ def teichmuller_dual(A, beta, start=None):
     if start is not None and start @ beta > 0:
         y0 = N.T @ (start / (start @ beta) - lam0)
 
+    Ar, Ai = np.ascontiguousarray(A.real), np.ascontiguousarray(A.imag)
+
     def fun(y):
         lam = lam0 + N @ y
-        psi = lam @ A
-        r = np.abs(psi)
-        r = np.maximum(r, 1e-300)
-        u = psi / r
-        # d|psi|/dlambda_j = Re(conj(u) a_j); Hessian: Im(conj(u) a_j) Im(conj(u) a_l) / |psi|
-        G = np.real(np.conj(u) * A)
-        S = np.imag(np.conj(u) * A)
-        g = N.T @ (G.sum(axis=1))
+        pr, pi = lam @ Ar, lam @ Ai
+        r = np.maximum(np.hypot(pr, pi), 1e-300)
+        ur, ui = pr / r, pi / r
+        # with u = psi/|psi|: d|psi|/dlambda_j = Re(conj(u) a_j), and the Hessian is
+        # sum_t Im(conj(u) a_j) Im(conj(u) a_l) / |psi|
+        g = N.T @ (Ar @ ur + Ai @ ui)
+        S = Ai * ur - Ar * ui
         Hf = (S / r) @ S.T
         return r.sum(), g, N.T @ Hf @ N
 

@@ -240,7 +240,7 @@ def _n_stages(p, q):
 
 
 def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_iterations=60,
-                      tol=2e-4, bound=0.9):
+                      tol=5e-4, bound=0.9):
     """Iterate towards the extremal or harmonic landmark-matching map of the disk.
 
     A generator: yields a :class:`LandmarkMapState` after every round and returns the

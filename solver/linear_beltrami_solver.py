@@ -65,7 +65,7 @@ class LinearBeltramiSolver:
         self._nnz = len(ukey)
         self._pre = None
         self._area = None
-        self.rtol = 1e-9
+        self.rtol = 1e-8
         self.max_cg = 25
         self.factorizations = 0
         self.cg_iterations = 0
