@@ -65,6 +65,7 @@ def main():
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
+        import matplotlib.ticker
     except ImportError:
         return
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -72,6 +73,7 @@ def main():
         its = np.arange(1, len(hist) + 1)
         ax.plot(its, [h["mu_max"] for h in hist], "o-", label=f"max |mu|, {m} faces")
         ax.plot(its, [h["k"] for h in hist], "--", label=f"k (convex optimum), {m} faces")
+    ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     ax.set_xlabel("iteration")
     ax.set_ylabel("|mu|")
     ax.set_title("Teichmueller iteration, 7 landmarks")
