@@ -181,7 +181,7 @@ def main():
         lm.write_text(json.dumps(L))
         for lev in levels:
             Vs, Fs, Vt, Ft, uvt = meshes[lev]
-            rep = args.repeat if lev < 2 else max(1, min(args.repeat, 2))
+            rep = args.repeat if lev < 2 else 1  # a 298K run takes minutes
             sec, reg = time_stages(Vs, Fs, Vt, Ft, L, uvt, rep)
             cli = err = None
             if not args.no_cli:
