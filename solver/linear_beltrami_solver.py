@@ -15,15 +15,28 @@ import scipy.sparse.linalg as spla
 from .beltrami_coefficient import triangle_coordinates
 from .boundary_loop import boundary_loop
 from .errors import LandmarkError, MeshError, SolveError
+from .nested_dissection import nested_dissection
 from .validate import coerce_planar_mesh
 
 
-def _factor(M):
-    # M is symmetric positive definite (Dirichlet rows removed, sliding rows reduced to
-    # one tangent unknown each). SciPy ships no sparse Cholesky; SuperLU with a
-    # symmetric minimum-degree ordering on M + M^T keeps the fill of a 2D mesh low.
-    return spla.splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A",
-                     options={"SymmetricMode": True})
+class _Factor:
+    """Sparse LU of a symmetric positive-definite matrix in nested-dissection order.
+
+    SciPy ships no sparse Cholesky. SuperLU in symmetric mode without pivoting is
+    Cholesky-like on such a matrix; its own minimum-degree orderings can blow up on disk
+    maps with crowded triangles (41 s against 5 s at 298K faces), so the unknowns are
+    ordered by geometric nested dissection of their vertices' positions.
+    """
+
+    def __init__(self, M, xy):
+        self.perm = nested_dissection(M, xy)
+        Mp = M.tocsr()[self.perm][:, self.perm].tocsc()
+        self.lu = spla.splu(Mp, permc_spec="NATURAL", options={"SymmetricMode": True, "DiagPivotThresh": 0.0})
+
+    def solve(self, b):
+        x = np.empty_like(b)
+        x[self.perm] = self.lu.solve(b[self.perm])
+        return x
 
 
 class LinearBeltramiSolver:
@@ -112,7 +125,7 @@ class LinearBeltramiSolver:
             self._area = sp.bmat([[None, C], [C.T, None]], format="csr")
         return self._area
 
-    def _solve_system(self, M, rhs, key, guess, Pm, c):
+    def _solve_system(self, M, rhs, key, guess, Pm, c, xy):
         # Refactoring costs far more than a triangular solve, and successive solves of an
         # iteration differ little: so conjugate gradients preconditioned by the last
         # factorisation made for the same constraint pattern, refactoring only when that
@@ -127,7 +140,7 @@ class LinearBeltramiSolver:
             self.cg_iterations += its
             if its < self.max_cg:
                 return x
-        lu = _factor(M)
+        lu = _Factor(M, xy)
         self.factorizations += 1
         self._pre = (key, lu)
         return lu.solve(rhs)
@@ -210,7 +223,7 @@ class LinearBeltramiSolver:
         M = (Pm.T @ Q @ Pm).tocsr()
         rhs = -(Pm.T @ (Q @ c))
         key = (b.tobytes(), slide.tobytes(), None if ties is None else np.asarray(ties[0]).tobytes())
-        x = self._solve_system(M, rhs, key, guess, Pm, c)
+        x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[np.r_[free, free, slide]])
         w = Pm @ x + c
         if not np.all(np.isfinite(w)):
             raise SolveError("linear Beltrami system is singular (too few constraints?)")

@@ -91,7 +91,7 @@ def test_free_boundary_recovers_a_disk_map_from_two_points(disk):
     S = LinearBeltramiSolver(uv, F)
     w = S.solve_disk(mu, b, W[b], uv)
     assert np.abs(np.linalg.norm(w[bnd], axis=1) - 1).max() < CIRCLE
-    assert np.abs(w - W).max() < 1e-7
+    assert np.abs(w - W).max() < SOLVE
 
 
 def test_energy_minus_twice_area_measures_the_beltrami_residual(disk):

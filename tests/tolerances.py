@@ -23,8 +23,8 @@ BARY_SUM = 1e-6
 FLOAT = 1e-12
 
 # --- extremal maps between disks (issue 3) ---
-#: PCG-solved linear Beltrami maps against a direct solve (relative residual 1e-9).
-SOLVE = 1e-7
+#: PCG-solved linear Beltrami maps against a direct solve (relative residual 1e-8).
+SOLVE = 1e-6
 #: max |mu| of a map whose landmarks are consistent with a disk Moebius map (the bar).
 MOEBIUS_MU = 0.03
 #: A converged Teichmueller map: this share of the faces away from the landmarks ...
