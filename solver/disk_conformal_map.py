@@ -45,6 +45,7 @@ import scipy.sparse.linalg as sla
 
 from .boundary_loop import boundary_loop
 from .errors import MeshError, SolveError
+from .nested_dissection import MIN_UNKNOWNS, nested_dissection
 
 #: Boundary Newton iterations stop when no angle moves more than this (radians).
 _ANGLE_TOL = 1e-7
@@ -121,7 +122,7 @@ def disk_conformal_map(V, F):
     L_ii, L_ib, L_bi, L_bb = _blocks(L, inner, loop)
     # L_ii is symmetric positive definite (a Dirichlet block of a P1 stiffness matrix):
     # factored once (see _Factor), every boundary iteration reuses the factor.
-    lu = _Factor(L_ii)
+    lu = _Factor(L_ii, pos=V[inner])
     mass = np.bincount(F.ravel(), np.repeat(area / 3.0, 3), minlength=n)
 
     theta, w_in = _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass[loop], mass[inner])
@@ -239,28 +240,32 @@ def _blocks(K, inner, loop):
 class _Factor:
     """Sparse LU of a symmetric positive definite matrix, solving complex right-hand sides.
 
-    scipy has no sparse Cholesky; SuperLU with a minimum-degree ordering of ``A^T + A``,
-    diagonal pivots (``SymmetricMode``) and no row pivoting factors an SPD matrix stably.
-    ``like`` reuses another factor's ordering for a matrix with the same pattern (saves
-    the ordering time; the fill is the same).
+    scipy has no sparse Cholesky; SuperLU with diagonal pivots (``SymmetricMode``) and no
+    row pivoting factors an SPD matrix stably. The unknowns are put in geometric
+    nested-dissection order of their vertices' positions ``pos`` (SuperLU's own
+    minimum-degree order can give huge fronts on large scans). ``like`` reuses another
+    factor's ordering for a matrix with the same pattern.
     """
 
-    def __init__(self, A, like=None):
+    def __init__(self, A, like=None, pos=None):
         try:
-            self._factor(A, like)
+            self._factor(A, like, pos)
         except RuntimeError as e:  # SuperLU: "Factor is exactly singular"
             raise SolveError(
                 f"cannot factor the {A.shape[0]}x{A.shape[0]} interior system: {e}"
             ) from e
 
-    def _factor(self, A, like):
+    def _factor(self, A, like, pos):
         opts = {"SymmetricMode": True}
-        if like is None:
+        if like is None and (pos is None or A.shape[0] < MIN_UNKNOWNS):
             self.order = None
             self.lu = sla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                                options=opts)
         else:
-            self.order = like.order if like.order is not None else np.argsort(like.lu.perm_c)
+            if like is None:
+                self.order = nested_dissection(A, pos)
+            else:
+                self.order = like.order if like.order is not None else np.argsort(like.lu.perm_c)
             p = self.order
             self.lu = sla.splu(A.tocsr()[p][:, p].tocsc(), permc_spec="NATURAL",
                                diag_pivot_thresh=0.0, options=opts)

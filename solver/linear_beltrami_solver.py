@@ -15,7 +15,7 @@ import scipy.sparse.linalg as spla
 from .beltrami_coefficient import triangle_coordinates
 from .boundary_loop import boundary_loop
 from .errors import LandmarkError, MeshError, SolveError
-from .nested_dissection import nested_dissection
+from .nested_dissection import MIN_UNKNOWNS, nested_dissection
 from .validate import coerce_planar_mesh
 
 
@@ -24,16 +24,22 @@ class _Factor:
 
     SciPy ships no sparse Cholesky. SuperLU in symmetric mode without pivoting is
     Cholesky-like on such a matrix; its own minimum-degree orderings can blow up on disk
-    maps with crowded triangles (41 s against 5 s at 298K faces), so the unknowns are
+    maps with crowded triangles (41 s against 5 s at 298K faces), so large systems are
     ordered by geometric nested dissection of their vertices' positions.
     """
 
     def __init__(self, M, xy):
-        self.perm = nested_dissection(M, xy)
-        Mp = M.tocsr()[self.perm][:, self.perm].tocsc()
-        self.lu = spla.splu(Mp, permc_spec="NATURAL", options={"SymmetricMode": True, "DiagPivotThresh": 0.0})
+        opts = {"SymmetricMode": True, "DiagPivotThresh": 0.0}
+        if M.shape[0] < MIN_UNKNOWNS:
+            self.perm = None
+            self.lu = spla.splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A", options=opts)
+        else:
+            self.perm = nested_dissection(M, xy)
+            self.lu = spla.splu(M.tocsr()[self.perm][:, self.perm].tocsc(), permc_spec="NATURAL", options=opts)
 
     def solve(self, b):
+        if self.perm is None:
+            return self.lu.solve(b)
         x = np.empty_like(b)
         x[self.perm] = self.lu.solve(b[self.perm])
         return x

@@ -11,6 +11,11 @@ separator (the unknowns of one half with a neighbour in the other) last, recursi
 import numpy as np
 import scipy.sparse as sp
 
+#: Below this many unknowns SuperLU's own minimum-degree order is as good and needs no
+#: ordering pass (measured: a 34K-face scan's disk map 0.25 s with it, 0.5 s with ours);
+#: above, nested dissection avoids its blow-ups (298K faces: 42 s -> 5.5 s).
+MIN_UNKNOWNS = 100_000
+
 
 def nested_dissection(A, xy, leaf=64):
     """Elimination order for a sparse symmetric matrix whose unknowns have positions.
@@ -19,8 +24,8 @@ def nested_dissection(A, xy, leaf=64):
     ----------
     A : (N,N) sparse matrix
         Only its pattern is used (symmetrised).
-    xy : (N,2) float64
-        A position per unknown (unknowns of one vertex share it).
+    xy : (N,d) float64
+        A position per unknown (unknowns of one vertex share it), in 2D or 3D.
     leaf : int
         Parts this small are not split further.
 
@@ -51,12 +56,12 @@ def nested_dissection(A, xy, leaf=64):
         idx = act[big]
         p = part[idx]
         # each part is split along the longer side of its bounding box, at its median
-        lo = np.full((counts.size, 2), np.inf)
-        hi = np.full((counts.size, 2), -np.inf)
+        lo = np.full((counts.size, xy.shape[1]), np.inf)
+        hi = np.full((counts.size, xy.shape[1]), -np.inf)
         np.minimum.at(lo, p, xy[idx])
         np.maximum.at(hi, p, xy[idx])
         axis = np.argmax(hi - lo, axis=1)[p]
-        c = np.where(axis == 0, xy[idx, 0], xy[idx, 1])
+        c = xy[idx, axis]
         order = np.lexsort((c, p))
         idx, p = idx[order], p[order]
         start = np.searchsorted(p, p, side="left")
