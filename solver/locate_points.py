@@ -1,7 +1,6 @@
 """Point location in a planar triangulation (the dense correspondence of a registration)."""
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .boundary_loop import boundary_edges
 from .errors import MeshError
@@ -192,6 +191,8 @@ class PointLocator:
         todo = np.flatnonzero(face < 0)
         if len(todo):
             if self._tree is None:
+                from scipy.spatial import cKDTree  # only when a point misses the grid
+
                 self._tree = cKDTree(self._centroid)
             _, cand = self._tree.query(P[todo], k=min(k, m))
             todo = self._try(P, todo, np.asarray(cand).reshape(len(todo), -1), face, bary)
@@ -274,6 +275,8 @@ def _snap_to_boundary(uv, F, E, Q):
     # an edge whose midpoint is farther than (best distance + half the longest edge) cannot win.
     mid = a + 0.5 * d
     half = 0.5 * float(np.sqrt(L2.max()))
+    from scipy.spatial import cKDTree  # imported here: scipy.spatial is slow to import
+
     tree = cKDTree(mid)
     k = min(8, len(E))
     todo = np.arange(len(Q))
