@@ -3,7 +3,7 @@
 SuperLU's minimum-degree orderings are fine on well-shaped planar meshes but can produce
 elimination trees with very large fronts on meshes whose disk maps crowd triangles (a
 298K-face face: 41 s to factor, against 5 s in this order). Nested dissection splits the
-unknowns by the median of their longer coordinate extent, orders each half first and the
+unknowns by the median of their coordinate of largest spread, orders each half first and the
 separator (the unknowns of one half with a neighbour in the other) last, recursively; on
 2D meshes it keeps every front of size O(sqrt(n)).
 """
@@ -55,14 +55,18 @@ def nested_dissection(A, xy, leaf=64):
             break
         idx = act[big]
         p = part[idx]
-        # each part is split along the longer side of its bounding box, at its median
-        lo = np.full((counts.size, xy.shape[1]), np.inf)
-        hi = np.full((counts.size, xy.shape[1]), -np.inf)
-        np.minimum.at(lo, p, xy[idx])
-        np.maximum.at(hi, p, xy[idx])
-        axis = np.argmax(hi - lo, axis=1)[p]
-        c = xy[idx, axis]
-        order = np.lexsort((c, p))
+        # each part is split across its axis of largest spread, at the median: one sort
+        # of part + a squashed coordinate (monotone, inside (0, 1)) orders every part
+        w = np.bincount(p, minlength=counts.size).astype(np.float64)
+        w[w == 0] = 1
+        X = xy[idx]
+        mean = np.stack([np.bincount(p, X[:, d], counts.size) for d in range(X.shape[1])], axis=1) / w[:, None]
+        var = np.stack([np.bincount(p, X[:, d] ** 2, counts.size) for d in range(X.shape[1])], axis=1) / w[:, None]
+        var = np.maximum(var - mean ** 2, 0)
+        axis = np.argmax(var, axis=1)
+        ax = axis[p]
+        c = (X[np.arange(len(idx)), ax] - mean[p, ax]) / np.sqrt(var[p, ax] + 1e-300)
+        order = np.argsort(p + 0.5 + np.arctan(c) / np.pi, kind="stable")
         idx, p = idx[order], p[order]
         start = np.searchsorted(p, p, side="left")
         right = (np.arange(len(idx)) - start) >= counts[p] // 2
@@ -79,7 +83,9 @@ def nested_dissection(A, xy, leaf=64):
         part[idx] = part[idx] * 2 + right
         active[idx[sep[idx]]] = False
         act = np.flatnonzero(active)
-        _, part[act] = np.unique(part[act], return_inverse=True)
+        present = np.zeros(part[act].max() + 1 if act.size else 1, dtype=np.int64)
+        present[part[act]] = 1
+        part[act] = (np.cumsum(present) - 1)[part[act]]
         depth += 1
     # equal key lengths, so that a separator (digit 2) sorts after everything that was
     # split below it with the same prefix
