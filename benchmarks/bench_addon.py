@@ -25,18 +25,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO.parent / "shared" / "data"
 PACKAGE = "bl_ext.lcd_bench.lcd"
+sys.path.insert(0, str(REPO / "scripts"))
+from enable_addon import enable_addon  # noqa: E402
 BAR = 0.10
-
-
-def enable_addon(tmp):
-    import addon_utils
-    import bpy
-
-    (Path(tmp) / "lcd").symlink_to(REPO, target_is_directory=True)
-    bpy.context.preferences.extensions.repos.new(name="lcd_bench", module="lcd_bench",
-                                                 custom_directory=str(tmp), source="USER")
-    if addon_utils.enable(PACKAGE, default_set=True, handle_error=None) is None:
-        raise SystemExit("bench_addon: the add-on failed to enable")
 
 
 def load_pair():
@@ -67,7 +58,7 @@ def main(argv=None):
     import bpy
 
     with tempfile.TemporaryDirectory() as tmp:
-        enable_addon(tmp)
+        enable_addon(tmp, "lcd_bench")
         bpy.ops.wm.read_homefile(use_empty=True)
         src, tgt = load_pair()
         job_mod = importlib.import_module(PACKAGE + ".lcd_addon.register_job")

@@ -34,6 +34,7 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 from register_baseline import closest_point_baseline  # noqa: E402
 
 from solver.read_mesh import read_mesh  # noqa: E402
+from solver.write_obj import write_obj  # noqa: E402
 from solver.register import register  # noqa: E402
 
 
@@ -59,21 +60,6 @@ def subdivide(V, F, uv=None):
     uv2 = np.concatenate([np.stack([u0, h01, h20], 1), np.stack([h01, u1, h12], 1),
                           np.stack([h20, h12, u2], 1), np.stack([h01, h12, h20], 1)])
     return V2, F2, uv2
-
-
-def write_obj(path, V, F, uv=None):
-    import io
-
-    buf = io.StringIO()
-    np.savetxt(buf, V, fmt="v %.10g %.10g %.10g")
-    if uv is None:
-        np.savetxt(buf, F + 1, fmt="f %d %d %d")
-    else:
-        np.savetxt(buf, uv.reshape(-1, 2), fmt="vt %.10g %.10g")
-        t = np.arange(3 * len(F)).reshape(-1, 3) + 1
-        np.savetxt(buf, np.c_[F[:, 0] + 1, t[:, 0], F[:, 1] + 1, t[:, 1], F[:, 2] + 1, t[:, 2]],
-                   fmt="f %d/%d %d/%d %d/%d")
-    Path(path).write_text(buf.getvalue())
 
 
 def ict_pair():

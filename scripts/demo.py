@@ -29,22 +29,9 @@ from matplotlib.collections import LineCollection  # noqa: E402
 
 from solver.demo_faces import LANDMARK_NAMES, demo_face  # noqa: E402
 from solver.register import register  # noqa: E402
+from solver.write_obj import write_obj  # noqa: E402
 
 LM_COLOURS = ["#e6194b", "#f58231", "#ffe119", "#3cb44b", "#4363d8", "#911eb4", "#f032e6"]
-
-
-def write_obj(path, V, F, uv=None):
-    """OBJ with 1-based faces; with ``uv`` (m,3,2), one ``vt`` per face corner."""
-    buf = io.StringIO()
-    np.savetxt(buf, V, fmt="v %.9g %.9g %.9g")
-    if uv is None:
-        np.savetxt(buf, F + 1, fmt="f %d %d %d")
-    else:
-        np.savetxt(buf, uv.reshape(-1, 2), fmt="vt %.9g %.9g")
-        t = np.arange(3 * len(F)).reshape(-1, 3) + 1
-        np.savetxt(buf, np.c_[F[:, 0] + 1, t[:, 0], F[:, 1] + 1, t[:, 1], F[:, 2] + 1, t[:, 2]],
-                   fmt="f %d/%d %d/%d %d/%d")
-    _atomic_write(path, buf.getvalue().encode())
 
 
 def _atomic_write(path, data):

@@ -25,17 +25,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = "bl_ext.lcd_demo.lcd"
-
-
-def enable_addon(tmp):
-    import addon_utils
-    import bpy
-
-    (Path(tmp) / "lcd").symlink_to(REPO, target_is_directory=True)
-    bpy.context.preferences.extensions.repos.new(name="lcd_demo", module="lcd_demo",
-                                                 custom_directory=str(tmp), source="USER")
-    if addon_utils.enable(PACKAGE, default_set=True, handle_error=None) is None:
-        raise SystemExit("demo_blender: the add-on failed to enable")
+sys.path.insert(0, str(REPO / "scripts"))
+from enable_addon import enable_addon  # noqa: E402
 
 
 def import_face(path, name):
@@ -140,7 +131,7 @@ def main(argv=None):
 
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        enable_addon(tmp)
+        enable_addon(tmp, "lcd_demo")
         bpy.ops.wm.read_homefile(use_empty=True)
         src = import_face(demo / "source_face.obj", "Source")
         tgt = import_face(demo / "target_face.obj", "Target")

@@ -1,0 +1,21 @@
+"""Enable the add-on from this checkout in the running bpy, the way Blender loads an
+extension: a local extension repository in `tmp` whose `lcd` entry links to the checkout.
+Used by the demo and the benchmarks (the tests have their own fixture)."""
+
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def enable_addon(tmp, repo_module):
+    """Enable the add-on as ``bl_ext.<repo_module>.lcd``; returns that package name."""
+    import addon_utils
+    import bpy
+
+    (Path(tmp) / "lcd").symlink_to(REPO, target_is_directory=True)
+    bpy.context.preferences.extensions.repos.new(name=repo_module, module=repo_module,
+                                                 custom_directory=str(tmp), source="USER")
+    package = f"bl_ext.{repo_module}.lcd"
+    if addon_utils.enable(package, default_set=True, handle_error=None) is None:
+        raise SystemExit(f"{repo_module}: the add-on failed to enable")
+    return package
