@@ -236,16 +236,14 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
         except StopIteration as stop:
             lm = stop.value
             break
-        n_st = max(int(getattr(st, "n_stages", 1) or 1), 1)
-        stage_no = min(max(int(getattr(st, "stage", 1) or 1), 1), n_st)  # 1-based
-        it = getattr(st, "iteration", None)
-        inner = 1.0 - 1.0 / (1.0 + (it or 0) / 10.0)
+        n_st = max(st.n_stages, 1)
+        stage_no = min(max(st.stage, 1), n_st)  # 1-based
+        it = st.iteration
+        inner = 1.0 - 1.0 / (1.0 + it / 10.0)
         frac = min((stage_no - 1 + inner) / n_st, 0.99)
         frac_max = max(frac, frac_max)
-        mu_max = getattr(st, "mu_max", None)
-        msg = getattr(st, "message", "") or f"{method}: stage {stage_no}/{n_st}, iteration {it}"
-        yield Progress(method, done + w0 * frac_max, msg, it,
-                       None if mu_max is None else float(mu_max))
+        msg = st.message or f"{method}: stage {stage_no}/{n_st}, iteration {it}"
+        yield Progress(method, done + w0 * frac_max, msg, it, float(st.mu_max))
     disk_map = np.asarray(lm.w, dtype=np.float64)
     lap(method)
     seconds["teichmuller"] = seconds[method]
@@ -272,8 +270,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     lm_t = landmark_positions(b_t, V_t, F_t)
     err = np.linalg.norm(lm_img - lm_t, axis=1)
     diag = float(np.linalg.norm(V_t.max(axis=0) - V_t.min(axis=0)))
-    disk_mu = getattr(lm, "mu", None)
-    disk_mu = beltrami_coefficient(uv_s, F_s, disk_map) if disk_mu is None else np.asarray(disk_mu)
+    disk_mu = lm.mu
     lap("transfer")
     seconds["total"] = time.perf_counter() - t_start
 
@@ -289,14 +286,12 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
         "mu_mean": float(np.abs(mu).mean()),
         "disk_mu_max": float(np.abs(disk_mu).max()),
         "disk_mu_mean": float(np.abs(disk_mu).mean()),
-        "iterations": int(getattr(lm, "iterations", 0)),
+        "iterations": int(lm.iterations),
         "outside_points": int(np.count_nonzero(dist > 0)),
         "moebius": {"a": [float(np.real(M.a)), float(np.imag(M.a))], "theta": float(M.theta)},
         "seconds": seconds,
     }
-    lm_seconds = getattr(lm, "seconds", None)
-    if isinstance(lm_seconds, dict):
-        summary["landmark_map_seconds"] = {k: float(v) for k, v in lm_seconds.items()}
+    summary["landmark_map_seconds"] = {k: float(v) for k, v in lm.seconds.items()}
     reg = Registration(
         source_disk=uv_s,
         target_disk=np.asarray(uv_td, dtype=np.float64),
