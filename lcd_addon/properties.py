@@ -7,7 +7,7 @@ from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, P
 METHODS = (
     ("TEICHMULLER", "Teichmüller", "Extremal map: the smallest, most uniform angle distortion "
      "that matches the landmarks"),
-    ("HARMONIC", "Harmonic", "Landmark-constrained harmonic map: faster, less uniform distortion"),
+    ("HARMONIC", "Harmonic", "Landmark-constrained harmonic map: least stretching energy, distortion gathered at the landmarks"),
 )
 
 
