@@ -23,7 +23,7 @@ __all__ += ["FacePoint", "landmark_from_weights", "landmark_positions", "match_l
 __all__ += ["Progress", "Registration", "iter_register", "register"]
 __all__ += ["disk_conformal_map"]
 
-from .beltrami_coefficient import beltrami_coefficient
+from .beltrami_coefficient import beltrami_coefficient, signed_areas
 from .boundary_loop import boundary_loop, boundary_loops
 from .convex_step import harmonic_step, teichmuller_step
 from .landmark_map import LandmarkMap, LandmarkMapState, iter_landmark_map, landmark_map
@@ -31,7 +31,7 @@ from .linear_beltrami_solver import LinearBeltramiSolver, linear_beltrami_solve
 from .moebius import DiskMoebius, fit_disk_moebius
 from .quadratic_differentials import admissible_basis, quadratic_differential_rows
 
-__all__ += ["beltrami_coefficient", "boundary_loop", "boundary_loops", "harmonic_step", "teichmuller_step",
+__all__ += ["beltrami_coefficient", "signed_areas", "boundary_loop", "boundary_loops", "harmonic_step", "teichmuller_step",
             "LandmarkMap", "LandmarkMapState", "iter_landmark_map", "landmark_map", "LinearBeltramiSolver",
             "linear_beltrami_solve", "DiskMoebius", "fit_disk_moebius", "admissible_basis",
             "quadratic_differential_rows"]

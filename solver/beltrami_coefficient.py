@@ -41,6 +41,23 @@ def triangle_coordinates(V, F):
     return Z
 
 
+def signed_areas(W, F):
+    """Signed area of every image triangle of a planar map.
+
+    Parameters
+    ----------
+    W : (n,2) float64 or (n,) complex128
+    F : (m,3) int64
+
+    Returns
+    -------
+    area : (m,) float64
+        Positive where the triangle keeps its orientation, zero or negative where it folds.
+    """
+    Z = triangle_coordinates(W, F)
+    return 0.5 * np.imag(np.conj(Z[:, 1] - Z[:, 0]) * (Z[:, 2] - Z[:, 0]))
+
+
 def affine_coefficients(Z, W):
     """Coefficients of the affine maps `w = a z + b conj(z) + c`, one per triangle.
 

@@ -43,6 +43,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
+from .beltrami_coefficient import signed_areas
 from .boundary_loop import boundary_loop
 from .errors import MeshError, SolveError
 from .nested_dissection import MIN_UNKNOWNS, nested_dissection
@@ -134,14 +135,14 @@ def disk_conformal_map(V, F):
     # clamped cotangent weights stay close to conformal; uniform weights are the
     # best-conditioned embedding when those round a needle triangle to zero area.
     for fallback in ("clamped cotangent", "uniform"):
-        if np.all(_signed_areas(w, F) > 0):
+        if np.all(signed_areas(w, F) > 0):
             break
         c = cot if fallback == "clamped cotangent" else np.ones_like(cot)
         Lp_ii, Lp_ib, _, _ = _blocks(_stiffness(F, c, n, clamp=True), inner, loop)
         w[inner] = _Factor(Lp_ii, like=lu).solve(-(Lp_ib @ w[loop]))
-    if not np.all(_signed_areas(w, F) > 0):
+    if not np.all(signed_areas(w, F) > 0):
         raise SolveError(
-            f"harmonic start map folds {int(np.sum(_signed_areas(w, F) <= 0))} of "
+            f"harmonic start map folds {int(np.sum(signed_areas(w, F) <= 0))} of "
             f"{len(F)} triangles even with uniform positive weights (degenerate triangles?)"
         )
     w = _beltrami_least_squares(w, Z, F, cot, n, inner, loop, _BELTRAMI_STEPS, lu)
@@ -291,11 +292,6 @@ def _arc_length_angles(V, loop):
     d = V[np.roll(loop, -1)] - V[loop]
     el = np.sqrt(np.einsum("ij,ij->i", d, d))
     return 2 * np.pi * np.concatenate([[0.0], np.cumsum(el)[:-1]]) / el.sum()
-
-
-def _signed_areas(w, F):
-    W = w[F]
-    return 0.5 * np.imag(np.conj(W[:, 1] - W[:, 0]) * (W[:, 2] - W[:, 0]))
 
 
 def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
@@ -481,7 +477,7 @@ def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
         while t > 1e-4:
             trial = w.copy()
             trial[inner] += t * d
-            if np.all(_signed_areas(trial, F) > 0):
+            if np.all(signed_areas(trial, F) > 0):
                 v_n, mu_n, fz_n = objective(trial)
                 if v_n <= val + 1e-4 * t * slope:
                     break
@@ -505,7 +501,7 @@ def _rdot(a, b):
 
 def _check(uv, F, loop):
     w = uv[:, 0] + 1j * uv[:, 1]
-    a = _signed_areas(w, F)
+    a = signed_areas(w, F)
     bad = np.flatnonzero(~(a > 0))
     if len(bad):
         raise SolveError(

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .beltrami_coefficient import beltrami_coefficient, triangle_coordinates
+from .beltrami_coefficient import affine_coefficients, beltrami_coefficient, signed_areas, triangle_coordinates
 from .boundary_loop import boundary_loop
 from .convex_step import harmonic_step, teichmuller_dual, teichmuller_step
 from .errors import LandmarkError, SolveError
@@ -215,13 +215,8 @@ def _distinct(z, what):
         raise LandmarkError(f"{what} {i} and {j} are at the same point ({z[i].real:.6g}, {z[i].imag:.6g})")
 
 
-def _signed_area2(W, F):
-    Z = triangle_coordinates(W, F)
-    return np.imag(np.conj(Z[:, 1] - Z[:, 0]) * (Z[:, 2] - Z[:, 0]))
-
-
 def _fold_free(w, F, bnd):
-    if np.any(_signed_area2(w, F) <= 0):
+    if np.any(signed_areas(w, F) <= 0):
         return False
     th = np.angle(w[bnd, 0] + 1j * w[bnd, 1])
     steps = np.mod(np.diff(np.r_[th, th[0]]), 2 * np.pi)
@@ -316,7 +311,7 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     A = quadratic_differential_rows(uv, F, p)
     seconds["rows"] += time.perf_counter() - t0
     solver = LinearBeltramiSolver(uv, F)
-    area = 0.5 * _signed_area2(uv, F)
+    area = signed_areas(uv, F)
 
     dual = {"lam": None}
 

@@ -12,7 +12,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .beltrami_coefficient import triangle_coordinates
+from .beltrami_coefficient import signed_areas, triangle_coordinates
 from .boundary_loop import boundary_loop
 from .errors import LandmarkError, MeshError, SolveError
 from .nested_dissection import MIN_UNKNOWNS, nested_dissection
@@ -66,13 +66,12 @@ class LinearBeltramiSolver:
         self.F = F
         self.n = len(uv)
         Z = triangle_coordinates(uv, F)
-        area2 = np.imag(np.conj(Z[:, 1] - Z[:, 0]) * (Z[:, 2] - Z[:, 0]))
-        if np.any(area2 <= 0):
-            t = int(np.argmax(area2 <= 0))
-            raise MeshError(f"domain triangle {t} is not positively oriented (signed area {area2[t] / 2:.3g})")
-        self.area = area2 / 2
+        self.area = signed_areas(uv, F)
+        if np.any(self.area <= 0):
+            t = int(np.argmax(self.area <= 0))
+            raise MeshError(f"domain triangle {t} is not positively oriented (signed area {self.area[t]:.3g})")
         # Gradient of the hat function of corner i: i (z_{i+2} - z_{i+1}) / (2 area).
-        G = 1j * (np.roll(Z, -2, axis=1) - np.roll(Z, -1, axis=1)) / area2[:, None]
+        G = 1j * (np.roll(Z, -2, axis=1) - np.roll(Z, -1, axis=1)) / (2 * self.area)[:, None]
         self._gx = G.real
         self._gy = G.imag
         rows = np.repeat(F, 3, axis=1).ravel()

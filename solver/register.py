@@ -14,7 +14,7 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-from .beltrami_coefficient import beltrami_coefficient
+from .beltrami_coefficient import beltrami_coefficient, signed_areas
 from .boundary_loop import boundary_loop
 from .disk_conformal_map import disk_conformal_map
 from .errors import LandmarkError, MeshError
@@ -280,7 +280,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
         "landmark_error_relative": float(err.max() / diag) if diag > 0 else float(err.max()),
         "landmark_error_disk": float(np.linalg.norm(f_p - q, axis=1).max()),
         "landmark_errors": {nm: float(e) for nm, e in zip(names, err)},
-        "flipped_faces": int(np.count_nonzero(_signed_areas(disk_map, F_s) <= 0)),
+        "flipped_faces": int(np.count_nonzero(signed_areas(disk_map, F_s) <= 0)),
         "surface_folds": folds,
         "mu_max": float(np.abs(mu).max()),
         "mu_mean": float(np.abs(mu).mean()),
@@ -332,12 +332,6 @@ def _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):
         tf, _, _ = locator.locate(c, hint=corner_faces[unsure])
         folded[unsure] = np.einsum("ij,ij->i", n_t[tf], n_s[unsure]) < 0
     return int(np.count_nonzero(folded))
-
-
-def _signed_areas(uv, F):
-    e1 = uv[F[:, 1]] - uv[F[:, 0]]
-    e2 = uv[F[:, 2]] - uv[F[:, 0]]
-    return 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
 
 
 def _validated(V, F, which):

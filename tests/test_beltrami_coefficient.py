@@ -56,3 +56,13 @@ def test_degenerate_image_triangle_reports_a_fold():
     F = np.array([[0, 1, 2]])
     W = np.zeros((3, 2))
     assert abs(beltrami_coefficient(V, F, W)[0]) >= 1
+
+
+def test_signed_areas_are_positive_for_kept_and_negative_for_mirrored_triangles():
+    from solver.beltrami_coefficient import signed_areas
+
+    V = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 1.0]])
+    F = np.array([[0, 1, 2], [0, 2, 1]])
+    assert np.allclose(signed_areas(V, F), [1.0, -1.0])
+    z = V[:, 0] + 1j * V[:, 1]
+    assert np.allclose(signed_areas(z, F), [1.0, -1.0])
