@@ -312,6 +312,14 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     seconds["rows"] += time.perf_counter() - t0
     solver = LinearBeltramiSolver(uv, F)
     area = signed_areas(uv, F)
+    Zs = triangle_coordinates(uv, F)  # source triangles, for every f_z, f_zbar below
+
+    def derivatives(w):
+        return affine_coefficients(Zs, triangle_coordinates(w, F))
+
+    def coefficient(w):
+        a, b_ = derivatives(w)
+        return b_ / a
 
     dual = {"lam": None}
 
@@ -322,7 +330,7 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         elif method == "teichmuller":
             nu = teichmuller_step(A, mu, method=convex)
         else:
-            fz, _ = _affine(uv, F, triangle_coordinates(w, F))
+            fz, _ = derivatives(w)
             nu = harmonic_step(A, mu, np.abs(fz) ** 2 * area, bound=bound, method=convex)
         seconds["convex"] += time.perf_counter() - t0
         return nu
@@ -341,7 +349,6 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     s_done = 0.0  # fraction of the motion done
     stage = 0
     step = 1.0 / n_stages
-    mu = beltrami_coefficient(uv, F, w)
     while s_done < 1.0 - 1e-12:
         s_next = min(1.0, s_done + step)
         targets = np.column_stack([(p_aligned + s_next * (q - p_aligned)).real,
@@ -355,6 +362,7 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
             continue
         stage += 1
         w = w_try
+        mu = coefficient(w)
         s_done = s_next
         last = s_done >= 1.0 - 1e-12
         n_est = stage + int(np.ceil((1.0 - s_done) / step - 1e-9))
@@ -362,7 +370,6 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         best = None
         recent = []
         for it in range(1, rounds + 1):
-            mu = beltrami_coefficient(uv, F, w)
             nu = convex_step(mu, w)
             if method == "harmonic":
                 # the energy step is a fixed-point iteration in f_z: halve the update
@@ -381,10 +388,12 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
             w = w_new
             its += 1
             k = float(np.abs(nu).max())
-            mu = beltrami_coefficient(uv, F, w)
+            a, b_ = derivatives(w)
+            mu = b_ / a
             amu = np.abs(mu)
+            energy = float(np.sum((np.abs(a) ** 2 + np.abs(b_) ** 2) * area))  # harmonic energy
             rec = dict(stage=stage, iteration=it, mu_max=float(amu.max()), mu_median=float(np.median(amu)),
-                       k=k, energy=_energy(uv, F, w, area), landmark_error=lm_err(w))
+                       k=k, energy=energy, landmark_error=lm_err(w))
             history.append(rec)
             yield LandmarkMapState(stage, n_est, it, rec["mu_max"], rec["mu_median"], rec["landmark_error"],
                                    energy=rec["energy"])
@@ -408,12 +417,6 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     if not _fold_free(w, F, bnd):
         raise SolveError("the final map folds; the mesh may be too coarse around the landmarks")
     return result(w, k, its)
-
-
-def _energy(uv, F, w, area):
-    """Harmonic energy `sum_t (|f_z|^2 + |f_zbar|^2) area_t` of the PL map `w`."""
-    a, b = _affine(uv, F, triangle_coordinates(w, F))
-    return float(np.sum((np.abs(a) ** 2 + np.abs(b) ** 2) * area))
 
 
 def _warp(w, L, targets):
@@ -440,12 +443,6 @@ def _warp(w, L, targets):
         out[s:s + chunk] = z[s:s + chunk] + basis(z[s:s + chunk]) @ c
     out = np.column_stack([out.real, out.imag])
     return L.pin(out, targets)
-
-
-def _affine(uv, F, Zw):
-    from .beltrami_coefficient import affine_coefficients
-
-    return affine_coefficients(triangle_coordinates(uv, F), Zw)
 
 
 def landmark_map(uv, F, b, bc, method="teichmuller", callback=None, **options):
