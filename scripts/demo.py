@@ -11,7 +11,6 @@ and the disk maps side by side.
 import argparse
 import io
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -30,14 +29,9 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from solver.demo_faces import LANDMARK_NAMES, demo_face  # noqa: E402
 from solver.register import register  # noqa: E402
 from solver.write_obj import write_obj  # noqa: E402
+from solver.write_outputs import write_outputs  # noqa: E402
 
 LM_COLOURS = ["#e6194b", "#f58231", "#ffe119", "#3cb44b", "#4363d8", "#911eb4", "#f032e6"]
-
-
-def _atomic_write(path, data):
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
 
 
 def make_texture(uv_landmarks, size=512, squares=10):
@@ -143,7 +137,7 @@ def main(argv=None):
     write_obj(out / "source_face.obj", V_s, F_s)
     write_obj(out / "target_face.obj", V_t, F_t, uv_t)
     for name, L in (("source_face", L_s), ("target_face", L_t)):
-        _atomic_write(out / f"{name}.landmarks.json", (json.dumps(L, indent=1) + "\n").encode())
+        write_outputs({out / f"{name}.landmarks.json": (json.dumps(L, indent=1) + "\n").encode()})
     print(f"source face: {len(V_s)} vertices, {len(F_s)} faces; target face: {len(V_t)} vertices, "
           f"{len(F_t)} faces (with UVs)")
 
@@ -160,8 +154,8 @@ def main(argv=None):
     np.savez(buf, target_face=reg.target_face, target_bary=reg.target_bary, mu=reg.mu,
              source_disk=reg.source_disk, target_disk=reg.target_disk, disk_map=reg.disk_map,
              uv=reg.uv, positions=reg.positions)
-    _atomic_write(out / "registration.npz", buf.getvalue())
-    _atomic_write(out / "summary.json", (json.dumps(s, indent=1) + "\n").encode())
+    write_outputs({out / "registration.npz": buf.getvalue(),
+                   out / "summary.json": (json.dumps(s, indent=1) + "\n").encode()})
 
     # Texture of the target: a checkerboard with the landmarks as coloured dots.
     lm_uv = np.array([uv_t[np.argwhere(F_t == L_t[nm])[0][0], np.argwhere(F_t == L_t[nm])[0][1]]

@@ -13,13 +13,13 @@ import math
 import numbers
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from .errors import LCDError, MeshError
+from .write_outputs import write_outputs
 
 PREFIX = "lcd"
 
@@ -144,7 +144,7 @@ def _cmd_disk(args):
     from .disk_conformal_map import disk_conformal_map
 
     uv = np.asarray(disk_conformal_map(V, F), dtype=np.float64)
-    _write_outputs({args.out: _npz_bytes({"uv": uv})})
+    write_outputs({args.out: _npz_bytes({"uv": uv})})
     _info(args, f"wrote {args.out} ({len(V)} vertices, {len(F)} faces, "
                 f"{time.perf_counter() - t0:.2f} s)")
     return 0
@@ -204,7 +204,7 @@ def _cmd_register(args):
         summary.setdefault("landmark_names", list(reg.landmark_names))
         text = json.dumps(json_safe(summary), indent=1, allow_nan=False) + "\n"
         outputs[args.summary] = text.encode()
-    _write_outputs(outputs)
+    write_outputs(outputs)
     _info(args, "wrote " + ", ".join(str(k) for k in outputs))
     return 0
 
@@ -240,32 +240,3 @@ def _npz_bytes(arrays):
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     return buf.getvalue()
-
-
-def _write_outputs(outputs):
-    """Write every output to a temporary file beside it, then rename them all into place.
-
-    Nothing is left behind when a write fails (temporary files are removed).
-    """
-    temps = []
-    umask = os.umask(0)
-    os.umask(umask)
-    try:
-        for path, data in outputs.items():
-            path = Path(path)
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-            temps.append((tmp, path))
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-            os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual file mode
-        for tmp, path in temps:
-            os.replace(tmp, path)
-        temps = []
-    finally:
-        for tmp, _path in temps:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass

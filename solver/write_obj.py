@@ -1,17 +1,16 @@
 """Writing a triangle mesh as an OBJ file, whole or not at all."""
 
 import io
-import os
-from pathlib import Path
 
 import numpy as np
+
+from .write_outputs import write_outputs
 
 
 def write_obj(path, V, F, uv=None):
     """Write an OBJ file: 1-based faces and, with `uv`, one `vt` per face corner.
 
-    The file is written to a temporary name beside `path`, then renamed, so a reader
-    never sees a partial file.
+    Written whole or not at all (:func:`solver.write_outputs.write_outputs`).
 
     Parameters
     ----------
@@ -32,7 +31,4 @@ def write_obj(path, V, F, uv=None):
         t = np.arange(3 * len(F)).reshape(-1, 3) + 1
         np.savetxt(buf, np.c_[F[:, 0] + 1, t[:, 0], F[:, 1] + 1, t[:, 1], F[:, 2] + 1, t[:, 2]],
                    fmt="f %d/%d %d/%d %d/%d")
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(buf.getvalue())
-    os.replace(tmp, path)
+    write_outputs({path: buf.getvalue().encode()})

@@ -251,7 +251,7 @@ def test_internal_error_is_status_1_one_line(monkeypatch, capsys, tmp_path):
 
 
 def test_outputs_are_written_whole_or_not_at_all(tmp_path):
-    from solver.cli import _write_outputs
+    from solver.write_outputs import write_outputs as _write_outputs
 
     good = tmp_path / "a.npz"
     bad = tmp_path / "missing_dir" / "b.json"
