@@ -27,12 +27,10 @@ MU_DEGENERATE = 1e3      # |mu| written for a face collapsed (or folded flat) on
 
 def solver_api():
     """The solver functions the add-on uses, imported on first use (keeps registration fast)."""
-    from ..solver.beltrami_coefficient import beltrami_coefficient
     from ..solver.errors import LCDError
     from ..solver.landmarks import landmark_from_weights, landmark_positions
     from ..solver.register import iter_register
-    return dict(iter_register=iter_register, beltrami_coefficient=beltrami_coefficient,
-                landmark_from_weights=landmark_from_weights,
+    return dict(iter_register=iter_register, landmark_from_weights=landmark_from_weights,
                 landmark_positions=landmark_positions, LCDError=LCDError)
 
 
@@ -251,11 +249,8 @@ class RegisterJob:
                 out["uv"] = uv
 
         # Distortion of the surface map basis -> morph (world space), per triangle (the
-        # solver's mu is exactly that; recomputed only if it is missing), then per polygon.
-        mu = np.asarray(getattr(R, "mu", None) if getattr(R, "mu", None) is not None else
-                        self.api["beltrami_coefficient"](self.src.V, self.src.F, P))
-        if mu.shape != (len(self.src.F),):
-            mu = np.asarray(self.api["beltrami_coefficient"](self.src.V, self.src.F, P))
+        # solver's mu is exactly that), then per polygon.
+        mu = np.asarray(R.mu)
         # The solver marks a face folded over on the target with |mu| >= 1 (the reflected
         # map's 1/conj(mu)), infinite for a degenerate one: keep it finite but unmistakable.
         mu = np.where(np.isfinite(mu), mu, MU_DEGENERATE + 0j)
@@ -278,13 +273,13 @@ class RegisterJob:
         lp_t = positions([self.lm_t[k] for k in self.names], self.tgt.V, self.tgt.F)
         err = float(np.max(np.linalg.norm(lp_s - lp_t, axis=1)))
         diag = float(np.linalg.norm(self.tgt.V.max(0) - self.tgt.V.min(0)))
-        summary = getattr(R, "summary", None) or {}
+        summary = R.summary
         out["summary"] = dict(
             source=src.name, target=tgt.name, method=self.method, landmarks=len(self.names),
             landmark_error=err, landmark_error_relative=err / diag if diag > 0 else 0.0,
             mu_max=float(mu_abs.max()) if len(mu_abs) else 0.0,
             mu_mean=float(np.sum(mu_abs * area) / max(np.sum(area), 1e-300)),
-            flipped_faces=int(summary.get("flipped_faces", 0) or 0),
+            flipped_faces=int(summary["flipped_faces"]),
             folded_faces=int(np.count_nonzero(mu_abs >= 1.0)),
         )
         return out
