@@ -57,8 +57,7 @@ def nested_dissection(A, xy, leaf=64):
         p = part[idx]
         # each part is split across its axis of largest spread, at the median: one sort
         # of part + a squashed coordinate (monotone, inside (0, 1)) orders every part
-        w = np.bincount(p, minlength=counts.size).astype(np.float64)
-        w[w == 0] = 1
+        w = np.maximum(counts, 1).astype(np.float64)
         X = xy[idx]
         mean = np.stack([np.bincount(p, X[:, d], counts.size) for d in range(X.shape[1])], axis=1) / w[:, None]
         var = np.stack([np.bincount(p, X[:, d] ** 2, counts.size) for d in range(X.shape[1])], axis=1) / w[:, None]
