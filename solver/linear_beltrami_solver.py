@@ -20,22 +20,30 @@ from .validate import coerce_planar_mesh
 
 
 class _Factor:
-    """Sparse LU of a symmetric positive-definite matrix in nested-dissection order.
+    """Sparse LU of the symmetric positive-definite system of :meth:`LinearBeltramiSolver.solve`.
 
     SciPy ships no sparse Cholesky. SuperLU in symmetric mode without pivoting is
     Cholesky-like on such a matrix; its own minimum-degree orderings can blow up on disk
-    maps with crowded triangles (41 s against 5 s at 298K faces), so large systems are
-    ordered by geometric nested dissection of their vertices' positions.
+    maps with crowded triangles, so large systems are ordered by geometric nested
+    dissection of their vertices' positions ``xy`` (of the ``n_free`` free vertices).
     """
 
-    def __init__(self, M, xy):
+    def __init__(self, M, xy, n_free):
         opts = {"SymmetricMode": True, "DiagPivotThresh": 0.0}
         if M.shape[0] < MIN_UNKNOWNS:
             self.perm = None
             self.lu = spla.splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A", options=opts)
         else:
-            self.perm = nested_dissection(M, xy)
-            self.lu = spla.splu(M.tocsr()[self.perm][:, self.perm].tocsc(), permc_spec="NATURAL", options=opts)
+            # The unknowns are [u_free, v_free, t_slide]: the u and v blocks are the same
+            # matrix and meet only through the sliding unknowns. So one dissection of the
+            # free vertices orders both blocks and the sliding unknowns go last; this
+            # halves the ordering work and fills less than dissecting the whole system
+            # (298K faces: ordering 0.7 s against 1.6 s, then 43M entries and 4.5 s to
+            # factor, against 47M and 6.2 s).
+            M = M.tocsr()
+            q = nested_dissection(M[:n_free, :n_free], xy)
+            self.perm = np.concatenate([q, n_free + q, np.arange(2 * n_free, M.shape[0])])
+            self.lu = spla.splu(M[self.perm][:, self.perm].tocsc(), permc_spec="NATURAL", options=opts)
 
     def solve(self, b):
         if self.perm is None:
@@ -130,7 +138,7 @@ class LinearBeltramiSolver:
             self._area = sp.bmat([[None, C], [C.T, None]], format="csr")
         return self._area
 
-    def _solve_system(self, M, rhs, key, guess, Pm, c, xy):
+    def _solve_system(self, M, rhs, key, guess, Pm, c, xy, n_free):
         # Refactoring costs far more than a triangular solve, and successive solves of an
         # iteration differ little: so conjugate gradients preconditioned by the last
         # factorisation made for the same constraint pattern, refactoring only when that
@@ -145,7 +153,7 @@ class LinearBeltramiSolver:
             self.cg_iterations += its
             if its < self.max_cg:
                 return x
-        lu = _Factor(M, xy)
+        lu = _Factor(M, xy, n_free)
         self.factorizations += 1
         self._pre = (key, lu)
         return lu.solve(rhs)
@@ -228,7 +236,7 @@ class LinearBeltramiSolver:
         M = (Pm.T @ Q @ Pm).tocsr()
         rhs = -(Pm.T @ (Q @ c))
         key = (b.tobytes(), slide.tobytes(), None if ties is None else np.asarray(ties[0]).tobytes())
-        x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[np.r_[free, free, slide]])
+        x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[free], nf)
         w = Pm @ x + c
         if not np.all(np.isfinite(w)):
             raise SolveError("linear Beltrami system is singular (too few constraints?)")
