@@ -24,6 +24,12 @@ from .validate import coerce_planar_mesh
 
 METHODS = ("teichmuller", "harmonic")
 
+#: Relative residual of the conjugate-gradient Beltrami solves between refactorisations.
+#: Each round's map only has to be far more accurate than the 5e-4 the iteration stops at:
+#: 1e-6 halves the CG steps of 1e-8 and changes the ICT pair's max |mu| by 3e-5
+#: (298K faces: the landmark map 13.6 s against 17.1 s).
+CG_RTOL = 1e-6
+
 
 @dataclass
 class LandmarkMapState:
@@ -311,6 +317,7 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     A = quadratic_differential_rows(uv, F, p)
     seconds["rows"] += time.perf_counter() - t0
     solver = LinearBeltramiSolver(uv, F)
+    solver.rtol = CG_RTOL
     area = signed_areas(uv, F)
     Zs = triangle_coordinates(uv, F)  # source triangles, for every f_z, f_zbar below
 
