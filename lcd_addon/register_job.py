@@ -160,7 +160,7 @@ class RegisterJob:
 
         self._gen = api["iter_register"](
             self.src.V, self.src.F, self.tgt.V, self.tgt.F, self.lm_s, self.lm_t,
-            uv_t=uv_t, method=method.lower())
+            uv_t=uv_t, method=method.lower(), workers=1)  # Blender's Python must not fork
         self.progress = None
         self.result = None
         self.solver_seconds = 0.0

@@ -9,6 +9,8 @@ map between the disks with free boundary. `phi_T^{-1}` is applied by point locat
 target's disk map, which gives the dense correspondence every transfer reads from.
 """
 
+import os
+import sys
 import time
 from typing import NamedTuple, Optional
 
@@ -27,6 +29,11 @@ from .transfer import transfer_corner_uvs, transfer_positions
 from .validate import validate_mesh
 
 METHODS = ("teichmuller", "harmonic")
+
+#: With ``workers='auto'``, the disk maps run in two processes when both meshes have at
+#: least this many faces. Below, the fork costs about what the second core saves
+#: (measured, demo faces: 7K faces 0.28 s against 0.26 s serial, 12K 0.55 s against 0.64 s).
+PARALLEL_MIN_FACES = 10_000
 
 # Share of the whole run each stage is expected to take, for Progress.fraction.
 _WEIGHTS = {
@@ -122,7 +129,7 @@ class Registration(NamedTuple):
 
 
 def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method="teichmuller",
-             callback=None):
+             workers="auto", callback=None):
     """Register a source surface onto a target surface with matching landmarks.
 
     Parameters
@@ -142,6 +149,12 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
     method : {'teichmuller', 'harmonic'}
         The disk map between the landmarks: the extremal (least `max |mu|`) or the
         least-harmonic-energy map.
+    workers : {'auto', 1, 2}
+        Processes for the two disk conformal maps, which are independent: 2 maps the
+        target in a forked worker process while this one maps the source. 'auto' means 2
+        where that is safe and pays: Linux (fork), at least two cores, meshes of at least
+        ``PARALLEL_MIN_FACES`` faces each, and not inside Blender (whose Python must not
+        fork). A worker that cannot start or dies is replaced by the serial map.
     callback : callable, optional
         Called with each :class:`Progress`.
 
@@ -156,12 +169,12 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
     SolveError
         If no fold-free landmark-matching map was found.
     """
-    return run_generator(iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t=uv_t, method=method),
-                         callback)
+    return run_generator(iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t=uv_t, method=method,
+                                       workers=workers), callback)
 
 
 def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
-                  method="teichmuller"):
+                  method="teichmuller", workers="auto"):
     """Generator form of :func:`register`.
 
     Yields a :class:`Progress` at the start of every stage and once per landmark map
@@ -180,6 +193,8 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
 
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if workers not in ("auto", 1, 2):
+        raise ValueError(f"workers must be 'auto', 1 or 2, got {workers!r}")
 
     # --- validate -----------------------------------------------------------------
     yield Progress("validate", done, "checking meshes and landmarks")
@@ -204,12 +219,19 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     done += _WEIGHTS["validate"]
 
     # --- disk conformal maps -------------------------------------------------------
-    yield Progress("source_disk", done, f"disk conformal map of the source ({len(F_s)} faces)")
-    uv_s = disk_conformal_map(V_s, F_s)
-    lap("source_disk")
-    done += _WEIGHTS["source_disk"]
-    yield Progress("target_disk", done, f"disk conformal map of the target ({len(F_t)} faces)")
-    uv_td = disk_conformal_map(V_t, F_t)
+    # The two maps are independent: with a worker, the target's runs in a second
+    # process while this one maps the source, and "target_disk" times only the wait.
+    target_job = _start_disk_map(V_t, F_t, _use_worker(workers, F_s, F_t))
+    try:
+        yield Progress("source_disk", done, f"disk conformal map of the source ({len(F_s)} faces)")
+        uv_s = disk_conformal_map(V_s, F_s)
+        lap("source_disk")
+        done += _WEIGHTS["source_disk"]
+        yield Progress("target_disk", done, f"disk conformal map of the target ({len(F_t)} faces)")
+        uv_td = _finish_disk_map(target_job, V_t, F_t)
+    finally:
+        if target_job is not None:
+            target_job[0].shutdown(wait=True, cancel_futures=True)
     lap("target_disk")
     done += _WEIGHTS["target_disk"]
 
@@ -308,6 +330,50 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
                    f"done in {seconds['total']:.2f} s: max |mu| {summary['mu_max']:.3f}, "
                    f"landmark error {summary['landmark_error']:.3g}")
     return reg
+
+
+def _use_worker(workers, F_s, F_t):
+    if workers == 1:
+        return False
+    if workers == "auto":
+        return (sys.platform.startswith("linux") and (os.cpu_count() or 1) >= 2
+                and "bpy" not in sys.modules
+                and min(len(F_s), len(F_t)) >= PARALLEL_MIN_FACES)
+    return True
+
+
+def _start_disk_map(V, F, parallel):
+    """Start ``disk_conformal_map(V, F)`` in a worker process, or return None."""
+    if not parallel:
+        return None
+    import concurrent.futures
+    import multiprocessing
+
+    try:
+        # fork is cheap and safe on Linux; elsewhere (macOS system libraries, Windows) a
+        # fresh interpreter is started, which costs about half a second
+        method = "fork" if sys.platform.startswith("linux") else "spawn"
+        pool = concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context(method))
+        return pool, pool.submit(_disk_map_job, V, F)
+    except (OSError, RuntimeError, ValueError):
+        return None
+
+
+def _disk_map_job(V, F):
+    # what the worker runs: the module's disk_conformal_map, looked up when it runs
+    return disk_conformal_map(V, F)
+
+
+def _finish_disk_map(job, V, F):
+    """The result of :func:`_start_disk_map`; computed here if there was no worker or it died."""
+    if job is None:
+        return disk_conformal_map(V, F)
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        return job[1].result()
+    except BrokenProcessPool:
+        return disk_conformal_map(V, F)
 
 
 def _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):

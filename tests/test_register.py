@@ -347,6 +347,51 @@ def test_iter_register_returns_the_registration():
     assert isinstance(reg, Registration) and reg.uv is None and n >= 8
 
 
+def test_disk_maps_in_a_worker_process_give_the_same_registration():
+    from solver.register import register
+
+    (V_s, F_s, _, L_s), (V_t, F_t, uv_t, L_t) = _demo_pair()
+    serial = register(V_s, F_s, V_t, F_t, L_s, L_t, uv_t=uv_t, workers=1)
+    forked = register(V_s, F_s, V_t, F_t, L_s, L_t, uv_t=uv_t, workers=2)
+    assert np.abs(forked.target_disk - serial.target_disk).max() < 1e-12
+    assert np.abs(forked.positions - serial.positions).max() < 1e-9 * _diag(V_t)
+    assert np.array_equal(forked.target_face, serial.target_face)
+
+
+def test_worker_errors_reach_the_caller_and_a_dead_worker_is_replaced(monkeypatch):
+    import importlib
+    import os
+
+    from solver.errors import SolveError
+
+    register_module = importlib.import_module("solver.register")  # the module, not the function
+
+    (V_s, F_s, _, L_s), (V_t, F_t, _, L_t) = _demo_pair()
+    real = register_module.disk_conformal_map
+    parent = os.getpid()
+
+    def failing(V, F):
+        if len(F) == len(F_t) and os.getpid() != parent:
+            raise SolveError("target disk map failed in the worker")
+        return real(V, F)
+
+    monkeypatch.setattr(register_module, "disk_conformal_map", failing)
+    with pytest.raises(SolveError, match="in the worker"):
+        register_module.register(V_s, F_s, V_t, F_t, L_s, L_t, workers=2)
+
+    def dying(V, F):
+        if os.getpid() != parent:
+            os._exit(3)  # the worker process dies without a word
+        return real(V, F)
+
+    monkeypatch.setattr(register_module, "disk_conformal_map", dying)
+    reg = register_module.register(V_s, F_s, V_t, F_t, L_s, L_t, workers=2)
+    ref = register_module.register(V_s, F_s, V_t, F_t, L_s, L_t, workers=1)
+    assert np.abs(reg.target_disk - ref.target_disk).max() < 1e-12
+    with pytest.raises(ValueError, match="workers"):
+        register_module.register(V_s, F_s, V_t, F_t, L_s, L_t, workers=3)
+
+
 def test_register_rejects_bad_input():
     from solver.register import register
 
