@@ -69,6 +69,9 @@ def build_parser():
     r.add_argument("--summary", metavar="SUMMARY.json",
                    help="also write the summary (landmark_error, flipped_faces, mu_max, mu_mean, "
                    "iterations, seconds)")
+    r.add_argument("--workers", choices=("auto", "1", "2"), default="auto",
+                   help="processes for the two disk maps: 2 maps the target in a forked worker "
+                   "(default auto: 2 on Linux with two cores and meshes of 10000 faces or more)")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
     r.set_defaults(func=_cmd_register)
     return p
@@ -125,6 +128,34 @@ def _load_mesh(path):
     return mesh, V, F
 
 
+#: Target files at least this large are read in a forked worker while the source is read
+#: (with ``--workers`` auto or 2 on Linux): a 37 MB OBJ with UVs takes 2.4 s to parse.
+PARALLEL_READ_BYTES = 4_000_000
+
+
+def _load_meshes(source, target, workers):
+    """:func:`_load_mesh` of both files, the target's in a worker process when it pays."""
+    parallel = workers != "1" and sys.platform.startswith("linux") and (os.cpu_count() or 1) >= 2
+    try:
+        parallel = parallel and (workers == "2" or os.path.getsize(target) >= PARALLEL_READ_BYTES)
+    except OSError:
+        parallel = False  # read_mesh names the problem
+    if not parallel:
+        return _load_mesh(source), _load_mesh(target)
+    import concurrent.futures
+    import multiprocessing
+    from concurrent.futures.process import BrokenProcessPool
+
+    with concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork")) as pool:
+        job = pool.submit(_load_mesh, target)
+        src = _load_mesh(source)
+        try:
+            tgt = job.result()
+        except BrokenProcessPool:
+            tgt = _load_mesh(target)
+    return src, tgt
+
+
 def _check_output(path, option):
     """Fail early (status 2) when an output cannot be written where asked."""
     path = Path(path)
@@ -159,8 +190,7 @@ def _cmd_register(args):
         if Path(args.summary).resolve() == Path(args.out).resolve():
             raise LCDError(f"{args.out}: --out and --summary name the same file")
 
-    src_mesh, V_s, F_s = _load_mesh(args.source)
-    tgt_mesh, V_t, F_t = _load_mesh(args.target)
+    (src_mesh, V_s, F_s), (tgt_mesh, V_t, F_t) = _load_meshes(args.source, args.target, args.workers)
     lm_s = read_landmarks(args.source_landmarks)
     lm_t = read_landmarks(args.target_landmarks)
     match_landmarks(lm_s, lm_t, f"source ({args.source_landmarks})", f"target ({args.target_landmarks})")
@@ -184,8 +214,9 @@ def _cmd_register(args):
             parts.append("(" + ", ".join(extra) + ")")
         print(" ".join(parts), file=sys.stderr, flush=True)
 
+    workers = args.workers if args.workers == "auto" else int(args.workers)
     reg = register(V_s, F_s, V_t, F_t, lm_s, lm_t, uv_t=tgt_mesh.uv, method=args.method,
-                   callback=progress)
+                   workers=workers, callback=progress)
 
     arrays = {
         "target_face": np.asarray(reg.target_face, dtype=np.int64),

@@ -378,3 +378,25 @@ def test_register_with_face_point_landmarks(case):
     diag = np.linalg.norm(Vt.max(0) - Vt.min(0))
     assert S["landmark_error"] <= LANDMARK_REL * diag
     assert S["flipped_faces"] == 0
+
+
+@needs_register
+def test_register_with_workers_reads_and_maps_in_two_processes_alike(case):
+    # --workers 2 reads the target and maps its disk in forked workers (on Linux; one
+    # process elsewhere): the same result, and bad input still exits 2 naming the file.
+    out1 = case.tmp / "out" / "R1.npz"
+    p = case.register(None, None, None, None, "--workers", "1", "--quiet")
+    assert p.returncode == 0, p.stderr
+    case.out.rename(out1)
+    p = case.register(None, None, None, None, "--workers", "2", "--quiet")
+    assert p.returncode == 0, p.stderr
+    one, two = np.load(out1), np.load(case.out)
+    assert np.array_equal(one["target_face"], two["target_face"])
+    assert np.abs(one["disk_map"] - two["disk_map"]).max() < 1e-12
+    case.out.unlink()
+    out1.unlink()
+    V = case.V.copy()
+    V[5, 0] = np.nan
+    bad = write_obj(case.tmp / "nan.obj", V, case.F)
+    assert_bad(case.register(None, bad, None, None, "--workers", "2"), case.out, str(bad), "vertex 5")
+    assert_bad(case.register(bad, None, None, None, "--workers", "2"), case.out, str(bad), "vertex 5")
