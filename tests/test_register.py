@@ -16,6 +16,7 @@ from scipy.spatial import Delaunay
 from conftest import REPO, require_data, shared_mesh
 from tolerances import BARY_SUM, FLOAT, LANDMARK_REL
 
+from solver.beltrami_coefficient import beltrami_coefficient
 from solver.demo_faces import LANDMARK_NAMES, demo_face
 from solver.errors import LandmarkError, MeshError
 from solver.locate_points import locate_points
@@ -426,6 +427,25 @@ def test_ict_pair_beats_the_closest_point_baseline():
     ours = np.linalg.norm(reg.positions - tgt.V, axis=1).mean()
     theirs = np.linalg.norm(base - tgt.V, axis=1).mean()
     assert ours <= theirs, f"mean error {ours:.4f} > baseline {theirs:.4f}"
+
+
+def test_registration_and_its_reverse_have_the_same_dilatation():
+    # The inverse of an extremal map is extremal with the same K: registering ICT onto
+    # the Surrey face and back must give the same typical |mu| between the disks (their
+    # maxima differ: local spikes at the hole fans), from two different triangulations.
+    require_data()
+    from conftest import shared_landmarks
+    from solver.register import register
+
+    a, b = shared_mesh("ict/ict_neutral_face.obj"), shared_mesh("sfm/sfm_mean.obj")
+    La, Lb = shared_landmarks("ict/ict_neutral_face.obj"), shared_landmarks("sfm/sfm_mean.obj")
+    medians = []
+    for (s, Ls, t, Lt) in ((a, La, b, Lb), (b, Lb, a, La)):
+        reg = register(s.V, s.F, t.V, t.F, Ls, Lt)
+        mu = np.abs(beltrami_coefficient(reg.source_disk, s.F, reg.disk_map))
+        medians.append(float(np.median(mu)))
+    assert medians[0] > 0.1  # a far from conformal pair, so the check means something
+    assert abs(medians[0] - medians[1]) <= 0.02 * medians[0], medians
 
 
 def test_register_with_face_point_landmarks_is_exact_there():
