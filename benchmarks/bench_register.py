@@ -12,7 +12,7 @@ Accuracy (the bars of issue 4):
 
 Speed: the ICT pair, then the same surfaces 1-to-4 midpoint subdivided (original vertex
 ids kept, so the landmarks stay valid) to 74K and 298K faces: seconds per stage (median of
-``--repeat`` in-process runs, fewer at 298K as printed) and the whole command
+``--repeat`` in-process runs, at most 3 at 298K) and the whole command
 ``python -m solver register ...`` from process start to exit.
 """
 
@@ -167,7 +167,7 @@ def main():
         lm.write_text(json.dumps(L))
         for lev in levels:
             Vs, Fs, Vt, Ft, uvt = meshes[lev]
-            rep = args.repeat if lev < 2 else 1  # a 298K run takes minutes
+            rep = args.repeat if lev < 2 else min(args.repeat, 3)  # a 298K run takes about a minute with its command
             sec, reg = time_stages(Vs, Fs, Vt, Ft, L, uvt, rep)
             cli = err = None
             if not args.no_cli:
