@@ -57,8 +57,8 @@ def _newton(fun, x0, tol=1e-24, max_iter=100):
     return x
 
 
-def teichmuller_step(A, mu0, method="dual", start=None):
-    """Least `max |mu|` subject to `Re A mu = Re A mu0`.
+def teichmuller_step(A, mu0, method="dual", start=None, weights=None):
+    """Least `max |mu|` (or `max |mu_t| / weights_t`) subject to `Re A mu = Re A mu0`.
 
     Parameters
     ----------
@@ -70,12 +70,18 @@ def teichmuller_step(A, mu0, method="dual", start=None):
     start : (J,) float64, optional
         Dual multipliers to start from (``"dual"`` only), e.g. ``mu.dual`` of the
         previous step of an iteration.
+    weights : (m,) float64, optional
+        Positive allowance per triangle: the step then minimises the weighted norm
+        `max_t |mu_t| / weights_t`, so a triangle of weight 8 may take 8 times the
+        distortion of one of weight 1 (see :func:`solver.register.register`, ``unmatched``).
+        With `mu = weights * nu` this is the plain problem for `nu` with the rows
+        `A diag(weights)`, which is how all three methods solve it.
 
     Returns
     -------
     mu : (m,) complex128
-        The optimum; with ``"dual"`` exactly of Teichmueller form `k conj(psi)/|psi|`
-        (:func:`teichmuller_dual` also returns the multipliers).
+        The optimum; with ``"dual"`` exactly of (weighted) Teichmueller form
+        `k weights conj(psi)/|psi|` (:func:`teichmuller_dual` also returns the multipliers).
     """
     A = np.asarray(A, dtype=np.complex128)
     mu0 = np.asarray(mu0, dtype=np.complex128)
@@ -83,15 +89,28 @@ def teichmuller_step(A, mu0, method="dual", start=None):
         return np.zeros_like(mu0)
     beta = _rhs(A, mu0)
     if method == "dual":
-        return teichmuller_dual(A, beta, start)[0]
+        return teichmuller_dual(A, beta, start, weights)[0]
+    c = _weights(weights, A.shape[1])
+    Ac = A if c is None else A * c[None, :]
     if method == "clarabel":
-        return _teichmuller_clarabel(A, beta)
-    if method == "cvxpy":
-        return _teichmuller_cvxpy(A, beta)
-    raise ValueError(f"unknown method {method!r}; use 'dual', 'clarabel' or 'cvxpy'")
+        nu = _teichmuller_clarabel(Ac, beta)
+    elif method == "cvxpy":
+        nu = _teichmuller_cvxpy(Ac, beta)
+    else:
+        raise ValueError(f"unknown method {method!r}; use 'dual', 'clarabel' or 'cvxpy'")
+    return nu if c is None else c * nu
 
 
-def teichmuller_dual(A, beta, start=None):
+def _weights(weights, m):
+    if weights is None:
+        return None
+    c = np.asarray(weights, dtype=np.float64)
+    if c.shape != (m,) or not np.all(np.isfinite(c)) or not np.all(c > 0):
+        raise ValueError(f"weights must be ({m},) positive and finite")
+    return c
+
+
+def teichmuller_dual(A, beta, start=None, weights=None):
     """The extremal step through its dual, with the optimal multipliers.
 
     Dual: maximise `lambda . beta` subject to `sum_t |psi_t| <= 1`, `psi = lambda^T A`
@@ -105,6 +124,8 @@ def teichmuller_dual(A, beta, start=None):
         Right-hand sides `Re A mu0`.
     start : (J,) float64, optional
         Multipliers to start Newton's method from.
+    weights : (m,) float64, optional
+        Per-triangle allowance, as in :func:`teichmuller_step`.
 
     Returns
     -------
@@ -112,6 +133,10 @@ def teichmuller_dual(A, beta, start=None):
     lam : (J,) float64
         Optimal multipliers, scaled so that `lam . beta = 1`.
     """
+    c = _weights(weights, A.shape[1])
+    if c is not None:
+        nu, lam = teichmuller_dual(A * c[None, :], beta, start)
+        return c * nu, lam
     nb = np.linalg.norm(beta)
     if nb == 0:
         return np.zeros(A.shape[1], dtype=np.complex128), np.zeros(len(beta))

@@ -45,6 +45,26 @@ def test_extremal_step_is_feasible_optimal_and_of_teichmueller_form(problem):
     assert (lam @ beta) / np.abs(psi).sum() == pytest.approx(k, rel=1e-10)
 
 
+def test_weighted_extremal_step_is_optimal_in_the_weighted_norm(problem):
+    # min max |mu_t| / c_t: |mu_t| / c_t constant, feasible, no larger than the plain
+    # optimum's weighted norm, and the same across the three solvers.
+    A, mu0 = problem
+    beta = np.real(A @ mu0)
+    c = np.where(np.arange(A.shape[1]) % 5 == 0, 8.0, 1.0)
+    mu, lam = teichmuller_dual(A, beta, weights=c)
+    assert np.abs(np.real(A @ mu) - beta).max() < 1e-9 * np.abs(beta).max()
+    ratio = np.abs(mu) / c
+    assert np.ptp(ratio) < 1e-12
+    plain = teichmuller_step(A, mu0)
+    assert ratio.max() < (np.abs(plain) / c).max()  # the plain optimum is worse in this norm
+    assert np.abs(mu[c == 8]).max() > np.abs(plain).max()  # the allowance is used
+    for method in ("clarabel", "cvxpy"):
+        other = teichmuller_step(A, mu0, method, weights=c)
+        assert (np.abs(other) / c).max() == pytest.approx(ratio.max(), rel=CONVEX_AGREE)
+    with pytest.raises(ValueError, match="weights"):
+        teichmuller_step(A, mu0, weights=-c)
+
+
 def test_extremal_step_warm_start_gives_the_same_optimum(problem):
     A, mu0 = problem
     beta = np.real(A @ mu0)
