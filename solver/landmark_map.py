@@ -30,6 +30,10 @@ METHODS = ("teichmuller", "harmonic")
 #: (298K faces: the landmark map 13.6 s against 17.1 s).
 CG_RTOL = 1e-6
 
+#: With per-triangle weights, a step's |mu| is capped here (a triangle of large weight
+#: could otherwise be asked for |mu| >= 1, a fold).
+_WEIGHTED_CAP = 0.95
+
 
 @dataclass
 class LandmarkMapState:
@@ -241,7 +245,7 @@ def _n_stages(p, q):
 
 
 def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_iterations=60,
-                      tol=5e-4, bound=0.9):
+                      tol=5e-4, bound=0.9, weights=None):
     """Iterate towards the extremal or harmonic landmark-matching map of the disk.
 
     A generator: yields a :class:`LandmarkMapState` after every round and returns the
@@ -270,6 +274,11 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         `|mu| <= bound` in the harmonic step. Point constraints let the energy fall by
         concentrating distortion at the landmarks, so the bound is active there; 0.9 keeps
         the Beltrami solve well conditioned.
+    weights : (m,) float64, optional
+        Teichmueller method only: a positive allowance per triangle, so that the map is
+        extremal for `max_t |mu_t| / weights_t` (see :func:`solver.convex_step.teichmuller_step`);
+        triangles of large weight take the distortion the others are spared. Each step's
+        `|mu|` is capped at 0.95 to keep the map one-to-one.
 
     Raises
     ------
@@ -280,6 +289,12 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if weights is not None:
+        if method != "teichmuller":
+            raise ValueError("weights apply to the teichmuller method only")
+        weights = np.asarray(weights, dtype=np.float64)
+        if weights.shape != (len(F),) or not np.all(weights > 0) or not np.all(np.isfinite(weights)):
+            raise ValueError(f"weights must be ({len(F)},) positive and finite")
     t_start = time.perf_counter()
     seconds = {"align": 0.0, "rows": 0.0, "convex": 0.0, "beltrami": 0.0}
     uv, F, bc = _check_inputs(uv, F, b, bc)
@@ -333,12 +348,15 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     def convex_step(mu, w):
         t0 = time.perf_counter()
         if method == "teichmuller" and convex == "dual":
-            nu, dual["lam"] = teichmuller_dual(A, np.real(A @ mu), dual["lam"])
+            nu, dual["lam"] = teichmuller_dual(A, np.real(A @ mu), dual["lam"], weights)
         elif method == "teichmuller":
-            nu = teichmuller_step(A, mu, method=convex)
+            nu = teichmuller_step(A, mu, method=convex, weights=weights)
         else:
             fz, _ = derivatives(w)
             nu = harmonic_step(A, mu, np.abs(fz) ** 2 * area, bound=bound, method=convex)
+        if weights is not None:
+            a = np.abs(nu)
+            nu = np.where(a > _WEIGHTED_CAP, nu * (_WEIGHTED_CAP / np.maximum(a, 1e-300)), nu)
         seconds["convex"] += time.perf_counter() - t0
         return nu
 
