@@ -35,6 +35,16 @@ METHODS = ("teichmuller", "harmonic")
 #: (measured, demo faces: 7K faces 0.28 s against 0.26 s serial, 12K 0.55 s against 0.64 s).
 PARALLEL_MIN_FACES = 10_000
 
+#: ``unmatched='free'``: after a similarity fit of the source landmarks onto the target's,
+#: a source vertex is unmatched when it is farther than this share of the target
+#: landmarks' RMS radius from the target surface (sampled at vertices and face
+#: centroids)...
+UNMATCHED_DISTANCE = 0.25
+#: ...and the faces touching one may take this many times the distortion of the rest
+#: (the convex step's weight; see :func:`solver.convex_step.teichmuller_step`).
+UNMATCHED_WEIGHT = 8.0
+UNMATCHED = ("free", "keep")
+
 # Share of the whole run each stage is expected to take, for Progress.fraction.
 _WEIGHTS = {
     "validate": 0.02,
@@ -129,7 +139,7 @@ class Registration(NamedTuple):
 
 
 def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method="teichmuller",
-             workers="auto", callback=None):
+             unmatched="free", workers="auto", callback=None):
     """Register a source surface onto a target surface with matching landmarks.
 
     Parameters
@@ -149,6 +159,13 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
     method : {'teichmuller', 'harmonic'}
         The disk map between the landmarks: the extremal (least `max |mu|`) or the
         least-harmonic-energy map.
+    unmatched : {'free', 'keep'}
+        Teichmueller method: what to do with parts of the source that have no counterpart
+        on the target (a neck or ears the target face lacks), found by a similarity fit on
+        the landmarks and a distance test (``UNMATCHED_DISTANCE``). 'free' lets their
+        faces take ``UNMATCHED_WEIGHT`` times the distortion of the rest, so that the map
+        is extremal where the surfaces correspond instead of spreading the squeeze over
+        the whole face; 'keep' gives the plain extremal map. The harmonic method ignores it.
     workers : {'auto', 1, 2}
         Processes for the two disk conformal maps, which are independent: 2 maps the
         target in a forked worker process while this one maps the source. 'auto' means 2
@@ -170,11 +187,11 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         If no fold-free landmark-matching map was found.
     """
     return run_generator(iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t=uv_t, method=method,
-                                       workers=workers), callback)
+                                       unmatched=unmatched, workers=workers), callback)
 
 
 def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
-                  method="teichmuller", workers="auto"):
+                  method="teichmuller", unmatched="free", workers="auto"):
     """Generator form of :func:`register`.
 
     Yields a :class:`Progress` at the start of every stage and once per landmark map
@@ -193,6 +210,8 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
 
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if unmatched not in UNMATCHED:
+        raise ValueError(f"unmatched must be one of {', '.join(UNMATCHED)}, got {unmatched!r}")
     if workers not in ("auto", 1, 2):
         raise ValueError(f"workers must be 'auto', 1 or 2, got {workers!r}")
 
@@ -244,12 +263,20 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     # A disk automorphism keeps the circle; put boundary vertices back on it exactly.
     bnd = boundary_loop(F_s)
     uv_s[bnd] /= np.linalg.norm(uv_s[bnd], axis=1, keepdims=True)
+    weights = None
+    n_unmatched = 0
+    if unmatched == "free" and method == "teichmuller":
+        far = _unmatched_faces(V_s, F_s, V_t, F_t, landmark_positions(b_s, V_s, F_s),
+                               landmark_positions(b_t, V_t, F_t))
+        n_unmatched = int(np.count_nonzero(far))
+        if n_unmatched:
+            weights = np.where(far, UNMATCHED_WEIGHT, 1.0)
     lap("align")
     done += _WEIGHTS["align"]
 
     # --- landmark-matching disk map ------------------------------------------------
     yield Progress(method, done, f"{method} map between the disks")
-    gen = iter_landmark_map(uv_s, F_s, b_s, q, method=method)
+    gen = iter_landmark_map(uv_s, F_s, b_s, q, method=method, weights=weights)
     w0 = _WEIGHTS["landmark_map"]
     frac_max = 0.0
     while True:
@@ -309,6 +336,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
         "disk_mu_max": float(np.abs(disk_mu).max()),
         "disk_mu_mean": float(np.abs(disk_mu).mean()),
         "iterations": int(lm.iterations),
+        "unmatched_faces": n_unmatched,
         "outside_points": int(np.count_nonzero(dist > 0)),
         "moebius": {"a": [float(np.real(M.a)), float(np.imag(M.a))], "theta": float(M.theta)},
         "seconds": seconds,
@@ -330,6 +358,38 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
                    f"done in {seconds['total']:.2f} s: max |mu| {summary['mu_max']:.3f}, "
                    f"landmark error {summary['landmark_error']:.3g}")
     return reg
+
+
+def _similarity(P, Q):
+    """Least-squares similarity ``Q ~ s R P + t`` (Umeyama 1991): returns s, R (det +1), t."""
+    mp, mq = P.mean(axis=0), Q.mean(axis=0)
+    X, Y = P - mp, Q - mq
+    U, S, Wt = np.linalg.svd(Y.T @ X / len(P))
+    D = np.ones(3)
+    if np.linalg.det(U) * np.linalg.det(Wt) < 0:
+        D[2] = -1.0
+    R = (U * D) @ Wt
+    var = (X ** 2).sum() / len(P)
+    s = float((S * D).sum() / var) if var > 0 else 1.0
+    return s, R, mq - s * R @ mp
+
+
+def _unmatched_faces(V_s, F_s, V_t, F_t, P, Q):
+    """Source faces with a vertex far from the target once the landmarks are fitted.
+
+    ``P``, ``Q`` (k,3) are the landmark positions. Returns an (m_s,) bool mask; all False
+    when fewer than three landmarks, or landmarks on a line, make the fit meaningless.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(P) < 3 or np.linalg.matrix_rank(Q - Q.mean(axis=0), tol=1e-9 * np.abs(Q).max()) < 2:
+        return np.zeros(len(F_s), dtype=bool)
+    s, R, t = _similarity(P, Q)
+    radius = float(np.sqrt(((Q - Q.mean(axis=0)) ** 2).sum(axis=1).mean()))
+    samples = np.concatenate([V_t, V_t[F_t].mean(axis=1)])
+    dist, _ = cKDTree(samples).query(s * V_s @ R.T + t)
+    far = dist > UNMATCHED_DISTANCE * radius
+    return far[F_s].any(axis=1)
 
 
 def _use_worker(workers, F_s, F_t):

@@ -433,6 +433,8 @@ def test_registration_and_its_reverse_have_the_same_dilatation():
     # The inverse of an extremal map is extremal with the same K: registering ICT onto
     # the Surrey face and back must give the same typical |mu| between the disks (their
     # maxima differ: local spikes at the hole fans), from two different triangulations.
+    # unmatched="keep": the plain extremal map (ICT's neck has no partner on the Surrey
+    # face, which the default lets take the distortion in one direction only).
     require_data()
     from conftest import shared_landmarks
     from solver.register import register
@@ -441,11 +443,40 @@ def test_registration_and_its_reverse_have_the_same_dilatation():
     La, Lb = shared_landmarks("ict/ict_neutral_face.obj"), shared_landmarks("sfm/sfm_mean.obj")
     medians = []
     for (s, Ls, t, Lt) in ((a, La, b, Lb), (b, Lb, a, La)):
-        reg = register(s.V, s.F, t.V, t.F, Ls, Lt)
+        reg = register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched="keep")
         mu = np.abs(beltrami_coefficient(reg.source_disk, s.F, reg.disk_map))
         medians.append(float(np.median(mu)))
     assert medians[0] > 0.1  # a far from conformal pair, so the check means something
     assert abs(medians[0] - medians[1]) <= 0.02 * medians[0], medians
+
+
+def test_unmatched_parts_take_the_distortion_and_the_face_lines_up_better():
+    # ICT's neck and ears have no partner on the Surrey face. Freed (the default), they
+    # take the squeeze and the 43 unconstrained ibug points land closer to their
+    # partners than with the plain extremal map; landmarks stay exact, nothing folds.
+    require_data()
+    from conftest import shared_landmarks
+    from solver.register import register
+
+    s, t = shared_mesh("ict/ict_neutral_face.obj"), shared_mesh("sfm/sfm_mean.obj")
+    Ls, Lt = shared_landmarks("ict/ict_neutral_face.obj"), shared_landmarks("sfm/sfm_mean.obj")
+    pairs = json.loads((REPO.parent / "shared" / "data" / "ict_sfm_ibug_common.json").read_text())["pairs"]
+    others = [(v["ict"], v["sfm"]) for v in pairs.values() if v["ict"] not in set(Ls.values())]
+    ps, pt = np.array(others).T
+    eye = np.linalg.norm(t.V[Lt["right_eye_outer"]] - t.V[Lt["left_eye_outer"]])
+    errors = {}
+    for mode in ("keep", "free"):
+        reg = register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched=mode)
+        assert reg.summary["flipped_faces"] == 0
+        assert reg.summary["landmark_error_relative"] <= LANDMARK_REL
+        errors[mode] = float(np.linalg.norm(reg.positions[ps] - t.V[pt], axis=1).mean() / eye)
+        if mode == "free":
+            n = reg.summary["unmatched_faces"]
+            assert 0.1 * len(s.F) < n < 0.5 * len(s.F)  # neck and ears, not the face
+    assert errors["free"] < 0.85 * errors["keep"], errors
+    # a mesh onto itself has nothing unmatched
+    reg = register(t.V, t.F, t.V, t.F, Lt, Lt)
+    assert reg.summary["unmatched_faces"] == 0
 
 
 def test_register_with_face_point_landmarks_is_exact_there():
