@@ -23,6 +23,7 @@ class LCD_PT_main(_LCDPanel, bpy.types.Panel):
         col.prop(s, "target")
         col.operator("lcd.use_selection", icon="RESTRICT_SELECT_OFF")
         layout.prop(s, "method")
+        layout.prop(s, "free_unmatched")
         layout.prop(s, "landmark_prefix")
         if s.target is not None:
             layout.prop_search(s, "uv_map", s.target.data, "uv_layers", text="Target UVs")
@@ -37,6 +38,7 @@ class LCD_PT_main(_LCDPanel, bpy.types.Panel):
         op.source = s.source.name if s.source else ""
         op.target = s.target.name if s.target else ""
         op.method = s.method
+        op.free_unmatched = s.free_unmatched
         op.landmark_prefix = s.landmark_prefix
         op.uv_map = s.uv_map
         op.output_uv = s.output_uv

@@ -102,7 +102,7 @@ class RegisterJob:
     LCDError) on bad input, before anything is written.
     """
 
-    def __init__(self, context, *, source="", target="", method="TEICHMULLER",
+    def __init__(self, context, *, source="", target="", method="TEICHMULLER", free_unmatched=True,
                  landmark_prefix=landmarks.DEFAULT_PREFIX, uv_map="", output_uv=True,
                  output_shape_key=True, output_distortion=True, activate=True):
         self.t_start = time.perf_counter()
@@ -160,7 +160,8 @@ class RegisterJob:
 
         self._gen = api["iter_register"](
             self.src.V, self.src.F, self.tgt.V, self.tgt.F, self.lm_s, self.lm_t,
-            uv_t=uv_t, method=method.lower(), workers=1)  # Blender's Python must not fork
+            uv_t=uv_t, method=method.lower(), unmatched="free" if free_unmatched else "keep",
+            workers=1)  # Blender's Python must not fork
         self.progress = None
         self.result = None
         self.solver_seconds = 0.0

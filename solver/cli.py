@@ -69,6 +69,10 @@ def build_parser():
     r.add_argument("--summary", metavar="SUMMARY.json",
                    help="also write the summary (landmark_error, flipped_faces, mu_max, mu_mean, "
                    "iterations, seconds)")
+    r.add_argument("--unmatched", choices=("free", "keep"), default="free",
+                   help="source parts with no counterpart on the target (after a similarity fit on "
+                   "the landmarks): free lets them take the distortion (default), keep gives the "
+                   "plain extremal map")
     r.add_argument("--workers", choices=("auto", "1", "2"), default="auto",
                    help="processes for the two disk maps: 2 maps the target in a forked worker "
                    "(default auto: 2 on Linux with two cores and meshes of 10000 faces or more)")
@@ -216,7 +220,7 @@ def _cmd_register(args):
 
     workers = args.workers if args.workers == "auto" else int(args.workers)
     reg = register(V_s, F_s, V_t, F_t, lm_s, lm_t, uv_t=tgt_mesh.uv, method=args.method,
-                   workers=workers, callback=progress)
+                   unmatched=args.unmatched, workers=workers, callback=progress)
 
     arrays = {
         "target_face": np.asarray(reg.target_face, dtype=np.int64),

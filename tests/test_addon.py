@@ -495,6 +495,22 @@ def test_rerun_replaces_only_its_own_layers(fresh):
     assert bpy.context.scene.lcd.summary.method == "HARMONIC"
 
 
+def test_free_unmatched_parts_reaches_the_solver(fresh, monkeypatch):
+    src, tgt, lm = face_pair(fresh)
+    api = fresh.register_job.solver_api()
+    seen = []
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs["unmatched"])
+        return api["iter_register"](*args, **kwargs)
+
+    monkeypatch.setattr(fresh.register_job, "solver_api", lambda: {**api, "iter_register": spy})
+    assert bpy.ops.lcd.register(source="Src", target="Tgt") == {"FINISHED"}
+    assert bpy.ops.lcd.register(source="Src", target="Tgt", free_unmatched=False) == {"FINISHED"}
+    assert seen == ["free", "keep"]
+    assert bpy.context.scene.lcd.free_unmatched is True  # the panel's default
+
+
 def test_errors_write_nothing(fresh):
     src, tgt, lm = face_pair(fresh)
     bpy.ops.mesh.primitive_uv_sphere_add(segments=16, ring_count=8)
@@ -635,8 +651,8 @@ def _fake_run(addon, **props):
             self.reports.append((set(kind), message))
 
     op = FakeOperator()
-    defaults = dict(source="Src", target="Tgt", method="TEICHMULLER", landmark_prefix="LM_",
-                    uv_map="", output_uv=True, output_shape_key=True, output_distortion=True,
+    defaults = dict(source="Src", target="Tgt", method="TEICHMULLER", free_unmatched=True,
+                    landmark_prefix="LM_", uv_map="", output_uv=True, output_shape_key=True, output_distortion=True,
                     activate=True)
     for k, v in {**defaults, **props}.items():
         setattr(op, k, v)
