@@ -139,7 +139,7 @@ class Registration(NamedTuple):
 
 
 def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method="teichmuller",
-             unmatched="free", workers="auto", callback=None):
+             unmatched="keep", workers="auto", callback=None):
     """Register a source surface onto a target surface with matching landmarks.
 
     Parameters
@@ -162,10 +162,13 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
     unmatched : {'free', 'keep'}
         Teichmueller method: what to do with parts of the source that have no counterpart
         on the target (a neck or ears the target face lacks), found by a similarity fit on
-        the landmarks and a distance test (``UNMATCHED_DISTANCE``). 'free' lets their
-        faces take ``UNMATCHED_WEIGHT`` times the distortion of the rest, so that the map
-        is extremal where the surfaces correspond instead of spreading the squeeze over
-        the whole face; 'keep' gives the plain extremal map. The harmonic method ignores it.
+        the landmarks and a distance test (``UNMATCHED_DISTANCE``). 'keep' (the default)
+        gives the plain extremal map. 'free' lets their faces take ``UNMATCHED_WEIGHT``
+        times the distortion of the rest, so that the map is extremal where the surfaces
+        correspond instead of spreading the squeeze over the whole face: ICT's face with
+        neck and ears onto the Surrey face lines up 20% better, but the weighted problem
+        converges more slowly (the 298K-face ICT pair: 39 s instead of 25 s). The harmonic
+        method ignores it.
     workers : {'auto', 1, 2}
         Processes for the two disk conformal maps, which are independent: 2 maps the
         target in a forked worker process while this one maps the source. 'auto' means 2
@@ -191,7 +194,7 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
 
 
 def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
-                  method="teichmuller", unmatched="free", workers="auto"):
+                  method="teichmuller", unmatched="keep", workers="auto"):
     """Generator form of :func:`register`.
 
     Yields a :class:`Progress` at the start of every stage and once per landmark map

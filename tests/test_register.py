@@ -433,8 +433,7 @@ def test_registration_and_its_reverse_have_the_same_dilatation():
     # The inverse of an extremal map is extremal with the same K: registering ICT onto
     # the Surrey face and back must give the same typical |mu| between the disks (their
     # maxima differ: local spikes at the hole fans), from two different triangulations.
-    # unmatched="keep": the plain extremal map (ICT's neck has no partner on the Surrey
-    # face, which the default lets take the distortion in one direction only).
+    # unmatched="keep" (the default, said here because it matters): the plain extremal map.
     require_data()
     from conftest import shared_landmarks
     from solver.register import register
@@ -451,7 +450,7 @@ def test_registration_and_its_reverse_have_the_same_dilatation():
 
 
 def test_unmatched_parts_take_the_distortion_and_the_face_lines_up_better():
-    # ICT's neck and ears have no partner on the Surrey face. Freed (the default), they
+    # ICT's neck and ears have no partner on the Surrey face. Freed (unmatched="free"), they
     # take the squeeze and the 43 unconstrained ibug points land closer to their
     # partners than with the plain extremal map; landmarks stay exact, nothing folds.
     require_data()
@@ -475,7 +474,7 @@ def test_unmatched_parts_take_the_distortion_and_the_face_lines_up_better():
             assert 0.1 * len(s.F) < n < 0.5 * len(s.F)  # neck and ears, not the face
     assert errors["free"] < 0.85 * errors["keep"], errors
     # a mesh onto itself has nothing unmatched
-    reg = register(t.V, t.F, t.V, t.F, Lt, Lt)
+    reg = register(t.V, t.F, t.V, t.F, Lt, Lt, unmatched="free")
     assert reg.summary["unmatched_faces"] == 0
 
 
