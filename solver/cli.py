@@ -240,6 +240,10 @@ def _cmd_register(args):
         text = json.dumps(json_safe(summary), indent=1, allow_nan=False) + "\n"
         outputs[args.summary] = text.encode()
     write_outputs(outputs)
+    if not reg.summary.get("converged", True):
+        _info(args, f"warning: the {args.method} map stopped after {reg.summary['iterations']} rounds "
+                    "without meeting its stopping test (a further step would fold the map or the "
+                    "rounds ran out); the result is fold-free and landmark-exact but not optimal")
     _info(args, "wrote " + ", ".join(str(k) for k in outputs))
     return 0
 

@@ -69,6 +69,10 @@ class LandmarkMap:
         landmark_error.
     seconds : dict
         'align', 'rows', 'convex', 'beltrami', 'total'.
+    converged : bool
+        Whether the last stage met the stopping test (`tol`). False when it ran out of
+        rounds or every damped step would have folded the map: the map returned is then
+        the best round's, still fold-free and landmark-exact, but not at the optimum.
     """
 
     w: np.ndarray
@@ -77,6 +81,7 @@ class LandmarkMap:
     iterations: int
     history: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
+    converged: bool = True
 
 
 def _landmark_parts(x):
@@ -313,10 +318,10 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     seconds["align"] += time.perf_counter() - t0
     history = []
 
-    def result(w, k, its):
+    def result(w, k, its, converged=True):
         seconds["total"] = time.perf_counter() - t_start
         return LandmarkMap(w=w, mu=beltrami_coefficient(uv, F, w), k=k, iterations=its, history=history,
-                           seconds=seconds)
+                           seconds=seconds, converged=converged)
 
     def lm_err(w):
         return float(np.max(np.abs(L.image(w[:, 0] + 1j * w[:, 1]) - q)))
@@ -373,6 +378,7 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     k = 0.0
     s_done = 0.0  # fraction of the motion done
     stage = 0
+    converged = False
     step = 1.0 / n_stages
     while s_done < 1.0 - 1e-12:
         s_next = min(1.0, s_done + step)
@@ -431,6 +437,7 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
                     r3 = np.array(recent[-3:])
                     change = np.abs(np.diff(r3, axis=0)) / np.maximum(np.abs(r3[1:]), 1e-12)
                     if np.all(change <= tol):
+                        converged = True
                         break
         if last and best is not None:
             w, k = best[1], best[2]
@@ -441,7 +448,7 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     w[bnd] /= np.linalg.norm(w[bnd], axis=1, keepdims=True)
     if not _fold_free(w, F, bnd):
         raise SolveError("the final map folds; the mesh may be too coarse around the landmarks")
-    return result(w, k, its)
+    return result(w, k, its, converged)
 
 
 def _warp(w, L, targets):

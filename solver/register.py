@@ -120,10 +120,12 @@ class Registration(NamedTuple):
         over the target's bounding box diagonal), ``landmark_error_disk`` (in the target
         disk), ``flipped_faces`` (source faces whose disk map has non-positive signed area),
         ``surface_folds`` (morphed faces facing away from the target surface
-        where they land; `mu` cannot show these, see above), ``mu_max``, ``mu_mean`` (of ``mu``), ``disk_mu_max``, ``disk_mu_mean`` (of `f`),
-        ``iterations``, ``method``, ``outside_points`` (source vertices snapped onto the target
-        disk's boundary polygon), ``seconds`` (per stage, plus ``total`` and ``teichmuller``:
-        the landmark map stage, whichever method).
+        where they land; `mu` cannot show these, see above), ``mu_max``, ``mu_mean`` (of
+        ``mu``), ``disk_mu_max``, ``disk_mu_mean`` (of `f`), ``iterations``, ``converged``
+        (the landmark map met its stopping test; see :class:`solver.landmark_map.LandmarkMap`),
+        ``unmatched_faces`` (freed with ``unmatched='free'``), ``method``, ``outside_points``
+        (source vertices snapped onto the target disk's boundary polygon), ``seconds`` (per
+        stage, plus ``total`` and ``teichmuller``: the landmark map stage, whichever method).
     """
 
     source_disk: np.ndarray
@@ -339,6 +341,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
         "disk_mu_max": float(np.abs(disk_mu).max()),
         "disk_mu_mean": float(np.abs(disk_mu).mean()),
         "iterations": int(lm.iterations),
+        "converged": bool(lm.converged),
         "unmatched_faces": n_unmatched,
         "outside_points": int(np.count_nonzero(dist > 0)),
         "moebius": {"a": [float(np.real(M.a)), float(np.imag(M.a))], "theta": float(M.theta)},

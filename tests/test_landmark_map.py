@@ -157,6 +157,30 @@ def test_reference_convex_solvers_give_the_same_map(convex):
     assert np.abs(ref.w - fast.w).max() < 1e-3
 
 
+def test_converged_says_whether_the_stopping_test_was_met():
+    uv, F = planar_disk(1200, seed=3)
+    b = _nearest(uv, P7[:5])
+    assert landmark_map(uv, F, b, _pts(Q7[:5])).converged
+    cut = landmark_map(uv, F, b, _pts(Q7[:5]), max_iterations=2)  # the test needs 3 rounds
+    assert not cut.converged and cut.iterations >= 2
+
+
+def test_weighted_map_lets_heavy_faces_take_the_distortion():
+    # Faces of weight 8 may take 8 times the distortion: the rest ends up with a smaller
+    # max |mu| than the plain extremal map's, and the heavy faces with a larger one.
+    uv, F = planar_disk(1200, seed=3)
+    b = _nearest(uv, P7[:5])
+    plain = landmark_map(uv, F, b, _pts(Q7[:5]))
+    heavy = np.linalg.norm(uv[F].mean(axis=1), axis=1) > 0.8  # a ring at the border
+    weighted = landmark_map(uv, F, b, _pts(Q7[:5]), weights=np.where(heavy, 8.0, 1.0))
+    assert weighted.converged
+    light = ~heavy & _away(F, len(uv), b)
+    assert np.median(np.abs(weighted.mu)[light]) < 0.9 * np.median(np.abs(plain.mu)[light])
+    assert np.median(np.abs(weighted.mu)[heavy]) > np.median(np.abs(plain.mu)[heavy])
+    with pytest.raises(ValueError, match="teichmuller"):
+        landmark_map(uv, F, b, _pts(Q7[:5]), method="harmonic", weights=np.ones(len(F)))
+
+
 def test_harmonic_map_has_less_energy_than_the_extremal_one(disk8k):
     uv, F = disk8k
     b = _nearest(uv, P7)
