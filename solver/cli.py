@@ -150,8 +150,12 @@ def _load_meshes(source, target, workers):
     import multiprocessing
     from concurrent.futures.process import BrokenProcessPool
 
-    with concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork")) as pool:
+    try:
+        pool = concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
         job = pool.submit(_load_mesh, target)
+    except (OSError, RuntimeError, ValueError):  # no worker to be had: read here
+        return _load_mesh(source), _load_mesh(target)
+    with pool:
         src = _load_mesh(source)
         try:
             tgt = job.result()

@@ -415,13 +415,14 @@ def _start_disk_map(V, F, parallel):
     import concurrent.futures
     import multiprocessing
 
+    # fork is cheap and safe on Linux; elsewhere (macOS system libraries, Windows) a fresh
+    # interpreter is started, which costs about half a second
+    method = "fork" if sys.platform.startswith("linux") else "spawn"
+    pool = concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context(method))
     try:
-        # fork is cheap and safe on Linux; elsewhere (macOS system libraries, Windows) a
-        # fresh interpreter is started, which costs about half a second
-        method = "fork" if sys.platform.startswith("linux") else "spawn"
-        pool = concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context(method))
         return pool, pool.submit(_disk_map_job, V, F)
-    except (OSError, RuntimeError, ValueError):
+    except (OSError, RuntimeError, ValueError):  # no process to be had: the map runs here
+        pool.shutdown(wait=False, cancel_futures=True)
         return None
 
 
