@@ -167,10 +167,12 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         the landmarks and a distance test (``UNMATCHED_DISTANCE``). 'keep' (the default)
         gives the plain extremal map. 'free' lets their faces take ``UNMATCHED_WEIGHT``
         times the distortion of the rest, so that the map is extremal where the surfaces
-        correspond instead of spreading the squeeze over the whole face: ICT's face with
-        neck and ears onto the Surrey face lines up 20% better, but the weighted problem
-        converges more slowly (the 298K-face ICT pair: 39 s instead of 25 s). The harmonic
-        method ignores it.
+        correspond instead of spreading the squeeze over the whole face (the fans closing
+        eye and mouth holes are freed with them): ICT's face with neck and ears onto the
+        Surrey face lands its 43 unconstrained ibug points 1.18x as far from their
+        partners as the closest-point baseline, against 1.88x. The weighted problem
+        converges more slowly, though (the 298K-face ICT pair: 41 s instead of 25 s, and
+        it stops after 3 rounds, not converged). The harmonic method ignores it.
     workers : {'auto', 1, 2}
         Processes for the two disk conformal maps, which are independent: 2 maps the
         target in a forked worker process while this one maps the source. 'auto' means 2
@@ -383,8 +385,15 @@ def _similarity(P, Q):
 def _unmatched_faces(V_s, F_s, V_t, F_t, P, Q):
     """Source faces with a vertex far from the target once the landmarks are fitted.
 
-    ``P``, ``Q`` (k,3) are the landmark positions. Returns an (m_s,) bool mask; all False
-    when fewer than three landmarks, or landmarks on a line, make the fit meaningless.
+    ``P``, ``Q`` (k,3) are the landmark positions. When there are such faces, the fans
+    that close holes (faces at a hub of valence above 12 and 3 times the median, the
+    centre left by closing an eye or the mouth) are added: they are no surface either.
+    Alone, with nothing else free, they would soak up the whole mismatch, so they are
+    not freed then (measured: Surrey face onto ICT 4.4x the closest-point error with
+    them, 2.4x without; ICT onto the Surrey face 1.18x with them, 1.48x without).
+
+    Returns an (m_s,) bool mask; all False when fewer than three landmarks, or landmarks
+    on a line, make the fit meaningless.
     """
     from scipy.spatial import cKDTree
 
@@ -395,7 +404,12 @@ def _unmatched_faces(V_s, F_s, V_t, F_t, P, Q):
     samples = np.concatenate([V_t, V_t[F_t].mean(axis=1)])
     dist, _ = cKDTree(samples).query(s * V_s @ R.T + t)
     far = dist > UNMATCHED_DISTANCE * radius
-    return far[F_s].any(axis=1)
+    faces = far[F_s].any(axis=1)
+    if faces.any():
+        valence = np.bincount(F_s.ravel(), minlength=len(V_s))
+        hub = valence > max(12, 3 * np.median(valence[valence > 0]))
+        faces |= hub[F_s].any(axis=1)
+    return faces
 
 
 def _use_worker(workers, F_s, F_t):

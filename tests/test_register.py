@@ -464,6 +464,9 @@ def test_unmatched_parts_take_the_distortion_and_the_face_lines_up_better():
     others = [(v["ict"], v["sfm"]) for v in pairs.values() if v["ict"] not in set(Ls.values())]
     ps, pt = np.array(others).T
     eye = np.linalg.norm(t.V[Lt["right_eye_outer"]] - t.V[Lt["left_eye_outer"]])
+    names = sorted(Ls)
+    base = closest_point_baseline(s.V[ps], t.V, t.F, s.V[[Ls[n] for n in names]], t.V[[Lt[n] for n in names]])
+    baseline = float(np.linalg.norm(base - t.V[pt], axis=1).mean() / eye)
     errors = {}
     for mode in ("keep", "free"):
         reg = register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched=mode)
@@ -474,6 +477,7 @@ def test_unmatched_parts_take_the_distortion_and_the_face_lines_up_better():
             n = reg.summary["unmatched_faces"]
             assert 0.1 * len(s.F) < n < 0.5 * len(s.F)  # neck and ears, not the face
     assert errors["free"] < 0.85 * errors["keep"], errors
+    assert errors["free"] <= 1.25 * baseline, (errors, baseline)  # the bar, in this mode
     # a mesh onto itself has nothing unmatched
     reg = register(t.V, t.F, t.V, t.F, Lt, Lt, unmatched="free")
     assert reg.summary["unmatched_faces"] == 0
