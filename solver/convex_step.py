@@ -135,8 +135,16 @@ def teichmuller_dual(A, beta, start=None, weights=None):
     """
     c = _weights(weights, A.shape[1])
     if c is not None:
-        nu, lam = teichmuller_dual(A * c[None, :], beta, start)
+        nu, lam = _dual(A * c[None, :], beta, start, smooth=True)
         return c * nu, lam
+    return _dual(A, beta, start)
+
+
+def _dual(A, beta, start, smooth=False):
+    # smooth: minimise sum sqrt(|psi_t|^2 + eps^2) for eps falling to 1e-10 of the mean
+    # |psi|, each stage started from the last. Weighted rows leave many psi_t near zero,
+    # where sum |psi_t| has kinks and plain Newton crawls (a hundred steps of forty
+    # halvings each on the ICT pair); the smoothed stages converge in a few steps each.
     nb = np.linalg.norm(beta)
     if nb == 0:
         return np.zeros(A.shape[1], dtype=np.complex128), np.zeros(len(beta))
@@ -148,6 +156,19 @@ def teichmuller_dual(A, beta, start=None, weights=None):
         y0 = N.T @ (start / (start @ beta) - lam0)
 
     Ar, Ai = np.ascontiguousarray(A.real), np.ascontiguousarray(A.imag)
+
+    def smoothed(eps):
+        def fun_eps(y):
+            lam = lam0 + N @ y
+            pr, pi = lam @ Ar, lam @ Ai
+            r = np.sqrt(pr * pr + pi * pi + eps * eps)
+            g = N.T @ (Ar @ (pr / r) + Ai @ (pi / r))
+            # Hessian of sqrt(x^2 + y^2 + eps^2) in (x, y): (r^2 I - v v^T) / r^3
+            S = Ai * pr - Ar * pi
+            r3 = r ** 3
+            Hf = (S / r3) @ S.T + eps * eps * ((Ar / r3) @ Ar.T + (Ai / r3) @ Ai.T)
+            return r.sum(), g, N.T @ Hf @ N
+        return fun_eps
 
     def fun(y):
         lam = lam0 + N @ y
@@ -161,7 +182,16 @@ def teichmuller_dual(A, beta, start=None, weights=None):
         Hf = (S / r) @ S.T
         return r.sum(), g, N.T @ Hf @ N
 
-    y = _newton(fun, y0) if N.shape[1] else np.zeros(0)
+    if not N.shape[1]:
+        y = np.zeros(0)
+    elif smooth:
+        y = y0
+        lam = lam0 + N @ y
+        scale = float(np.mean(np.hypot(lam @ Ar, lam @ Ai)))
+        for rel in (1e-2, 1e-4, 1e-6, 1e-8, 1e-10):
+            y = _newton(smoothed(rel * scale), y, tol=1e-20)
+    else:
+        y = _newton(fun, y0)
     lam = lam0 + N @ y
     psi = lam @ A
     g = np.abs(psi).sum()
