@@ -171,7 +171,7 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         eye and mouth holes are freed with them): ICT's face with neck and ears onto the
         Surrey face lands its 43 unconstrained ibug points 1.18x as far from their
         partners as the closest-point baseline, against 1.88x. The weighted problem
-        converges more slowly, though (the 298K-face ICT pair: 41 s instead of 25 s, and
+        converges more slowly, though (the 298K-face ICT pair: 43 s instead of 25 s, and
         it stops after 3 rounds, not converged). The harmonic method ignores it.
     workers : {'auto', 1, 2}
         Processes for the two disk conformal maps, which are independent: 2 maps the
