@@ -46,7 +46,8 @@ class RegisterRunner:
 
     def job_kwargs(self):
         return dict(source=self.source, target=self.target, method=self.method,
-                    free_unmatched=self.free_unmatched, landmark_prefix=self.landmark_prefix, uv_map=self.uv_map,
+                    free_unmatched=self.free_unmatched, landmark_prefix=self.landmark_prefix,
+                    uv_map=self.uv_map,
                     output_uv=self.output_uv, output_shape_key=self.output_shape_key,
                     output_distortion=self.output_distortion, activate=self.activate)
 
@@ -171,9 +172,10 @@ class LCD_OT_register(RegisterRunner, bpy.types.Operator):
     target: StringProperty(name="Target", description="Mesh object mapped onto (empty: the other "
                            "selected mesh)", search=_mesh_names, options={"SKIP_SAVE"})
     method: EnumProperty(name="Method", items=METHODS, default="TEICHMULLER")
-    free_unmatched: BoolProperty(name="Free unmatched parts", default=False,
-                                 description="Parts of the source with no counterpart on the target (a neck, ears) take the "
-                                        "distortion, so the face itself lines up (off: the plain extremal map)")
+    free_unmatched: BoolProperty(
+        name="Free unmatched parts", default=False,
+        description="Parts of the source with no counterpart on the target (a neck, ears) take "
+                    "the distortion, so the face itself lines up (off: the plain extremal map)")
     landmark_prefix: StringProperty(name="Landmark prefix", default=landmarks.DEFAULT_PREFIX)
     uv_map: StringProperty(name="Target UV map", description="The target's UV map to transfer "
                            "(empty: its active one)")

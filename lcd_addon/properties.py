@@ -53,9 +53,10 @@ class LCD_PG_settings(bpy.types.PropertyGroup):
     target: PointerProperty(name="Target", type=bpy.types.Object, poll=_is_mesh,
                             description="Mesh the source is mapped onto")
     method: EnumProperty(name="Method", items=METHODS, default="TEICHMULLER")
-    free_unmatched: BoolProperty(name="Free unmatched parts", default=False,
-                                 description="Parts of the source with no counterpart on the target (a neck, ears) take the "
-                                        "distortion, so the face itself lines up (off: the plain extremal map)")
+    free_unmatched: BoolProperty(
+        name="Free unmatched parts", default=False,
+        description="Parts of the source with no counterpart on the target (a neck, ears) take "
+                    "the distortion, so the face itself lines up (off: the plain extremal map)")
     landmark_prefix: StringProperty(name="Landmark prefix", default="LM_",
                                     description="Vertex groups whose name starts with this "
                                                 "are landmarks")

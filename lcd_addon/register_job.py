@@ -102,8 +102,8 @@ class RegisterJob:
     LCDError) on bad input, before anything is written.
     """
 
-    def __init__(self, context, *, source="", target="", method="TEICHMULLER", free_unmatched=False,
-                 landmark_prefix=landmarks.DEFAULT_PREFIX, uv_map="", output_uv=True,
+    def __init__(self, context, *, source="", target="", method="TEICHMULLER",
+                 free_unmatched=False, landmark_prefix=landmarks.DEFAULT_PREFIX, uv_map="", output_uv=True,
                  output_shape_key=True, output_distortion=True, activate=True):
         self.t_start = time.perf_counter()
         api = self.api = solver_api()        # first call imports the solver: not mesh I/O
