@@ -139,7 +139,10 @@ PARALLEL_READ_BYTES = 4_000_000
 
 def _load_meshes(source, target, workers):
     """:func:`_load_mesh` of both files, the target's in a worker process when it pays."""
-    parallel = workers != "1" and sys.platform.startswith("linux") and (os.cpu_count() or 1) >= 2
+    import threading
+
+    parallel = (workers != "1" and sys.platform.startswith("linux") and (os.cpu_count() or 1) >= 2
+                and threading.active_count() == 1)
     try:
         parallel = parallel and (workers == "2" or os.path.getsize(target) >= PARALLEL_READ_BYTES)
     except OSError:

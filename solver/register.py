@@ -177,8 +177,9 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         Processes for the two disk conformal maps, which are independent: 2 maps the
         target in a forked worker process while this one maps the source. 'auto' means 2
         where that is safe and pays: Linux (fork), at least two cores, meshes of at least
-        ``PARALLEL_MIN_FACES`` faces each, and not inside Blender (whose Python must not
-        fork). A worker that cannot start or dies is replaced by the serial map.
+        ``PARALLEL_MIN_FACES`` faces each, no other thread running, and not inside Blender
+        (whose Python must not fork). A worker that cannot start or dies is replaced by
+        the serial map.
     callback : callable, optional
         Called with each :class:`Progress`.
 
@@ -416,8 +417,11 @@ def _use_worker(workers, F_s, F_t):
     if workers == 1:
         return False
     if workers == "auto":
+        import threading
+
+        # forking a process that runs other threads can copy a lock some thread holds
         return (sys.platform.startswith("linux") and (os.cpu_count() or 1) >= 2
-                and "bpy" not in sys.modules
+                and "bpy" not in sys.modules and threading.active_count() == 1
                 and min(len(F_s), len(F_t)) >= PARALLEL_MIN_FACES)
     return True
 

@@ -504,3 +504,32 @@ def test_register_with_face_point_landmarks_is_exact_there():
     assert np.linalg.norm(hit - V_t[L_t["nose_tip"]]) <= LANDMARK_REL * _diag(V_t)
     target_mouth = np.einsum("j,jk->k", np.array([0.3, 0.3, 0.4]), V_t[F_t[ft]])
     assert np.linalg.norm(reg.positions[L_s["mouth_left"]] - target_mouth) <= LANDMARK_REL * _diag(V_t)
+
+
+def test_auto_workers_only_where_forking_is_safe(monkeypatch):
+    import importlib
+    import threading
+
+    register_module = importlib.import_module("solver.register")
+    big = np.zeros((register_module.PARALLEL_MIN_FACES, 3), dtype=np.int64)
+    small = big[:10]
+    monkeypatch.setattr(register_module.sys, "platform", "linux")
+    monkeypatch.setattr(register_module.os, "cpu_count", lambda: 2)
+    monkeypatch.delitem(register_module.sys.modules, "bpy", raising=False)
+    assert register_module._use_worker("auto", big, big)
+    assert not register_module._use_worker("auto", big, small)
+    assert not register_module._use_worker(1, big, big)
+    assert register_module._use_worker(2, small, small)
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait)
+    other.start()
+    try:
+        assert not register_module._use_worker("auto", big, big)  # another thread runs
+    finally:
+        stop.set()
+        other.join()
+    monkeypatch.setattr(register_module.os, "cpu_count", lambda: 1)
+    assert not register_module._use_worker("auto", big, big)
+    monkeypatch.setattr(register_module.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(register_module.sys, "platform", "darwin")
+    assert not register_module._use_worker("auto", big, big)
