@@ -139,32 +139,20 @@ PARALLEL_READ_BYTES = 4_000_000
 
 def _load_meshes(source, target, workers):
     """:func:`_load_mesh` of both files, the target's in a worker process when it pays."""
-    import threading
+    from . import worker
 
-    parallel = (workers != "1" and sys.platform.startswith("linux") and (os.cpu_count() or 1) >= 2
-                and threading.active_count() == 1)
     try:
-        parallel = parallel and (workers == "2" or os.path.getsize(target) >= PARALLEL_READ_BYTES)
+        big = os.path.getsize(target) >= PARALLEL_READ_BYTES
     except OSError:
-        parallel = False  # read_mesh names the problem
-    if not parallel:
-        return _load_mesh(source), _load_mesh(target)
-    import concurrent.futures
-    import multiprocessing
-    from concurrent.futures.process import BrokenProcessPool
-
+        big = False  # read_mesh names the problem
+    job = worker.start(_load_mesh, target) if workers == "2" or (workers == "auto" and big and worker.can_fork()) \
+        else None
     try:
-        pool = concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context("fork"))
-        job = pool.submit(_load_mesh, target)
-    except (OSError, RuntimeError, ValueError):  # no worker to be had: read here
-        return _load_mesh(source), _load_mesh(target)
-    with pool:
         src = _load_mesh(source)
-        try:
-            tgt = job.result()
-        except BrokenProcessPool:
-            tgt = _load_mesh(target)
-    return src, tgt
+    except BaseException:
+        worker.close(job)
+        raise
+    return src, (_load_mesh(target) if job is None else worker.finish(job))
 
 
 def _check_output(path, option):

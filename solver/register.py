@@ -9,8 +9,6 @@ map between the disks with free boundary. `phi_T^{-1}` is applied by point locat
 target's disk map, which gives the dense correspondence every transfer reads from.
 """
 
-import os
-import sys
 import time
 from typing import NamedTuple, Optional
 
@@ -27,6 +25,7 @@ from .moebius import fit_disk_moebius
 from .run_generator import run_generator
 from .transfer import transfer_corner_uvs, transfer_positions
 from .validate import validate_mesh
+from . import worker
 
 METHODS = ("teichmuller", "harmonic")
 
@@ -248,17 +247,17 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     # --- disk conformal maps -------------------------------------------------------
     # The two maps are independent: with a worker, the target's runs in a second
     # process while this one maps the source, and "target_disk" times only the wait.
-    target_job = _start_disk_map(V_t, F_t, _use_worker(workers, F_s, F_t))
+    target_job = worker.start(_disk_map_job, V_t, F_t) if _use_worker(workers, F_s, F_t) else None
     try:
         yield Progress("source_disk", done, f"disk conformal map of the source ({len(F_s)} faces)")
         uv_s = disk_conformal_map(V_s, F_s)
         lap("source_disk")
         done += _WEIGHTS["source_disk"]
         yield Progress("target_disk", done, f"disk conformal map of the target ({len(F_t)} faces)")
-        uv_td = _finish_disk_map(target_job, V_t, F_t)
+        uv_td = disk_conformal_map(V_t, F_t) if target_job is None else worker.finish(target_job)
+        target_job = None
     finally:
-        if target_job is not None:
-            target_job[0].shutdown(wait=True, cancel_futures=True)
+        worker.close(target_job)  # only when the source's map failed or the run was abandoned
     lap("target_disk")
     done += _WEIGHTS["target_disk"]
 
@@ -414,51 +413,14 @@ def _unmatched_faces(V_s, F_s, V_t, F_t, P, Q):
 
 
 def _use_worker(workers, F_s, F_t):
-    if workers == 1:
-        return False
     if workers == "auto":
-        import threading
-
-        # forking a process that runs other threads can copy a lock some thread holds
-        return (sys.platform.startswith("linux") and (os.cpu_count() or 1) >= 2
-                and "bpy" not in sys.modules and threading.active_count() == 1
-                and min(len(F_s), len(F_t)) >= PARALLEL_MIN_FACES)
-    return True
-
-
-def _start_disk_map(V, F, parallel):
-    """Start ``disk_conformal_map(V, F)`` in a worker process, or return None."""
-    if not parallel:
-        return None
-    import concurrent.futures
-    import multiprocessing
-
-    # fork is cheap and safe on Linux; elsewhere (macOS system libraries, Windows) a fresh
-    # interpreter is started, which costs about half a second
-    method = "fork" if sys.platform.startswith("linux") else "spawn"
-    pool = concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context(method))
-    try:
-        return pool, pool.submit(_disk_map_job, V, F)
-    except (OSError, RuntimeError, ValueError):  # no process to be had: the map runs here
-        pool.shutdown(wait=False, cancel_futures=True)
-        return None
+        return worker.can_fork() and min(len(F_s), len(F_t)) >= PARALLEL_MIN_FACES
+    return workers == 2
 
 
 def _disk_map_job(V, F):
     # what the worker runs: the module's disk_conformal_map, looked up when it runs
     return disk_conformal_map(V, F)
-
-
-def _finish_disk_map(job, V, F):
-    """The result of :func:`_start_disk_map`; computed here if there was no worker or it died."""
-    if job is None:
-        return disk_conformal_map(V, F)
-    from concurrent.futures.process import BrokenProcessPool
-
-    try:
-        return job[1].result()
-    except BrokenProcessPool:
-        return disk_conformal_map(V, F)
 
 
 def _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):

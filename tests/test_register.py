@@ -511,11 +511,12 @@ def test_auto_workers_only_where_forking_is_safe(monkeypatch):
     import threading
 
     register_module = importlib.import_module("solver.register")
+    worker = importlib.import_module("solver.worker")
     big = np.zeros((register_module.PARALLEL_MIN_FACES, 3), dtype=np.int64)
     small = big[:10]
-    monkeypatch.setattr(register_module.sys, "platform", "linux")
-    monkeypatch.setattr(register_module.os, "cpu_count", lambda: 2)
-    monkeypatch.delitem(register_module.sys.modules, "bpy", raising=False)
+    monkeypatch.setattr(worker.sys, "platform", "linux")
+    monkeypatch.setattr(worker.os, "cpu_count", lambda: 2)
+    monkeypatch.delitem(worker.sys.modules, "bpy", raising=False)
     assert register_module._use_worker("auto", big, big)
     assert not register_module._use_worker("auto", big, small)
     assert not register_module._use_worker(1, big, big)
@@ -528,8 +529,8 @@ def test_auto_workers_only_where_forking_is_safe(monkeypatch):
     finally:
         stop.set()
         other.join()
-    monkeypatch.setattr(register_module.os, "cpu_count", lambda: 1)
+    monkeypatch.setattr(worker.os, "cpu_count", lambda: 1)
     assert not register_module._use_worker("auto", big, big)
-    monkeypatch.setattr(register_module.os, "cpu_count", lambda: 2)
-    monkeypatch.setattr(register_module.sys, "platform", "darwin")
+    monkeypatch.setattr(worker.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(worker.sys, "platform", "darwin")
     assert not register_module._use_worker("auto", big, big)
