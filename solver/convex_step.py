@@ -90,7 +90,7 @@ def teichmuller_step(A, mu0, method="dual", start=None, weights=None):
     beta = _rhs(A, mu0)
     if method == "dual":
         return teichmuller_dual(A, beta, start, weights)[0]
-    c = _weights(weights, A.shape[1])
+    c = check_weights(weights, A.shape[1])
     Ac = A if c is None else A * c[None, :]
     if method == "clarabel":
         nu = _teichmuller_clarabel(Ac, beta)
@@ -101,7 +101,8 @@ def teichmuller_step(A, mu0, method="dual", start=None, weights=None):
     return nu if c is None else c * nu
 
 
-def _weights(weights, m):
+def check_weights(weights, m):
+    """``weights`` as an (m,) float64 array, or None; ValueError unless positive and finite."""
     if weights is None:
         return None
     c = np.asarray(weights, dtype=np.float64)
@@ -133,7 +134,7 @@ def teichmuller_dual(A, beta, start=None, weights=None):
     lam : (J,) float64
         Optimal multipliers, scaled so that `lam . beta = 1`.
     """
-    c = _weights(weights, A.shape[1])
+    c = check_weights(weights, A.shape[1])
     if c is not None:
         nu, lam = _dual(A * c[None, :], beta, start, smooth=True)
         return c * nu, lam

@@ -14,7 +14,7 @@ import numpy as np
 
 from .beltrami_coefficient import affine_coefficients, beltrami_coefficient, signed_areas, triangle_coordinates
 from .boundary_loop import boundary_loop
-from .convex_step import harmonic_step, teichmuller_dual, teichmuller_step
+from .convex_step import check_weights, harmonic_step, teichmuller_dual, teichmuller_step
 from .errors import LandmarkError, SolveError
 from .linear_beltrami_solver import LinearBeltramiSolver
 from .moebius import fit_disk_moebius
@@ -294,12 +294,9 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if weights is not None:
-        if method != "teichmuller":
-            raise ValueError("weights apply to the teichmuller method only")
-        weights = np.asarray(weights, dtype=np.float64)
-        if weights.shape != (len(F),) or not np.all(weights > 0) or not np.all(np.isfinite(weights)):
-            raise ValueError(f"weights must be ({len(F)},) positive and finite")
+    if weights is not None and method != "teichmuller":
+        raise ValueError("weights apply to the teichmuller method only")
+    weights = check_weights(weights, len(F))
     t_start = time.perf_counter()
     seconds = {"align": 0.0, "rows": 0.0, "convex": 0.0, "beltrami": 0.0}
     uv, F, bc = _check_inputs(uv, F, b, bc)
