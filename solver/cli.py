@@ -132,8 +132,8 @@ def _load_mesh(path):
     return mesh, V, F
 
 
-#: Target files at least this large are read in a forked worker while the source is read
-#: (with ``--workers`` auto or 2 on Linux): a 37 MB OBJ with UVs takes 2.4 s to parse.
+#: With ``--workers auto``, target files at least this large are read in a worker while the
+#: source is read (``--workers 2`` always does): a 37 MB OBJ with UVs took 2.4 s to parse.
 PARALLEL_READ_BYTES = 4_000_000
 
 
@@ -145,8 +145,8 @@ def _load_meshes(source, target, workers):
         big = os.path.getsize(target) >= PARALLEL_READ_BYTES
     except OSError:
         big = False  # read_mesh names the problem
-    job = worker.start(_load_mesh, target) if workers == "2" or (workers == "auto" and big and worker.can_fork()) \
-        else None
+    parallel = workers == "2" or (workers == "auto" and big and worker.can_fork())
+    job = worker.start(_load_mesh, target) if parallel else None
     try:
         src = _load_mesh(source)
     except BaseException:
