@@ -24,12 +24,13 @@ def _rhs(A, mu0):
     return np.real(A @ mu0)
 
 
-def _newton(fun, x0, tol=1e-24, max_iter=100):
+def _newton(fun, x0, tol=1e-24, max_iter=100, value=None):
     """Minimise a smooth convex `fun(x) -> (value, grad, hess)` by damped Newton.
 
     Stops when the Newton decrement (quadratic in the gradient) falls below `tol`
     relative to the value, i.e. the gradient to about `sqrt(tol)`, or when the line
-    search can make no progress."""
+    search can make no progress. `value(x)`, when given, is the value alone, which the
+    line search uses instead of `fun`."""
     x = x0.copy()
     f, g, H = fun(x)
     for _ in range(max_iter):
@@ -47,13 +48,17 @@ def _newton(fun, x0, tol=1e-24, max_iter=100):
             return x + step
         t = 1.0
         while True:
-            fn, gn, Hn = fun(x + t * step)
+            if value is None:
+                fn, gn, Hn = fun(x + t * step)
+            else:
+                fn = value(x + t * step)
             if fn <= f - 0.25 * t * dec or t < 1e-12:
                 break
             t *= 0.5
         if fn > f:
             break
-        x, f, g, H = x + t * step, fn, gn, Hn
+        x = x + t * step
+        f, g, H = (fn, gn, Hn) if value is None else fun(x)
     return x
 
 
@@ -141,11 +146,21 @@ def teichmuller_dual(A, beta, start=None, weights=None):
     return _dual(A, beta, start)
 
 
+#: Smoothing of the weighted dual, relative to the mean |psi| at the start: the recovered
+#: coefficient is exactly feasible and its max exceeds the dual bound by about 1e-6
+#: relative (measured on the ICT pair; 1e-3 left 2e-5, and each stage of a continuation
+#: down to 1e-10 cost Newton steps that bought nothing).
+SMOOTHING = 1e-4
+
+
 def _dual(A, beta, start, smooth=False):
-    # smooth: minimise sum sqrt(|psi_t|^2 + eps^2) for eps falling to 1e-10 of the mean
-    # |psi|, each stage started from the last. Weighted rows leave many psi_t near zero,
-    # where sum |psi_t| has kinks and plain Newton crawls (a hundred steps of forty
-    # halvings each on the ICT pair); the smoothed stages converge in a few steps each.
+    # smooth: minimise sum sqrt(|psi_t|^2 + eps^2) instead of sum |psi_t|. Weighted rows
+    # leave many psi_t near zero, where sum |psi_t| has kinks and plain Newton crawls (a
+    # hundred steps of forty halvings each on the ICT pair), and where the recovery
+    # conj(psi)/|psi| is wrong: there the optimum has |mu_t| below k. The smoothed
+    # optimum gives mu_t = conj(psi_t) / (r_t gamma), r_t = sqrt(|psi_t|^2 + eps^2),
+    # gamma = sum |psi_t|^2 / r_t, which meets Re A mu = beta exactly (its optimality
+    # condition) with |mu_t| <= 1/gamma, and 1/sum r_t <= k* <= max |mu| brackets the optimum.
     nb = np.linalg.norm(beta)
     if nb == 0:
         return np.zeros(A.shape[1], dtype=np.complex128), np.zeros(len(beta))
@@ -156,48 +171,53 @@ def _dual(A, beta, start, smooth=False):
     if start is not None and start @ beta > 0:
         y0 = N.T @ (start / (start @ beta) - lam0)
 
-    Ar, Ai = np.ascontiguousarray(A.real), np.ascontiguousarray(A.imag)
+    # psi = lam0 A + y (N^T A): the rows reduced once, so each evaluation is one product
+    Ar, Ai = np.ascontiguousarray(N.T @ A.real), np.ascontiguousarray(N.T @ A.imag)
+    p0r, p0i = lam0 @ A.real, lam0 @ A.imag
 
     def smoothed(eps):
+        def value(y):
+            pr, pi = p0r + y @ Ar, p0i + y @ Ai
+            return np.sqrt(pr * pr + pi * pi + eps * eps).sum()
+
         def fun_eps(y):
-            lam = lam0 + N @ y
-            pr, pi = lam @ Ar, lam @ Ai
+            pr, pi = p0r + y @ Ar, p0i + y @ Ai
             r = np.sqrt(pr * pr + pi * pi + eps * eps)
-            g = N.T @ (Ar @ (pr / r) + Ai @ (pi / r))
+            g = Ar @ (pr / r) + Ai @ (pi / r)
             # Hessian of sqrt(x^2 + y^2 + eps^2) in (x, y): (r^2 I - v v^T) / r^3
             S = Ai * pr - Ar * pi
             r3 = r ** 3
-            Hf = (S / r3) @ S.T + eps * eps * ((Ar / r3) @ Ar.T + (Ai / r3) @ Ai.T)
-            return r.sum(), g, N.T @ Hf @ N
-        return fun_eps
+            H = (S / r3) @ S.T + eps * eps * ((Ar / r3) @ Ar.T + (Ai / r3) @ Ai.T)
+            return r.sum(), g, H
+        return fun_eps, value
 
     def fun(y):
-        lam = lam0 + N @ y
-        pr, pi = lam @ Ar, lam @ Ai
+        pr, pi = p0r + y @ Ar, p0i + y @ Ai
         r = np.maximum(np.hypot(pr, pi), 1e-300)
         ur, ui = pr / r, pi / r
         # with u = psi/|psi|: d|psi|/dlambda_j = Re(conj(u) a_j), and the Hessian is
         # sum_t Im(conj(u) a_j) Im(conj(u) a_l) / |psi|
-        g = N.T @ (Ar @ ur + Ai @ ui)
+        g = Ar @ ur + Ai @ ui
         S = Ai * ur - Ar * ui
-        Hf = (S / r) @ S.T
-        return r.sum(), g, N.T @ Hf @ N
+        return r.sum(), g, (S / r) @ S.T
 
+    eps = 0.0
     if not N.shape[1]:
         y = np.zeros(0)
     elif smooth:
-        y = y0
-        lam = lam0 + N @ y
-        scale = float(np.mean(np.hypot(lam @ Ar, lam @ Ai)))
-        for rel in (1e-2, 1e-4, 1e-6, 1e-8, 1e-10):
-            y = _newton(smoothed(rel * scale), y, tol=1e-20)
+        eps = SMOOTHING * float(np.mean(np.hypot(p0r + y0 @ Ar, p0i + y0 @ Ai)))
+        fun_eps, value = smoothed(eps)
+        y = _newton(fun_eps, y0, tol=1e-20, value=value)
     else:
         y = _newton(fun, y0)
     lam = lam0 + N @ y
     psi = lam @ A
-    g = np.abs(psi).sum()
-    k = 1.0 / g
-    mu = k * np.conj(psi) / np.maximum(np.abs(psi), 1e-300)
+    if eps > 0:
+        a = np.abs(psi)
+        r = np.sqrt(a * a + eps * eps)
+        mu = np.conj(psi) / (r * ((a * a / r).sum()))
+    else:
+        mu = np.conj(psi) / (np.abs(psi).sum() * np.maximum(np.abs(psi), 1e-300))
     return mu, lam
 
 

@@ -46,15 +46,21 @@ def test_extremal_step_is_feasible_optimal_and_of_teichmueller_form(problem):
 
 
 def test_weighted_extremal_step_is_optimal_in_the_weighted_norm(problem):
-    # min max |mu_t| / c_t: |mu_t| / c_t constant, feasible, no larger than the plain
-    # optimum's weighted norm, and the same across the three solvers.
+    # min max |mu_t| / c_t: feasible, within 1e-5 of the dual bound 1/sum |psi_t| (psi the
+    # multipliers' combination of the weighted rows), of weighted Teichmueller form
+    # (argument -arg psi, |mu_t| / c_t at the max but where psi_t is near zero), no larger
+    # than the plain optimum's weighted norm, and the same across the three solvers.
     A, mu0 = problem
     beta = np.real(A @ mu0)
     c = np.where(np.arange(A.shape[1]) % 5 == 0, 8.0, 1.0)
     mu, lam = teichmuller_dual(A, beta, weights=c)
     assert np.abs(np.real(A @ mu) - beta).max() < 1e-9 * np.abs(beta).max()
     ratio = np.abs(mu) / c
-    assert np.ptp(ratio) < 1e-12
+    psi = lam @ (A * c)
+    bound = (lam @ beta) / np.abs(psi).sum()
+    assert bound <= ratio.max() <= bound * (1 + 1e-5)
+    assert np.abs(np.angle(mu * psi)).max() < 1e-9
+    assert np.quantile(ratio, 0.99) > 0.99 * ratio.max()
     plain = teichmuller_step(A, mu0)
     assert ratio.max() < (np.abs(plain) / c).max()  # the plain optimum is worse in this norm
     assert np.abs(mu[c == 8]).max() > np.abs(plain).max()  # the allowance is used
