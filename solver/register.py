@@ -24,6 +24,7 @@ from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
 from .run_generator import run_generator
 from .transfer import transfer_corner_uvs, transfer_positions
+from .unmatched import unmatched_faces
 from .validate import validate_mesh
 from . import worker
 
@@ -34,13 +35,9 @@ METHODS = ("teichmuller", "harmonic")
 #: (measured, demo faces: 7K faces 0.28 s against 0.26 s serial, 12K 0.55 s against 0.64 s).
 PARALLEL_MIN_FACES = 10_000
 
-#: ``unmatched='free'``: after a similarity fit of the source landmarks onto the target's,
-#: a source vertex is unmatched when it is farther than this share of the target
-#: landmarks' RMS radius from the target surface (sampled at vertices and face
-#: centroids)...
-UNMATCHED_DISTANCE = 0.25
-#: ...and the faces touching one may take this many times the distortion of the rest
-#: (the convex step's weight; see :func:`solver.convex_step.teichmuller_step`).
+#: ``unmatched='free'``: the unmatched faces (:func:`solver.unmatched.unmatched_faces`)
+#: may take this many times the distortion of the rest (the convex step's weight; see
+#: :func:`solver.convex_step.teichmuller_step`).
 UNMATCHED_WEIGHT = 8.0
 UNMATCHED = ("free", "keep")
 
@@ -163,7 +160,7 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
     unmatched : {'free', 'keep'}
         Teichmueller method: what to do with parts of the source that have no counterpart
         on the target (a neck or ears the target face lacks), found by a similarity fit on
-        the landmarks and a distance test (``UNMATCHED_DISTANCE``). 'keep' (the default)
+        the landmarks and a distance test (:func:`solver.unmatched.unmatched_faces`). 'keep' (the default)
         gives the plain extremal map. 'free' lets their faces take ``UNMATCHED_WEIGHT``
         times the distortion of the rest, so that the map is extremal where the surfaces
         correspond instead of spreading the squeeze over the whole face (the fans closing
@@ -273,7 +270,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     weights = None
     n_unmatched = 0
     if unmatched == "free" and method == "teichmuller":
-        far = _unmatched_faces(V_s, F_s, V_t, F_t, landmark_positions(b_s, V_s, F_s),
+        far = unmatched_faces(V_s, F_s, V_t, F_t, landmark_positions(b_s, V_s, F_s),
                                landmark_positions(b_t, V_t, F_t))
         n_unmatched = int(np.count_nonzero(far))
         if n_unmatched:
@@ -366,50 +363,6 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
                    f"done in {seconds['total']:.2f} s: max |mu| {summary['mu_max']:.3f}, "
                    f"landmark error {summary['landmark_error']:.3g}")
     return reg
-
-
-def _similarity(P, Q):
-    """Least-squares similarity ``Q ~ s R P + t`` (Umeyama 1991): returns s, R (det +1), t."""
-    mp, mq = P.mean(axis=0), Q.mean(axis=0)
-    X, Y = P - mp, Q - mq
-    U, S, Wt = np.linalg.svd(Y.T @ X / len(P))
-    D = np.ones(3)
-    if np.linalg.det(U) * np.linalg.det(Wt) < 0:
-        D[2] = -1.0
-    R = (U * D) @ Wt
-    var = (X ** 2).sum() / len(P)
-    s = float((S * D).sum() / var) if var > 0 else 1.0
-    return s, R, mq - s * R @ mp
-
-
-def _unmatched_faces(V_s, F_s, V_t, F_t, P, Q):
-    """Source faces with a vertex far from the target once the landmarks are fitted.
-
-    ``P``, ``Q`` (k,3) are the landmark positions. When there are such faces, the fans
-    that close holes (faces at a hub of valence above 12 and 3 times the median, the
-    centre left by closing an eye or the mouth) are added: they are no surface either.
-    Alone, with nothing else free, they would soak up the whole mismatch, so they are
-    not freed then (measured: Surrey face onto ICT 4.4x the closest-point error with
-    them, 2.4x without; ICT onto the Surrey face 1.18x with them, 1.48x without).
-
-    Returns an (m_s,) bool mask; all False when fewer than three landmarks, or landmarks
-    on a line, make the fit meaningless.
-    """
-    from scipy.spatial import cKDTree
-
-    if len(P) < 3 or np.linalg.matrix_rank(Q - Q.mean(axis=0), tol=1e-9 * np.abs(Q).max()) < 2:
-        return np.zeros(len(F_s), dtype=bool)
-    s, R, t = _similarity(P, Q)
-    radius = float(np.sqrt(((Q - Q.mean(axis=0)) ** 2).sum(axis=1).mean()))
-    samples = np.concatenate([V_t, V_t[F_t].mean(axis=1)])
-    dist, _ = cKDTree(samples).query(s * V_s @ R.T + t)
-    far = dist > UNMATCHED_DISTANCE * radius
-    faces = far[F_s].any(axis=1)
-    if faces.any():
-        valence = np.bincount(F_s.ravel(), minlength=len(V_s))
-        hub = valence > max(12, 3 * np.median(valence[valence > 0]))
-        faces |= hub[F_s].any(axis=1)
-    return faces
 
 
 def _use_worker(workers, F_s, F_t):
