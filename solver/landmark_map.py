@@ -30,6 +30,9 @@ METHODS = ("teichmuller", "harmonic")
 #: (298K faces: the landmark map 13.6 s against 17.1 s).
 CG_RTOL = 1e-6
 
+#: Tangent-line rounds per Beltrami solve at most: more only while the map folds.
+SLIDE_ROUNDS = 3
+
 #: With per-triangle weights, a step's |mu| is capped here (a triangle of large weight
 #: could otherwise be asked for |mu| >= 1, a fold).
 _WEIGHTED_CAP = 0.95
@@ -61,12 +64,14 @@ class LandmarkMap:
         Beltrami coefficient of the map on every input face.
     k : float
         Optimal value of the last convex step (`max |mu|` of the extremal coefficient,
-        for the Teichmueller method), the discrete extremal dilatation's estimate.
+        for the Teichmueller method; `max |mu_t| / weights_t` with weights), the discrete
+        extremal dilatation's estimate.
     iterations : int
         Convex-step/Beltrami-solve rounds in all stages.
     history : list of dict
         One entry per round: stage, iteration, mu_max, mu_median, k, energy,
-        landmark_error.
+        landmark_error, damping (1.0 for a full step; less when the full step folded the
+        map and was damped towards the current coefficient).
     seconds : dict
         'align', 'rows', 'convex', 'beltrami', 'total'.
     converged : bool
@@ -366,6 +371,14 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         t0 = time.perf_counter()
         b_, bc_, ties = L.constraints(targets)
         w_new, _ = solver.slide_step(nu, b_, bc_, w, bnd, ties=ties)
+        # Putting the boundary back on the circle pulls a vertex that slid a distance d
+        # along its tangent in by about d^2 / 2, which can fold a thin boundary triangle
+        # though the solve did not (freed faces at the boundary slide it ten edges at
+        # once). Sliding on from there moves it far less, and undoes such folds.
+        for _ in range(SLIDE_ROUNDS - 1):
+            if _fold_free(w_new, F, bnd):
+                break
+            w_new, _ = solver.slide_step(nu, b_, bc_, w_new, bnd, ties=ties)
         seconds["beltrami"] += time.perf_counter() - t0
         return w_new
 
@@ -413,20 +426,25 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
                         break
                 if not ok:
                     break
+            else:
+                damp = 1.0
             w = w_new
             its += 1
-            k = float(np.abs(nu).max())
+            k = float(np.abs(nu).max() if weights is None else (np.abs(nu) / weights).max())
             a, b_ = derivatives(w)
             mu = b_ / a
             amu = np.abs(mu)
             energy = float(np.sum((np.abs(a) ** 2 + np.abs(b_) ** 2) * area))  # harmonic energy
             rec = dict(stage=stage, iteration=it, mu_max=float(amu.max()), mu_median=float(np.median(amu)),
-                       k=k, energy=energy, landmark_error=lm_err(w))
+                       k=k, energy=energy, landmark_error=lm_err(w), damping=damp)
             history.append(rec)
             yield LandmarkMapState(stage, n_est, it, rec["mu_max"], rec["mu_median"], rec["landmark_error"],
                                    energy=rec["energy"])
             if last:
-                score = rec["mu_max"] if method == "teichmuller" else rec["energy"]
+                if method == "harmonic":
+                    score = rec["energy"]
+                else:  # the norm the step minimises
+                    score = rec["mu_max"] if weights is None else float((amu / weights).max())
                 if best is None or score < best[0]:
                     best = (score, w.copy(), k)
                 recent.append((rec["mu_median"], k) if method == "teichmuller" else (rec["energy"],))

@@ -483,6 +483,33 @@ def test_unmatched_parts_take_the_distortion_and_the_face_lines_up_better():
     assert reg.summary["unmatched_faces"] == 0
 
 
+def test_free_mode_slides_folds_away_instead_of_damping():
+    # ICT onto the smiling identity with its unmatched parts freed: the first full step
+    # slides boundary vertices about ten edges along their tangents, and putting them
+    # back on the circle folds thin boundary triangles (the solve itself does not). More
+    # tangent-line rounds undo that, so every round is a full step and the iteration
+    # reaches its fixed point in a few rounds (damping instead took 12 and returned an
+    # early round's map, 0.47 cm off the true partners where the fixed point is 0.67).
+    require_data()
+    from conftest import shared_landmarks
+    from solver.landmark_map import landmark_map
+    from solver.landmarks import landmark_positions
+    from solver.register import UNMATCHED_WEIGHT, register
+    from solver.unmatched import unmatched_faces
+
+    s, t = shared_mesh("ict/ict_neutral_face.obj"), shared_mesh("ict/ict_random00_seed2024_smile.obj")
+    L = shared_landmarks("ict/ict_neutral_face.obj")
+    reg = register(s.V, s.F, t.V, t.F, L, L, unmatched="free")
+    b = [L[n] for n in reg.landmark_names]
+    far = unmatched_faces(s.V, s.F, t.V, t.F, s.V[b], t.V[b])
+    assert far.sum() == reg.summary["unmatched_faces"] > 0
+    weights = np.where(far, UNMATCHED_WEIGHT, 1.0)
+    lm = landmark_map(reg.source_disk, s.F, b, landmark_positions(b, reg.target_disk, t.F), weights=weights)
+    assert lm.converged and lm.iterations <= 8
+    assert all(h["damping"] == 1.0 for h in lm.history), [h["damping"] for h in lm.history]
+    assert np.allclose(lm.w, reg.disk_map, atol=1e-6)  # what register returned
+
+
 def test_register_with_face_point_landmarks_is_exact_there():
     from solver.landmarks import FacePoint
     from solver.register import register
