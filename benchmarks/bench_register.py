@@ -49,11 +49,11 @@ def ict_pair():
 def accuracy_ict():
     s, t, L = ict_pair()
     reg = register(s.V, s.F, t.V, t.F, L, L, uv_t=t.uv)
-    freed = register(s.V, s.F, t.V, t.F, L, L, uv_t=t.uv, unmatched="free")
+    plain = register(s.V, s.F, t.V, t.F, L, L, uv_t=t.uv, unmatched="keep")
     ids = np.array([L[nm] for nm in reg.landmark_names])
     base = closest_point_baseline(s.V, t.V, t.F, s.V[ids], t.V[ids])
     ours = np.linalg.norm(reg.positions - t.V, axis=1)
-    alt = np.linalg.norm(freed.positions - t.V, axis=1)
+    alt = np.linalg.norm(plain.positions - t.V, axis=1)
     theirs = np.linalg.norm(base - t.V, axis=1)
     eye = np.linalg.norm(t.V[L["right_eye_outer"]] - t.V[L["left_eye_outer"]])
     sm = reg.summary
@@ -65,8 +65,8 @@ def accuracy_ict():
           f"distance), baseline {theirs.mean():.4f} cm ({theirs.mean() / eye:.2%});  ratio {ours.mean() / theirs.mean():.3f}")
     print(f"  median: ours {np.median(ours):.4f}, baseline {np.median(theirs):.4f};  90th pct: ours "
           f"{np.quantile(ours, 0.9):.4f}, baseline {np.quantile(theirs, 0.9):.4f}")
-    print(f"  with unmatched='free' ({freed.summary['unmatched_faces']} source faces freed): mean "
-          f"{alt.mean():.4f} cm, ratio {alt.mean() / theirs.mean():.3f}")
+    print(f"  default unmatched='free' freed {sm['unmatched_faces']} source faces; with unmatched='keep': "
+          f"mean {alt.mean():.4f} cm, ratio {alt.mean() / theirs.mean():.3f}")
     return ours.mean(), theirs.mean()
 
 
@@ -81,12 +81,12 @@ def accuracy_ict_sfm(target="sfm/sfm_mean.obj"):
     ps = np.array([a for a, _ in others])
     pt = np.array([b for _, b in others])
     reg = register(s.V, s.F, t.V, t.F, L_s, L_t)
-    freed = register(s.V, s.F, t.V, t.F, L_s, L_t, unmatched="free")
+    plain = register(s.V, s.F, t.V, t.F, L_s, L_t, unmatched="keep")
     names = reg.landmark_names
     base = closest_point_baseline(s.V[ps], t.V, t.F, s.V[[L_s[n] for n in names]], t.V[[L_t[n] for n in names]])
     eye = np.linalg.norm(t.V[L_t["right_eye_outer"]] - t.V[L_t["left_eye_outer"]])
     ours = np.linalg.norm(reg.positions[ps] - t.V[pt], axis=1) / eye
-    alt = np.linalg.norm(freed.positions[ps] - t.V[pt], axis=1) / eye
+    alt = np.linalg.norm(plain.positions[ps] - t.V[pt], axis=1) / eye
     theirs = np.linalg.norm(base - t.V[pt], axis=1) / eye
     sm = reg.summary
     print(f"ICT neutral -> {target} ({len(others)} ibug points not constrained; relative to the outer-eye distance)")
@@ -94,8 +94,8 @@ def accuracy_ict_sfm(target="sfm/sfm_mean.obj"):
           f"max |mu| {sm['mu_max']:.3f} (disk map {sm['disk_mu_max']:.3f})")
     print(f"  mean error: ours {ours.mean():.4f}, baseline {theirs.mean():.4f};  ratio {ours.mean() / theirs.mean():.3f} "
           f"(bar: <= 1.25);  max: ours {ours.max():.4f}, baseline {theirs.max():.4f}")
-    print(f"  with unmatched='free' ({freed.summary['unmatched_faces']} source faces freed): mean "
-          f"{alt.mean():.4f}, ratio {alt.mean() / theirs.mean():.3f}")
+    print(f"  default unmatched='free' freed {sm['unmatched_faces']} source faces; with unmatched='keep': "
+          f"mean {alt.mean():.4f}, ratio {alt.mean() / theirs.mean():.3f}")
     return ours.mean(), theirs.mean()
 
 

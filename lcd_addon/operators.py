@@ -173,7 +173,7 @@ class LCD_OT_register(RegisterRunner, bpy.types.Operator):
                            "selected mesh)", search=_mesh_names, options={"SKIP_SAVE"})
     method: EnumProperty(name="Method", items=METHODS, default="TEICHMULLER")
     free_unmatched: BoolProperty(
-        name="Free unmatched parts", default=False,
+        name="Free unmatched parts", default=True,
         description="Parts of the source with no counterpart on the target (a neck, ears) take "
                     "the distortion, so the face itself lines up (off: the plain extremal map)")
     landmark_prefix: StringProperty(name="Landmark prefix", default=landmarks.DEFAULT_PREFIX)

@@ -103,7 +103,7 @@ class RegisterJob:
     """
 
     def __init__(self, context, *, source="", target="", method="TEICHMULLER",
-                 free_unmatched=False, landmark_prefix=landmarks.DEFAULT_PREFIX, uv_map="", output_uv=True,
+                 free_unmatched=True, landmark_prefix=landmarks.DEFAULT_PREFIX, uv_map="", output_uv=True,
                  output_shape_key=True, output_distortion=True, activate=True):
         self.t_start = time.perf_counter()
         api = self.api = solver_api()        # first call imports the solver: not mesh I/O

@@ -69,10 +69,10 @@ def build_parser():
     r.add_argument("--summary", metavar="SUMMARY.json",
                    help="also write the summary (landmark_error, flipped_faces, mu_max, mu_mean, "
                    "iterations, seconds)")
-    r.add_argument("--unmatched", choices=("free", "keep"), default="keep",
+    r.add_argument("--unmatched", choices=("free", "keep"), default="free",
                    help="source parts with no counterpart on the target (after a similarity fit on "
-                   "the landmarks): keep gives the plain extremal map (default), free lets them "
-                   "take the distortion")
+                   "the landmarks): free (default) lets them take the distortion, keep gives the "
+                   "plain extremal map")
     r.add_argument("--workers", choices=("auto", "1", "2"), default="auto",
                    help="processes for the two disk maps: 2 maps the target in a forked worker "
                    "(default auto: 2 on Linux with two cores and meshes of 10000 faces or more)")

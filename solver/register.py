@@ -137,7 +137,7 @@ class Registration(NamedTuple):
 
 
 def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method="teichmuller",
-             unmatched="keep", workers="auto", callback=None):
+             unmatched="free", workers="auto", callback=None):
     """Register a source surface onto a target surface with matching landmarks.
 
     Parameters
@@ -160,15 +160,15 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
     unmatched : {'free', 'keep'}
         Teichmueller method: what to do with parts of the source that have no counterpart
         on the target (a neck or ears the target face lacks), found by a similarity fit on
-        the landmarks and a distance test (:func:`solver.unmatched.unmatched_faces`). 'keep' (the default)
-        gives the plain extremal map. 'free' lets their faces take ``UNMATCHED_WEIGHT``
-        times the distortion of the rest, so that the map is extremal where the surfaces
-        correspond instead of spreading the squeeze over the whole face (the fans closing
-        eye and mouth holes are freed with them): ICT's face with neck and ears onto the
-        Surrey face lands its 43 unconstrained ibug points 1.18x as far from their
-        partners as the closest-point baseline, against 1.88x. The weighted problem
-        converges more slowly, though (the 298K-face ICT pair: 43 s instead of 25 s, and
-        it stops after 3 rounds, not converged). The harmonic method ignores it.
+        the landmarks and a distance test (:func:`solver.unmatched.unmatched_faces`).
+        'free' (the default) lets their faces, and with them the fans closing eye and mouth
+        holes, take ``UNMATCHED_WEIGHT`` times the distortion of the rest: the map is
+        extremal for that weighted norm, so the squeeze goes where the surfaces do not
+        correspond instead of over the whole face. ICT's face with neck and ears onto the
+        Surrey face then lands its 43 unconstrained ibug points 1.18x as far from their
+        partners as the closest-point baseline, against 1.88x with 'keep', the plain
+        extremal map. Where nothing is unmatched the two are the same. The harmonic method
+        ignores it.
     workers : {'auto', 1, 2}
         Processes for the two disk conformal maps, which are independent: 2 maps the
         target in a forked worker process while this one maps the source. 'auto' means 2
@@ -195,7 +195,7 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
 
 
 def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
-                  method="teichmuller", unmatched="keep", workers="auto"):
+                  method="teichmuller", unmatched="free", workers="auto"):
     """Generator form of :func:`register`.
 
     Yields a :class:`Progress` at the start of every stage and once per landmark map

@@ -506,9 +506,9 @@ def test_free_unmatched_parts_reaches_the_solver(fresh, monkeypatch):
 
     monkeypatch.setattr(fresh.register_job, "solver_api", lambda: {**api, "iter_register": spy})
     assert bpy.ops.lcd.register(source="Src", target="Tgt") == {"FINISHED"}
-    assert bpy.ops.lcd.register(source="Src", target="Tgt", free_unmatched=True) == {"FINISHED"}
-    assert seen == ["keep", "free"]
-    assert bpy.context.scene.lcd.free_unmatched is False  # the panel's default
+    assert bpy.ops.lcd.register(source="Src", target="Tgt", free_unmatched=False) == {"FINISHED"}
+    assert seen == ["free", "keep"]
+    assert bpy.context.scene.lcd.free_unmatched is True  # the panel's default, as the command line's
 
 
 def test_errors_write_nothing(fresh):
@@ -651,7 +651,7 @@ def _fake_run(addon, **props):
             self.reports.append((set(kind), message))
 
     op = FakeOperator()
-    defaults = dict(source="Src", target="Tgt", method="TEICHMULLER", free_unmatched=False,
+    defaults = dict(source="Src", target="Tgt", method="TEICHMULLER", free_unmatched=True,
                     landmark_prefix="LM_", uv_map="", output_uv=True, output_shape_key=True, output_distortion=True,
                     activate=True)
     for k, v in {**defaults, **props}.items():

@@ -268,7 +268,10 @@ def test_register_demo_faces_properties(method):
         assert key in s
     assert {"total", "teichmuller", "validate", "source_disk", "target_disk", "correspondence"} <= set(s["seconds"])
     assert s["method"] == method
-    assert s["converged"] is True and s["unmatched_faces"] == 0
+    assert s["converged"] is True
+    # the two generated faces differ a little at the rim: a few source faces are freed by
+    # the default unmatched="free"; the harmonic method frees none
+    assert (s["unmatched_faces"] < 0.05 * m_s) if method == "teichmuller" else (s["unmatched_faces"] == 0)
     json.dumps(s)  # serialisable as is
     # Disks: boundary on the circle.
     for uvd, F in ((reg.source_disk, F_s), (reg.target_disk, F_t)):
