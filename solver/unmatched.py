@@ -50,9 +50,16 @@ def unmatched_faces(V_s, F_s, V_t, F_t, P, Q):
         return np.zeros(len(F_s), dtype=bool)
     s, R, t = similarity(P, Q)
     radius = float(np.sqrt(((Q - Q.mean(axis=0)) ** 2).sum(axis=1).mean()))
-    samples = np.concatenate([V_t, V_t[F_t].mean(axis=1)])
-    dist, _ = cKDTree(samples).query(s * V_s @ R.T + t)
-    far = dist > UNMATCHED_DISTANCE * radius
+    limit = UNMATCHED_DISTANCE * radius
+    # The target sampled at its vertices, and at the centroids of faces coarse enough
+    # (an edge over a quarter of the limit) for a point near them to be far from their
+    # corners. Only whether a distance exceeds the limit matters, which bounds the search.
+    T = V_t[F_t]
+    edge = np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2).max(axis=1)
+    samples = np.concatenate([V_t, T[edge > 0.25 * limit].mean(axis=1)])
+    tree = cKDTree(samples, balanced_tree=False, compact_nodes=False)
+    dist, _ = tree.query(s * V_s @ R.T + t, distance_upper_bound=limit * (1 + 1e-9))
+    far = dist > limit
     faces = far[F_s].any(axis=1)
     if faces.any():
         faces |= hole_fans(V_s, F_s)
