@@ -35,7 +35,9 @@ The starting interior is flip-free by construction when every cotangent weight i
 positive (Tutte / Floater: a convex combination map onto a convex polygon is an
 embedding). If the cotangent-harmonic interior flips a triangle (negative weights on a
 non-Delaunay mesh), it is recomputed with the weights clamped positive, which is again an
-embedding. The final map is checked; :class:`~solver.errors.SolveError` is raised if a
+embedding: first on a patch of rings around the folds with the rest held (then twice the
+quasi-Newton steps below polish the seam; no guarantee, so the patch must come out
+flip-free), else on the whole interior. The final map is checked; :class:`~solver.errors.SolveError` is raised if a
 triangle is still flipped or degenerate.
 """
 
@@ -64,6 +66,11 @@ _MAX_BOUNDARY_ITERATIONS = 30
 _BELTRAMI_STEPS = 5
 #: Weight of the quartic term: the interior minimises sum |mu|^2 + _KAPPA |mu|^4.
 _KAPPA = 3.0
+#: Rings of vertices around folded triangles re-solved with positive weights, tried in
+#: turn before the whole interior is.
+_REPAIR_RINGS = (4, 8, 16, 32)
+#: Quasi-Newton steps after such a patch, whose start is further from conformal.
+_PATCHED_STEPS = 10
 #: L-BFGS memory (pairs) of both quasi-Newton loops.
 _MEMORY = 6
 #: Cotangents are clipped to +-this (a 1e-5 rad angle) so that needle triangles stay finite.
@@ -134,18 +141,36 @@ def disk_conformal_map(V, F):
     # weights cannot (Tutte / Floater, the boundary being a strictly convex polygon). The
     # clamped cotangent weights stay close to conformal; uniform weights are the
     # best-conditioned embedding when those round a needle triangle to zero area.
+    # The folds are few and local (ICT's face: 56 of 18.6K triangles, 298 of 298K), so
+    # the positive weights are first solved on a patch around them, the rest of the map
+    # held: a small system instead of a second factorisation of the whole one. A patch
+    # that leaves folds grows around them too.
+    patched = False
     for fallback in ("clamped cotangent", "uniform"):
-        if np.all(signed_areas(w, F) > 0):
+        folded = signed_areas(w, F) <= 0
+        if not folded.any():
             break
         c = cot if fallback == "clamped cotangent" else np.ones_like(cot)
-        Lp_ii, Lp_ib, _, _ = _blocks(_stiffness(F, c, n, clamp=True), inner, loop)
-        w[inner] = _Factor(Lp_ii, like=lu).solve(-(Lp_ib @ w[loop]))
+        Lp = _stiffness(F, c, n, clamp=True)
+        seed = np.zeros(n, dtype=bool)
+        for rings in _REPAIR_RINGS:
+            seed[F[folded].ravel()] = True
+            patch = _patch_solve(w, F, Lp, is_b, seed, rings)
+            if patch is None:
+                break
+            folded = signed_areas(patch, F) <= 0
+            if not folded.any():
+                w, patched = patch, True
+                break
+        if folded.any():
+            Lp_ii, Lp_ib, _, _ = _blocks(Lp, inner, loop)
+            w[inner] = _Factor(Lp_ii, like=lu).solve(-(Lp_ib @ w[loop]))
     if not np.all(signed_areas(w, F) > 0):
         raise SolveError(
             f"harmonic start map folds {int(np.sum(signed_areas(w, F) <= 0))} of "
             f"{len(F)} triangles even with uniform positive weights (degenerate triangles?)"
         )
-    w = _beltrami_least_squares(w, Z, F, cot, n, inner, loop, _BELTRAMI_STEPS, lu)
+    w = _beltrami_least_squares(w, Z, F, cot, n, inner, loop, _PATCHED_STEPS if patched else _BELTRAMI_STEPS, lu)
     uv = np.c_[w.real, w.imag]
     _check(uv, F, loop)
     return uv
@@ -282,6 +307,25 @@ class _Factor:
             x = np.empty_like(b)
             x[self.order] = self.lu.solve(b[self.order])
         return x[:, 0] + 1j * x[:, 1]
+
+
+def _patch_solve(w, F, Lp, is_b, seed, rings):
+    """``w`` with the interior vertices within ``rings`` rings of the ``seed`` vertices
+    replaced by the harmonic map of weights ``Lp`` (n,n) with the rest held; None when the
+    patch would be more than a fifth of the mesh."""
+    near = seed.copy()
+    for _ in range(rings):
+        near[F[near[F].any(axis=1)].ravel()] = True
+    R = np.flatnonzero(near & ~is_b)
+    if len(R) > 0.2 * len(w) or not len(R):
+        return None
+    Lp = Lp.tocsr()
+    rest = np.ones(len(w), dtype=bool)
+    rest[R] = False
+    rows = Lp[R]
+    out = w.copy()
+    out[R] = sla.spsolve(rows[:, R].tocsc(), -(rows[:, np.flatnonzero(rest)] @ w[rest]))
+    return out
 
 
 def _unit(theta):

@@ -197,6 +197,51 @@ def test_no_fold_where_the_cotangent_harmonic_map_folds():
     _check_disk_map(uv, F)
 
 
+def test_folds_are_repaired_on_a_patch_without_a_second_factorisation(monkeypatch):
+    """ICT's face: its cotangent-harmonic map folds 56 triangles at the hole fans. They are
+    re-solved with positive weights on a patch around them, so the interior system is
+    factored twice (the map, the polish) and not a third time for the whole fallback,
+    and the map is at least as conformal as with the whole fallback (mean |mu| 0.0306)."""
+    require_data()
+    import importlib
+
+    dcm = importlib.import_module("solver.disk_conformal_map")
+    made = []
+    real = dcm._Factor
+
+    class Counting(real):
+        def __init__(self, *a, **k):
+            made.append(1)
+            super().__init__(*a, **k)
+
+    monkeypatch.setattr(dcm, "_Factor", Counting)
+    m = shared_mesh("ict/ict_neutral_face.obj")
+    uv = disk_conformal_map(m.V, m.F)
+    _check_disk_map(uv, m.F)
+    assert len(made) == 2
+    assert np.abs(beltrami_coefficient(m.V, m.F, uv)).mean() < 0.0306
+
+
+def test_patch_solve_is_harmonic_inside_and_holds_the_rest():
+    from solver.disk_conformal_map import _patch_solve, _stiffness, _cotangents, _flat_triangles
+
+    V, F = disk_mesh(6, jitter=0.2, seed=1)
+    n = len(V)
+    is_b = np.zeros(n, dtype=bool)
+    is_b[boundary_loop(F)] = True
+    Z, _ = _flat_triangles(V, F)
+    Lp = _stiffness(F, _cotangents(Z), n, clamp=True).tocsr()
+    rng = np.random.default_rng(2)
+    w = V[:, 0] + 1j * V[:, 1] + 0.01 * (rng.standard_normal(n) + 1j * rng.standard_normal(n))
+    seed = np.zeros(n, dtype=bool)
+    seed[np.argmin(np.abs(w))] = True  # the vertex nearest the centre
+    out = _patch_solve(w, F, Lp, is_b, seed, rings=2)
+    moved = out != w
+    assert 5 < moved.sum() < 0.2 * n and not moved[is_b].any()
+    assert np.abs((Lp @ out)[moved]).max() < 1e-10 * np.abs(w).max()  # harmonic on the patch
+    assert _patch_solve(w, F, Lp, is_b, np.ones(n, dtype=bool), rings=1) is None  # too big
+
+
 def test_spikes_at_the_boundary_do_not_collapse_a_boundary_arc():
     """Random spikes near the boundary squeeze the conformal boundary arcs exponentially;
     two boundary vertices must never merge (a zero-area boundary triangle)."""
