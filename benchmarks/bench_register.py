@@ -7,8 +7,8 @@ Accuracy (the bars of issue 4):
   distance of each registered source vertex to its true partner, ours and the baseline
   (similarity fit on the landmarks, then the closest target point), plus landmark error and
   flipped faces.
-- ICT -> Surrey face (7 landmarks constrained): error on the other shared ibug points,
-  relative to the target's outer-eye distance, ours and the baseline.
+- ICT -> Surrey face and back (7 landmarks constrained): error on the other shared ibug
+  points, relative to the target's outer-eye distance, ours and the baseline.
 
 Speed: the ICT pair, then the same surfaces 1-to-4 midpoint subdivided (original vertex
 ids kept, so the landmarks stay valid) to 74K and 298K faces: seconds per stage (median of
@@ -70,14 +70,15 @@ def accuracy_ict():
     return ours.mean(), theirs.mean()
 
 
-def accuracy_ict_sfm(target="sfm/sfm_mean.obj"):
-    s = read_mesh(DATA / "ict" / "ict_neutral_face.obj")
-    t = read_mesh(DATA / target)
-    L_s = json.loads((DATA / "ict" / "ict_neutral_face.landmarks.json").read_text())
+def accuracy_cross(source="ict/ict_neutral_face.obj", target="sfm/sfm_mean.obj"):
+    """Error on the shared ibug points not constrained, between an ICT and a Surrey face."""
+    s, t = read_mesh(DATA / source), read_mesh(DATA / target)
+    L_s = json.loads((DATA / (source[:-4] + ".landmarks.json")).read_text())
     L_t = json.loads((DATA / (target[:-4] + ".landmarks.json")).read_text())
+    sa, sb = source.split("/")[0], target.split("/")[0]  # "ict" or "sfm"
     common = json.loads((DATA / "ict_sfm_ibug_common.json").read_text())["pairs"]
     fixed_s = set(L_s.values())
-    others = [(v["ict"], v["sfm"]) for k, v in common.items() if v["ict"] not in fixed_s]
+    others = [(v[sa], v[sb]) for k, v in common.items() if v[sa] not in fixed_s]
     ps = np.array([a for a, _ in others])
     pt = np.array([b for _, b in others])
     reg = register(s.V, s.F, t.V, t.F, L_s, L_t)
@@ -89,12 +90,14 @@ def accuracy_ict_sfm(target="sfm/sfm_mean.obj"):
     alt = np.linalg.norm(plain.positions[ps] - t.V[pt], axis=1) / eye
     theirs = np.linalg.norm(base - t.V[pt], axis=1) / eye
     sm = reg.summary
-    print(f"ICT neutral -> {target} ({len(others)} ibug points not constrained; relative to the outer-eye distance)")
+    print(f"{source} -> {target} ({len(others)} ibug points not constrained; relative to the outer-eye distance)")
     print(f"  landmark error {sm['landmark_error_relative']:.2g} of the diagonal, flipped faces {sm['flipped_faces']}, "
           f"max |mu| {sm['mu_max']:.3f} (disk map {sm['disk_mu_max']:.3f})")
     print(f"  mean error: ours {ours.mean():.4f}, baseline {theirs.mean():.4f};  ratio {ours.mean() / theirs.mean():.3f} "
           f"(bar: <= 1.25);  max: ours {ours.max():.4f}, baseline {theirs.max():.4f}")
-    print(f"  default unmatched='free' freed {sm['unmatched_faces']} source faces; with unmatched='keep': "
+    freed = (f"inverted, {sm['unmatched_target_faces']} target faces freed" if sm["inverted"]
+             else f"{sm['unmatched_faces']} source faces freed")
+    print(f"  default unmatched='free' ({freed}); with unmatched='keep': "
           f"mean {alt.mean():.4f}, ratio {alt.mean() / theirs.mean():.3f}")
     return ours.mean(), theirs.mean()
 
@@ -133,8 +136,10 @@ def main():
         return 1
     if not args.no_accuracy:
         accuracy_ict()
-        accuracy_ict_sfm("sfm/sfm_mean.obj")
-        accuracy_ict_sfm("sfm/sfm_random00_seed2024.obj")
+        accuracy_cross("ict/ict_neutral_face.obj", "sfm/sfm_mean.obj")
+        accuracy_cross("ict/ict_neutral_face.obj", "sfm/sfm_random00_seed2024.obj")
+        accuracy_cross("sfm/sfm_mean.obj", "ict/ict_neutral_face.obj")
+        accuracy_cross("sfm/sfm_random00_seed2024.obj", "ict/ict_random01_seed2024.obj")
         print()
 
     s, t, L = ict_pair()

@@ -40,6 +40,11 @@ PARALLEL_MIN_FACES = 10_000
 #: :func:`solver.convex_step.teichmuller_step`).
 UNMATCHED_WEIGHT = 8.0
 UNMATCHED = ("free", "keep")
+#: ``unmatched='free'`` maps target onto source and inverts when the target's unmatched
+#: share of its area is more than this many times the source's. (Where both have some,
+#: as ICT's face onto its smiling random identity, 27.8% and 28.6%, the forward map lines
+#: up better: 0.67 cm from the true partners against 0.78.)
+REVERSE_SHARE = 2.0
 
 # Share of the whole run each stage is expected to take, for Progress.fraction.
 _WEIGHTS = {
@@ -84,7 +89,8 @@ class Registration(NamedTuple):
     Attributes
     ----------
     source_disk : (n_s,2) float64
-        Source disk map, already Moebius-aligned to the target (the domain of `f`).
+        Source disk map, already Moebius-aligned to the target (the domain of `f`); not
+        aligned when the map was made target onto source and inverted (``summary['inverted']``).
     target_disk : (n_t,2) float64
         Target disk map.
     disk_map : (n_s,2) float64
@@ -158,17 +164,20 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         The disk map between the landmarks: the extremal (least `max |mu|`) or the
         least-harmonic-energy map.
     unmatched : {'free', 'keep'}
-        Teichmueller method: what to do with parts of the source that have no counterpart
-        on the target (a neck or ears the target face lacks), found by a similarity fit on
-        the landmarks and a distance test (:func:`solver.unmatched.unmatched_faces`).
+        Teichmueller method: what to do with parts of either surface that have no
+        counterpart on the other (a neck or ears one face lacks), found by a similarity
+        fit on the landmarks and a distance test (:func:`solver.unmatched.unmatched_faces`).
         'free' (the default) lets their faces, and with them the fans closing eye and mouth
         holes, take ``UNMATCHED_WEIGHT`` times the distortion of the rest: the map is
         extremal for that weighted norm, so the squeeze goes where the surfaces do not
-        correspond instead of over the whole face. ICT's face with neck and ears onto the
-        Surrey face then lands its 43 unconstrained ibug points 1.18x as far from their
-        partners as the closest-point baseline, against 1.88x with 'keep', the plain
-        extremal map. Where nothing is unmatched the two are the same. The harmonic method
-        ignores it.
+        correspond instead of over the whole face. When the target has the unmatched parts
+        (``REVERSE_SHARE``), the map is made target onto source, weighted there, and
+        inverted (``summary['inverted']``; the forward map, freeing nothing, if the inverse
+        would fold a source triangle). ICT's face with neck and ears onto the Surrey face
+        lands its 43 unconstrained ibug points 1.17x as far from their partners as the
+        closest-point baseline (the plain extremal map 1.82x); the Surrey face onto ICT's,
+        inverted, 1.21x (plain 2.31x). 'keep' is the plain extremal map, which 'free' also
+        is where nothing is unmatched. The harmonic method ignores it.
     workers : {'auto', 1, 2}
         Processes for the two disk conformal maps, which are independent: 2 maps the
         target in a forked worker process while this one maps the source. 'auto' means 2
@@ -258,46 +267,56 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     lap("target_disk")
     done += _WEIGHTS["target_disk"]
 
-    # --- Moebius alignment ---------------------------------------------------------
+    # --- Moebius alignment and the unmatched parts ----------------------------------
     yield Progress("align", done, f"Moebius alignment of {len(names)} landmarks")
     p = landmark_positions(b_s, uv_s, F_s)
     q = landmark_positions(b_t, uv_td, F_t)
-    M = fit_disk_moebius(p, q)
-    uv_s = np.asarray(M(uv_s), dtype=np.float64)
-    # A disk automorphism keeps the circle; put boundary vertices back on it exactly.
-    bnd = boundary_loop(F_s)
-    uv_s[bnd] /= np.linalg.norm(uv_s[bnd], axis=1, keepdims=True)
-    weights = None
-    n_unmatched = 0
+    weights = weights_t = None
+    n_unmatched = n_unmatched_t = 0
     if unmatched == "free" and method == "teichmuller":
-        far = unmatched_faces(V_s, F_s, V_t, F_t, landmark_positions(b_s, V_s, F_s),
-                               landmark_positions(b_t, V_t, F_t))
-        n_unmatched = int(np.count_nonzero(far))
-        if n_unmatched:
+        P3, Q3 = landmark_positions(b_s, V_s, F_s), landmark_positions(b_t, V_t, F_t)
+        far = unmatched_faces(V_s, F_s, V_t, F_t, P3, Q3)
+        far_t = unmatched_faces(V_t, F_t, V_s, F_s, Q3, P3)
+        # When the target has most of the unmatched surface (a bare face onto one with a
+        # neck), its parts are the ones to free: the map is made the other way (target
+        # onto source, those parts weighted) and inverted. Source landmarks inside faces
+        # would not stay exact through the inversion, so they keep the forward map.
+        share_s, share_t = _area_share(V_s, F_s, far), _area_share(V_t, F_t, far_t)
+        if share_t > REVERSE_SHARE * share_s and not _has_face_points(b_s):
+            weights_t = np.where(far_t, UNMATCHED_WEIGHT, 1.0)
+            n_unmatched_t = int(np.count_nonzero(far_t))
+        elif far.any():
             weights = np.where(far, UNMATCHED_WEIGHT, 1.0)
+            n_unmatched = int(np.count_nonzero(far))
     lap("align")
     done += _WEIGHTS["align"]
 
     # --- landmark-matching disk map ------------------------------------------------
     yield Progress(method, done, f"{method} map between the disks")
-    gen = iter_landmark_map(uv_s, F_s, b_s, q, method=method, weights=weights)
     w0 = _WEIGHTS["landmark_map"]
-    frac_max = 0.0
-    while True:
-        try:
-            st = next(gen)
-        except StopIteration as stop:
-            lm = stop.value
-            break
-        n_st = max(st.n_stages, 1)
-        stage_no = min(max(st.stage, 1), n_st)  # 1-based
-        it = st.iteration
-        inner = 1.0 - 1.0 / (1.0 + it / 10.0)
-        frac = min((stage_no - 1 + inner) / n_st, 0.99)
-        frac_max = max(frac, frac_max)
-        msg = st.message or f"{method}: stage {stage_no}/{n_st}, iteration {it}"
-        yield Progress(method, done + w0 * frac_max, msg, it, float(st.mu_max))
-    disk_map = np.asarray(lm.w, dtype=np.float64)
+    inverted = False
+    disk_map = None
+    if weights_t is not None:
+        M = fit_disk_moebius(q, p)
+        lm = yield from _disk_map_between(_aligned(M, uv_td, F_t), F_t, b_t, p, method, weights_t, done, w0)
+        # Each source vertex lies in one triangle of the target mesh as mapped into the
+        # source's disk; the same barycentric weights in the target's disk invert the map.
+        f_i, bary_i, _ = PointLocator(lm.w, F_t).locate(uv_s)
+        disk_map = transfer_positions(uv_td, F_t, f_i, bary_i)
+        if _inverse_ok(disk_map, F_s, b_s, q):
+            inverted = True
+            disk_mu = beltrami_coefficient(uv_s, F_s, disk_map)
+        else:
+            # the inverse, linear on the source's triangles, folds one (or misses a
+            # landmark): make the map forward, with nothing freed
+            disk_map, weights_t, n_unmatched_t = None, None, 0
+            yield Progress(method, done, f"{method} map between the disks (forward)")
+    if disk_map is None:
+        M = fit_disk_moebius(p, q)
+        uv_s = _aligned(M, uv_s, F_s)
+        lm = yield from _disk_map_between(uv_s, F_s, b_s, q, method, weights, done, w0)
+        disk_map = np.asarray(lm.w, dtype=np.float64)
+        disk_mu = lm.mu
     lap(method)
     seconds["teichmuller"] = seconds[method]
     done += w0
@@ -323,7 +342,6 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     lm_t = landmark_positions(b_t, V_t, F_t)
     err = np.linalg.norm(lm_img - lm_t, axis=1)
     diag = float(np.linalg.norm(V_t.max(axis=0) - V_t.min(axis=0)))
-    disk_mu = lm.mu
     lap("transfer")
     seconds["total"] = time.perf_counter() - t_start
 
@@ -342,6 +360,8 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
         "iterations": int(lm.iterations),
         "converged": bool(lm.converged),
         "unmatched_faces": n_unmatched,
+        "unmatched_target_faces": n_unmatched_t,
+        "inverted": inverted,
         "outside_points": int(np.count_nonzero(dist > 0)),
         "moebius": {"a": [float(np.real(M.a)), float(np.imag(M.a))], "theta": float(M.theta)},
         "seconds": seconds,
@@ -363,6 +383,52 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
                    f"done in {seconds['total']:.2f} s: max |mu| {summary['mu_max']:.3f}, "
                    f"landmark error {summary['landmark_error']:.3g}")
     return reg
+
+
+def _disk_map_between(uv, F, b, targets, method, weights, done, w0):
+    """Run the landmark map of ``uv`` (``b`` to ``targets``), yielding Progress; returns it."""
+    gen = iter_landmark_map(uv, F, b, targets, method=method, weights=weights)
+    frac_max = 0.0
+    while True:
+        try:
+            st = next(gen)
+        except StopIteration as stop:
+            return stop.value
+        n_st = max(st.n_stages, 1)
+        stage_no = min(max(st.stage, 1), n_st)  # 1-based
+        it = st.iteration
+        inner = 1.0 - 1.0 / (1.0 + it / 10.0)
+        frac = min((stage_no - 1 + inner) / n_st, 0.99)
+        frac_max = max(frac, frac_max)
+        msg = st.message or f"{method}: stage {stage_no}/{n_st}, iteration {it}"
+        yield Progress(method, done + w0 * frac_max, msg, it, float(st.mu_max))
+
+
+def _aligned(M, uv, F):
+    """``uv`` moved by the disk automorphism ``M``, boundary put back on the circle exactly."""
+    out = np.asarray(M(uv), dtype=np.float64)
+    bnd = boundary_loop(F)
+    out[bnd] /= np.linalg.norm(out[bnd], axis=1, keepdims=True)
+    return out
+
+
+def _inverse_ok(disk_map, F_s, b_s, q):
+    """Whether the inverted map folds no source triangle and keeps the landmarks exact."""
+    exact = np.linalg.norm(landmark_positions(b_s, disk_map, F_s) - q, axis=1).max() <= 1e-9
+    return bool(exact and np.all(signed_areas(disk_map, F_s) > 0))
+
+
+def _area_share(V, F, faces):
+    """Share of the surface area of ``V, F`` in the faces of the mask ``faces``."""
+    if not faces.any():
+        return 0.0
+    T = V[F]
+    area = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    return float(area[faces].sum() / area.sum())
+
+
+def _has_face_points(b):
+    return any(not isinstance(x, (int, np.integer)) for x in b)
 
 
 def _use_worker(workers, F_s, F_t):

@@ -513,6 +513,67 @@ def test_free_mode_slides_folds_away_instead_of_damping():
     assert np.allclose(lm.w, reg.disk_map, atol=1e-6)  # what register returned
 
 
+def _ibug_error(reg, s, t, sa, sb, Ls, Lt):
+    # mean distance of the unconstrained shared ibug points from their partners, and the
+    # closest-point baseline's, relative to the target's outer-eye distance
+    pairs = json.loads((REPO.parent / "shared" / "data" / "ict_sfm_ibug_common.json").read_text())["pairs"]
+    others = [(v[sa], v[sb]) for v in pairs.values() if v[sa] not in set(Ls.values())]
+    ps, pt = np.array(others).T
+    eye = np.linalg.norm(t.V[Lt["right_eye_outer"]] - t.V[Lt["left_eye_outer"]])
+    names = sorted(Ls)
+    base = closest_point_baseline(s.V[ps], t.V, t.F, s.V[[Ls[n] for n in names]], t.V[[Lt[n] for n in names]])
+    ours = np.linalg.norm(reg.positions[ps] - t.V[pt], axis=1).mean() / eye
+    return float(ours), float(np.linalg.norm(base - t.V[pt], axis=1).mean() / eye)
+
+
+def test_bare_face_onto_one_with_a_neck_is_mapped_back_and_inverted(monkeypatch):
+    # The Surrey face has no neck or ears; ICT's face has. With the unmatched parts on
+    # the target, unmatched="free" maps ICT onto the Surrey face with them freed and
+    # inverts that: the 43 unconstrained ibug points then land within 1.25x the
+    # closest-point error (measured 1.21x; the plain extremal map 2.36x), landmarks
+    # exact, no source triangle flipped.
+    require_data()
+    import importlib
+    from conftest import shared_landmarks
+
+    reg_mod = importlib.import_module("solver.register")  # the module: solver.register is also the function
+
+    s, t = shared_mesh("sfm/sfm_mean.obj"), shared_mesh("ict/ict_neutral_face.obj")
+    Ls, Lt = shared_landmarks("sfm/sfm_mean.obj"), shared_landmarks("ict/ict_neutral_face.obj")
+    reg = reg_mod.register(s.V, s.F, t.V, t.F, Ls, Lt)
+    sm = reg.summary
+    assert sm["inverted"] and sm["unmatched_faces"] == 0 and sm["unmatched_target_faces"] > 0.1 * len(t.F)
+    assert sm["flipped_faces"] == 0 and sm["landmark_error_relative"] <= LANDMARK_REL and sm["converged"]
+    ours, baseline = _ibug_error(reg, s, t, "sfm", "ict", Ls, Lt)
+    plain = reg_mod.register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched="keep")
+    assert not plain.summary["inverted"]
+    assert ours <= 1.25 * baseline and ours < 0.7 * _ibug_error(plain, s, t, "sfm", "ict", Ls, Lt)[0]
+    # had the inverse folded a source triangle, the forward map is made instead, freeing
+    # nothing: the plain extremal map
+    monkeypatch.setattr(reg_mod, "_inverse_ok", lambda *a: False)
+    back = reg_mod.register(s.V, s.F, t.V, t.F, Ls, Lt)
+    assert not back.summary["inverted"] and back.summary["unmatched_target_faces"] == 0
+    assert np.allclose(back.disk_map, plain.disk_map, atol=1e-9)
+
+
+def test_source_face_points_keep_the_forward_map():
+    # a source landmark inside a face would not stay exact through the inversion
+    require_data()
+    from conftest import shared_landmarks
+    from solver.landmarks import FacePoint
+    from solver.register import register
+
+    s, t = shared_mesh("sfm/sfm_mean.obj"), shared_mesh("ict/ict_neutral_face.obj")
+    Ls, Lt = shared_landmarks("sfm/sfm_mean.obj"), shared_landmarks("ict/ict_neutral_face.obj")
+    v = Ls["nose_tip"]
+    f = int(np.flatnonzero((s.F == v).any(axis=1))[0])
+    bary = np.array([0.6, 0.2, 0.2])
+    Ls = {**Ls, "nose_tip": FacePoint(f, tuple(bary))}
+    reg = register(s.V, s.F, t.V, t.F, Ls, Lt)
+    assert not reg.summary["inverted"] and reg.summary["unmatched_target_faces"] == 0
+    assert reg.summary["flipped_faces"] == 0 and reg.summary["landmark_error_relative"] <= LANDMARK_REL
+
+
 def test_register_with_face_point_landmarks_is_exact_there():
     from solver.landmarks import FacePoint
     from solver.register import register
