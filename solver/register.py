@@ -24,7 +24,7 @@ from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
 from .run_generator import run_generator
 from .transfer import transfer_corner_uvs, transfer_positions
-from .unmatched import unmatched_faces
+from .unmatched import hole_fans, unmatched_faces
 from .validate import validate_mesh
 from . import worker
 
@@ -275,17 +275,19 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     n_unmatched = n_unmatched_t = 0
     if unmatched == "free" and method == "teichmuller":
         P3, Q3 = landmark_positions(b_s, V_s, F_s), landmark_positions(b_t, V_t, F_t)
-        far = unmatched_faces(V_s, F_s, V_t, F_t, P3, Q3)
-        far_t = unmatched_faces(V_t, F_t, V_s, F_s, Q3, P3)
+        far = unmatched_faces(V_s, F_s, V_t, F_t, P3, Q3, fans=False)
+        far_t = unmatched_faces(V_t, F_t, V_s, F_s, Q3, P3, fans=False)
         # When the target has most of the unmatched surface (a bare face onto one with a
         # neck), its parts are the ones to free: the map is made the other way (target
         # onto source, those parts weighted) and inverted. Source landmarks inside faces
         # would not stay exact through the inversion, so they keep the forward map.
         share_s, share_t = _area_share(V_s, F_s, far), _area_share(V_t, F_t, far_t)
         if share_t > REVERSE_SHARE * share_s and not _has_face_points(b_s):
+            far_t |= hole_fans(V_t, F_t)
             weights_t = np.where(far_t, UNMATCHED_WEIGHT, 1.0)
             n_unmatched_t = int(np.count_nonzero(far_t))
         elif far.any():
+            far |= hole_fans(V_s, F_s)
             weights = np.where(far, UNMATCHED_WEIGHT, 1.0)
             n_unmatched = int(np.count_nonzero(far))
     lap("align")

@@ -32,11 +32,11 @@ def similarity(P, Q):
     return s, R, mq - s * R @ mp
 
 
-def unmatched_faces(V_s, F_s, V_t, F_t, P, Q):
+def unmatched_faces(V_s, F_s, V_t, F_t, P, Q, fans=True):
     """Source faces with a vertex far from the target once the landmarks are fitted.
 
     ``P``, ``Q`` (k,3) are the landmark positions. When there are such faces, the hole
-    fans (:func:`hole_fans`) are added. Alone, with nothing else free, they would soak up
+    fans (:func:`hole_fans`) are added (unless ``fans`` is False). Alone, with nothing else free, they would soak up
     the whole mismatch, so they are not freed then (measured: Surrey face onto ICT 4.4x
     the closest-point error with them, 2.4x without; ICT onto the Surrey face 1.18x with
     them, 1.48x without).
@@ -61,7 +61,7 @@ def unmatched_faces(V_s, F_s, V_t, F_t, P, Q):
     dist, _ = tree.query(s * V_s @ R.T + t, distance_upper_bound=limit * (1 + 1e-9))
     far = dist > limit
     faces = far[F_s].any(axis=1)
-    if faces.any():
+    if fans and faces.any():
         faces |= hole_fans(V_s, F_s)
     return faces
 
