@@ -55,7 +55,7 @@ class LCD_PG_settings(bpy.types.PropertyGroup):
     method: EnumProperty(name="Method", items=METHODS, default="TEICHMULLER")
     free_unmatched: BoolProperty(
         name="Free unmatched parts", default=True,
-        description="Parts of the source with no counterpart on the target (a neck, ears) take "
+        description="Parts of either mesh with no counterpart on the other (a neck, ears) take "
                     "the distortion, so the face itself lines up (off: the plain extremal map)")
     landmark_prefix: StringProperty(name="Landmark prefix", default="LM_",
                                     description="Vertex groups whose name starts with this "

@@ -70,9 +70,10 @@ def build_parser():
                    help="also write the summary (landmark_error, flipped_faces, mu_max, mu_mean, "
                    "iterations, seconds)")
     r.add_argument("--unmatched", choices=("free", "keep"), default="free",
-                   help="source parts with no counterpart on the target (after a similarity fit on "
-                   "the landmarks): free (default) lets them take the distortion, keep gives the "
-                   "plain extremal map")
+                   help="parts of either surface with no counterpart on the other (after a "
+                   "similarity fit on the landmarks): free (default) lets them take the distortion "
+                   "(on the target's side by mapping target onto source and inverting), keep gives "
+                   "the plain extremal map")
     r.add_argument("--workers", choices=("auto", "1", "2"), default="auto",
                    help="processes for the two disk maps: 2 maps the target in a forked worker "
                    "(default auto: 2 on Linux with two cores and meshes of 10000 faces or more)")
