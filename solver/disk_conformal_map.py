@@ -37,8 +37,8 @@ embedding). If the cotangent-harmonic interior flips a triangle (negative weight
 non-Delaunay mesh), it is recomputed with the weights clamped positive, which is again an
 embedding: first on a patch of rings around the folds with the rest held (then twice the
 quasi-Newton steps below polish the seam; no guarantee, so the patch must come out
-flip-free), else on the whole interior. The final map is checked; :class:`~solver.errors.SolveError` is raised if a
-triangle is still flipped or degenerate.
+flip-free), else on the whole interior. The final map is checked;
+:class:`~solver.errors.SolveError` is raised if a triangle is still flipped or degenerate.
 """
 
 import numpy as np
@@ -170,7 +170,8 @@ def disk_conformal_map(V, F):
             f"harmonic start map folds {int(np.sum(signed_areas(w, F) <= 0))} of "
             f"{len(F)} triangles even with uniform positive weights (degenerate triangles?)"
         )
-    w = _beltrami_least_squares(w, Z, F, cot, n, inner, loop, _PATCHED_STEPS if patched else _BELTRAMI_STEPS, lu)
+    steps = _PATCHED_STEPS if patched else _BELTRAMI_STEPS
+    w = _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, lu)
     uv = np.c_[w.real, w.imag]
     _check(uv, F, loop)
     return uv

@@ -1,4 +1,4 @@
-"""Parts of a source surface with no counterpart on the target (register's ``unmatched``).
+"""Parts of one surface with no counterpart on the other (register's ``unmatched``).
 
 Two kinds: source faces far from the target once a similarity fit on the landmarks has
 put the two surfaces on top of each other (a neck or ears the target face lacks), and the
@@ -36,10 +36,11 @@ def unmatched_faces(V_s, F_s, V_t, F_t, P, Q, fans=True):
     """Source faces with a vertex far from the target once the landmarks are fitted.
 
     ``P``, ``Q`` (k,3) are the landmark positions. When there are such faces, the hole
-    fans (:func:`hole_fans`) are added (unless ``fans`` is False). Alone, with nothing else free, they would soak up
-    the whole mismatch, so they are not freed then (measured: Surrey face onto ICT 4.4x
-    the closest-point error with them, 2.4x without; ICT onto the Surrey face 1.18x with
-    them, 1.48x without).
+    fans (:func:`hole_fans`) are added (unless ``fans`` is False). Alone, with nothing
+    else free, they would soak up the whole mismatch, so they are not freed then
+    (measured when this was chosen, before register could invert: Surrey face onto ICT
+    4.4x the closest-point error with them, 2.4x without; ICT onto the Surrey face 1.18x
+    with them, 1.48x without).
 
     Returns an (m_s,) bool mask; all False when fewer than three landmarks, or landmarks
     on a line, make the fit meaningless.
