@@ -125,8 +125,10 @@ class Registration(NamedTuple):
         where they land; `mu` cannot show these, see above), ``mu_max``, ``mu_mean`` (of
         ``mu``), ``disk_mu_max``, ``disk_mu_mean`` (of `f`), ``iterations``, ``converged``
         (the landmark map met its stopping test; see :class:`solver.landmark_map.LandmarkMap`),
-        ``unmatched_faces`` (freed with ``unmatched='free'``), ``method``, ``outside_points``
-        (source vertices snapped onto the target disk's boundary polygon), ``seconds`` (per
+        ``unmatched_faces`` (freed with ``unmatched='free'``), ``unmatched_target_faces`` and
+        ``inverted`` (the map made target onto source and inverted), ``method``,
+        ``outside_points`` (source vertices snapped onto the target disk's boundary polygon;
+        when inverted, onto that of the target mesh laid in the source's disk), ``seconds`` (per
         stage, plus ``total`` and ``teichmuller``: the landmark map stage, whichever method).
     """
 
@@ -303,8 +305,8 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
         lm = yield from _disk_map_between(_aligned(M, uv_td, F_t), F_t, b_t, p, method, weights_t, done, w0)
         # Each source vertex lies in one triangle of the target mesh as mapped into the
         # source's disk; the same barycentric weights in the target's disk invert the map.
-        f_i, bary_i, _ = PointLocator(lm.w, F_t).locate(uv_s)
-        disk_map = transfer_positions(uv_td, F_t, f_i, bary_i)
+        located = PointLocator(lm.w, F_t).locate(uv_s)
+        disk_map = transfer_positions(uv_td, F_t, located[0], located[1])
         if _inverse_ok(disk_map, F_s, b_s, q):
             inverted = True
             disk_mu = beltrami_coefficient(uv_s, F_s, disk_map)
@@ -326,7 +328,9 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     # --- dense correspondence -------------------------------------------------------
     yield Progress("correspondence", done, f"locating {len(V_s)} source vertices in the target disk")
     locator = PointLocator(uv_td, F_t)
-    face, bary, dist = locator.locate(disk_map)
+    # (an inverted map was made from the correspondence: the target faces and weights
+    # that placed each source vertex)
+    face, bary, dist = located if inverted else locator.locate(disk_map)
     lap("correspondence")
     done += _WEIGHTS["correspondence"]
 
