@@ -368,19 +368,22 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         return nu
 
     def beltrami(nu, targets, w):
+        # returns the map and whether it is fold-free
         t0 = time.perf_counter()
         b_, bc_, ties = L.constraints(targets)
         w_new, _ = solver.slide_step(nu, b_, bc_, w, bnd, ties=ties)
+        ok = _fold_free(w_new, F, bnd)
         # Putting the boundary back on the circle pulls a vertex that slid a distance d
         # along its tangent in by about d^2 / 2, which can fold a thin boundary triangle
         # though the solve did not (freed faces at the boundary slide it ten edges at
         # once). Sliding on from there moves it far less, and undoes such folds.
         for _ in range(SLIDE_ROUNDS - 1):
-            if _fold_free(w_new, F, bnd):
+            if ok:
                 break
             w_new, _ = solver.slide_step(nu, b_, bc_, w_new, bnd, ties=ties)
+            ok = _fold_free(w_new, F, bnd)
         seconds["beltrami"] += time.perf_counter() - t0
-        return w_new
+        return w_new, ok
 
     p_aligned = L.image(f)
     n_stages = _n_stages(p_aligned, q)
@@ -415,14 +418,12 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
             if method == "harmonic":
                 # the energy step is a fixed-point iteration in f_z: halve the update
                 nu = mu + 0.5 * (nu - mu)
-            w_new = beltrami(nu, targets, w)
-            if not _fold_free(w_new, F, bnd):
+            w_new, ok = beltrami(nu, targets, w)
+            if not ok:
                 # damp the update towards the current coefficient
-                ok = False
                 for damp in (0.5, 0.25, 0.125):
-                    w_new = beltrami(mu + damp * (nu - mu), targets, w)
-                    if _fold_free(w_new, F, bnd):
-                        ok = True
+                    w_new, ok = beltrami(mu + damp * (nu - mu), targets, w)
+                    if ok:
                         break
                 if not ok:
                     break
