@@ -35,18 +35,45 @@ def require_data():
     return DATA
 
 
-def shared_mesh_paths():
-    """Every mesh file (.obj, .ply) under ../shared/data, sorted; [] if the folder is missing."""
-    if not DATA.is_dir():
-        return []
-    return sorted(p for p in DATA.rglob("*") if p.suffix.lower() in (".obj", ".ply"))
+#: Shared meshes left as their sources ship them (several pieces, openings; the data
+#: folder's README says which): every other shared mesh is converted to one disk.
+NOT_DISKS = ("heads/", "mediapipe/face_model_with_iris.obj")
 
 
-def shared_landmark_paths():
-    """Every ``<mesh>.landmarks.json`` under ../shared/data (beside its mesh), sorted."""
+def shared_mesh_paths(kind="any"):
+    """Mesh files (.obj, .ply) under ../shared/data, sorted; [] if the folder is missing.
+
+    Parameters
+    ----------
+    kind : {'any', 'disk', 'other'}
+        Every mesh, only the disk-topology ones, or only those that are not disks
+        (:data:`NOT_DISKS`).
+    """
     if not DATA.is_dir():
         return []
-    return sorted(DATA.rglob("*.landmarks.json"))
+    paths = sorted(p for p in DATA.rglob("*") if p.suffix.lower() in (".obj", ".ply"))
+    if kind == "any":
+        return paths
+    if kind not in ("disk", "other"):
+        raise ValueError(f"kind must be 'any', 'disk' or 'other', got {kind!r}")
+    return [p for p in paths if is_disk_mesh(p) == (kind == "disk")]
+
+
+def is_disk_mesh(path):
+    """Whether a shared mesh is one of the disk-topology ones (not in :data:`NOT_DISKS`)."""
+    rel = Path(path).relative_to(DATA).as_posix()
+    return not any(rel == d or (d.endswith("/") and rel.startswith(d)) for d in NOT_DISKS)
+
+
+def shared_landmark_paths(kind="any"):
+    """``<mesh>.landmarks.json`` files under ../shared/data (beside their mesh), sorted;
+    ``kind`` as in :func:`shared_mesh_paths`, of the mesh each belongs to."""
+    if not DATA.is_dir():
+        return []
+    paths = sorted(DATA.rglob("*.landmarks.json"))
+    if kind == "any":
+        return paths
+    return [p for p in paths if is_disk_mesh(mesh_of_landmarks(p)) == (kind == "disk")]
 
 
 def mesh_of_landmarks(path):

@@ -318,8 +318,8 @@ def test_choi_meshes_beat_the_published_code(rel):
     assert mu.mean() <= bar_mean, f"mean |mu| {mu.mean():.5f} > {bar_mean}"
 
 
-@pytest.mark.parametrize("path", shared_mesh_paths(), ids=data_id)
-def test_every_shared_mesh_maps_without_folds(path):
+@pytest.mark.parametrize("path", shared_mesh_paths("disk"), ids=data_id)
+def test_every_shared_disk_mesh_maps_without_folds(path):
     require_data()
     mesh = shared_mesh(str(path.relative_to(DATA)))
     uv = disk_conformal_map(mesh.V, mesh.F)
@@ -332,4 +332,5 @@ def test_every_shared_mesh_maps_without_folds(path):
 
 def test_shared_data_folder_has_meshes():
     require_data()
-    assert len(shared_mesh_paths()) >= 10
+    assert len(shared_mesh_paths("disk")) >= 10
+    assert len(shared_mesh_paths("other")) >= 3  # the two heads and the 3-piece MediaPipe face

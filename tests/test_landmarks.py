@@ -70,7 +70,7 @@ def face_with_boundary_edge(F):
 # --------------------------------------------------------------------------- shared files
 
 
-@pytest.mark.parametrize("path", shared_landmark_paths(), ids=data_id)
+@pytest.mark.parametrize("path", shared_landmark_paths("disk"), ids=data_id)
 def test_every_shared_landmark_file_reads_and_validates(path):
     lm = read_landmarks(path)
     m = read_mesh(mesh_of_landmarks(path))
@@ -80,6 +80,16 @@ def test_every_shared_landmark_file_reads_and_validates(path):
     assert all(isinstance(v, int) for v in out.values())
     raw = json.loads(path.read_text())
     assert out == raw
+
+
+@pytest.mark.parametrize("path", shared_landmark_paths("other"), ids=data_id)
+def test_landmark_files_of_the_meshes_that_are_not_disks_name_vertices_of_their_mesh(path):
+    lm = read_landmarks(path)
+    m = read_mesh(mesh_of_landmarks(path))
+    assert len(lm) == 7 and lm == json.loads(path.read_text())
+    ids = np.array(list(lm.values()))
+    assert np.all((ids >= 0) & (ids < len(m.V))) and len(set(ids.tolist())) == 7
+    assert np.all(np.isin(ids, m.F))  # every landmark is a vertex of some face
 
 
 def test_landmarks7_sets_validate_on_their_meshes(data_dir):

@@ -36,12 +36,14 @@ def test_shared_obj_keeps_the_files_vertices_faces_and_uvs(path):
     # exact count and exact coordinates, in the file's order
     assert m.V.shape == V.shape
     assert np.array_equal(m.V, V)
-    # all the shared meshes are triangle meshes: faces exactly as in the file
-    Fr = np.array([[c[0] for c in f] for f in faces])
+    # faces as in the file, polygons (the heads' quads) split into fans (c0, c_k, c_k+1)
+    fans = [[f[0], f[k], f[k + 1]] for f in faces for k in range(1, len(f) - 1)]
+    polygon = [i for i, f in enumerate(faces) for _ in range(len(f) - 2)]
+    Fr = np.array([[c[0] for c in t] for t in fans])
     assert np.array_equal(m.F, Fr)
-    assert np.array_equal(m.face_polygon, np.arange(len(Fr)))
+    assert np.array_equal(m.face_polygon, np.array(polygon))
     if len(T) and all(c[1] >= 0 for f in faces for c in f):
-        Tr = np.array([[c[1] for c in f] for f in faces])
+        Tr = np.array([[c[1] for c in t] for t in fans])
         assert m.uv is not None and m.uv.shape == (len(Fr), 3, 2)
         assert np.array_equal(m.uv, T[Tr])
     else:

@@ -291,13 +291,22 @@ def test_checks_run_in_order_repeated_vertex_before_zero_area():
 # --------------------------------------------------------------------------- real meshes, speed
 
 
-@pytest.mark.parametrize("path", shared_mesh_paths(), ids=data_id)
-def test_every_shared_mesh_is_a_valid_disk(path):
+@pytest.mark.parametrize("path", shared_mesh_paths("disk"), ids=data_id)
+def test_every_shared_disk_mesh_is_a_valid_disk(path):
     from solver.read_mesh import read_mesh
 
     m = read_mesh(path)
     V, F = validate_mesh(m.V, m.F)
     assert V.shape == m.V.shape and F.shape == m.F.shape
+
+
+@pytest.mark.parametrize("path", shared_mesh_paths("other"), ids=data_id)
+def test_shared_meshes_of_several_pieces_are_refused_as_disks_naming_the_pieces(path):
+    from solver.read_mesh import read_mesh
+
+    m = read_mesh(path)
+    with pytest.raises(MeshError, match=r"mesh has \d+ connected pieces \(sizes \d+"):
+        validate_mesh(m.V, m.F)
 
 
 def test_conte69_single_triangle_vertices_are_accepted(data_dir):
