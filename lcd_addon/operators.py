@@ -10,7 +10,7 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 
 from . import landmarks, mesh_data, preferences, register_job
 from .errors import AddonError
-from .properties import METHODS
+from .properties import REGISTER_OPTIONS, RegisterOptions
 
 TIMER_STEP = 0.02        # seconds between modal ticks; the work per tick is in the preferences
 DISK_UV_MAP = "LCD_Disk"
@@ -45,11 +45,8 @@ class RegisterRunner:
     _timer = None
 
     def job_kwargs(self):
-        return dict(source=self.source, target=self.target, method=self.method,
-                    free_unmatched=self.free_unmatched, landmark_prefix=self.landmark_prefix,
-                    uv_map=self.uv_map,
-                    output_uv=self.output_uv, output_shape_key=self.output_shape_key,
-                    output_distortion=self.output_distortion, activate=self.activate)
+        options = {name: getattr(self, name) for name in REGISTER_OPTIONS}
+        return dict(source=self.source, target=self.target, activate=self.activate, **options)
 
     # Run to the end: scripts (EXEC_DEFAULT), background mode, the redo panel.
     def execute(self, context):
@@ -159,7 +156,7 @@ def _print_line(text):
     print(text, flush=True)
 
 
-class LCD_OT_register(RegisterRunner, bpy.types.Operator):
+class LCD_OT_register(RegisterRunner, RegisterOptions, bpy.types.Operator):
     """Map the source mesh onto the target through their landmarks; write the target's UVs,
     the morphed shape and the distortion on the source"""
 
@@ -167,24 +164,12 @@ class LCD_OT_register(RegisterRunner, bpy.types.Operator):
     bl_label = "Register"
     bl_options = {"REGISTER", "UNDO"}
 
+    # The options (method, free_unmatched, landmark_prefix, uv_map, output_*) come from
+    # RegisterOptions; these are the operator's own.
     source: StringProperty(name="Source", description="Mesh object that receives the outputs "
                            "(empty: the active object)", search=_mesh_names, options={"SKIP_SAVE"})
     target: StringProperty(name="Target", description="Mesh object mapped onto (empty: the other "
                            "selected mesh)", search=_mesh_names, options={"SKIP_SAVE"})
-    method: EnumProperty(name="Method", items=METHODS, default="TEICHMULLER")
-    free_unmatched: BoolProperty(
-        name="Free unmatched parts", default=True,
-        description="Parts of either mesh with no counterpart on the other (a neck, ears) take "
-                    "the distortion, so the face itself lines up (off: the plain extremal map)")
-    landmark_prefix: StringProperty(name="Landmark prefix", default=landmarks.DEFAULT_PREFIX)
-    uv_map: StringProperty(name="Target UV map", description="The target's UV map to transfer "
-                           "(empty: its active one)")
-    output_uv: BoolProperty(name="UV map", default=True,
-                            description=f"Write the target's UVs as '{register_job.UV_MAP}'")
-    output_shape_key: BoolProperty(name="Shape key", default=True,
-                                   description=f"Write the morph as '{register_job.SHAPE_KEY}'")
-    output_distortion: BoolProperty(name="Distortion", default=True,
-                                    description="Write lcd_mu_abs, lcd_mu and lcd_mu_color")
     activate: BoolProperty(name="Make active", default=True,
                            description="Make the new UV map and colour attribute the active ones")
 

@@ -3,6 +3,7 @@
 import bpy
 
 from . import landmarks
+from .properties import REGISTER_OPTIONS
 
 
 class _LCDPanel:
@@ -37,13 +38,8 @@ class LCD_PT_main(_LCDPanel, bpy.types.Panel):
         op = row.operator("lcd.register", icon="MOD_MESHDEFORM")
         op.source = s.source.name if s.source else ""
         op.target = s.target.name if s.target else ""
-        op.method = s.method
-        op.free_unmatched = s.free_unmatched
-        op.landmark_prefix = s.landmark_prefix
-        op.uv_map = s.uv_map
-        op.output_uv = s.output_uv
-        op.output_shape_key = s.output_shape_key
-        op.output_distortion = s.output_distortion
+        for name in REGISTER_OPTIONS:
+            setattr(op, name, getattr(s, name))
         layout.operator("lcd.disk_map", icon="UV")
 
 

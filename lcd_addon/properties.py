@@ -1,14 +1,66 @@
-"""Property groups: the panel's settings and the last run's summary (``Scene.lcd``)."""
+"""Property groups: the registration options, the panel's settings and the last run's summary
+(``Scene.lcd``).
+
+Every option of a registration is defined once, in :class:`RegisterOptions`: the scene's
+settings and the ``lcd.register`` operator both inherit its annotations (as glTF-Blender-IO's
+import and export operators share their base classes), the panel hands the settings to the
+operator in a loop over :data:`REGISTER_OPTIONS`, and ``RegisterJob`` takes them by the same
+names with the same defaults.
+"""
 
 import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty,
                        StringProperty)
+
+from .landmarks import DEFAULT_PREFIX
 
 METHODS = (
     ("TEICHMULLER", "Teichmüller", "Extremal map: the smallest, most uniform angle distortion "
      "that matches the landmarks"),
     ("HARMONIC", "Harmonic", "Landmark-constrained harmonic map: least stretching energy, distortion gathered at the landmarks"),
 )
+
+#: The layers a run writes on the source (named in the options that switch them).
+UV_MAP = "LCD_Transfer"
+SHAPE_KEY = "LCD_Target"
+MU_ABS = "lcd_mu_abs"
+MU = "lcd_mu"
+MU_COLOR = "lcd_mu_color"
+
+
+class RegisterOptions:
+    """The options of a registration, shared by :class:`LCD_PG_settings` and ``lcd.register``.
+
+    Scripts and the README call the operator's properties by these names.
+    """
+
+    method: EnumProperty(name="Method", items=METHODS, default="TEICHMULLER")
+    free_unmatched: BoolProperty(
+        name="Free unmatched parts", default=True,
+        description="Parts of either mesh with no counterpart on the other (a neck, ears) take "
+                    "the distortion, so the face itself lines up (off: the plain extremal map)")
+    landmark_prefix: StringProperty(
+        name="Landmark prefix", default=DEFAULT_PREFIX,
+        description="Vertex groups whose name starts with this are landmarks")
+    uv_map: StringProperty(name="Target UV map", default="",
+                           description="UV map of the target to transfer (empty: its active one)")
+    output_uv: BoolProperty(name="UV map", default=True,
+                            description=f"Write the target's UVs on the source ({UV_MAP})")
+    output_shape_key: BoolProperty(name="Shape key", default=True,
+                                   description=f"Write the source morphed onto the target "
+                                               f"({SHAPE_KEY})")
+    output_distortion: BoolProperty(name="Distortion", default=True,
+                                    description=f"Write {MU_ABS}, {MU} and the colour attribute "
+                                                f"{MU_COLOR}")
+
+
+#: The names of the registration options, in the panel's order.
+REGISTER_OPTIONS = tuple(RegisterOptions.__annotations__)
+
+
+def register_option_defaults():
+    """``{name: default}`` of every registration option (what ``lcd.register`` uses unset)."""
+    return {name: prop.keywords["default"] for name, prop in RegisterOptions.__annotations__.items()}
 
 
 def _is_mesh(_self, obj):
@@ -45,34 +97,15 @@ class LCD_PG_summary(bpy.types.PropertyGroup):
     message: StringProperty(name="Message")
 
 
-class LCD_PG_settings(bpy.types.PropertyGroup):
+class LCD_PG_settings(RegisterOptions, bpy.types.PropertyGroup):
     """The panel's choices; the Register button passes them to ``lcd.register``."""
 
     source: PointerProperty(name="Source", type=bpy.types.Object, poll=_is_mesh,
                             description="Mesh that receives the outputs")
     target: PointerProperty(name="Target", type=bpy.types.Object, poll=_is_mesh,
                             description="Mesh the source is mapped onto")
-    method: EnumProperty(name="Method", items=METHODS, default="TEICHMULLER")
-    free_unmatched: BoolProperty(
-        name="Free unmatched parts", default=True,
-        description="Parts of either mesh with no counterpart on the other (a neck, ears) take "
-                    "the distortion, so the face itself lines up (off: the plain extremal map)")
-    landmark_prefix: StringProperty(name="Landmark prefix", default="LM_",
-                                    description="Vertex groups whose name starts with this "
-                                                "are landmarks")
-    uv_map: StringProperty(name="Target UV map",
-                           description="UV map of the target to transfer (empty: its active one)")
-    output_uv: BoolProperty(name="UV map", default=True,
-                            description="Write the target's UVs on the source (LCD_Transfer)")
-    output_shape_key: BoolProperty(name="Shape key", default=True,
-                                   description="Write the source morphed onto the target "
-                                               "(LCD_Target)")
-    output_distortion: BoolProperty(name="Distortion", default=True,
-                                    description="Write lcd_mu_abs, lcd_mu and the colour "
-                                                "attribute lcd_mu_color")
     new_landmark_name: StringProperty(name="Name", default="nose_tip",
                                       description="Name of the landmark to create")
-    show_landmarks: BoolProperty(name="Landmarks", default=True)
     summary: PointerProperty(type=LCD_PG_summary)
 
 

@@ -11,18 +11,14 @@ into account). The morphed source goes back to the source's local space for the 
 """
 
 import time
+from types import SimpleNamespace
 
 import numpy as np
 
 from . import face_values, landmarks, mesh_data
 from .errors import AddonError
-
-UV_MAP = "LCD_Transfer"
-SHAPE_KEY = "LCD_Target"
-MU_ABS = "lcd_mu_abs"
-MU = "lcd_mu"
-MU_COLOR = "lcd_mu_color"
-MU_DEGENERATE = 1e3      # |mu| written for a face collapsed (or folded flat) on the target
+from .properties import (MU, MU_ABS, MU_COLOR, REGISTER_OPTIONS, SHAPE_KEY, UV_MAP,
+                         register_option_defaults)
 
 
 def solver_api():
@@ -87,62 +83,79 @@ class _MeshInput:
         self.V = mesh_data.transform_points(self.M, self.V_local)
         self.tris = mesh_data.loop_triangles(me)
         self.F = self.tris.F
-        self.sizes = (len(me.vertices), len(me.loops), len(me.polygons))
+        self.sizes = _sizes(me)
 
 
-def sizes_of(obj):
-    me = obj.data
+def _sizes(me):
+    """What must not change between reading a mesh and writing on it: its element counts."""
     return (len(me.vertices), len(me.loops), len(me.polygons))
 
 
 class RegisterJob:
     """Read inputs now, step the solver, then compute and write every output at once.
 
-    Parameters mirror ``bpy.ops.lcd.register``. Raises AddonError (or the solver's
+    Parameters mirror ``bpy.ops.lcd.register``: ``source``, ``target``, ``activate`` and the
+    registration options of :class:`~.properties.RegisterOptions` by name (``method``,
+    ``free_unmatched``, ``landmark_prefix``, ``uv_map``, ``output_uv``, ``output_shape_key``,
+    ``output_distortion``), with the operator's defaults. Raises AddonError (or the solver's
     LCDError) on bad input, before anything is written.
     """
 
-    def __init__(self, context, *, source="", target="", method="TEICHMULLER",
-                 free_unmatched=True, landmark_prefix=landmarks.DEFAULT_PREFIX, uv_map="", output_uv=True,
-                 output_shape_key=True, output_distortion=True, activate=True):
+    def __init__(self, context, *, source="", target="", activate=True, **options):
         self.t_start = time.perf_counter()
+        unknown = sorted(set(options) - set(REGISTER_OPTIONS))
+        if unknown:
+            raise TypeError(f"RegisterJob got unknown options {', '.join(unknown)}; "
+                            f"it takes {', '.join(REGISTER_OPTIONS)}")
+        opt = SimpleNamespace(**{**register_option_defaults(), **options})
         api = self.api = solver_api()        # first call imports the solver: not mesh I/O
         t0 = time.perf_counter()
         src, tgt = resolve_objects(context, source, target)
         self.warnings = []
-        self.prefix = landmark_prefix
-        self.method = method
-        self.outputs = dict(uv=output_uv, shape_key=output_shape_key, distortion=output_distortion)
+        self.method = opt.method
+        self.outputs = dict(uv=opt.output_uv, shape_key=opt.output_shape_key,
+                            distortion=opt.output_distortion)
         self.activate = activate
         if not any(self.outputs.values()):
             raise AddonError("every output is switched off; nothing to write")
         self.src = _MeshInput(src)
         self.tgt = _MeshInput(tgt)
+        uv_t = self._target_uvs(src, tgt, opt.uv_map) if opt.output_uv else None
+        self._read_landmarks(src, tgt, opt.landmark_prefix)
+        self.read_seconds = time.perf_counter() - t0
 
-        # Target UVs, per triangle corner.
-        uv_t = None
-        if output_uv:
-            uv_name = mesh_data.uv_layer_name(tgt.data, uv_map)
-            if uv_name is None and uv_map:
-                have = ", ".join(l.name for l in tgt.data.uv_layers) or "none"
-                raise AddonError(f"target '{tgt.name}' has no UV map '{uv_map}' (it has: {have})")
-            if uv_name is None:
-                self.warnings.append(f"target '{tgt.name}' has no UV map; UV transfer skipped")
-                self.outputs["uv"] = False
-            else:
-                if mesh_data.uv_map_free_slots(src.data, UV_MAP) <= 0:
-                    raise AddonError(f"source '{src.name}' already has {mesh_data.MAX_UV_MAPS} UV "
-                                     f"maps; remove one to make room for '{UV_MAP}'")
-                uv_t = mesh_data.corner_uvs(tgt.data, uv_name)[self.tgt.tris.loops]
-                self.uv_name = uv_name
+        self._gen = api["iter_register"](
+            self.src.V, self.src.F, self.tgt.V, self.tgt.F, self.lm_s, self.lm_t,
+            uv_t=uv_t, method=opt.method.lower(), unmatched="free" if opt.free_unmatched else "keep",
+            workers=1)  # Blender's Python must not fork
+        self.progress = None
+        self.result = None
+        self.solver_seconds = 0.0
+        self.write_seconds = 0.0
 
-        # Landmarks, matched by name.
-        status = landmarks.landmark_status(src, tgt, landmark_prefix)
+    def _target_uvs(self, src, tgt, uv_map):
+        """The target's UVs per triangle corner (m_t,3,2), or None (with a warning) if it has none."""
+        uv_name = mesh_data.uv_layer_name(tgt.data, uv_map)
+        if uv_name is None and uv_map:
+            have = ", ".join(l.name for l in tgt.data.uv_layers) or "none"
+            raise AddonError(f"target '{tgt.name}' has no UV map '{uv_map}' (it has: {have})")
+        if uv_name is None:
+            self.warnings.append(f"target '{tgt.name}' has no UV map; UV transfer skipped")
+            self.outputs["uv"] = False
+            return None
+        if mesh_data.uv_map_free_slots(src.data, UV_MAP) <= 0:
+            raise AddonError(f"source '{src.name}' already has {mesh_data.MAX_UV_MAPS} UV "
+                             f"maps; remove one to make room for '{UV_MAP}'")
+        return mesh_data.corner_uvs(tgt.data, uv_name)[self.tgt.tris.loops]
+
+    def _read_landmarks(self, src, tgt, prefix):
+        """The landmarks both meshes have (``names``, ``lm_s``, ``lm_t``), matched by name."""
+        status = landmarks.landmark_status(src, tgt, prefix)
         if not status.matched:
             s = ", ".join(status.source_only) or "none"
             t = ", ".join(status.target_only) or "none"
             raise AddonError(
-                f"no landmark pairs with prefix '{landmark_prefix}': source '{src.name}' has "
+                f"no landmark pairs with prefix '{prefix}': source '{src.name}' has "
                 f"[{s}], target '{tgt.name}' has [{t}]; landmarks are matched by name")
         for side, names, obj in (("source", status.source_only, src),
                                  ("target", status.target_only, tgt)):
@@ -150,22 +163,11 @@ class RegisterJob:
                 self.warnings.append(f"ignored landmarks only on the {side} '{obj.name}': "
                                      + ", ".join(names))
         self.names = status.matched
-        self.lm_s = landmarks.read_landmarks(src, self.src.V, self.src.F,
-                                             api["landmark_from_weights"], landmark_prefix,
+        from_weights = self.api["landmark_from_weights"]
+        self.lm_s = landmarks.read_landmarks(src, self.src.V, self.src.F, from_weights, prefix,
                                              self.names)
-        self.lm_t = landmarks.read_landmarks(tgt, self.tgt.V, self.tgt.F,
-                                             api["landmark_from_weights"], landmark_prefix,
+        self.lm_t = landmarks.read_landmarks(tgt, self.tgt.V, self.tgt.F, from_weights, prefix,
                                              self.names)
-        self.read_seconds = time.perf_counter() - t0
-
-        self._gen = api["iter_register"](
-            self.src.V, self.src.F, self.tgt.V, self.tgt.F, self.lm_s, self.lm_t,
-            uv_t=uv_t, method=method.lower(), unmatched="free" if free_unmatched else "keep",
-            workers=1)  # Blender's Python must not fork
-        self.progress = None
-        self.result = None
-        self.solver_seconds = 0.0
-        self.write_seconds = 0.0
 
     # ---------------------------------------------------------------- solving
 
@@ -226,7 +228,7 @@ class RegisterJob:
         src = bpy.data.objects.get(self.src.name)
         tgt = bpy.data.objects.get(self.tgt.name)
         for obj, inp, role in ((src, self.src, "source"), (tgt, self.tgt, "target")):
-            if obj is None or obj.type != "MESH" or sizes_of(obj) != inp.sizes:
+            if obj is None or obj.type != "MESH" or _sizes(obj.data) != inp.sizes:
                 raise AddonError(f"{role} '{inp.name}' was deleted or edited during the run; "
                                  f"nothing written")
         me = src.data
@@ -250,40 +252,42 @@ class RegisterJob:
                 out["uv"] = uv
 
         # Distortion of the surface map basis -> morph (world space), per triangle (the
-        # solver's mu is exactly that), then per polygon.
+        # solver's mu is exactly that; |mu| = 1 on a face collapsed on the target), then per
+        # polygon.
         mu = np.asarray(R.mu)
-        # The solver marks a face folded over on the target with |mu| >= 1 (the reflected
-        # map's 1/conj(mu)), infinite for a degenerate one: keep it finite but unmistakable.
-        mu = np.where(np.isfinite(mu), mu, MU_DEGENERATE + 0j)
+        if self.outputs["distortion"]:
+            out.update(self._distortion(me, mu, mu_color_max))
+        out["summary"] = self._summary(src, tgt, P, np.abs(mu))
+        return out
+
+    def _distortion(self, me, mu, mu_color_max):
+        """``mu`` (n_polys,2), ``mu_abs`` (n_polys,) and ``mu_color`` (n_loops,4) to write."""
         start, _total = mesh_data.polygon_loops(me)
         loop_vert = mesh_data.loop_vertices(me)
         first_edge = np.stack([loop_vert[start], loop_vert[start + 1]], axis=1)
         poly_mu = face_values.polygon_mu(self.src.V, self.src.F, self.src.tris.polygon,
-                                         first_edge, mu, n_polys)
-        if self.outputs["distortion"]:
-            out["mu"] = np.stack([poly_mu.real, poly_mu.imag], axis=1)
-            out["mu_abs"] = np.abs(poly_mu)
-            colors = face_values.mu_colors(out["mu_abs"], mu_color_max)
-            out["mu_color"] = colors[mesh_data.loop_polygons(me)]
+                                         first_edge, mu, self.src.sizes[2])
+        mu_abs = np.abs(poly_mu)
+        colors = face_values.mu_colors(mu_abs, mu_color_max)
+        return {"mu": np.stack([poly_mu.real, poly_mu.imag], axis=1), "mu_abs": mu_abs,
+                "mu_color": colors[mesh_data.loop_polygons(me)]}
 
-        # Summary.
+    def _summary(self, src, tgt, P, mu_abs):
+        """The run's summary: landmark error of the morph ``P`` (n,3), |mu| per triangle."""
         area = face_values.triangle_areas(self.src.V, self.src.F)
-        mu_abs = np.abs(mu)
         positions = self.api["landmark_positions"]
         lp_s = positions([self.lm_s[k] for k in self.names], P, self.src.F)
         lp_t = positions([self.lm_t[k] for k in self.names], self.tgt.V, self.tgt.F)
         err = float(np.max(np.linalg.norm(lp_s - lp_t, axis=1)))
         diag = float(np.linalg.norm(self.tgt.V.max(0) - self.tgt.V.min(0)))
-        summary = R.summary
-        out["summary"] = dict(
+        return dict(
             source=src.name, target=tgt.name, method=self.method, landmarks=len(self.names),
             landmark_error=err, landmark_error_relative=err / diag if diag > 0 else 0.0,
             mu_max=float(mu_abs.max()) if len(mu_abs) else 0.0,
             mu_mean=float(np.sum(mu_abs * area) / max(np.sum(area), 1e-300)),
-            flipped_faces=int(summary["flipped_faces"]),
+            flipped_faces=int(self.result.summary["flipped_faces"]),
             folded_faces=int(np.count_nonzero(mu_abs >= 1.0)),
         )
-        return out
 
     def write(self, out):
         """Write the computed outputs on the source, replacing only the add-on's own layers."""

@@ -42,6 +42,7 @@ def addon(tmp_path_factory):
         mesh_data=importlib.import_module(PACKAGE + ".lcd_addon.mesh_data"),
         operators=importlib.import_module(PACKAGE + ".lcd_addon.operators"),
         panels=importlib.import_module(PACKAGE + ".lcd_addon.panels"),
+        properties=importlib.import_module(PACKAGE + ".lcd_addon.properties"),
         register_job=importlib.import_module(PACKAGE + ".lcd_addon.register_job"),
         preferences=prefs.addons[PACKAGE].preferences,
     )
@@ -318,6 +319,27 @@ def test_panel_lists_matched_and_missing_landmarks(fresh):
     assert any(t and t.startswith("Unpaired on source: right_eye") for t in labels)
     # The Register button carries the pickers' objects.
     assert ("set", "source", "A") in log and ("set", "target", "B") in log
+    # ... and every registration option of the scene settings.
+    handed = {name for kind, name, _v in (e for e in log if e[0] == "set")}
+    assert set(fresh.properties.REGISTER_OPTIONS) <= handed
+
+
+def test_operator_and_scene_settings_share_the_options_and_their_defaults(fresh):
+    # Scripts and the README call the operator's properties by these names and rely on
+    # these defaults; the scene settings (the panel) offer the same options.
+    expected = dict(method="TEICHMULLER", free_unmatched=True, landmark_prefix="LM_", uv_map="",
+                    output_uv=True, output_shape_key=True, output_distortion=True)
+    assert tuple(expected) == fresh.properties.REGISTER_OPTIONS
+    op_props = bpy.ops.lcd.register.get_rna_type().properties
+    scene_props = bpy.context.scene.lcd.bl_rna.properties
+    for name, default in expected.items():
+        for props in (op_props, scene_props):
+            prop = props[name]
+            assert prop.default == default, (name, prop.default)
+            assert prop.name == op_props[name].name and prop.description == op_props[name].description
+    assert {p.identifier: p.default for p in op_props if p.identifier in ("source", "target", "activate")} \
+        == {"source": "", "target": "", "activate": True}
+    assert fresh.properties.register_option_defaults() == expected
 
 
 # ---------------------------------------------------------------- mesh data
