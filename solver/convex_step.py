@@ -1,4 +1,4 @@
-"""The convex step of the paper's Algorithm 1 (MATH.md sections 6 and 7).
+"""The convex step of the paper's Algorithm 1 (docs/math.md sections 6 and 7).
 
 Given constraint rows `A` (J, m) (integrals of the admissible quadratic differentials
 over the triangles) and the current Beltrami coefficient `mu0`, find the coefficient

@@ -1,6 +1,6 @@
 """Landmark-matching extremal (Teichmueller) and harmonic maps of the unit disk onto itself.
 
-The paper's Algorithm 1 with the points fixed in MATH.md: the boundary circle maps onto
+The paper's Algorithm 1 with the points fixed in docs/math.md: the boundary circle maps onto
 the circle and slides freely, the constraints come from the `2n - 3` admissible quadratic
 differentials of the punctured disk integrated exactly, the convex step is exact, and the
 targets move in stages from the best-fitting Moebius map so that every stage stays

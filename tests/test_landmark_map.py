@@ -1,5 +1,5 @@
 """Landmark-matching extremal and harmonic maps of the disk (issue 3): the properties of
-MATH.md section 8 on generated planar disks, a closed-form extremal dilatation, and the
+docs/math.md section 10 on generated planar disks, a closed-form extremal dilatation, and the
 errors for impossible landmarks."""
 
 import numpy as np
