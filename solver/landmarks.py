@@ -16,16 +16,7 @@ import numpy as np
 
 from .boundary_loop import boundary_edges
 from .errors import LandmarkError
-
-#: Barycentric coordinates must sum to 1 within this before being normalised.
-BARY_SUM_TOL = 1e-6
-#: Barycentric coordinates at or below this count as zero (the point is on an edge or vertex).
-BARY_ZERO = 1e-12
-#: Slightly negative coordinates from round-off down to -this are clipped to 0.
-BARY_NEG_TOL = 1e-9
-#: landmark_from_weights returns a vertex when the point is this close to it (fraction of
-#: the bounding-box diagonal).
-SNAP_RTOL = 1e-9
+from .tolerances import BARY_NEG, BARY_SUM, BARY_ZERO, SNAP_REL
 
 
 class FacePoint(NamedTuple):
@@ -69,9 +60,9 @@ def _parse_value(name, value, where):
             raise LandmarkError(f"{where}landmark '{name}' has bary {bary!r}, expected 3 numbers") from None
         if b.shape != (3,) or not np.all(np.isfinite(b)):
             raise LandmarkError(f"{where}landmark '{name}' has bary {bary!r}, expected 3 finite numbers")
-        if np.any(b < -BARY_NEG_TOL):
+        if np.any(b < -BARY_NEG):
             raise LandmarkError(f"{where}landmark '{name}' has a negative barycentric coordinate in {b.tolist()}")
-        if abs(b.sum() - 1.0) > BARY_SUM_TOL:
+        if abs(b.sum() - 1.0) > BARY_SUM:
             raise LandmarkError(
                 f"{where}landmark '{name}' has bary {b.tolist()} summing to {b.sum():.9g}, expected 1"
             )
@@ -356,7 +347,7 @@ def landmark_from_weights(V, F, ids, weights):
     diag = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
     corner_d = np.linalg.norm(V[F[f]] - point, axis=1)
     j = int(np.argmin(corner_d))
-    if corner_d[j] <= SNAP_RTOL * diag:
+    if corner_d[j] <= SNAP_REL * diag:
         return int(F[f, j])
     b = np.clip(b, 0.0, None)
     b = b / b.sum()

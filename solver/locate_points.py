@@ -4,10 +4,8 @@ import numpy as np
 
 from .boundary_loop import boundary_edges
 from .errors import MeshError
+from .tolerances import INSIDE
 
-# Barycentric slack accepted as "inside" (points on an edge or at a vertex land in
-# either neighbour; the clamped coordinates then agree to rounding).
-_INSIDE_TOL = 1e-10
 # Points in a grid cell listing more faces than this go to the k-d tree instead.
 _GRID_CAP = 48
 
@@ -106,7 +104,7 @@ class PointLocator:
         score = B.min(axis=2)
         best = np.argmax(score, axis=1)
         rows = np.arange(len(idx))
-        ok = score[rows, best] >= -_INSIDE_TOL
+        ok = score[rows, best] >= -INSIDE
         face[idx[ok]] = cand[rows, best][ok]
         bary[idx[ok]] = B[rows, best][ok]
         return idx[~ok]
@@ -132,7 +130,7 @@ class PointLocator:
         off = np.arange(len(pair_pt)) - np.repeat(np.cumsum(c) - c, c)
         pair_face = self._cell_faces[np.repeat(self._cstart[pcell[pid]], c) + off]
         B = self._bary(P[pair_pt], pair_face)
-        hit = np.flatnonzero(B.min(axis=1) >= -_INSIDE_TOL)
+        hit = np.flatnonzero(B.min(axis=1) >= -INSIDE)
         if len(hit):
             pts = pair_pt[hit]
             first = hit[np.r_[True, pts[1:] != pts[:-1]]]

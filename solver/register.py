@@ -24,6 +24,7 @@ from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
 from .run_generator import run_generator
 from .transfer import transfer_corner_uvs, transfer_positions
+from .tolerances import LANDMARK_DISK
 from .unmatched import hole_fans, unmatched_faces
 from .validate import validate_mesh
 from . import worker
@@ -420,7 +421,7 @@ def _aligned(M, uv, F):
 
 def _inverse_ok(disk_map, F_s, b_s, q):
     """Whether the inverted map folds no source triangle and keeps the landmarks exact."""
-    exact = np.linalg.norm(landmark_positions(b_s, disk_map, F_s) - q, axis=1).max() <= 1e-9
+    exact = np.linalg.norm(landmark_positions(b_s, disk_map, F_s) - q, axis=1).max() <= LANDMARK_DISK
     return bool(exact and np.all(signed_areas(disk_map, F_s) > 0))
 
 

@@ -10,10 +10,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .errors import MeshError
+from .tolerances import ZERO_AREA_REL
 
-#: A face whose area is below this fraction of the squared bounding-box diagonal is
-#: treated as having zero area (float64 round-off on coordinates of that size is ~1e-16).
-ZERO_AREA_RTOL = 1e-14
 
 
 def validate_mesh(V, F):
@@ -96,7 +94,7 @@ def validate_mesh(V, F):
     cy = uz * vx - ux * vz
     cz = ux * vy - uy * vx
     area = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
-    bad = np.flatnonzero(area <= ZERO_AREA_RTOL * diag2)
+    bad = np.flatnonzero(area <= ZERO_AREA_REL * diag2)
     if len(bad):
         f = int(bad[0])
         raise MeshError(

@@ -1,7 +1,11 @@
 """Named tolerances for the tests (one place, as trimesh's ``constants.tol``).
 
 Relative tolerances are fractions of a mesh's bounding-box diagonal unless named otherwise.
+The solver's own thresholds live in :mod:`solver.tolerances`; those a test checks against
+are imported from there, not copied.
 """
+
+from solver.tolerances import BARY_SUM, SNAP_REL  # noqa: F401  (re-exported for the tests)
 
 #: Coordinates read from a text file must equal Python's float() of the same text exactly.
 READ_EXACT = 0.0
@@ -12,17 +16,10 @@ CIRCLE = 1e-9
 #: A landmark lands on its target to this fraction of the bounding-box diagonal.
 LANDMARK_REL = 1e-6
 
-#: A point "coincides with a vertex" below this fraction of the bounding-box diagonal
-#: (solver.landmarks.landmark_from_weights uses the same value).
-SNAP_REL = 1e-9
-
-#: Barycentric coordinates sum to 1 to this (absolute).
-BARY_SUM = 1e-6
-
 #: Floating-point agreement of two computations of the same quantity (absolute, O(1) values).
 FLOAT = 1e-12
 
-# --- extremal maps between disks (issue 3) ---
+# --- extremal maps between disks ---
 #: PCG-solved linear Beltrami maps against a direct solve (relative residual 1e-8).
 SOLVE = 1e-6
 #: max |mu| of a map whose landmarks are consistent with a disk Moebius map (the bar).

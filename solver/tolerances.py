@@ -1,0 +1,34 @@
+"""The tolerances the solver decides by, in one place (as trimesh's ``tol``).
+
+Each is a threshold that turns a floating-point quantity into a yes or no: whether a point
+is a vertex, a barycentric coordinate zero, a face of zero area, a boundary in order. The
+tests import the ones they check against (``tests/tolerances.py``). Parameters of a method
+(step sizes, iteration counts, stopping rules) stay beside the method they tune.
+"""
+
+#: Barycentric coordinates must sum to 1 within this before being normalised.
+BARY_SUM = 1e-6
+#: Barycentric coordinates at or below this count as zero (the point is on an edge or vertex).
+BARY_ZERO = 1e-12
+#: Slightly negative barycentric coordinates from round-off, down to -this, are clipped to 0.
+BARY_NEG = 1e-9
+#: A point inside a face whose largest barycentric coordinate is within this of 1 is held
+#: as that corner vertex by the Beltrami solve (tying a corner of weight ~1 to the other
+#: two would divide by nothing).
+BARY_CORNER = 1e-9
+#: A point coincides with a vertex within this fraction of the bounding-box diagonal
+#: (:func:`solver.landmarks.landmark_from_weights` returns the vertex then).
+SNAP_REL = 1e-9
+#: A face whose area is below this fraction of the squared bounding-box diagonal has zero
+#: area (float64 round-off on coordinates of that size is ~1e-16).
+ZERO_AREA_REL = 1e-14
+#: Two landmarks, or two targets, in the disk closer than this are the same point.
+DISTINCT = 1e-12
+#: A disk map's boundary goes once around the circle: its angle steps sum to `2 pi`
+#: within this.
+TURN = 1e-6
+#: A map made the other way and inverted keeps the landmarks exact: within this in the disk.
+LANDMARK_DISK = 1e-9
+#: Point location: barycentric slack accepted as "inside" (points on an edge or at a vertex
+#: land in either neighbour; the clamped coordinates then agree to rounding).
+INSIDE = 1e-10
