@@ -49,6 +49,7 @@ from .beltrami_coefficient import signed_areas
 from .boundary_loop import boundary_loop
 from .errors import MeshError, SolveError
 from .nested_dissection import MIN_UNKNOWNS, nested_dissection
+from .validate import coerce_mesh, require_referenced
 
 #: Boundary Newton iterations stop when no angle moves more than this (radians).
 _ANGLE_TOL = 1e-7
@@ -110,7 +111,8 @@ def disk_conformal_map(V, F):
     Yueh et al. 2017, then quasi-Newton on ``sum |mu|^2 + 3 |mu|^4`` over the interior).
     Cost: two sparse factorisations of the interior system and about 10-20 solves.
     """
-    V, F = _coerce(V, F)
+    V, F = coerce_mesh(V, F)
+    require_referenced(F, len(V))
     n = len(V)
     loop = boundary_loop(F)
     if len(loop) < 3:
@@ -175,36 +177,6 @@ def disk_conformal_map(V, F):
     uv = np.c_[w.real, w.imag]
     _check(uv, F, loop)
     return uv
-
-
-def _coerce(V, F):
-    V = np.asarray(V, dtype=np.float64)
-    F = np.asarray(F)
-    if V.ndim != 2 or V.shape[1] not in (2, 3):
-        raise MeshError(f"V must be (n,3) or (n,2) float, got shape {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3:
-        raise MeshError(f"F must be (m,3) int, got shape {F.shape}")
-    F = F.astype(np.int64, copy=False)
-    bad = np.flatnonzero(~np.isfinite(V).all(axis=1))
-    if len(bad):
-        raise MeshError(
-            f"V has non-finite coordinates at {len(bad)} vertices (first: {int(bad[0])})"
-        )
-    if len(F) == 0:
-        raise MeshError("F has no faces")
-    if F.min() < 0 or F.max() >= len(V):
-        raise MeshError(
-            f"F indices must be in [0, {len(V) - 1}], got range [{F.min()}, {F.max()}]"
-        )
-    unused = np.flatnonzero(np.bincount(F.ravel(), minlength=len(V)) == 0)
-    if len(unused):
-        raise MeshError(
-            f"{len(unused)} vertices belong to no face (first: vertex {int(unused[0])}); "
-            "remove them"
-        )
-    if V.shape[1] == 2:
-        V = np.c_[V, np.zeros(len(V))]
-    return V, F
 
 
 def _flat_triangles(V, F):

@@ -20,7 +20,7 @@ from .linear_beltrami_solver import LinearBeltramiSolver
 from .moebius import fit_disk_moebius
 from .quadratic_differentials import quadratic_differential_rows
 from .run_generator import run_generator
-from .validate import coerce_planar_mesh
+from .validate import coerce_mesh
 
 METHODS = ("teichmuller", "harmonic")
 
@@ -213,7 +213,7 @@ class _Landmarks:
 
 
 def _check_inputs(uv, F, b, bc):
-    uv, F = coerce_planar_mesh(uv, F)
+    uv, F = coerce_mesh(uv, F, planar=True)
     bc = np.asarray(bc, dtype=np.float64).reshape(-1, 2)
     if len(b) == 0:
         raise LandmarkError("no landmarks given")

@@ -16,7 +16,7 @@ from .beltrami_coefficient import signed_areas, triangle_coordinates
 from .boundary_loop import boundary_loop
 from .errors import LandmarkError, MeshError, SolveError
 from .nested_dissection import MIN_UNKNOWNS, nested_dissection
-from .validate import coerce_planar_mesh
+from .validate import coerce_mesh
 
 
 class _Factor:
@@ -69,7 +69,7 @@ class LinearBeltramiSolver:
     """
 
     def __init__(self, uv, F):
-        uv, F = coerce_planar_mesh(uv, F)
+        uv, F = coerce_mesh(uv, F, planar=True)
         self.uv = uv
         self.F = F
         self.n = len(uv)

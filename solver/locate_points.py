@@ -5,6 +5,7 @@ import numpy as np
 from .boundary_loop import boundary_edges
 from .errors import MeshError
 from .tolerances import INSIDE
+from .validate import coerce_mesh
 
 # Points in a grid cell listing more faces than this go to the k-d tree instead.
 _GRID_CAP = 48
@@ -35,12 +36,7 @@ class PointLocator:
     """
 
     def __init__(self, uv, F, _depth=0):
-        uv = np.asarray(uv, dtype=np.float64)
-        F = np.asarray(F, dtype=np.int64)
-        if uv.ndim != 2 or uv.shape[1] != 2:
-            raise MeshError(f"uv must be (n,2) float, got shape {uv.shape}")
-        if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
-            raise MeshError(f"F must be (m,3) int with m >= 1, got shape {F.shape}")
+        uv, F = coerce_mesh(uv, F, planar=True)
         self.uv, self.F = uv, F
         m = len(F)
         # Per-face affine inverse: (b1, b2) = Minv @ (x - a); b0 = 1 - b1 - b2.

@@ -39,25 +39,8 @@ def validate_mesh(V, F):
         Euler characteristic other than 1. The message names the offending vertex, face,
         edge or sizes. Vertices that touch a single triangle are valid.
     """
-    V, F = _coerce(V, F)
+    V, F = coerce_mesh(V, F)
     n, m = len(V), len(F)
-
-    bad = np.flatnonzero(~np.isfinite(V).all(axis=1))
-    if len(bad):
-        i = int(bad[0])
-        raise MeshError(
-            f"vertex {i} has a non-finite coordinate {tuple(V[i].tolist())} "
-            f"({len(bad)} such vertices)"
-        )
-
-    if F.min() < 0 or F.max() >= n:
-        bad = np.flatnonzero(((F < 0) | (F >= n)).any(axis=1))
-        f = int(bad[0])
-        j = int(F[f][(F[f] < 0) | (F[f] >= n)][0])
-        raise MeshError(
-            f"face {f} {tuple(F[f].tolist())} has vertex index {j} out of range "
-            f"(the mesh has {n} vertices, 0-based)"
-        )
 
     bad = np.flatnonzero((F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0]))
     if len(bad):
@@ -102,13 +85,7 @@ def validate_mesh(V, F):
             f"{len(bad)} such faces)"
         )
 
-    used = np.bincount(F.ravel(), minlength=n)
-    bad = np.flatnonzero(used == 0)
-    if len(bad):
-        raise MeshError(
-            f"mesh has {len(bad)} unreferenced vertices (first: vertex {int(bad[0])}); "
-            "remove vertices that belong to no face"
-        )
+    require_referenced(F, n)
 
     # Half-edges h = 3*f + i run from F[f, i] to F[f, (i+1) % 3]. One sort of the
     # undirected edge keys finds non-manifold edges, orientation clashes, twins and
@@ -224,22 +201,70 @@ def _raise_if_non_manifold_vertex(n, m, tail, h1, h2):
         )
 
 
-def _coerce(V, F):
+def coerce_mesh(V, F, *, planar=False):
+    """Coerce a triangle mesh to standard arrays, checking what every stage relies on.
+
+    The one coercer of the solver: :func:`validate_mesh` starts with it, and the stages
+    that take a mesh as it comes (the disk conformal map, the disk-level solvers, point
+    location) call it themselves.
+
+    Parameters
+    ----------
+    V : (n,3) or (n,2) array_like of float
+        Vertex positions; (n,2) input is padded with z = 0 unless ``planar``.
+    F : (m,3) array_like of int
+        Triangles (integer-valued floats are accepted).
+    planar : bool
+        A planar mesh (a disk map ``uv``): V must be (n,2) and stays so.
+
+    Returns
+    -------
+    V : (n,3) float64, or (n,2) with ``planar``
+    F : (m,3) int64
+        Both C-contiguous copies.
+
+    Raises
+    ------
+    MeshError
+        On the first problem, in this order: array shapes and types, fewer than 3
+        vertices, no faces, non-finite coordinates, indices out of range.
+    """
+    name, shape = ("uv", "(n,2)") if planar else ("V", "(n,3)")
     try:
         V = np.asarray(V)
     except Exception as e:
-        raise MeshError(f"V must be an (n,3) array of float, got {type(V).__name__} ({e})") from None
-    if V.ndim != 2 or V.shape[1] not in (2, 3):
-        raise MeshError(f"V must be (n,3) float, got shape {V.shape}")
+        raise MeshError(f"{name} must be an {shape} array of float, got {type(V).__name__} ({e})") from None
+    if V.ndim != 2 or V.shape[1] not in ((2,) if planar else (2, 3)):
+        raise MeshError(f"{name} must be {shape} float, got shape {V.shape}")
     if V.dtype.kind not in "fiub":
-        raise MeshError(f"V must be (n,3) float, got dtype {V.dtype}")
+        raise MeshError(f"{name} must be {shape} float, got dtype {V.dtype}")
     if len(V) < 3:
         raise MeshError(f"mesh needs at least 3 vertices, got {len(V)}")
     V = V.astype(np.float64)
-    if V.shape[1] == 2:
+    if V.shape[1] == 2 and not planar:
         V = np.column_stack([V, np.zeros(len(V))])
     V = np.ascontiguousarray(V)
+    F = _coerce_faces(F)
+    n = len(V)
+    bad = np.flatnonzero(~np.isfinite(V).all(axis=1))
+    if len(bad):
+        i = int(bad[0])
+        raise MeshError(
+            f"vertex {i} has a non-finite coordinate {tuple(V[i].tolist())} "
+            f"({len(bad)} such vertices)"
+        )
+    if F.min() < 0 or F.max() >= n:
+        bad = np.flatnonzero(((F < 0) | (F >= n)).any(axis=1))
+        f = int(bad[0])
+        j = int(F[f][(F[f] < 0) | (F[f] >= n)][0])
+        raise MeshError(
+            f"face {f} {tuple(F[f].tolist())} has vertex index {j} out of range "
+            f"(the mesh has {n} vertices, 0-based)"
+        )
+    return V, F
 
+
+def _coerce_faces(F):
     try:
         F = np.asarray(F)
     except Exception as e:
@@ -254,35 +279,14 @@ def _coerce(V, F):
             raise MeshError(f"F must be (m,3) int, face {int(bad[0])} is {tuple(F[bad[0]].tolist())}")
     elif F.dtype.kind not in "iub":
         raise MeshError(f"F must be (m,3) int, got dtype {F.dtype}")
-    F = np.ascontiguousarray(F.astype(np.int64))
-    return V, F
+    return np.ascontiguousarray(F.astype(np.int64))
 
 
-def coerce_planar_mesh(uv, F):
-    """Coerce a planar (disk) mesh for the disk-level solvers.
-
-    Parameters
-    ----------
-    uv : (n,2) array_like of float
-    F : (m,3) array_like of int
-
-    Returns
-    -------
-    uv : (n,2) float64
-    F : (m,3) int64
-
-    Raises
-    ------
-    MeshError
-        On a wrong shape or a face index outside the vertices.
-    """
-    uv = np.asarray(uv, dtype=np.float64)
-    F = np.asarray(F, dtype=np.int64)
-    if uv.ndim != 2 or uv.shape[1] != 2:
-        raise MeshError(f"uv must be (n,2) float, got shape {uv.shape}")
-    if F.ndim != 2 or F.shape[1] != 3:
-        raise MeshError(f"F must be (m,3) int, got shape {F.shape}")
-    if len(F) and (F.min() < 0 or F.max() >= len(uv)):
-        bad = int(np.flatnonzero((F < 0) | (F >= len(uv)))[0] // 3)
-        raise MeshError(f"face {bad} is {tuple(F[bad].tolist())}: indices must be in 0..{len(uv) - 1}")
-    return uv, F
+def require_referenced(F, n):
+    """Raise MeshError unless every one of the ``n`` vertices belongs to a face of ``F``."""
+    bad = np.flatnonzero(np.bincount(F.ravel(), minlength=n) == 0)
+    if len(bad):
+        raise MeshError(
+            f"mesh has {len(bad)} unreferenced vertices (first: vertex {int(bad[0])}); "
+            "remove vertices that belong to no face"
+        )

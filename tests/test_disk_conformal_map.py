@@ -280,7 +280,7 @@ def test_single_triangle_and_ear_vertices():
     [
         (np.zeros((3, 4)), np.array([[0, 1, 2]]), "V must be"),
         (np.zeros((3, 3)), np.array([[0, 1, 2, 0]]), "F must be"),
-        (np.zeros((3, 3)), np.array([[0, 1, 3]]), "F indices"),
+        (np.zeros((3, 3)), np.array([[0, 1, 3]]), "out of range"),
         (np.array([[0.0, 0, 0], [1, 0, 0], [0, np.nan, 0]]), np.array([[0, 1, 2]]), "non-finite"),
         (np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]]), np.array([[0, 1, 2]]), "zero area"),
     ],

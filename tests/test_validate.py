@@ -320,10 +320,11 @@ def test_conte69_single_triangle_vertices_are_accepted(data_dir):
 @pytest.mark.parametrize("uv,F,match", [
     (np.zeros((4, 3)), [[0, 1, 2]], r"uv must be \(n,2\) float, got shape \(4, 3\)"),
     (np.zeros((4, 2)), [[0, 1, 2, 3]], r"F must be \(m,3\) int, got shape \(1, 4\)"),
-    (np.zeros((4, 2)), [[0, 1, 2], [1, 2, 4]], r"face 1 is \(1, 2, 4\)"),
+    (np.zeros((4, 2)), [[0, 1, 2], [1, 2, 4]], r"face 1 \(1, 2, 4\) has vertex index 4 out of range"),
+    (np.array([[0, 0], [1, 0], [0, np.inf]]), [[0, 1, 2]], r"vertex 2 has a non-finite coordinate"),
 ])
 def test_planar_mesh_coercion_names_the_problem(uv, F, match):
-    from solver.validate import coerce_planar_mesh
+    from solver.validate import coerce_mesh
 
     with pytest.raises(MeshError, match=match):
-        coerce_planar_mesh(uv, F)
+        coerce_mesh(uv, F, planar=True)
