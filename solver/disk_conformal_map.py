@@ -48,7 +48,7 @@ import scipy.sparse.linalg as sla
 from .beltrami_coefficient import signed_areas
 from .boundary_loop import boundary_loop
 from .errors import MeshError, SolveError
-from .nested_dissection import MIN_UNKNOWNS, nested_dissection
+from .spd_factor import SPDFactor, geometric_order
 from .validate import coerce_mesh, require_referenced
 
 #: Boundary Newton iterations stop when no angle moves more than this (radians).
@@ -131,8 +131,8 @@ def disk_conformal_map(V, F):
     L = _stiffness(F, cot, n)
     L_ii, L_ib, L_bi, L_bb = _blocks(L, inner, loop)
     # L_ii is symmetric positive definite (a Dirichlet block of a P1 stiffness matrix):
-    # factored once (see _Factor), every boundary iteration reuses the factor.
-    lu = _Factor(L_ii, pos=V[inner])
+    # factored once, every boundary iteration reuses the factor.
+    lu = SPDFactor(L_ii, geometric_order(L_ii, V[inner]), what="interior system")
     mass = np.bincount(F.ravel(), np.repeat(area / 3.0, 3), minlength=n)
 
     theta, w_in = _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass[loop], mass[inner])
@@ -166,7 +166,7 @@ def disk_conformal_map(V, F):
                 break
         if folded.any():
             Lp_ii, Lp_ib, _, _ = _blocks(Lp, inner, loop)
-            w[inner] = _Factor(Lp_ii, like=lu).solve(-(Lp_ib @ w[loop]))
+            w[inner] = lu.refactor(Lp_ii).solve(-(Lp_ib @ w[loop]))
     if not np.all(signed_areas(w, F) > 0):
         raise SolveError(
             f"harmonic start map folds {int(np.sum(signed_areas(w, F) <= 0))} of "
@@ -234,52 +234,6 @@ def _blocks(K, inner, loop):
     K_i = K[inner]
     K_b = K[loop]
     return K_i[:, inner].tocsc(), K_i[:, loop].tocsr(), K_b[:, inner].tocsr(), K_b[:, loop].tocsr()
-
-
-class _Factor:
-    """Sparse LU of a symmetric positive definite matrix, solving complex right-hand sides.
-
-    scipy has no sparse Cholesky; SuperLU with diagonal pivots (``SymmetricMode``) and no
-    row pivoting factors an SPD matrix stably. The unknowns are put in geometric
-    nested-dissection order of their vertices' positions ``pos`` (SuperLU's own
-    minimum-degree order can give huge fronts on large scans). ``like`` reuses another
-    factor's ordering for a matrix with the same pattern.
-    """
-
-    def __init__(self, A, like=None, pos=None):
-        try:
-            self._factor(A, like, pos)
-        except RuntimeError as e:  # SuperLU: "Factor is exactly singular"
-            raise SolveError(
-                f"cannot factor the {A.shape[0]}x{A.shape[0]} interior system: {e}"
-            ) from e
-
-    def _factor(self, A, like, pos):
-        opts = {"SymmetricMode": True}
-        if like is None and (pos is None or A.shape[0] < MIN_UNKNOWNS):
-            self.order = None
-            self.lu = sla.splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                               options=opts)
-        else:
-            if like is None:
-                self.order = nested_dissection(A, pos)
-            else:
-                self.order = like.order if like.order is not None else np.argsort(like.lu.perm_c)
-            p = self.order
-            self.lu = sla.splu(A.tocsr()[p][:, p].tocsc(), permc_spec="NATURAL",
-                               diag_pivot_thresh=0.0, options=opts)
-
-    def solve(self, rhs):
-        """Solve ``A x = rhs`` for complex ``rhs`` (its real and imaginary parts at once)."""
-        b = np.empty((len(rhs), 2))
-        b[:, 0] = rhs.real
-        b[:, 1] = rhs.imag
-        if self.order is None:
-            x = self.lu.solve(b)
-        else:
-            x = np.empty_like(b)
-            x[self.order] = self.lu.solve(b[self.order])
-        return x[:, 0] + 1j * x[:, 1]
 
 
 def _patch_solve(w, F, Lp, is_b, seed, rings):
@@ -434,7 +388,7 @@ def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
 def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
     """L-BFGS on ``sum_t |mu_t|^2 + _KAPPA |mu_t|^4`` over the interior, never flipping.
 
-    ``w`` (n,) complex is a flip-free start; ``like`` a factor whose ordering is reused.
+    ``w`` (n,) complex is a flip-free start; ``like`` a factor (:class:`~solver.spd_factor.SPDFactor`) whose order is reused.
     """
     e1 = Z[:, 1] - Z[:, 0]
     e2 = Z[:, 2] - Z[:, 0]
@@ -468,7 +422,7 @@ def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
     a2 = np.abs(mu) ** 2
     weight = (1 + 2 * _KAPPA * a2) / (area * np.abs(fz) ** 2)
     P_ii = _blocks(_stiffness(F, cot, n, weight=weight), inner, loop)[0]
-    lu = _Factor(P_ii, like=like)
+    lu = like.refactor(P_ii)
     g = gradient(mu, fz)[inner]
     S, Y = [], []
     for _ in range(steps):

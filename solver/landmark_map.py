@@ -338,8 +338,7 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     t0 = time.perf_counter()
     A = quadratic_differential_rows(uv, F, p)
     seconds["rows"] += time.perf_counter() - t0
-    solver = LinearBeltramiSolver(uv, F)
-    solver.rtol = CG_RTOL
+    solver = LinearBeltramiSolver(uv, F, rtol=CG_RTOL)
     area = signed_areas(uv, F)
     Zs = triangle_coordinates(uv, F)  # source triangles, for every f_z, f_zbar below
 

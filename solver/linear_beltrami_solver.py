@@ -15,42 +15,8 @@ import scipy.sparse.linalg as spla
 from .beltrami_coefficient import signed_areas, triangle_coordinates
 from .boundary_loop import boundary_loop
 from .errors import LandmarkError, MeshError, SolveError
-from .nested_dissection import MIN_UNKNOWNS, nested_dissection
+from .spd_factor import SPDFactor, geometric_order
 from .validate import coerce_mesh
-
-
-class _Factor:
-    """Sparse LU of the symmetric positive-definite system of :meth:`LinearBeltramiSolver.solve`.
-
-    SciPy ships no sparse Cholesky. SuperLU in symmetric mode without pivoting is
-    Cholesky-like on such a matrix; its own minimum-degree orderings can blow up on disk
-    maps with crowded triangles, so large systems are ordered by geometric nested
-    dissection of their vertices' positions ``xy`` (of the ``n_free`` free vertices).
-    """
-
-    def __init__(self, M, xy, n_free):
-        opts = {"SymmetricMode": True, "DiagPivotThresh": 0.0}
-        if M.shape[0] < MIN_UNKNOWNS:
-            self.perm = None
-            self.lu = spla.splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A", options=opts)
-        else:
-            # The unknowns are [u_free, v_free, t_slide]: the u and v blocks are the same
-            # matrix and meet only through the sliding unknowns. So one dissection of the
-            # free vertices orders both blocks and the sliding unknowns go last; this
-            # halves the ordering work and fills less than dissecting the whole system
-            # (298K faces: ordering 0.7 s against 1.6 s, then 43M entries and 4.5 s to
-            # factor, against 47M and 6.2 s).
-            M = M.tocsr()
-            q = nested_dissection(M[:n_free, :n_free], xy)
-            self.perm = np.concatenate([q, n_free + q, np.arange(2 * n_free, M.shape[0])])
-            self.lu = spla.splu(M[self.perm][:, self.perm].tocsc(), permc_spec="NATURAL", options=opts)
-
-    def solve(self, b):
-        if self.perm is None:
-            return self.lu.solve(b)
-        x = np.empty_like(b)
-        x[self.perm] = self.lu.solve(b[self.perm])
-        return x
 
 
 class LinearBeltramiSolver:
@@ -62,13 +28,18 @@ class LinearBeltramiSolver:
         Planar domain mesh vertices (the source disk).
     F : (m,3) int64
         Faces, positively oriented in `uv`.
+    rtol : float, optional
+        Relative residual of the conjugate-gradient solves preconditioned by a stored
+        factorisation (see :meth:`solve`).
+    max_cg : int, optional
+        Conjugate-gradient steps at most before the system is factored afresh.
 
     Notes
     -----
     Build once, then call :meth:`solve` or :meth:`solve_disk` with a new `mu` each time.
     """
 
-    def __init__(self, uv, F):
+    def __init__(self, uv, F, *, rtol=1e-8, max_cg=25):
         uv, F = coerce_mesh(uv, F, planar=True)
         self.uv = uv
         self.F = F
@@ -91,8 +62,8 @@ class LinearBeltramiSolver:
         self._nnz = len(ukey)
         self._pre = None
         self._area = None
-        self.rtol = 1e-8
-        self.max_cg = 25
+        self.rtol = float(rtol)
+        self.max_cg = int(max_cg)
         self.factorizations = 0
         self.cg_iterations = 0
 
@@ -143,20 +114,26 @@ class LinearBeltramiSolver:
         # iteration differ little: so conjugate gradients preconditioned by the last
         # factorisation made for the same constraint pattern, refactoring only when that
         # preconditioner has gone stale (too many CG steps) or none exists yet.
-        pre = self._pre if (self._pre is not None and self._pre[0] == key) else None
+        pre = self._pre[1] if (self._pre is not None and self._pre[0] == key) else None
         if pre is not None:
             x0 = None
             if guess is not None:
                 g = np.r_[guess[:, 0], guess[:, 1]] - c
                 x0 = _restrict(Pm, g)
-            x, its = _pcg(M, rhs, pre[1].solve, x0, rtol=self.rtol, maxiter=self.max_cg)
+            x, its = _pcg(M, rhs, pre.solve, x0, rtol=self.rtol, maxiter=self.max_cg)
             self.cg_iterations += its
             if its < self.max_cg:
                 return x
-        lu = _Factor(M, xy, n_free)
+        if pre is not None and pre.order is not None:
+            factor = pre.refactor(M)  # same pattern: the nested-dissection order is kept
+        else:
+            # The unknowns are [u_free, v_free, t_slide]: the u and v blocks are the same
+            # matrix and meet only through the sliding unknowns.
+            order = geometric_order(M[:n_free, :n_free], xy, copies=2, tail=M.shape[0] - 2 * n_free)
+            factor = SPDFactor(M, order, what="linear Beltrami system")
         self.factorizations += 1
-        self._pre = (key, lu)
-        return lu.solve(rhs)
+        self._pre = (key, factor)
+        return factor.solve(rhs)
 
     def solve(self, mu, b, bc, slide=None, slide_points=None, slide_dirs=None, guess=None, ties=None):
         """Map with Beltrami coefficient `mu`, Dirichlet vertices and sliding vertices.

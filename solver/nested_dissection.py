@@ -11,12 +11,6 @@ separator (the unknowns of one half with a neighbour in the other) last, recursi
 import numpy as np
 import scipy.sparse as sp
 
-#: Below this many unknowns SuperLU's own minimum-degree order is as good and needs no
-#: ordering pass (measured: a 34K-face scan's disk map 0.25 s with it, 0.5 s with ours);
-#: above, nested dissection avoids its blow-ups (298K faces: 42 s -> 5.5 s).
-MIN_UNKNOWNS = 100_000
-
-
 def nested_dissection(A, xy, leaf=64):
     """Elimination order for a sparse symmetric matrix whose unknowns have positions.
 

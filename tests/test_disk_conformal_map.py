@@ -207,14 +207,14 @@ def test_folds_are_repaired_on_a_patch_without_a_second_factorisation(monkeypatc
 
     dcm = importlib.import_module("solver.disk_conformal_map")
     made = []
-    real = dcm._Factor
+    real = dcm.SPDFactor
 
-    class Counting(real):
+    class Counting(real):  # its refactor() makes Counting factors too
         def __init__(self, *a, **k):
             made.append(1)
             super().__init__(*a, **k)
 
-    monkeypatch.setattr(dcm, "_Factor", Counting)
+    monkeypatch.setattr(dcm, "SPDFactor", Counting)
     m = shared_mesh("ict/ict_neutral_face.obj")
     uv = disk_conformal_map(m.V, m.F)
     _check_disk_map(uv, m.F)

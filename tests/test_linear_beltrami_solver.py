@@ -130,7 +130,7 @@ def test_reused_factorisation_matches_a_fresh_solve(disk):
 def test_nested_dissection_order_of_large_systems_gives_the_same_map(disk, monkeypatch):
     # Large systems are factored in a block nested-dissection order (u, v, then the
     # sliding unknowns); lower the threshold so that this small disk takes that path.
-    import solver.linear_beltrami_solver as lbs_module
+    import solver.spd_factor as spd_factor
 
     uv, F, bnd = disk
     rng = np.random.default_rng(3)
@@ -138,11 +138,11 @@ def test_nested_dissection_order_of_large_systems_gives_the_same_map(disk, monke
     b = np.array([10, 200, 700])
     ref = LinearBeltramiSolver(uv, F)
     w_ref = ref.slide_step(mu, b, uv[b] * 0.9, uv, bnd)[0]
-    assert ref._pre[1].perm is None  # minimum degree below the threshold
-    monkeypatch.setattr(lbs_module, "MIN_UNKNOWNS", 100)
+    assert ref._pre[1].order is None  # minimum degree below the threshold
+    monkeypatch.setattr(spd_factor, "MIN_UNKNOWNS", 100)
     S = LinearBeltramiSolver(uv, F)
     w = S.slide_step(mu, b, uv[b] * 0.9, uv, bnd)[0]
-    perm = S._pre[1].perm
+    perm = S._pre[1].order
     assert perm is not None and np.array_equal(np.sort(perm), np.arange(len(perm)))
     n_free = len(uv) - len(b) - len(bnd)
     assert np.array_equal(perm[n_free:2 * n_free], perm[:n_free] + n_free)  # v ordered like u

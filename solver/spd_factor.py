@@ -1,0 +1,145 @@
+"""Factorisations of sparse symmetric positive-definite systems, built once, solved many times.
+
+The one building block behind every SPD system of the solver: the interior Laplacians of
+the disk conformal map and the linear Beltrami systems (docs/math.md section 3). A
+:class:`SPDFactor` factors a matrix in a given elimination order (or the backend's own),
+refactors a new matrix with the same pattern in the same order, and solves real and
+complex right-hand sides. The factoring itself is a backend's: :class:`SuperLU` is the
+default; another (a sparse Cholesky such as CHOLMOD) needs only the three methods of
+:class:`SuperLU` to be slotted in.
+"""
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from .errors import SolveError
+from .nested_dissection import nested_dissection
+
+#: Below this many unknowns SuperLU's own minimum-degree order is as good and needs no
+#: ordering pass (measured: a 34K-face scan's disk map 0.25 s with it, 0.5 s with ours);
+#: above, nested dissection avoids its blow-ups (298K faces: 42 s -> 5.5 s).
+MIN_UNKNOWNS = 100_000
+
+
+class SuperLU:
+    """The default backend: SciPy's SuperLU, Cholesky-like on an SPD matrix.
+
+    SciPy ships no sparse Cholesky. SuperLU in symmetric mode with diagonal pivots and no
+    row pivoting (``DiagPivotThresh = 0``) factors an SPD matrix stably. Its own
+    minimum-degree order (``MMD_AT_PLUS_A``) is the order when none is given.
+    """
+
+    @staticmethod
+    def factor(A, ordered):
+        """Factor the CSC matrix ``A``: in its own order when ``ordered``, else in SuperLU's."""
+        return spla.splu(A, permc_spec="NATURAL" if ordered else "MMD_AT_PLUS_A",
+                         options={"SymmetricMode": True, "DiagPivotThresh": 0.0})
+
+    @staticmethod
+    def solve(factor, b):
+        """Solve with a factor of :meth:`factor` for real ``b`` (N,) or (N,k)."""
+        return factor.solve(b)
+
+    @staticmethod
+    def order(factor):
+        """The elimination order a factor made in SuperLU's own order used, (N,) int64."""
+        return np.argsort(factor.perm_c)
+
+
+class SPDFactor:
+    """A sparse symmetric positive-definite matrix, factored for repeated solves.
+
+    Parameters
+    ----------
+    A : (N,N) scipy.sparse matrix
+        Symmetric positive definite.
+    order : (N,) int64, optional
+        Elimination order: ``A[order][:, order]`` is factored as it is (see
+        :func:`geometric_order`). None lets the backend order the unknowns itself.
+    what : str, optional
+        The system, as error messages name it.
+    backend : optional
+        Who factors (default :class:`SuperLU`): an object with ``factor(A_csc, ordered)``,
+        ``solve(factor, b)`` for real ``b`` and ``order(factor)``.
+
+    Raises
+    ------
+    SolveError
+        If the matrix cannot be factored (numerically singular).
+    """
+
+    def __init__(self, A, order=None, *, what="system", backend=SuperLU):
+        self.order = order
+        self.what = what
+        self.backend = backend
+        N = A.shape[0]
+        try:
+            if order is None:
+                self._factor = backend.factor(A.tocsc(), ordered=False)
+            else:
+                self._factor = backend.factor(A.tocsr()[order][:, order].tocsc(), ordered=True)
+        except RuntimeError as e:  # SuperLU: "Factor is exactly singular"
+            raise SolveError(f"cannot factor the {N}x{N} {what}: {e}") from e
+
+    def refactor(self, A):
+        """A factor of ``A`` (same size and pattern, new values) in this factor's order.
+
+        The order is reused, not computed again: the given one, or the one the backend
+        chose for this factor.
+        """
+        order = self.order if self.order is not None else self.backend.order(self._factor)
+        return type(self)(A, order, what=self.what, backend=self.backend)
+
+    def solve(self, b):
+        """Solve ``A x = b`` for real or complex ``b`` (N,) or (N,k).
+
+        A complex right-hand side is solved as its real and imaginary parts at once.
+        """
+        b = np.asarray(b)
+        if not np.iscomplexobj(b):
+            return self._solve_real(b)
+        N = b.shape[0]
+        re, im = b.real.reshape(N, -1), b.imag.reshape(N, -1)
+        x = self._solve_real(np.column_stack([re, im]))
+        k = re.shape[1]
+        return (x[:, :k] + 1j * x[:, k:]).reshape(b.shape)
+
+    def _solve_real(self, b):
+        if self.order is None:
+            return self.backend.solve(self._factor, b)
+        x = np.empty_like(b)
+        x[self.order] = self.backend.solve(self._factor, b[self.order])
+        return x
+
+
+def geometric_order(A, pos, *, copies=1, tail=0):
+    """A fill-reducing elimination order for a system of mesh unknowns, or None.
+
+    The system's unknowns are ``copies`` copies of the unknowns of the (N,N) block ``A``
+    (one per vertex, at ``pos``: the u and then the v coordinates of a map, say) followed by
+    ``tail`` other unknowns (sliding boundary parameters). One nested dissection of the
+    block (:func:`solver.nested_dissection.nested_dissection`) orders every copy and the tail
+    goes last: where the copies meet only through the tail, this halves the ordering work
+    and fills less than dissecting the whole system (298K faces: ordering 0.7 s against
+    1.6 s, then 43M entries and 4.5 s to factor, against 47M and 6.2 s).
+
+    Parameters
+    ----------
+    A : (N,N) scipy.sparse matrix
+        The block of one copy (only its pattern is used).
+    pos : (N,d) float64
+        A position per unknown of the block.
+    copies, tail : int
+
+    Returns
+    -------
+    order : (copies*N + tail,) int64 or None
+        None below :data:`MIN_UNKNOWNS` unknowns in all, where the backend's own order is
+        as good.
+    """
+    N = A.shape[0]
+    total = copies * N + tail
+    if total < MIN_UNKNOWNS:
+        return None
+    q = nested_dissection(A, pos)
+    return np.concatenate([c * N + q for c in range(copies)] + [np.arange(copies * N, total)])
