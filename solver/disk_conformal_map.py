@@ -139,39 +139,7 @@ def disk_conformal_map(V, F):
     w = np.empty(n, dtype=np.complex128)
     w[loop] = _unit(theta)
     w[inner] = w_in
-    # Negative cotangent weights (non-Delaunay edges) can fold a harmonic map; positive
-    # weights cannot (Tutte / Floater, the boundary being a strictly convex polygon). The
-    # clamped cotangent weights stay close to conformal; uniform weights are the
-    # best-conditioned embedding when those round a needle triangle to zero area.
-    # The folds are few and local (ICT's face: 56 of 18.6K triangles, 298 of 298K), so
-    # the positive weights are first solved on a patch around them, the rest of the map
-    # held: a small system instead of a second factorisation of the whole one. A patch
-    # that leaves folds grows around them too.
-    patched = False
-    for fallback in ("clamped cotangent", "uniform"):
-        folded = signed_areas(w, F) <= 0
-        if not folded.any():
-            break
-        c = cot if fallback == "clamped cotangent" else np.ones_like(cot)
-        Lp = _stiffness(F, c, n, clamp=True)
-        seed = np.zeros(n, dtype=bool)
-        for rings in _REPAIR_RINGS:
-            seed[F[folded].ravel()] = True
-            patch = _patch_solve(w, F, Lp, is_b, seed, rings)
-            if patch is None:
-                break
-            folded = signed_areas(patch, F) <= 0
-            if not folded.any():
-                w, patched = patch, True
-                break
-        if folded.any():
-            Lp_ii, Lp_ib, _, _ = _blocks(Lp, inner, loop)
-            w[inner] = lu.refactor(Lp_ii).solve(-(Lp_ib @ w[loop]))
-    if not np.all(signed_areas(w, F) > 0):
-        raise SolveError(
-            f"harmonic start map folds {int(np.sum(signed_areas(w, F) <= 0))} of "
-            f"{len(F)} triangles even with uniform positive weights (degenerate triangles?)"
-        )
+    w, patched = _unfold(w, F, cot, inner, loop, is_b, lu)
     steps = _PATCHED_STEPS if patched else _BELTRAMI_STEPS
     w = _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, lu)
     uv = np.c_[w.real, w.imag]
@@ -236,6 +204,48 @@ def _blocks(K, inner, loop):
     return K_i[:, inner].tocsc(), K_i[:, loop].tocsr(), K_b[:, inner].tocsr(), K_b[:, loop].tocsr()
 
 
+def _unfold(w, F, cot, inner, loop, is_b, lu):
+    """The harmonic map ``w`` (n,) complex with its folds repaired; and whether by a patch.
+
+    Negative cotangent weights (non-Delaunay edges) can fold a harmonic map; positive
+    weights cannot (Tutte / Floater, the boundary being a strictly convex polygon). The
+    clamped cotangent weights stay close to conformal; uniform weights are the
+    best-conditioned embedding when those round a needle triangle to zero area.
+    The folds are few and local (ICT's face: 56 of 18.6K triangles, 298 of 298K), so
+    the positive weights are first solved on a patch around them, the rest of the map
+    held: a small system instead of a second factorisation of the whole one. A patch
+    that leaves folds grows around them too. ``lu`` is the factor of the interior block,
+    whose order the whole-interior fallback reuses.
+    """
+    n = len(w)
+    patched = False
+    for fallback in ("clamped cotangent", "uniform"):
+        folded = signed_areas(w, F) <= 0
+        if not folded.any():
+            break
+        c = cot if fallback == "clamped cotangent" else np.ones_like(cot)
+        Lp = _stiffness(F, c, n, clamp=True)
+        seed = np.zeros(n, dtype=bool)
+        for rings in _REPAIR_RINGS:
+            seed[F[folded].ravel()] = True
+            patch = _patch_solve(w, F, Lp, is_b, seed, rings)
+            if patch is None:
+                break
+            folded = signed_areas(patch, F) <= 0
+            if not folded.any():
+                w, patched = patch, True
+                break
+        if folded.any():
+            Lp_ii, Lp_ib, _, _ = _blocks(Lp, inner, loop)
+            w[inner] = lu.refactor(Lp_ii).solve(-(Lp_ib @ w[loop]))
+    if not np.all(signed_areas(w, F) > 0):
+        raise SolveError(
+            f"harmonic start map folds {int(np.sum(signed_areas(w, F) <= 0))} of "
+            f"{len(F)} triangles even with uniform positive weights (degenerate triangles?)"
+        )
+    return w, patched
+
+
 def _patch_solve(w, F, Lp, is_b, seed, rings):
     """``w`` with the interior vertices within ``rings`` rings of the ``seed`` vertices
     replaced by the harmonic map of weights ``Lp`` (n,n) with the rest held; None when the
@@ -265,6 +275,126 @@ def _arc_length_angles(V, loop):
     return 2 * np.pi * np.concatenate([[0.0], np.cumsum(el)[:-1]]) / el.sum()
 
 
+class _LBFGS:
+    """Limited-memory BFGS directions for both quasi-Newton loops: the two-loop recursion
+    over the last ``_MEMORY`` curvature pairs on top of an initial inverse Hessian
+    (J. Nocedal and S. J. Wright, Numerical Optimization, 2nd ed., Algorithm 7.4).
+
+    ``dot`` is the inner product of the unknowns (real, or complex as vectors of R^2n).
+    """
+
+    def __init__(self, dot):
+        self.dot = dot
+        self.S, self.Y = [], []
+
+    def reset(self):
+        """Forget the curvature pairs."""
+        self.S, self.Y = [], []
+
+    def remember(self, s, y):
+        """Keep the pair (step ``s``, gradient change ``y``) if its curvature is positive."""
+        if self.dot(y, s) > 0:
+            self.S.append(s)
+            self.Y.append(y)
+            self.S, self.Y = self.S[-_MEMORY:], self.Y[-_MEMORY:]
+
+    def direction(self, g, h0):
+        """A step direction at gradient ``g`` and its slope ``dot(g, d)``.
+
+        ``h0(v)`` applies the initial inverse Hessian. Where the recursion's direction is
+        not downhill, the pairs are forgotten and ``-h0(g)`` is taken; the slope is not
+        negative only if that is not downhill either.
+        """
+        d = -self._two_loop(g, h0)
+        slope = self.dot(g, d)
+        if not slope < 0:
+            self.reset()
+            d = -h0(g)
+            slope = self.dot(g, d)
+        return d, slope
+
+    def _two_loop(self, g, h0):
+        q = g.copy()
+        coef = []
+        for s, y in reversed(list(zip(self.S, self.Y))):
+            a = self.dot(s, q) / self.dot(y, s)
+            coef.append(a)
+            q -= a * y
+        r = h0(q)
+        for (s, y), a in zip(zip(self.S, self.Y), reversed(coef)):
+            r += s * (a - self.dot(y, r) / self.dot(y, s))
+        return r
+
+
+class _DiskBoundary:
+    """The conformal energy ``E_D - A`` as a function of the boundary angles, the interior
+    harmonic; its preconditioner and the Moebius recentring (see the module docstring).
+
+    ``lu`` factors the interior block ``L_ii``; ``mass_b``, ``mass_i`` are the vertex areas
+    of the boundary and interior vertices; no boundary gap may fall below ``gap_min``.
+    """
+
+    def __init__(self, lu, L_ib, L_bi, L_bb, mass_b, mass_i, gap_min):
+        self.lu, self.L_ib, self.L_bi, self.L_bb = lu, L_ib, L_bi, L_bb
+        self.mass_b, self.mass_i, self.gap_min = mass_b, mass_i, gap_min
+        self.m_tot = mass_b.sum() + mass_i.sum()
+        n_grid = 1 << int(np.ceil(np.log2(8 * len(mass_b))))
+        self.n_grid = n_grid
+        self.grid = np.arange(n_grid) * (2 * np.pi / n_grid)
+        k = np.arange(n_grid // 2 + 1)
+        self.inv_h = np.zeros(len(k))
+        self.inv_h[2:] = 1.0 / (k[2:] - 1.0)
+
+    def evaluate(self, th):
+        """``(wb, wi, energy, gradient)`` at the boundary angles ``th``."""
+        wb = _unit(th)
+        wi = self.lu.solve(-(self.L_ib @ wb))
+        gd = self.L_bb @ wb + self.L_bi @ wi
+        e_d = 0.5 * np.real(np.vdot(wb, gd))
+        nxt, prv = np.roll(wb, -1), np.roll(wb, 1)
+        area = 0.5 * np.sum(np.imag(np.conj(wb) * nxt))
+        g = gd + 0.5j * (nxt - prv)  # gradient of E_D - A in (x + i y)
+        return wb, wi, e_d - area, np.real(np.conj(g) * 1j * wb)
+
+    def precondition(self, th, g):
+        """The disk's Newton step for the gradient ``g``: ``1 / (|k| - 1)`` on Fourier mode
+        ``k``, by FFT on a uniform grid (``g_b`` ~ L2 gradient density times node spacing)."""
+        h = 0.5 * (np.roll(th, -1) - np.roll(th, 1))
+        h[0] += np.pi
+        h[-1] += np.pi
+        r = np.interp(self.grid, th, g / h, period=2 * np.pi)
+        r = np.fft.irfft(np.fft.rfft(r) * self.inv_h, self.n_grid)
+        return np.interp(th, self.grid, r, period=2 * np.pi)
+
+    def centred(self, th, wb, wi, tol=1e-9):
+        """Angles of the boundary after the disk Moebius map that sends the image's
+        area-weighted centroid ``c`` to 0 (at most ``|c| = 1/2`` at a time: a folded
+        harmonic map can put ``c`` anywhere), or None if ``c`` is within ``tol`` of 0 or a
+        gap would fall below the floor."""
+        c = (self.mass_b @ wb + self.mass_i @ wi) / self.m_tot
+        if not abs(c) >= tol:
+            return None
+        c *= min(1.0, 0.5 / abs(c))
+        wm = (wb - c) / (1 - np.conj(c) * wb)
+        gaps = np.mod(np.angle(np.roll(wm, -1) / wm), 2 * np.pi)
+        if not (np.min(gaps) > self.gap_min and abs(np.sum(gaps) - 2 * np.pi) < 1e-9):
+            return None
+        return np.angle(wm[0]) + np.concatenate([[0.0], np.cumsum(gaps[:-1])])
+
+    def line_search(self, th, d, energy, slope):
+        """Backtracking (Armijo) along ``d`` keeping every gap above the floor: the step
+        ``t``, the angles and :meth:`evaluate` there, or None."""
+        t = 1.0
+        while t > 1e-6:
+            th_new = th + t * d
+            if np.min(np.diff(th_new, append=th_new[0] + 2 * np.pi)) > self.gap_min:
+                state = self.evaluate(th_new)
+                if state[2] <= energy + 1e-4 * t * slope:
+                    return t, th_new, state
+            t *= 0.5
+        return None
+
+
 def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
     """Minimise ``E_D - A`` over boundary angles (interior harmonic); see module docstring.
 
@@ -275,113 +405,47 @@ def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
 
     Returns the boundary angles (nb,) (increasing, span 2 pi) and the interior image.
     """
-    nb = len(loop)
-    n_grid = 1 << int(np.ceil(np.log2(8 * nb)))
-    grid = np.arange(n_grid) * (2 * np.pi / n_grid)
-    k = np.arange(n_grid // 2 + 1)
-    inv_h = np.zeros(len(k))
-    inv_h[2:] = 1.0 / (k[2:] - 1.0)
-    m_tot = mass_b.sum() + mass_i.sum()
-
-    def evaluate(th):
-        wb = _unit(th)
-        wi = lu.solve(-(L_ib @ wb))
-        gd = L_bb @ wb + L_bi @ wi
-        e_d = 0.5 * np.real(np.vdot(wb, gd))
-        nxt, prv = np.roll(wb, -1), np.roll(wb, 1)
-        area = 0.5 * np.sum(np.imag(np.conj(wb) * nxt))
-        g = gd + 0.5j * (nxt - prv)  # gradient of E_D - A in (x + i y)
-        return wb, wi, e_d - area, np.real(np.conj(g) * 1j * wb)
-
-    def precondition(th, g):
-        # g_b ~ (L2 gradient density) * (node spacing); Newton step of the disk's Hessian.
-        h = 0.5 * (np.roll(th, -1) - np.roll(th, 1))
-        h[0] += np.pi
-        h[-1] += np.pi
-        r = np.interp(grid, th, g / h, period=2 * np.pi)
-        r = np.fft.irfft(np.fft.rfft(r) * inv_h, n_grid)
-        return np.interp(th, grid, r, period=2 * np.pi)
-
-    def centred(th, wb, wi, tol=1e-9):
-        # Angles of the boundary after the disk Moebius map that sends the image's
-        # area-weighted centroid c to 0 (at most |c| = 1/2 at a time: a folded harmonic
-        # map can put c anywhere), or None if c is within tol of 0 or a gap would fall
-        # below the floor.
-        c = (mass_b @ wb + mass_i @ wi) / m_tot
-        if not abs(c) >= tol:
-            return None
-        c *= min(1.0, 0.5 / abs(c))
-        wm = (wb - c) / (1 - np.conj(c) * wb)
-        gaps = np.mod(np.angle(np.roll(wm, -1) / wm), 2 * np.pi)
-        if not (np.min(gaps) > gap_min and abs(np.sum(gaps) - 2 * np.pi) < 1e-9):
-            return None
-        return np.angle(wm[0]) + np.concatenate([[0.0], np.cumsum(gaps[:-1])])
-
     theta = _arc_length_angles(V, loop)
     # The conformal boundary can squeeze arcs exponentially (spikes, cortex folds); keep
     # every gap above a floor so that no boundary triangle degenerates in floating point.
-    gap_min = min(_MIN_GAP * 2 * np.pi / nb, 0.5 * np.min(np.diff(theta, append=2 * np.pi)))
-    wb, wi, energy, g = evaluate(theta)
-    th_c = centred(theta, wb, wi)
+    gap_min = min(_MIN_GAP * 2 * np.pi / len(loop), 0.5 * np.min(np.diff(theta, append=2 * np.pi)))
+    disk = _DiskBoundary(lu, L_ib, L_bi, L_bb, mass_b, mass_i, gap_min)
+    wb, wi, energy, g = disk.evaluate(theta)
+    th_c = disk.centred(theta, wb, wi)
     if th_c is not None:
         theta = th_c
-        wb, wi, energy, g = evaluate(theta)
-    S, Y = [], []
+        wb, wi, energy, g = disk.evaluate(theta)
+    lbfgs = _LBFGS(lambda a, b: a @ b)
     for _ in range(_MAX_BOUNDARY_ITERATIONS):
-        # L-BFGS two-loop recursion with the FFT preconditioner as the initial inverse Hessian.
-        q = g.copy()
-        coef = []
-        for s_, y_ in reversed(list(zip(S, Y))):
-            a = (s_ @ q) / (y_ @ s_)
-            coef.append(a)
-            q -= a * y_
-        r = precondition(theta, q)
-        for (s_, y_), a in zip(zip(S, Y), reversed(coef)):
-            r += s_ * (a - (y_ @ r) / (y_ @ s_))
-        d = -r
-        slope = g @ d
+        d, slope = lbfgs.direction(g, lambda q: disk.precondition(theta, q))
         if not slope < 0:
-            S, Y = [], []
-            d = -precondition(theta, g)
-            slope = g @ d
-            if not slope < 0:
-                break
-        t = 1.0
-        accepted = False
-        while t > 1e-6:
-            th_new = theta + t * d
-            if np.min(np.diff(th_new, append=th_new[0] + 2 * np.pi)) > gap_min:
-                wb_n, wi_n, e_n, g_n = evaluate(th_new)
-                if e_n <= energy + 1e-4 * t * slope:
-                    accepted = True
-                    break
-            t *= 0.5
-        if not accepted:
             break
+        found = disk.line_search(theta, d, energy, slope)
+        if found is None:
+            break
+        t, th_new, (wb_n, wi_n, e_n, g_n) = found
         s_, y_ = th_new - theta, g_n - g
         if t < 1.0:
-            S, Y = [], []  # far from the quadratic regime: curvature pairs would mislead
-        elif y_ @ s_ > 0:
-            S.append(s_)
-            Y.append(y_)
-            S, Y = S[-_MEMORY:], Y[-_MEMORY:]
+            lbfgs.reset()  # far from the quadratic regime: curvature pairs would mislead
+        else:
+            lbfgs.remember(s_, y_)
         decrease = energy - e_n
         theta, wb, wi, energy, g = th_new, wb_n, wi_n, e_n, g_n
         # The discrete energy is not exactly Moebius invariant and falls towards the
         # degenerate maps that crowd the mesh at one boundary point: recentre whenever the
         # steps have moved the centroid visibly (and restart the curvature pairs).
-        th_c = centred(theta, wb, wi, tol=_RECENTRE)
+        th_c = disk.centred(theta, wb, wi, tol=_RECENTRE)
         if th_c is not None:
             theta = th_c
-            wb, wi, energy, g = evaluate(theta)
-            S, Y = [], []
+            wb, wi, energy, g = disk.evaluate(theta)
+            lbfgs.reset()
             continue
         if decrease <= _ENERGY_RTOL * energy or np.max(np.abs(s_)) < _ANGLE_TOL:
             break
-    th_c = centred(theta, wb, wi, tol=1e-4)  # a last recentring, unless already close
+    th_c = disk.centred(theta, wb, wi, tol=1e-4)  # a last recentring, unless already close
     if th_c is not None:
         theta = th_c
-        wb, wi, energy, g = evaluate(theta)
+        wb, wi, energy, g = disk.evaluate(theta)
     return theta, wi
 
 
@@ -424,26 +488,11 @@ def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
     P_ii = _blocks(_stiffness(F, cot, n, weight=weight), inner, loop)[0]
     lu = like.refactor(P_ii)
     g = gradient(mu, fz)[inner]
-    S, Y = [], []
+    lbfgs = _LBFGS(_rdot)  # the Gauss-Newton matrix as the initial Hessian
     for _ in range(steps):
-        # L-BFGS two-loop recursion, the Gauss-Newton matrix as the initial Hessian.
-        q = g.copy()
-        coef = []
-        for s_, y_ in reversed(list(zip(S, Y))):
-            a = _rdot(s_, q) / _rdot(y_, s_)
-            coef.append(a)
-            q -= a * y_
-        r = lu.solve(q)
-        for (s_, y_), a in zip(zip(S, Y), reversed(coef)):
-            r += s_ * (a - _rdot(y_, r) / _rdot(y_, s_))
-        d = -r
-        slope = _rdot(g, d)
+        d, slope = lbfgs.direction(g, lu.solve)
         if not slope < 0:
-            S, Y = [], []
-            d = -lu.solve(g)
-            slope = _rdot(g, d)
-            if not slope < 0:
-                break
+            break
         t = 1.0
         while t > 1e-4:
             trial = w.copy()
@@ -456,11 +505,7 @@ def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
         else:
             break
         g_n = gradient(mu_n, fz_n)[inner]
-        s_, y_ = t * d, g_n - g
-        if _rdot(y_, s_) > 0:
-            S.append(s_)
-            Y.append(y_)
-            S, Y = S[-_MEMORY:], Y[-_MEMORY:]
+        lbfgs.remember(t * d, g_n - g)
         w, val, mu, fz, g = trial, v_n, mu_n, fz_n, g_n
     return w
 
