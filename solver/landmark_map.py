@@ -16,12 +16,15 @@ from .beltrami_coefficient import affine_coefficients, beltrami_coefficient, sig
 from .boundary_loop import boundary_loop
 from .convex_step import check_weights, harmonic_step, teichmuller_dual, teichmuller_step
 from .errors import LandmarkError, SolveError
+from .landmarks import FacePoint, validate_landmark_list
 from .linear_beltrami_solver import LinearBeltramiSolver
 from .moebius import fit_disk_moebius
 from .quadratic_differentials import quadratic_differential_rows
 from .run_generator import run_generator
+from .tolerances import BARY_CORNER, DISTINCT
 from .validate import coerce_mesh
 
+#: The landmark maps between disks: the extremal map, and the least harmonic energy.
 METHODS = ("teichmuller", "harmonic")
 
 #: Relative residual of the conjugate-gradient Beltrami solves between refactorisations.
@@ -89,66 +92,44 @@ class LandmarkMap:
     converged: bool = True
 
 
-def _landmark_parts(x):
-    if hasattr(x, "face") and hasattr(x, "bary"):
-        return int(x.face), np.asarray(x.bary, dtype=np.float64)
-    if isinstance(x, (tuple, list)) and len(x) == 2 and np.ndim(x[1]) == 1:
-        return int(x[0]), np.asarray(x[1], dtype=np.float64)
-    if isinstance(x, (int, np.integer)):
-        return int(x), None
-    raise LandmarkError(f"landmark {x!r} is neither a vertex id nor a (face, bary) point")
-
-
 class _Landmarks:
     """Landmarks as constraints of the Beltrami solve.
 
     A vertex landmark is a Dirichlet vertex. A point inside a face is held exactly by
     tying one corner of its face to the other two (`w_e = (q - b_1 w_1 - b_2 w_2) / b_e`),
-    so the PL map of the given mesh sends the point itself to its target.
+    so the PL map of the given mesh sends the point itself to its target. A point within
+    ``BARY_CORNER`` of a corner is held as that corner.
     """
 
     def __init__(self, uv, F, b, bnd):
-        n, m = len(uv), len(F)
-        on_bnd = np.zeros(n, bool)
+        on_bnd = np.zeros(len(uv), bool)
         on_bnd[bnd] = True
         self.kind = []  # per landmark: ("v", vertex) or ("f", face, bary)
-        for j, x in enumerate(b):
-            f, bary = _landmark_parts(x)
-            if bary is None:
-                if not 0 <= f < n:
-                    raise LandmarkError(f"landmark {j} is vertex {f} but the mesh has {n} vertices")
-                if on_bnd[f]:
-                    raise LandmarkError(f"landmark {j} (vertex {f}) is on the boundary; landmarks must be interior")
-                self.kind.append(("v", f))
+        for j, x in enumerate(validate_landmark_list(b, uv, F)):
+            if not isinstance(x, FacePoint):
+                self.kind.append(("v", x))
                 continue
-            if not 0 <= f < m:
-                raise LandmarkError(f"landmark {j} is in face {f} but the mesh has {m} faces")
-            if bary.shape != (3,) or not np.all(np.isfinite(bary)) or np.any(bary < -1e-9) \
-                    or abs(bary.sum() - 1) > 1e-6:
-                raise LandmarkError(f"landmark {j} has barycentric coordinates {np.round(bary, 9).tolist()}; "
-                                    "need 3 non-negative numbers summing to 1")
-            bary = np.clip(bary, 0, None)
-            bary = bary / bary.sum()
-            corners = F[f]
-            if bary.max() > 1 - 1e-9:
-                v = int(corners[np.argmax(bary)])
+            f, bary = x.face, np.asarray(x.bary)
+            if bary.max() > 1 - BARY_CORNER:
+                v = int(F[f][np.argmax(bary)])
                 if on_bnd[v]:
                     raise LandmarkError(f"landmark {j} (at vertex {v} of face {f}) is on the boundary")
                 self.kind.append(("v", v))
                 continue
-            support = corners[bary > 1e-12]
-            if np.all(on_bnd[support]) and len(support) <= 2:
-                raise LandmarkError(f"landmark {j} (face {f}, bary {np.round(bary, 6).tolist()}) lies on the boundary")
             self.kind.append(("f", f, bary))
         verts = [k[1] for k in self.kind if k[0] == "v"]
         if len(set(verts)) < len(verts):
             dup = [v for v in verts if verts.count(v) > 1][0]
             raise LandmarkError(f"two landmarks are on vertex {dup}")
-        # choose the eliminated corner of every face point: interior, not a landmark,
-        # not used by another tie
-        used = set(verts)
         self.vidx = [j for j, k in enumerate(self.kind) if k[0] == "v"]
         self.vid = np.array(verts, dtype=np.int64)
+        self._tie_face_points(F, on_bnd, set(verts))
+        self.F = F
+        self.p = self.image(uv[:, 0] + 1j * uv[:, 1])
+
+    def _tie_face_points(self, F, on_bnd, used):
+        """Choose the eliminated corner of every face point: interior, not a landmark, not
+        used by another tie, of weight at least 0.2 (``used``: the vertex landmarks)."""
         self.fidx, self.elim, self.others, self.eb, self.ob = [], [], [], [], []
         claimed = set()
         for j, k in enumerate(self.kind):
@@ -182,8 +163,6 @@ class _Landmarks:
         self.others = np.array(self.others, dtype=np.int64).reshape(-1, 2)
         self.eb = np.array(self.eb)
         self.ob = np.array(self.ob).reshape(-1, 2)
-        self.F = F
-        self.p = self.image(uv[:, 0] + 1j * uv[:, 1])
 
     def __len__(self):
         return len(self.kind)
@@ -215,8 +194,6 @@ class _Landmarks:
 def _check_inputs(uv, F, b, bc):
     uv, F = coerce_mesh(uv, F, planar=True)
     bc = np.asarray(bc, dtype=np.float64).reshape(-1, 2)
-    if len(b) == 0:
-        raise LandmarkError("no landmarks given")
     if len(b) != len(bc):
         raise LandmarkError(f"{len(b)} landmarks but {len(bc)} targets")
     r = np.linalg.norm(bc, axis=1)
@@ -230,7 +207,7 @@ def _check_inputs(uv, F, b, bc):
 
 def _distinct(z, what):
     d = np.abs(z[:, None] - z[None, :]) + np.eye(len(z))
-    if len(z) > 1 and d.min() < 1e-12:
+    if len(z) > 1 and d.min() < DISTINCT:
         i, j = np.unravel_index(np.argmin(d), d.shape)
         raise LandmarkError(f"{what} {i} and {j} are at the same point ({z[i].real:.6g}, {z[i].imag:.6g})")
 

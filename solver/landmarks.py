@@ -30,54 +30,80 @@ class FacePoint(NamedTuple):
     bary: Tuple[float, float, float]
 
 
+def is_face_point(x):
+    """Whether the landmark ``x`` is a point inside a face rather than a vertex id.
+
+    The one test the solver uses: a :class:`FacePoint` (or any object with ``face`` and
+    ``bary``) or a ``(face, (a, b, c))`` pair is a face point; anything else is read as a
+    vertex id.
+    """
+    if hasattr(x, "face") and hasattr(x, "bary"):
+        return True
+    return isinstance(x, tuple) and len(x) == 2 and np.ndim(x[1]) == 1
+
+
+def _face_and_bary(x):
+    return (x.face, x.bary) if hasattr(x, "face") else x
+
+
 def _where(source):
     return f"{source}: " if source else ""
 
 
-def _parse_value(name, value, where):
-    """A JSON value to int | FacePoint (types, signs and sums only; no mesh yet)."""
+def _parse_value(label, value, where):
+    """A landmark value to int | FacePoint (types, signs and sums only; no mesh yet).
+
+    ``label`` names the landmark in messages (``'nose_tip'``, or a position ``3``). JSON's
+    ``{"face": f, "bary": [a, b, c]}`` and the face points of :func:`is_face_point` become
+    FacePoints with ``bary`` clipped at 0 and normalised.
+    """
     if isinstance(value, bool):
-        raise LandmarkError(f"{where}landmark '{name}' is {json.dumps(value)}, expected a vertex id (non-negative integer)")
+        raise LandmarkError(f"{where}landmark {label} is {json.dumps(value)}, expected a vertex id (non-negative integer)")
     if isinstance(value, numbers.Integral):
         if value < 0:
-            raise LandmarkError(f"{where}landmark '{name}' is vertex {value}; vertex ids are 0-based and non-negative")
+            raise LandmarkError(f"{where}landmark {label} is vertex {value}; vertex ids are 0-based and non-negative")
         return int(value)
     if isinstance(value, numbers.Real):
         if math.isfinite(value) and float(value).is_integer():
-            return _parse_value(name, int(value), where)
-        raise LandmarkError(f"{where}landmark '{name}' is {value!r}, expected a vertex id (non-negative integer)")
-    if isinstance(value, FacePoint) or (isinstance(value, dict) and set(value) == {"face", "bary"}):
-        face, bary = (value.face, value.bary) if isinstance(value, FacePoint) else (value["face"], value["bary"])
-        if isinstance(face, bool) or not isinstance(face, numbers.Integral):
-            if not (isinstance(face, numbers.Real) and math.isfinite(face) and float(face).is_integer()):
-                raise LandmarkError(f"{where}landmark '{name}' has face {face!r}, expected a face index (non-negative integer)")
-        face = int(face)
-        if face < 0:
-            raise LandmarkError(f"{where}landmark '{name}' is on face {face}; face indices are 0-based and non-negative")
-        try:
-            b = np.asarray(bary, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise LandmarkError(f"{where}landmark '{name}' has bary {bary!r}, expected 3 numbers") from None
-        if b.shape != (3,) or not np.all(np.isfinite(b)):
-            raise LandmarkError(f"{where}landmark '{name}' has bary {bary!r}, expected 3 finite numbers")
-        if np.any(b < -BARY_NEG):
-            raise LandmarkError(f"{where}landmark '{name}' has a negative barycentric coordinate in {b.tolist()}")
-        if abs(b.sum() - 1.0) > BARY_SUM:
-            raise LandmarkError(
-                f"{where}landmark '{name}' has bary {b.tolist()} summing to {b.sum():.9g}, expected 1"
-            )
-        b = np.clip(b, 0.0, None)
-        b = b / b.sum()
-        return FacePoint(face, tuple(float(x) for x in b))
+            return _parse_value(label, int(value), where)
+        raise LandmarkError(f"{where}landmark {label} is {value!r}, expected a vertex id (non-negative integer)")
+    if isinstance(value, dict) and set(value) == {"face", "bary"}:
+        return _parse_face_point(label, value["face"], value["bary"], where)
+    if is_face_point(value):
+        return _parse_face_point(label, *_face_and_bary(value), where)
     if isinstance(value, dict):
         raise LandmarkError(
-            f"{where}landmark '{name}' is an object with keys {sorted(value)}, "
+            f"{where}landmark {label} is an object with keys {sorted(value)}, "
             "expected {\"face\": f, \"bary\": [a, b, c]}"
         )
     raise LandmarkError(
-        f"{where}landmark '{name}' is {type(value).__name__} {json.dumps(value) if isinstance(value, (list, str)) else value!r}, "
+        f"{where}landmark {label} is {type(value).__name__} {json.dumps(value) if isinstance(value, (list, str)) else value!r}, "
         "expected a vertex id or {\"face\": f, \"bary\": [a, b, c]}"
     )
+
+
+def _parse_face_point(label, face, bary, where):
+    if isinstance(face, bool) or not isinstance(face, numbers.Integral):
+        if not (isinstance(face, numbers.Real) and math.isfinite(face) and float(face).is_integer()):
+            raise LandmarkError(f"{where}landmark {label} has face {face!r}, expected a face index (non-negative integer)")
+    face = int(face)
+    if face < 0:
+        raise LandmarkError(f"{where}landmark {label} is on face {face}; face indices are 0-based and non-negative")
+    try:
+        b = np.asarray(bary, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise LandmarkError(f"{where}landmark {label} has bary {bary!r}, expected 3 numbers") from None
+    if b.shape != (3,) or not np.all(np.isfinite(b)):
+        raise LandmarkError(f"{where}landmark {label} has bary {bary!r}, expected 3 finite numbers")
+    if np.any(b < -BARY_NEG):
+        raise LandmarkError(f"{where}landmark {label} has a negative barycentric coordinate in {b.tolist()}")
+    if abs(b.sum() - 1.0) > BARY_SUM:
+        raise LandmarkError(
+            f"{where}landmark {label} has bary {b.tolist()} summing to {b.sum():.9g}, expected 1"
+        )
+    b = np.clip(b, 0.0, None)
+    b = b / b.sum()
+    return FacePoint(face, tuple(float(x) for x in b))
 
 
 def read_landmarks(path):
@@ -137,7 +163,7 @@ def read_landmarks(path):
     if not data:
         raise LandmarkError(f"{path}: no landmarks (the object is empty)")
     where = f"{path}: "
-    return {str(k): _parse_value(k, v, where) for k, v in data.items()}
+    return {str(k): _parse_value(f"'{k}'", v, where) for k, v in data.items()}
 
 
 def validate_landmarks(landmarks, V, F, source=None):
@@ -169,55 +195,87 @@ def validate_landmarks(landmarks, V, F, source=None):
     where = _where(source)
     if not isinstance(landmarks, dict) or not landmarks:
         raise LandmarkError(f"{where}no landmarks")
-    V = np.asarray(V)
+    checked = _on_mesh([(f"'{name}'", value) for name, value in landmarks.items()], len(V), F, where)
+    return dict(zip(landmarks, checked))
+
+
+def validate_landmark_list(b, V, F):
+    """Check a sequence of landmarks against a mesh, as :func:`validate_landmarks` does.
+
+    The disk-level solvers take their landmarks this way; messages name a landmark by
+    its position in ``b``.
+
+    Parameters
+    ----------
+    b : sequence of int, FacePoint or (face, bary)
+    V : (n,d) float64
+    F : (m,3) int64
+
+    Returns
+    -------
+    landmarks : list of int | FacePoint
+
+    Raises
+    ------
+    LandmarkError
+        As :func:`validate_landmarks`.
+    """
+    if len(b) == 0:
+        raise LandmarkError("no landmarks given")
+    return _on_mesh([(str(j), x) for j, x in enumerate(b)], len(V), F, "")
+
+
+def _on_mesh(items, n, F, where):
+    """``[(label, value)]`` parsed and checked against a mesh of ``n`` vertices ``F``."""
     F = np.asarray(F, dtype=np.int64)
-    n, m = len(V), len(F)
     E = boundary_edges(F)
     on_bnd = np.zeros(n, dtype=bool)
     on_bnd[E.ravel()] = True
     bnd_edges = set(zip(np.minimum(E[:, 0], E[:, 1]).tolist(), np.maximum(E[:, 0], E[:, 1]).tolist()))
-
-    out = {}
+    out = []
     seen = {}
-    for name, value in landmarks.items():
-        lm = _parse_value(name, value, where)
+    for label, value in items:
+        lm = _parse_value(label, value, where)
         if isinstance(lm, FacePoint):
-            if lm.face >= m:
-                raise LandmarkError(f"{where}landmark '{name}' is on face {lm.face} but the mesh has {m} faces")
-            corners = F[lm.face]
-            b = np.asarray(lm.bary)
-            support = np.flatnonzero(b > BARY_ZERO)
-            if len(support) == 1:
-                lm = int(corners[support[0]])
-            elif len(support) == 2:
-                a, c = sorted(int(x) for x in corners[support])
-                if (a, c) in bnd_edges:
-                    raise LandmarkError(
-                        f"{where}landmark '{name}' (face {lm.face}, bary {list(lm.bary)}) is on boundary "
-                        f"edge ({a}, {c}); landmarks must be inside the mesh"
-                    )
-                t = float(b[support[list(corners[support]).index(a)]])
-                key = ("edge", a, c, round(t, 9))
-            else:
-                # canonical order of the corners so the same point on another face's
-                # rotation compares equal
-                o = np.argsort(corners)
-                key = ("face", tuple(corners[o].tolist()), tuple(round(float(x), 9) for x in b[o]))
+            lm, key = _face_point_on_mesh(label, lm, F, bnd_edges, where)
         if not isinstance(lm, FacePoint):
             if lm >= n:
-                raise LandmarkError(f"{where}landmark '{name}' is vertex {lm} but the mesh has {n} vertices")
+                raise LandmarkError(f"{where}landmark {label} is vertex {lm} but the mesh has {n} vertices")
             if on_bnd[lm]:
                 raise LandmarkError(
-                    f"{where}landmark '{name}' is vertex {lm}, which is on the mesh boundary; "
+                    f"{where}landmark {label} is vertex {lm}, which is on the mesh boundary; "
                     "landmarks must be inside the mesh"
                 )
             key = ("vertex", lm)
         if key in seen:
             what = f"vertex {lm}" if key[0] == "vertex" else "the same point"
-            raise LandmarkError(f"{where}landmarks '{seen[key]}' and '{name}' are both on {what}")
-        seen[key] = name
-        out[name] = lm
+            raise LandmarkError(f"{where}landmarks {seen[key]} and {label} are both on {what}")
+        seen[key] = label
+        out.append(lm)
     return out
+
+
+def _face_point_on_mesh(label, lm, F, bnd_edges, where):
+    """A parsed FacePoint on the mesh: the vertex it is at, or itself and a key that is the
+    same for the same point given on another face or in another corner order."""
+    if lm.face >= len(F):
+        raise LandmarkError(f"{where}landmark {label} is on face {lm.face} but the mesh has {len(F)} faces")
+    corners = F[lm.face]
+    b = np.asarray(lm.bary)
+    support = np.flatnonzero(b > BARY_ZERO)
+    if len(support) == 1:
+        return int(corners[support[0]]), None
+    if len(support) == 2:
+        a, c = sorted(int(x) for x in corners[support])
+        if (a, c) in bnd_edges:
+            raise LandmarkError(
+                f"{where}landmark {label} (face {lm.face}, bary {list(lm.bary)}) is on boundary "
+                f"edge ({a}, {c}); landmarks must be inside the mesh"
+            )
+        t = float(b[support[list(corners[support]).index(a)]])
+        return lm, ("edge", a, c, round(t, 9))
+    o = np.argsort(corners)
+    return lm, ("face", tuple(corners[o].tolist()), tuple(round(float(x), 9) for x in b[o]))
 
 
 def match_landmarks(src, tgt, src_label="source", tgt_label="target"):
@@ -280,9 +338,10 @@ def landmark_positions(landmarks, V, F):
     ids = np.zeros((k, 3), dtype=np.int64)
     w = np.zeros((k, 3))
     for i, lm in enumerate(landmarks):
-        if isinstance(lm, FacePoint) or (isinstance(lm, tuple) and len(lm) == 2):
-            ids[i] = F[int(lm[0])]
-            w[i] = lm[1]
+        if is_face_point(lm):
+            face, bary = _face_and_bary(lm)
+            ids[i] = F[int(face)]
+            w[i] = bary
         else:
             ids[i] = int(lm)
             w[i, 0] = 1.0

@@ -18,8 +18,8 @@ from .beltrami_coefficient import beltrami_coefficient, signed_areas
 from .boundary_loop import boundary_loop
 from .disk_conformal_map import disk_conformal_map
 from .errors import LandmarkError, MeshError
-from .landmark_map import iter_landmark_map
-from .landmarks import landmark_positions, match_landmarks, validate_landmarks
+from .landmark_map import METHODS, iter_landmark_map
+from .landmarks import is_face_point, landmark_positions, match_landmarks, validate_landmarks
 from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
 from .run_generator import run_generator
@@ -28,8 +28,6 @@ from .tolerances import LANDMARK_DISK
 from .unmatched import hole_fans, unmatched_faces
 from .validate import validate_mesh
 from . import worker
-
-METHODS = ("teichmuller", "harmonic")
 
 #: With ``workers='auto'``, the disk maps run in two processes when both meshes have at
 #: least this many faces. Below, the fork costs about what the second core saves
@@ -285,7 +283,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
         # onto source, those parts weighted) and inverted. Source landmarks inside faces
         # would not stay exact through the inversion, so they keep the forward map.
         share_s, share_t = _area_share(V_s, F_s, far), _area_share(V_t, F_t, far_t)
-        if share_t > REVERSE_SHARE * share_s and not _has_face_points(b_s):
+        if share_t > REVERSE_SHARE * share_s and not any(is_face_point(x) for x in b_s):
             far_t |= hole_fans(V_t, F_t)
             weights_t = np.where(far_t, UNMATCHED_WEIGHT, 1.0)
             n_unmatched_t = int(np.count_nonzero(far_t))
@@ -432,10 +430,6 @@ def _area_share(V, F, faces):
     T = V[F]
     area = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
     return float(area[faces].sum() / area.sum())
-
-
-def _has_face_points(b):
-    return any(not isinstance(x, (int, np.integer)) for x in b)
 
 
 def _use_worker(workers, F_s, F_t):

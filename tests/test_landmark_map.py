@@ -247,8 +247,8 @@ def test_generator_yields_progress_and_returns_the_map(disk8k):
 
 
 @pytest.mark.parametrize("b,bc,match", [
-    ("boundary", [[0.1, 0.1], [0.2, 0.3]], "on the boundary"),
-    ("same", [[0.1, 0.1], [0.2, 0.3]], "same point|two landmarks"),
+    ("boundary", [[0.1, 0.1], [0.2, 0.3]], "landmark 0 is vertex .* on the mesh boundary"),
+    ("same", [[0.1, 0.1], [0.2, 0.3]], "landmarks 0 and 1 are both on vertex 5"),
     ("ok", [[0.1, 0.1], [1.2, 0.0]], "not inside the unit disk"),
     ("ok", [[0.1, 0.1], [0.1, 0.1]], "targets 0 and 1 are at the same point"),
     ("none", np.zeros((0, 2)), "no landmarks"),
