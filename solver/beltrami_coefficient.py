@@ -2,6 +2,8 @@
 
 import numpy as np
 
+from .tolerances import TURN
+
 
 def triangle_coordinates(V, F):
     """Complex corner coordinates of every triangle, laid flat.
@@ -56,6 +58,39 @@ def signed_areas(W, F):
     """
     Z = triangle_coordinates(W, F)
     return 0.5 * np.imag(np.conj(Z[:, 1] - Z[:, 0]) * (Z[:, 2] - Z[:, 0]))
+
+
+def disk_map_problem(W, F, loop):
+    """What keeps a map onto the disk from being one-to-one, or None.
+
+    The check every disk map passes: every image triangle positively oriented, and the
+    boundary once around the circle counter-clockwise, in its order (its angle steps
+    positive and summing to `2 pi` within ``TURN``).
+
+    Parameters
+    ----------
+    W : (n,2) float64 or (n,) complex128
+        The map.
+    F : (m,3) int64
+    loop : (k,) int64
+        The boundary loop, in order (:func:`solver.boundary_loop.boundary_loop`).
+
+    Returns
+    -------
+    problem : str or None
+        E.g. ``"folds or collapses 3 of 9000 triangles (first: face 17, signed area
+        -2.1e-07)"``; None when there is none.
+    """
+    a = signed_areas(W, F)
+    bad = np.flatnonzero(~(a > 0))
+    if len(bad):
+        return (f"folds or collapses {len(bad)} of {len(F)} triangles "
+                f"(first: face {int(bad[0])}, signed area {a[bad[0]]:.3g})")
+    z = W if np.iscomplexobj(W) else W[:, 0] + 1j * W[:, 1]
+    steps = np.mod(np.angle(z[np.roll(loop, -1)] / z[loop]), 2 * np.pi)  # a step may pass pi
+    if not (np.all(steps > 0) and abs(steps.sum() - 2 * np.pi) < TURN):
+        return "boundary is not in counter-clockwise order around the circle"
+    return None
 
 
 def affine_coefficients(Z, W):

@@ -45,7 +45,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from .beltrami_coefficient import signed_areas
+from .beltrami_coefficient import disk_map_problem, signed_areas
 from .boundary_loop import boundary_loop
 from .errors import MeshError, SolveError
 from .spd_factor import SPDFactor, geometric_order
@@ -516,14 +516,6 @@ def _rdot(a, b):
 
 
 def _check(uv, F, loop):
-    w = uv[:, 0] + 1j * uv[:, 1]
-    a = signed_areas(w, F)
-    bad = np.flatnonzero(~(a > 0))
-    if len(bad):
-        raise SolveError(
-            f"disk map folds or collapses {len(bad)} of {len(F)} triangles "
-            f"(first: face {int(bad[0])}, signed area {a[bad[0]]:.3g})"
-        )
-    ang = np.mod(np.angle(w[np.roll(loop, -1)] / w[loop]), 2 * np.pi)  # a gap may pass pi
-    if not (np.all(ang > 0) and abs(ang.sum() - 2 * np.pi) < 1e-6):
-        raise SolveError("disk map boundary is not in counter-clockwise order around the circle")
+    problem = disk_map_problem(uv, F, loop)
+    if problem is not None:
+        raise SolveError(f"disk map {problem}")

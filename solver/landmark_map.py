@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .beltrami_coefficient import affine_coefficients, beltrami_coefficient, signed_areas, triangle_coordinates
+from .beltrami_coefficient import (affine_coefficients, beltrami_coefficient, disk_map_problem, signed_areas,
+                                   triangle_coordinates)
 from .boundary_loop import boundary_loop
 from .convex_step import check_weights, harmonic_step, teichmuller_dual, teichmuller_step
 from .errors import LandmarkError, SolveError
@@ -213,11 +214,7 @@ def _distinct(z, what):
 
 
 def _fold_free(w, F, bnd):
-    if np.any(signed_areas(w, F) <= 0):
-        return False
-    th = np.angle(w[bnd, 0] + 1j * w[bnd, 1])
-    steps = np.mod(np.diff(np.r_[th, th[0]]), 2 * np.pi)
-    return bool(np.all(steps > 0) and abs(steps.sum() - 2 * np.pi) < 1e-6)
+    return disk_map_problem(w, F, bnd) is None
 
 
 def _n_stages(p, q):

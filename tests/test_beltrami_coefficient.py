@@ -66,3 +66,21 @@ def test_signed_areas_are_positive_for_kept_and_negative_for_mirrored_triangles(
     assert np.allclose(signed_areas(V, F), [1.0, -1.0])
     z = V[:, 0] + 1j * V[:, 1]
     assert np.allclose(signed_areas(z, F), [1.0, -1.0])
+
+
+def test_disk_map_problem_names_folds_and_a_boundary_out_of_order():
+    from conftest import disk_mesh
+    from solver.beltrami_coefficient import disk_map_problem
+    from solver.boundary_loop import boundary_loop
+
+    V, F = disk_mesh(4)
+    uv = V[:, :2] / np.abs(V[:, :2]).max()
+    loop = boundary_loop(F)
+    uv[loop] /= np.linalg.norm(uv[loop], axis=1, keepdims=True)
+    assert disk_map_problem(uv, F, loop) is None
+    assert disk_map_problem(uv[:, 0] + 1j * uv[:, 1], F, loop) is None
+    folded = uv.copy()
+    folded[0] = uv[loop[0]] * 1.5  # the centre pulled out past the circle
+    msg = disk_map_problem(folded, F, loop)
+    assert msg.startswith("folds or collapses") and "first: face" in msg
+    assert disk_map_problem(uv, F, loop[::-1]) == "boundary is not in counter-clockwise order around the circle"
