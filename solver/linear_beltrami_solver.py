@@ -167,44 +167,13 @@ class LinearBeltramiSolver:
         slide = np.zeros(0, np.int64) if slide is None else np.asarray(slide, dtype=np.int64)
         P = np.zeros((0, 2)) if slide_points is None else np.asarray(slide_points, dtype=np.float64)
         D = np.zeros((0, 2)) if slide_dirs is None else np.asarray(slide_dirs, dtype=np.float64)
+        ties = None if ties is None else tuple(np.asarray(t) for t in ties)
         K = self.stiffness(mu)
         n = self.n
-        role = np.zeros(n, dtype=np.int8)  # 0 free, 1 fixed, 2 sliding
-        role[b] = 1
-        if np.any(role[slide] != 0):
-            raise LandmarkError("a vertex is both fixed and sliding")
-        role[slide] = 2
-        if ties is not None:
-            te, to, tcoef, tconst = (np.asarray(t) for t in ties)
-            if np.any(role[te] != 0):
-                raise LandmarkError("a tied vertex is also fixed or sliding")
-            role[te] = 3
-            if np.any(role[to] == 3):
-                raise LandmarkError("a face point's tie leans on another tied vertex")
-        free = np.flatnonzero(role == 0)
-        nf, ns = len(free), len(slide)
-        # w = Pm x + c with x = [u_free, v_free, t_slide]; minimise w^T blkdiag(K,K) w.
-        rows = np.concatenate([free, n + free, slide, n + slide])
-        cols = np.concatenate([np.arange(nf), nf + np.arange(nf), 2 * nf + np.arange(ns), 2 * nf + np.arange(ns)])
-        vals = np.concatenate([np.ones(2 * nf), D[:, 0], D[:, 1]])
-        Pm = sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, 2 * nf + ns))
-        c = np.zeros(2 * n)
-        c[b], c[n + b] = bc[:, 0], bc[:, 1]
-        c[slide], c[n + slide] = P[:, 0], P[:, 1]
-        if ties is not None:
-            # rows of a tied vertex are combinations of its neighbours' rows
-            ri = np.r_[np.arange(2 * n), te, te, n + te, n + te]
-            ci = np.r_[np.arange(2 * n), to[:, 0], to[:, 1], n + to[:, 0], n + to[:, 1]]
-            vi = np.r_[np.ones(2 * n), tcoef[:, 0], tcoef[:, 1], tcoef[:, 0], tcoef[:, 1]]
-            keep = np.ones(len(ri), bool)
-            keep[np.r_[te, n + te]] = False  # the identity rows of tied vertices go
-            T = sp.csr_matrix((vi[keep], (ri[keep], ci[keep])), shape=(2 * n, 2 * n))
-            Pm = (T @ Pm).tocsr()
-            c = T @ c
-            c[te] += tconst[:, 0]
-            c[n + te] += tconst[:, 1]
+        free = self._free_vertices(b, slide, ties)
+        Pm, c = self._reduction(free, b, bc, slide, P, D, ties)
         Q = sp.block_diag((K, K), format="csr")
-        if ns:
+        if len(slide):
             # Minimise the Beltrami energy E_mu(w) - 2 Area(w) rather than E_mu alone:
             # with the boundary free to move, the area term cancels the resistance of
             # E_mu to tangential motion (E_mu - 2 Area = 4 int |f_zbar - mu f_z|^2/(1-|mu|^2)
@@ -212,12 +181,57 @@ class LinearBeltramiSolver:
             Q = Q - self._area_form()
         M = (Pm.T @ Q @ Pm).tocsr()
         rhs = -(Pm.T @ (Q @ c))
-        key = (b.tobytes(), slide.tobytes(), None if ties is None else np.asarray(ties[0]).tobytes())
-        x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[free], nf)
+        key = (b.tobytes(), slide.tobytes(), None if ties is None else ties[0].tobytes())
+        x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[free], len(free))
         w = Pm @ x + c
         if not np.all(np.isfinite(w)):
             raise SolveError("linear Beltrami system is singular (too few constraints?)")
         return np.column_stack([w[:n], w[n:]])
+
+    def _free_vertices(self, b, slide, ties):
+        """The vertices neither fixed, sliding nor tied, (f,) int64, in order; checks that
+        no vertex has two roles and that no tie leans on a tied vertex."""
+        role = np.zeros(self.n, dtype=np.int8)  # 0 free, 1 fixed, 2 sliding, 3 tied
+        role[b] = 1
+        if np.any(role[slide] != 0):
+            raise LandmarkError("a vertex is both fixed and sliding")
+        role[slide] = 2
+        if ties is not None:
+            te, to = ties[0], ties[1]
+            if np.any(role[te] != 0):
+                raise LandmarkError("a tied vertex is also fixed or sliding")
+            role[te] = 3
+            if np.any(role[to] == 3):
+                raise LandmarkError("a face point's tie leans on another tied vertex")
+        return np.flatnonzero(role == 0)
+
+    def _reduction(self, free, b, bc, slide, P, D, ties):
+        """The maps meeting the constraints as ``w = Pm x + c``: ``Pm`` (2n, 2f+s) sparse and
+        ``c`` (2n,), with ``w = [u; v]`` and ``x = [u_free, v_free, t_slide]``."""
+        n = self.n
+        nf, ns = len(free), len(slide)
+        rows = np.concatenate([free, n + free, slide, n + slide])
+        cols = np.concatenate([np.arange(nf), nf + np.arange(nf), 2 * nf + np.arange(ns), 2 * nf + np.arange(ns)])
+        vals = np.concatenate([np.ones(2 * nf), D[:, 0], D[:, 1]])
+        Pm = sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, 2 * nf + ns))
+        c = np.zeros(2 * n)
+        c[b], c[n + b] = bc[:, 0], bc[:, 1]
+        c[slide], c[n + slide] = P[:, 0], P[:, 1]
+        if ties is None:
+            return Pm, c
+        # rows of a tied vertex are combinations of its neighbours' rows
+        te, to, tcoef, tconst = ties
+        ri = np.r_[np.arange(2 * n), te, te, n + te, n + te]
+        ci = np.r_[np.arange(2 * n), to[:, 0], to[:, 1], n + to[:, 0], n + to[:, 1]]
+        vi = np.r_[np.ones(2 * n), tcoef[:, 0], tcoef[:, 1], tcoef[:, 0], tcoef[:, 1]]
+        keep = np.ones(len(ri), bool)
+        keep[np.r_[te, n + te]] = False  # the identity rows of tied vertices go
+        T = sp.csr_matrix((vi[keep], (ri[keep], ci[keep])), shape=(2 * n, 2 * n))
+        Pm = (T @ Pm).tocsr()
+        c = T @ c
+        c[te] += tconst[:, 0]
+        c[n + te] += tconst[:, 1]
+        return Pm, c
 
     def solve_disk(self, mu, b, bc, w0, iterations=50, tol=1e-10):
         """Map onto the unit disk whose boundary slides freely along the circle.

@@ -161,3 +161,20 @@ def test_rejects_inverted_domain_and_bad_mu(disk):
     mu[7] = 1.2
     with pytest.raises(SolveError, match="face 7"):
         S.stiffness(mu)
+
+
+def test_options_given_at_construction_take_effect(disk):
+    uv, F, bnd = disk
+    rng = np.random.default_rng(4)
+    mu = 0.3 * np.exp(2j * np.pi * rng.uniform(size=len(F)))
+    b = np.array([10, 200, 700])
+    runs = {}
+    for opts in ({}, {"rtol": 1e-3}, {"max_cg": 1}):
+        S = LinearBeltramiSolver(uv, F, **opts)
+        w = S.solve_disk(mu, b, uv[b] * 0.9, uv, iterations=4, tol=0.0)
+        runs[tuple(opts)] = (S, w)
+    (S0, w0), (S1, w1), (S2, w2) = runs.values()
+    assert S1.rtol == 1e-3 and S2.max_cg == 1
+    assert S1.cg_iterations < S0.cg_iterations  # a looser tolerance stops sooner
+    assert S2.factorizations > S0.factorizations  # one CG step is never enough: refactor
+    assert np.abs(w1 - w0).max() < 0.05 and np.abs(w2 - w0).max() < SOLVE
