@@ -228,13 +228,223 @@ def _n_stages(p, q):
     return int(max(1, np.ceil(np.max(d / (0.5 * room)))))
 
 
+class LandmarkMapSolver:
+    """The parts of the landmark map that stay fixed on one source disk, built once.
+
+    In the style of geometry-central's ``HeatMethodDistanceSolver``: the constructor
+    checks the input and precomputes what every round uses (the boundary loop, the
+    landmark constraints, the rows of the admissible quadratic differentials at the
+    landmarks, the :class:`~solver.linear_beltrami_solver.LinearBeltramiSolver` with its
+    sparsity pattern, the source areas and triangle coordinates); :meth:`convex_step`,
+    :meth:`beltrami` and :meth:`round` are the steps of the paper's Algorithm 1
+    (docs/math.md sections 6-8), which :func:`iter_landmark_map` stages and iterates.
+
+    Parameters are those of :func:`iter_landmark_map`.
+
+    Attributes
+    ----------
+    landmarks : the landmark constraints (``image(z)`` gives their images under a map)
+    q : (k,) complex128
+        The targets.
+    seconds : dict
+        Time spent so far: 'align', 'rows', 'convex', 'beltrami'.
+    """
+
+    def __init__(self, uv, F, b, bc, method="teichmuller", *, convex="dual", bound=0.9, weights=None):
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if weights is not None and method != "teichmuller":
+            raise ValueError("weights apply to the teichmuller method only")
+        self.method, self.convex, self.bound = method, convex, bound
+        self.weights = check_weights(weights, len(F))
+        self.seconds = {"align": 0.0, "rows": 0.0, "convex": 0.0, "beltrami": 0.0}
+        self.uv, self.F, bc = _check_inputs(uv, F, b, bc)
+        self.bc = bc
+        self.bnd = boundary_loop(self.F)
+        self.landmarks = _Landmarks(self.uv, self.F, b, self.bnd)
+        self.q = bc[:, 0] + 1j * bc[:, 1]
+        _distinct(self.landmarks.p, "landmarks")
+        _distinct(self.q, "targets")
+        self.A = None
+        if len(self.landmarks) > 1:  # one landmark: the Moebius map is the answer
+            t0 = time.perf_counter()
+            self.A = quadratic_differential_rows(self.uv, self.F, self.landmarks.p)
+            self.seconds["rows"] += time.perf_counter() - t0
+            self.lbs = LinearBeltramiSolver(self.uv, self.F, rtol=CG_RTOL)
+            self.area = signed_areas(self.uv, self.F)
+            self.Z = triangle_coordinates(self.uv, self.F)  # for every f_z, f_zbar below
+        self._lam = None  # the dual multipliers of the last extremal step
+
+    def moebius_start(self):
+        """The disk Moebius map that brings the landmarks closest to their targets, (n,2)."""
+        t0 = time.perf_counter()
+        M = fit_disk_moebius(self.landmarks.p, self.q)
+        f = M(self.uv[:, 0] + 1j * self.uv[:, 1])
+        self.seconds["align"] += time.perf_counter() - t0
+        return np.column_stack([f.real, f.imag])
+
+    def fold_free(self, w):
+        """Whether the map ``w`` (n,2) is one-to-one onto the disk."""
+        return _fold_free(w, self.F, self.bnd)
+
+    def landmark_error(self, w):
+        """Largest distance of a landmark's image under ``w`` from its target."""
+        return float(np.max(np.abs(self.landmarks.image(w[:, 0] + 1j * w[:, 1]) - self.q)))
+
+    def derivatives(self, w):
+        """``(f_z, f_zbar)`` (m,) complex128 of the PL map ``w`` on every triangle."""
+        return affine_coefficients(self.Z, triangle_coordinates(w, self.F))
+
+    def coefficient(self, w):
+        """The Beltrami coefficient (m,) complex128 of the PL map ``w``."""
+        a, b_ = self.derivatives(w)
+        return b_ / a
+
+    def convex_step(self, mu, w):
+        """The coefficient of the convex step from ``mu`` (the map ``w``'s), (m,) complex128:
+        least (weighted) `max |nu|` or least harmonic energy among the coefficients
+        infinitesimally equivalent to ``mu``; with weights capped at ``_WEIGHTED_CAP``."""
+        t0 = time.perf_counter()
+        if self.method == "teichmuller" and self.convex == "dual":
+            nu, self._lam = teichmuller_dual(self.A, np.real(self.A @ mu), self._lam, self.weights)
+        elif self.method == "teichmuller":
+            nu = teichmuller_step(self.A, mu, method=self.convex, weights=self.weights)
+        else:
+            fz, _ = self.derivatives(w)
+            nu = harmonic_step(self.A, mu, np.abs(fz) ** 2 * self.area, bound=self.bound, method=self.convex)
+        if self.weights is not None:
+            a = np.abs(nu)
+            nu = np.where(a > _WEIGHTED_CAP, nu * (_WEIGHTED_CAP / np.maximum(a, 1e-300)), nu)
+        self.seconds["convex"] += time.perf_counter() - t0
+        return nu
+
+    def beltrami(self, nu, targets, w):
+        """The map with coefficient ``nu``, landmarks at ``targets`` (k,2), boundary sliding
+        on the circle from ``w``'s; returns it and whether it is fold-free."""
+        t0 = time.perf_counter()
+        b_, bc_, ties = self.landmarks.constraints(targets)
+        w_new, _ = self.lbs.slide_step(nu, b_, bc_, w, self.bnd, ties=ties)
+        ok = self.fold_free(w_new)
+        # Putting the boundary back on the circle pulls a vertex that slid a distance d
+        # along its tangent in by about d^2 / 2, which can fold a thin boundary triangle
+        # though the solve did not (freed faces at the boundary slide it ten edges at
+        # once). Sliding on from there moves it far less, and undoes such folds.
+        for _ in range(SLIDE_ROUNDS - 1):
+            if ok:
+                break
+            w_new, _ = self.lbs.slide_step(nu, b_, bc_, w_new, self.bnd, ties=ties)
+            ok = self.fold_free(w_new)
+        self.seconds["beltrami"] += time.perf_counter() - t0
+        return w_new, ok
+
+    def round(self, mu, w, targets):
+        """One round: the convex step from ``mu`` (of the map ``w``), then the Beltrami solve,
+        damped towards ``mu`` while it folds.
+
+        Returns ``(w_new, nu, damping)`` (``nu`` the convex step's coefficient, undamped;
+        damping 1.0 for the full step), or None when every damped step folds.
+        """
+        nu = self.convex_step(mu, w)
+        if self.method == "harmonic":
+            # the energy step is a fixed-point iteration in f_z: halve the update
+            nu = mu + 0.5 * (nu - mu)
+        w_new, ok = self.beltrami(nu, targets, w)
+        if ok:
+            return w_new, nu, 1.0
+        for damp in (0.5, 0.25, 0.125):
+            w_new, ok = self.beltrami(mu + damp * (nu - mu), targets, w)
+            if ok:
+                return w_new, nu, damp
+        return None
+
+    def measure(self, w, nu, stage, iteration, damping):
+        """The map's coefficient and the round's record (see ``LandmarkMap.history``), with
+        the score the iteration keeps the best round by."""
+        k = float(np.abs(nu).max() if self.weights is None else (np.abs(nu) / self.weights).max())
+        a, b_ = self.derivatives(w)
+        mu = b_ / a
+        amu = np.abs(mu)
+        energy = float(np.sum((np.abs(a) ** 2 + np.abs(b_) ** 2) * self.area))  # harmonic energy
+        rec = dict(stage=stage, iteration=iteration, mu_max=float(amu.max()), mu_median=float(np.median(amu)),
+                   k=k, energy=energy, landmark_error=self.landmark_error(w), damping=damping)
+        return mu, rec, _score(self.method, rec, amu, self.weights)
+
+    def result(self, w, k, iterations, history, converged, t_start):
+        """The :class:`LandmarkMap` of the final map ``w``: vertex landmarks put exactly on
+        their targets and the boundary on the circle, checked fold-free."""
+        if iterations:
+            w = self.landmarks.pin(w, self.bc)
+            w[self.bnd] /= np.linalg.norm(w[self.bnd], axis=1, keepdims=True)
+            if not self.fold_free(w):
+                raise SolveError("the final map folds; the mesh may be too coarse around the landmarks")
+        self.seconds["total"] = time.perf_counter() - t_start
+        return LandmarkMap(w=w, mu=beltrami_coefficient(self.uv, self.F, w), k=k, iterations=iterations,
+                           history=history, seconds=self.seconds, converged=converged)
+
+
+def _score(method, rec, amu, weights):
+    """What a round is judged by: the harmonic energy, or the norm the extremal step
+    minimises (`max |mu|`, or `max |mu_t| / weights_t`)."""
+    if method == "harmonic":
+        return rec["energy"]
+    return rec["mu_max"] if weights is None else float((amu / weights).max())
+
+
+def _converged(recent, tol):
+    """Whether the last three rounds' tracked values (median `|mu|` and `k`, or the
+    energy) changed by at most ``tol`` relative."""
+    if len(recent) < 3:
+        return False
+    r3 = np.array(recent[-3:])
+    change = np.abs(np.diff(r3, axis=0)) / np.maximum(np.abs(r3[1:]), 1e-12)
+    return bool(np.all(change <= tol))
+
+
+def _stage_targets(p, q, s):
+    """The targets (k,2) of the stage that has done the share ``s`` of the motion p -> q."""
+    z = p + s * (q - p)
+    return np.column_stack([z.real, z.imag])
+
+
+def _stage(S, w, k, targets, stage, rounds, last, tol, history):
+    """The rounds of one stage from the map ``w`` (``stage``: its number and the estimated
+    count), each yielding a :class:`LandmarkMapState` and appending to ``history``.
+
+    Returns ``(w, k, rounds done, converged)``; at the last stage, the best round's map
+    and its `k`, and whether the rounds met the stopping test.
+    """
+    mu = S.coefficient(w)
+    best, recent, its = None, [], 0
+    for it in range(1, rounds + 1):
+        done = S.round(mu, w, targets)
+        if done is None:
+            break
+        w, nu, damp = done
+        its += 1
+        mu, rec, score = S.measure(w, nu, stage[0], it, damp)
+        k = rec["k"]
+        history.append(rec)
+        yield LandmarkMapState(stage[0], stage[1], it, rec["mu_max"], rec["mu_median"], rec["landmark_error"],
+                               energy=rec["energy"])
+        if last:
+            if best is None or score < best[0]:
+                best = (score, w.copy(), k)
+            recent.append((rec["mu_median"], k) if S.method == "teichmuller" else (rec["energy"],))
+            if _converged(recent, tol):
+                return best[1], best[2], its, True
+    if last and best is not None:
+        w, k = best[1], best[2]
+    return w, k, its, False
+
+
 def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_iterations=60,
                       tol=5e-4, bound=0.9, weights=None):
     """Iterate towards the extremal or harmonic landmark-matching map of the disk.
 
     A generator: yields a :class:`LandmarkMapState` after every round and returns the
     :class:`LandmarkMap` (as ``StopIteration.value``). :func:`landmark_map` runs it to the
-    end.
+    end. The landmarks move to their targets in fold-free stages (docs/math.md section 8);
+    the steps of every round are :class:`LandmarkMapSolver`'s.
 
     Parameters
     ----------
@@ -271,173 +481,36 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
     SolveError
         If no fold-free map could be found.
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if weights is not None and method != "teichmuller":
-        raise ValueError("weights apply to the teichmuller method only")
-    weights = check_weights(weights, len(F))
     t_start = time.perf_counter()
-    seconds = {"align": 0.0, "rows": 0.0, "convex": 0.0, "beltrami": 0.0}
-    uv, F, bc = _check_inputs(uv, F, b, bc)
-    bnd = boundary_loop(F)
-    L = _Landmarks(uv, F, b, bnd)
-    zs = uv[:, 0] + 1j * uv[:, 1]
-    p = L.p
-    q = bc[:, 0] + 1j * bc[:, 1]
-    _distinct(p, "landmarks")
-    _distinct(q, "targets")
-
-    t0 = time.perf_counter()
-    M = fit_disk_moebius(p, q)
-    f = M(zs)
-    w = np.column_stack([f.real, f.imag])
-    seconds["align"] += time.perf_counter() - t0
-    history = []
-
-    def result(w, k, its, converged=True):
-        seconds["total"] = time.perf_counter() - t_start
-        return LandmarkMap(w=w, mu=beltrami_coefficient(uv, F, w), k=k, iterations=its, history=history,
-                           seconds=seconds, converged=converged)
-
-    def lm_err(w):
-        return float(np.max(np.abs(L.image(w[:, 0] + 1j * w[:, 1]) - q)))
-
-    if len(L) == 1:
-        mu = beltrami_coefficient(uv, F, w)
-        if not _fold_free(w, F, bnd):
+    S = LandmarkMapSolver(uv, F, b, bc, method, convex=convex, bound=bound, weights=weights)
+    w = S.moebius_start()
+    if S.A is None:
+        if not S.fold_free(w):
             raise SolveError("the Moebius map folds the mesh; refine it")
-        yield LandmarkMapState(1, 1, 0, float(np.abs(mu).max()), float(np.median(np.abs(mu))), lm_err(w), "moebius")
-        return result(w, 0.0, 0)
-
-    t0 = time.perf_counter()
-    A = quadratic_differential_rows(uv, F, p)
-    seconds["rows"] += time.perf_counter() - t0
-    solver = LinearBeltramiSolver(uv, F, rtol=CG_RTOL)
-    area = signed_areas(uv, F)
-    Zs = triangle_coordinates(uv, F)  # source triangles, for every f_z, f_zbar below
-
-    def derivatives(w):
-        return affine_coefficients(Zs, triangle_coordinates(w, F))
-
-    def coefficient(w):
-        a, b_ = derivatives(w)
-        return b_ / a
-
-    dual = {"lam": None}
-
-    def convex_step(mu, w):
-        t0 = time.perf_counter()
-        if method == "teichmuller" and convex == "dual":
-            nu, dual["lam"] = teichmuller_dual(A, np.real(A @ mu), dual["lam"], weights)
-        elif method == "teichmuller":
-            nu = teichmuller_step(A, mu, method=convex, weights=weights)
-        else:
-            fz, _ = derivatives(w)
-            nu = harmonic_step(A, mu, np.abs(fz) ** 2 * area, bound=bound, method=convex)
-        if weights is not None:
-            a = np.abs(nu)
-            nu = np.where(a > _WEIGHTED_CAP, nu * (_WEIGHTED_CAP / np.maximum(a, 1e-300)), nu)
-        seconds["convex"] += time.perf_counter() - t0
-        return nu
-
-    def beltrami(nu, targets, w):
-        # returns the map and whether it is fold-free
-        t0 = time.perf_counter()
-        b_, bc_, ties = L.constraints(targets)
-        w_new, _ = solver.slide_step(nu, b_, bc_, w, bnd, ties=ties)
-        ok = _fold_free(w_new, F, bnd)
-        # Putting the boundary back on the circle pulls a vertex that slid a distance d
-        # along its tangent in by about d^2 / 2, which can fold a thin boundary triangle
-        # though the solve did not (freed faces at the boundary slide it ten edges at
-        # once). Sliding on from there moves it far less, and undoes such folds.
-        for _ in range(SLIDE_ROUNDS - 1):
-            if ok:
-                break
-            w_new, _ = solver.slide_step(nu, b_, bc_, w_new, bnd, ties=ties)
-            ok = _fold_free(w_new, F, bnd)
-        seconds["beltrami"] += time.perf_counter() - t0
-        return w_new, ok
-
-    p_aligned = L.image(f)
-    n_stages = _n_stages(p_aligned, q)
-    its = 0
-    k = 0.0
-    s_done = 0.0  # fraction of the motion done
-    stage = 0
-    converged = False
+        amu = np.abs(beltrami_coefficient(S.uv, S.F, w))
+        yield LandmarkMapState(1, 1, 0, float(amu.max()), float(np.median(amu)), S.landmark_error(w), "moebius")
+        return S.result(w, 0.0, 0, [], True, t_start)
+    p0 = S.landmarks.image(w[:, 0] + 1j * w[:, 1])
+    n_stages = _n_stages(p0, S.q)
+    history, its, k, s_done, stage, converged = [], 0, 0.0, 0.0, 0, False
     step = 1.0 / n_stages
     while s_done < 1.0 - 1e-12:
         s_next = min(1.0, s_done + step)
-        targets = np.column_stack([(p_aligned + s_next * (q - p_aligned)).real,
-                                   (p_aligned + s_next * (q - p_aligned)).imag])
-        # Carry the landmarks to the next targets with a smooth warp of the disk.
-        w_try = _warp(w, L, targets)
-        if not _fold_free(w_try, F, bnd):
+        targets = _stage_targets(p0, S.q, s_next)
+        w_try = _warp(w, S.landmarks, targets)  # carry the landmarks with a smooth warp
+        if not S.fold_free(w_try):
             step /= 2
             if step < 1e-4:
                 raise SolveError("could not move the landmarks without folding the map, even in 10000 stages")
             continue
-        stage += 1
-        w = w_try
-        mu = coefficient(w)
-        s_done = s_next
+        stage, w, s_done = stage + 1, w_try, s_next
         last = s_done >= 1.0 - 1e-12
         n_est = stage + int(np.ceil((1.0 - s_done) / step - 1e-9))
         rounds = max_iterations if last else 2
-        best = None
-        recent = []
-        for it in range(1, rounds + 1):
-            nu = convex_step(mu, w)
-            if method == "harmonic":
-                # the energy step is a fixed-point iteration in f_z: halve the update
-                nu = mu + 0.5 * (nu - mu)
-            w_new, ok = beltrami(nu, targets, w)
-            if not ok:
-                # damp the update towards the current coefficient
-                for damp in (0.5, 0.25, 0.125):
-                    w_new, ok = beltrami(mu + damp * (nu - mu), targets, w)
-                    if ok:
-                        break
-                if not ok:
-                    break
-            else:
-                damp = 1.0
-            w = w_new
-            its += 1
-            k = float(np.abs(nu).max() if weights is None else (np.abs(nu) / weights).max())
-            a, b_ = derivatives(w)
-            mu = b_ / a
-            amu = np.abs(mu)
-            energy = float(np.sum((np.abs(a) ** 2 + np.abs(b_) ** 2) * area))  # harmonic energy
-            rec = dict(stage=stage, iteration=it, mu_max=float(amu.max()), mu_median=float(np.median(amu)),
-                       k=k, energy=energy, landmark_error=lm_err(w), damping=damp)
-            history.append(rec)
-            yield LandmarkMapState(stage, n_est, it, rec["mu_max"], rec["mu_median"], rec["landmark_error"],
-                                   energy=rec["energy"])
-            if last:
-                if method == "harmonic":
-                    score = rec["energy"]
-                else:  # the norm the step minimises
-                    score = rec["mu_max"] if weights is None else float((amu / weights).max())
-                if best is None or score < best[0]:
-                    best = (score, w.copy(), k)
-                recent.append((rec["mu_median"], k) if method == "teichmuller" else (rec["energy"],))
-                if len(recent) >= 3:
-                    r3 = np.array(recent[-3:])
-                    change = np.abs(np.diff(r3, axis=0)) / np.maximum(np.abs(r3[1:]), 1e-12)
-                    if np.all(change <= tol):
-                        converged = True
-                        break
-        if last and best is not None:
-            w, k = best[1], best[2]
-        if step < 1.0 / n_stages:
-            step = min(1.0 / n_stages, 2 * step)
-
-    w = L.pin(w, bc)
-    w[bnd] /= np.linalg.norm(w[bnd], axis=1, keepdims=True)
-    if not _fold_free(w, F, bnd):
-        raise SolveError("the final map folds; the mesh may be too coarse around the landmarks")
-    return result(w, k, its, converged)
+        w, k, n, converged = yield from _stage(S, w, k, targets, (stage, n_est), rounds, last, tol, history)
+        its += n
+        step = min(1.0 / n_stages, 2 * step)
+    return S.result(w, k, its, history, converged, t_start)
 
 
 def _warp(w, L, targets):

@@ -1,5 +1,5 @@
-"""Landmark-matching extremal and harmonic maps of the disk (issue 3): the properties of
-MATH.md section 8 on generated planar disks, a closed-form extremal dilatation, and the
+"""Landmark-matching extremal and harmonic maps of the disk: the properties of
+docs/math.md section 10 on generated planar disks, a closed-form extremal dilatation, and the
 errors for impossible landmarks."""
 
 import numpy as np
@@ -10,7 +10,7 @@ from disk_meshes import planar_disk
 from solver.beltrami_coefficient import beltrami_coefficient
 from solver.boundary_loop import boundary_loop
 from solver.errors import LandmarkError
-from solver.landmark_map import LandmarkMapState, iter_landmark_map, landmark_map
+from solver.landmark_map import LandmarkMapSolver, LandmarkMapState, iter_landmark_map, landmark_map
 from solver.moebius import DiskMoebius
 from tolerances import (CIRCLE, CONSTANT_SHARE, CONSTANT_SPREAD, CONVEX_AGREE, EXTREMAL_MEDIAN, FLOAT,
                         MOEBIUS_MU)
@@ -259,3 +259,26 @@ def test_impossible_landmarks_are_refused(disk8k, b, bc, match):
     ids = {"boundary": [int(bnd[0]), 5], "same": [5, 5], "ok": [5, 40], "none": []}[b]
     with pytest.raises(LandmarkError, match=match):
         landmark_map(uv, F, ids, bc)
+
+
+def test_solver_steps_keep_the_constraints_and_the_landmarks(disk8k):
+    # The solver object's steps, one by one: the convex step stays infinitesimally
+    # equivalent (Re A nu = Re A mu) and lowers max |mu|; a round lands the landmarks
+    # exactly on the stage's targets, fold-free.
+    uv, F = disk8k
+    b = _nearest(uv, P7[:4])
+    S = LandmarkMapSolver(uv, F, b, _pts(Q7[:4]))
+    w = S.moebius_start()
+    assert S.fold_free(w) and S.A.shape == (2 * 4 - 3, len(F))
+    targets = _pts(S.landmarks.image(w[:, 0] + 1j * w[:, 1]) + 0.3 * (S.q - S.landmarks.image(w[:, 0] + 1j * w[:, 1])))
+    from solver.landmark_map import _warp
+
+    w = _warp(w, S.landmarks, targets)
+    mu = S.coefficient(w)
+    nu = S.convex_step(mu, w)
+    assert np.abs(np.real(S.A @ (nu - mu))).max() < 1e-9 * np.abs(S.A @ mu).max()
+    assert np.abs(nu).max() <= np.abs(mu).max() + FLOAT
+    w2, nu2, damping = S.round(mu, w, targets)
+    assert S.fold_free(w2) and damping in (1.0, 0.5, 0.25, 0.125)
+    assert np.abs(w2[b] - targets).max() < FLOAT
+    assert set(S.seconds) == {"align", "rows", "convex", "beltrami"}
