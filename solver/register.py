@@ -210,18 +210,78 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
 
     Yields a :class:`Progress` at the start of every stage and once per landmark map
     iteration; returns the :class:`Registration` (as ``StopIteration.value``).
-    Parameters are those of :func:`register`.
+    Parameters are those of :func:`register`. The stages, in order, are the functions
+    below it: the checks, the two disk conformal maps, the unmatched parts, the landmark
+    map between the disks, the dense correspondence, and the transfers with the summary.
     """
-    t_start = time.perf_counter()
-    seconds = {}
-    done = 0.0
-    clock = [time.perf_counter()]
+    _check_options(method, unmatched, workers)
+    clock = _Clock()
+    yield Progress("validate", _done_before("validate"), "checking meshes and landmarks")
+    V_s, F_s, V_t, F_t, names, b_s, b_t, uv_t = _validated_input(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t)
+    clock.lap("validate")
+    uv_s, uv_td = yield from _disk_maps(V_s, F_s, V_t, F_t, workers, clock)
+    yield Progress("align", _done_before("align"), f"Moebius alignment of {len(names)} landmarks")
+    free = _unmatched_parts(V_s, F_s, V_t, F_t, b_s, b_t, unmatched, method)
+    clock.lap("align")
+    disk = yield from _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free)
+    clock.lap(method)
+    clock.seconds["teichmuller"] = clock.seconds[method]
+    yield Progress("correspondence", _done_before("correspondence"),
+                   f"locating {len(V_s)} source vertices in the target disk")
+    locator, (face, bary, dist) = _correspondence(uv_td, F_t, disk)
+    clock.lap("correspondence")
+    yield Progress("transfer", _done_before("transfer"), "morph, UVs and distortion")
+    positions = transfer_positions(V_t, F_t, face, bary)
+    uv = None if uv_t is None else transfer_corner_uvs(uv_t, F_s, face, bary)
+    mu = beltrami_coefficient(V_s, F_s, positions)
+    summary = _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, face, positions, mu,
+                       free, dist, method)
+    clock.lap("transfer")
+    clock.seconds["total"] = time.perf_counter() - clock.start
+    summary["seconds"] = clock.seconds
+    summary["landmark_map_seconds"] = {k: float(v) for k, v in disk.lm.seconds.items()}
+    reg = Registration(
+        source_disk=disk.source_disk,
+        target_disk=np.asarray(uv_td, dtype=np.float64),
+        disk_map=disk.disk_map,
+        target_face=face,
+        target_bary=bary,
+        positions=positions,
+        uv=uv,
+        mu=np.asarray(mu, dtype=np.complex128),
+        landmark_names=names,
+        summary=summary,
+    )
+    yield Progress("done", 1.0,
+                   f"done in {clock.seconds['total']:.2f} s: max |mu| {summary['mu_max']:.3f}, "
+                   f"landmark error {summary['landmark_error']:.3g}")
+    return reg
 
-    def lap(stage):
+
+class _Clock:
+    """Seconds per stage: :meth:`lap` books the time since the last lap to a stage."""
+
+    def __init__(self):
+        self.start = self.last = time.perf_counter()
+        self.seconds = {}
+
+    def lap(self, stage):
         now = time.perf_counter()
-        seconds[stage] = now - clock[0]
-        clock[0] = now
+        self.seconds[stage] = now - self.last
+        self.last = now
 
+
+def _done_before(stage):
+    """The share of the run done when ``stage`` (a key of ``_WEIGHTS``) starts."""
+    done = 0.0
+    for key, weight in _WEIGHTS.items():
+        if key == stage:
+            return done
+        done += weight
+    raise KeyError(stage)
+
+
+def _check_options(method, unmatched, workers):
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     if unmatched not in UNMATCHED:
@@ -229,8 +289,11 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     if workers not in ("auto", 1, 2):
         raise ValueError(f"workers must be 'auto', 1 or 2, got {workers!r}")
 
-    # --- validate -----------------------------------------------------------------
-    yield Progress("validate", done, "checking meshes and landmarks")
+
+def _validated_input(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t):
+    """Stage 'validate': both meshes and landmark sets checked, the landmarks matched by
+    name, the target UVs checked. Returns ``V_s, F_s, V_t, F_t, names, b_s, b_t, uv_t``
+    (``b_s``, ``b_t`` the matched landmarks in the order of ``names``)."""
     V_s, F_s = _validated(V_s, F_s, "source")
     V_t, F_t = _validated(V_t, F_t, "target")
     landmarks_s = _validated_landmarks(landmarks_s, V_s, F_s, "source")
@@ -248,150 +311,146 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
             raise MeshError(f"target UVs of face {bad} are not finite: {uv_t[bad].tolist()}")
     b_s = [landmarks_s[nm] for nm in names]
     b_t = [landmarks_t[nm] for nm in names]
-    lap("validate")
-    done += _WEIGHTS["validate"]
+    return V_s, F_s, V_t, F_t, names, b_s, b_t, uv_t
 
-    # --- disk conformal maps -------------------------------------------------------
-    # The two maps are independent: with a worker, the target's runs in a second
-    # process while this one maps the source, and "target_disk" times only the wait.
+
+def _disk_maps(V_s, F_s, V_t, F_t, workers, clock):
+    """Stages 'source_disk' and 'target_disk': both disk conformal maps, yielding Progress.
+
+    The two maps are independent: with a worker, the target's runs in a second process
+    while this one maps the source, and "target_disk" times only the wait.
+    """
     target_job = worker.start(_disk_map_job, V_t, F_t) if _use_worker(workers, F_s, F_t) else None
     try:
-        yield Progress("source_disk", done, f"disk conformal map of the source ({len(F_s)} faces)")
+        yield Progress("source_disk", _done_before("source_disk"),
+                       f"disk conformal map of the source ({len(F_s)} faces)")
         uv_s = disk_conformal_map(V_s, F_s)
-        lap("source_disk")
-        done += _WEIGHTS["source_disk"]
-        yield Progress("target_disk", done, f"disk conformal map of the target ({len(F_t)} faces)")
+        clock.lap("source_disk")
+        yield Progress("target_disk", _done_before("target_disk"),
+                       f"disk conformal map of the target ({len(F_t)} faces)")
         uv_td = disk_conformal_map(V_t, F_t) if target_job is None else worker.finish(target_job)
         target_job = None
     finally:
         worker.close(target_job)  # only when the source's map failed or the run was abandoned
-    lap("target_disk")
-    done += _WEIGHTS["target_disk"]
+    clock.lap("target_disk")
+    return uv_s, uv_td
 
-    # --- Moebius alignment and the unmatched parts ----------------------------------
-    yield Progress("align", done, f"Moebius alignment of {len(names)} landmarks")
+
+class _Unmatched(NamedTuple):
+    """The triangle weights of ``unmatched='free'`` (None: nothing freed on that side)."""
+
+    weights: Optional[np.ndarray]
+    weights_t: Optional[np.ndarray]
+    n: int
+    n_t: int
+
+
+def _unmatched_parts(V_s, F_s, V_t, F_t, b_s, b_t, unmatched, method):
+    """Stage 'align': the parts of either surface with no counterpart, as an :class:`_Unmatched`.
+
+    When the target has most of the unmatched surface (a bare face onto one with a neck),
+    its parts are the ones to free: the map is made the other way (target onto source,
+    those parts weighted) and inverted. Source landmarks inside faces would not stay exact
+    through the inversion, so they keep the forward map.
+    """
+    if unmatched != "free" or method != "teichmuller":
+        return _Unmatched(None, None, 0, 0)
+    P3, Q3 = landmark_positions(b_s, V_s, F_s), landmark_positions(b_t, V_t, F_t)
+    far = unmatched_faces(V_s, F_s, V_t, F_t, P3, Q3, fans=False)
+    far_t = unmatched_faces(V_t, F_t, V_s, F_s, Q3, P3, fans=False)
+    share_s, share_t = _area_share(V_s, F_s, far), _area_share(V_t, F_t, far_t)
+    if share_t > REVERSE_SHARE * share_s and not any(is_face_point(x) for x in b_s):
+        far_t |= hole_fans(V_t, F_t)
+        return _Unmatched(None, np.where(far_t, UNMATCHED_WEIGHT, 1.0), 0, int(np.count_nonzero(far_t)))
+    if far.any():
+        far |= hole_fans(V_s, F_s)
+        return _Unmatched(np.where(far, UNMATCHED_WEIGHT, 1.0), None, int(np.count_nonzero(far)), 0)
+    return _Unmatched(None, None, 0, 0)
+
+
+class _DiskMap(NamedTuple):
+    """The landmark map between the disks, as the later stages read it."""
+
+    source_disk: np.ndarray  # (n_s,2), Moebius-aligned unless inverted
+    disk_map: np.ndarray  # (n_s,2), f at every source vertex
+    disk_mu: np.ndarray  # (m_s,) complex, the Beltrami coefficient of f
+    lm: object  # the LandmarkMap made (forward, or target onto source)
+    M: object  # the DiskMoebius alignment
+    inverted: bool
+    located: Optional[tuple]  # inverted: (face, bary, distance) of every source vertex
+
+
+def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free):
+    """Stage 'teichmuller' or 'harmonic': the landmark map between the disks, yielding
+    Progress; made target onto source and inverted where ``free.weights_t`` says so and
+    the inverse folds nothing, else forward. Returns a :class:`_DiskMap`."""
     p = landmark_positions(b_s, uv_s, F_s)
     q = landmark_positions(b_t, uv_td, F_t)
-    weights = weights_t = None
-    n_unmatched = n_unmatched_t = 0
-    if unmatched == "free" and method == "teichmuller":
-        P3, Q3 = landmark_positions(b_s, V_s, F_s), landmark_positions(b_t, V_t, F_t)
-        far = unmatched_faces(V_s, F_s, V_t, F_t, P3, Q3, fans=False)
-        far_t = unmatched_faces(V_t, F_t, V_s, F_s, Q3, P3, fans=False)
-        # When the target has most of the unmatched surface (a bare face onto one with a
-        # neck), its parts are the ones to free: the map is made the other way (target
-        # onto source, those parts weighted) and inverted. Source landmarks inside faces
-        # would not stay exact through the inversion, so they keep the forward map.
-        share_s, share_t = _area_share(V_s, F_s, far), _area_share(V_t, F_t, far_t)
-        if share_t > REVERSE_SHARE * share_s and not any(is_face_point(x) for x in b_s):
-            far_t |= hole_fans(V_t, F_t)
-            weights_t = np.where(far_t, UNMATCHED_WEIGHT, 1.0)
-            n_unmatched_t = int(np.count_nonzero(far_t))
-        elif far.any():
-            far |= hole_fans(V_s, F_s)
-            weights = np.where(far, UNMATCHED_WEIGHT, 1.0)
-            n_unmatched = int(np.count_nonzero(far))
-    lap("align")
-    done += _WEIGHTS["align"]
-
-    # --- landmark-matching disk map ------------------------------------------------
+    done = _done_before("landmark_map")
     yield Progress(method, done, f"{method} map between the disks")
-    w0 = _WEIGHTS["landmark_map"]
-    inverted = False
-    disk_map = None
-    if weights_t is not None:
+    if free.weights_t is not None:
         M = fit_disk_moebius(q, p)
-        lm = yield from _disk_map_between(_aligned(M, uv_td, F_t), F_t, b_t, p, method, weights_t, done, w0)
+        lm = yield from _disk_map_between(_aligned(M, uv_td, F_t), F_t, b_t, p, method, free.weights_t, done)
         # Each source vertex lies in one triangle of the target mesh as mapped into the
         # source's disk; the same barycentric weights in the target's disk invert the map.
         located = PointLocator(lm.w, F_t).locate(uv_s)
         disk_map = transfer_positions(uv_td, F_t, located[0], located[1])
         if _inverse_ok(disk_map, F_s, b_s, q):
-            inverted = True
-            disk_mu = beltrami_coefficient(uv_s, F_s, disk_map)
-        else:
-            # the inverse, linear on the source's triangles, folds one (or misses a
-            # landmark): make the map forward, with nothing freed
-            disk_map, weights_t, n_unmatched_t = None, None, 0
-            yield Progress(method, done, f"{method} map between the disks (forward)")
-    if disk_map is None:
-        M = fit_disk_moebius(p, q)
-        uv_s = _aligned(M, uv_s, F_s)
-        lm = yield from _disk_map_between(uv_s, F_s, b_s, q, method, weights, done, w0)
-        disk_map = np.asarray(lm.w, dtype=np.float64)
-        disk_mu = lm.mu
-    lap(method)
-    seconds["teichmuller"] = seconds[method]
-    done += w0
+            return _DiskMap(uv_s, disk_map, beltrami_coefficient(uv_s, F_s, disk_map), lm, M, True, located)
+        # the inverse, linear on the source's triangles, folds one (or misses a
+        # landmark): make the map forward, with nothing freed
+        yield Progress(method, done, f"{method} map between the disks (forward)")
+    M = fit_disk_moebius(p, q)
+    uv_s = _aligned(M, uv_s, F_s)
+    lm = yield from _disk_map_between(uv_s, F_s, b_s, q, method, free.weights, done)
+    return _DiskMap(uv_s, np.asarray(lm.w, dtype=np.float64), lm.mu, lm, M, False, None)
 
-    # --- dense correspondence -------------------------------------------------------
-    yield Progress("correspondence", done, f"locating {len(V_s)} source vertices in the target disk")
+
+def _correspondence(uv_td, F_t, disk):
+    """Stage 'correspondence': the target's point locator, and the target face,
+    barycentric coordinates and snap distance of every source vertex. (An inverted map was
+    made from the correspondence: the target faces and weights that placed each vertex.)"""
     locator = PointLocator(uv_td, F_t)
-    # (an inverted map was made from the correspondence: the target faces and weights
-    # that placed each source vertex)
-    face, bary, dist = located if inverted else locator.locate(disk_map)
-    lap("correspondence")
-    done += _WEIGHTS["correspondence"]
+    return locator, (disk.located if disk.inverted else locator.locate(disk.disk_map))
 
-    # --- transfers and summary ------------------------------------------------------
-    yield Progress("transfer", done, "morph, UVs and distortion")
-    positions = transfer_positions(V_t, F_t, face, bary)
-    uv = None if uv_t is None else transfer_corner_uvs(uv_t, F_s, face, bary)
-    mu = beltrami_coefficient(V_s, F_s, positions)
-    folds = _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator)
 
+def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, face, positions, mu, free, dist,
+             method):
+    """Stage 'transfer': the summary of :class:`Registration` (but for the seconds)."""
+    folds = _surface_folds(F_s, V_t, F_t, positions, disk.disk_map, face, locator)
     # The registration at each landmark: f at the source landmark, then phi_T^{-1}.
-    f_p = landmark_positions(b_s, disk_map, F_s)
+    f_p = landmark_positions(b_s, disk.disk_map, F_s)
     lf, lb, _ = locator.locate(f_p)
     lm_img = transfer_positions(V_t, F_t, lf, lb)
     lm_t = landmark_positions(b_t, V_t, F_t)
     err = np.linalg.norm(lm_img - lm_t, axis=1)
     diag = float(np.linalg.norm(V_t.max(axis=0) - V_t.min(axis=0)))
-    lap("transfer")
-    seconds["total"] = time.perf_counter() - t_start
-
-    summary = {
+    q = landmark_positions(b_t, uv_td, F_t)
+    return {
         "method": method,
         "landmark_error": float(err.max()),
         "landmark_error_relative": float(err.max() / diag) if diag > 0 else float(err.max()),
         "landmark_error_disk": float(np.linalg.norm(f_p - q, axis=1).max()),
         "landmark_errors": {nm: float(e) for nm, e in zip(names, err)},
-        "flipped_faces": int(np.count_nonzero(signed_areas(disk_map, F_s) <= 0)),
+        "flipped_faces": int(np.count_nonzero(signed_areas(disk.disk_map, F_s) <= 0)),
         "surface_folds": folds,
         "mu_max": float(np.abs(mu).max()),
         "mu_mean": float(np.abs(mu).mean()),
-        "disk_mu_max": float(np.abs(disk_mu).max()),
-        "disk_mu_mean": float(np.abs(disk_mu).mean()),
-        "iterations": int(lm.iterations),
-        "converged": bool(lm.converged),
-        "unmatched_faces": n_unmatched,
-        "unmatched_target_faces": n_unmatched_t,
-        "inverted": inverted,
+        "disk_mu_max": float(np.abs(disk.disk_mu).max()),
+        "disk_mu_mean": float(np.abs(disk.disk_mu).mean()),
+        "iterations": int(disk.lm.iterations),
+        "converged": bool(disk.lm.converged),
+        "unmatched_faces": free.n,
+        "unmatched_target_faces": free.n_t if disk.inverted else 0,
+        "inverted": disk.inverted,
         "outside_points": int(np.count_nonzero(dist > 0)),
-        "moebius": {"a": [float(np.real(M.a)), float(np.imag(M.a))], "theta": float(M.theta)},
-        "seconds": seconds,
+        "moebius": {"a": [float(np.real(disk.M.a)), float(np.imag(disk.M.a))], "theta": float(disk.M.theta)},
     }
-    summary["landmark_map_seconds"] = {k: float(v) for k, v in lm.seconds.items()}
-    reg = Registration(
-        source_disk=uv_s,
-        target_disk=np.asarray(uv_td, dtype=np.float64),
-        disk_map=disk_map,
-        target_face=face,
-        target_bary=bary,
-        positions=positions,
-        uv=uv,
-        mu=np.asarray(mu, dtype=np.complex128),
-        landmark_names=names,
-        summary=summary,
-    )
-    yield Progress("done", 1.0,
-                   f"done in {seconds['total']:.2f} s: max |mu| {summary['mu_max']:.3f}, "
-                   f"landmark error {summary['landmark_error']:.3g}")
-    return reg
 
 
-def _disk_map_between(uv, F, b, targets, method, weights, done, w0):
+def _disk_map_between(uv, F, b, targets, method, weights, done):
     """Run the landmark map of ``uv`` (``b`` to ``targets``), yielding Progress; returns it."""
+    w0 = _WEIGHTS["landmark_map"]
     gen = iter_landmark_map(uv, F, b, targets, method=method, weights=weights)
     frac_max = 0.0
     while True:
