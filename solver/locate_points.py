@@ -155,31 +155,15 @@ class PointLocator:
         distance : (p,) float64
             Distance from each point to its located position (0 inside the triangulation).
         """
-        P = np.asarray(P, dtype=np.float64)
-        if P.ndim != 2 or P.shape[1] != 2:
-            raise MeshError(f"query points must be (p,2) float, got shape {P.shape}")
-        finite = np.isfinite(P).all(axis=1)
-        if not finite.all():
-            bad = int(np.argmax(~finite))
-            raise MeshError(f"query point {bad} is not finite: {P[bad].tolist()}")
-        uv, F = self.uv, self.F
-        m, p = len(F), len(P)
+        P = _query_points(P)
+        m, p = len(self.F), len(P)
         face = np.full(p, -1, dtype=np.int64)
         bary = np.zeros((p, 3))
         dist = np.zeros(p)
         if p == 0:
             return face, bary, dist
         if hint is not None:
-            hint = np.asarray(hint, dtype=np.int64).reshape(p, -1)
-            if hint.size and (hint.min() < 0 or hint.max() >= m):
-                raise MeshError(f"hint faces must be in 0..{m - 1}")
-            self._try(P, np.arange(p), hint, face, bary)
-            rest = np.flatnonzero(face < 0)
-            if len(rest):
-                sub_f = np.full(len(rest), -1, dtype=np.int64)
-                sub_b = np.zeros((len(rest), 3))
-                self._grid(P[rest], sub_f, sub_b)
-                face[rest], bary[rest] = sub_f, sub_b
+            self._hinted(P, hint, face, bary)
         else:
             self._grid(P, face, bary)
         todo = np.flatnonzero(face < 0)
@@ -191,31 +175,65 @@ class PointLocator:
             _, cand = self._tree.query(P[todo], k=min(k, m))
             todo = self._try(P, todo, np.asarray(cand).reshape(len(todo), -1), face, bary)
         if len(todo):
-            if self._edges is None:
-                self._edges = boundary_edges(F)
-            E = self._edges
-            if len(E) == 0:
-                raise MeshError(
-                    f"{len(todo)} points lie outside a triangulation without boundary, e.g. point "
-                    f"{int(todo[0])} at {P[todo[0]].tolist()}")
-            fo, bo, do, outward = _snap_to_boundary(uv, F, E, P[todo])
-            inner = todo[(do > 0) & ~outward]
-            for kk in sorted({min(64, m), min(512, m)}):
-                if len(inner):
-                    _, cand = self._tree.query(P[inner], k=kk)
-                    inner = self._try(P, inner, np.asarray(cand).reshape(len(inner), -1), face, bary)
-            chunk = max(1, 2_000_000 // m)
-            for s in range(0, len(inner), chunk):
-                ids = inner[s:s + chunk]
-                self._try(P, ids, np.broadcast_to(np.arange(m), (len(ids), m)), face, bary)
-            left = face[todo] < 0
-            todo = todo[left]
-            face[todo] = fo[left]
-            bary[todo] = bo[left]
-            dist[todo] = do[left]
+            self._outside(P, todo, face, bary, dist)
         bary = np.clip(bary, 0.0, None)
         bary /= bary.sum(axis=1, keepdims=True)
         return face, bary, dist
+
+    def _hinted(self, P, hint, face, bary):
+        """Place the points in their hint faces (p,c) where they are inside one, the rest
+        by the grid."""
+        m, p = len(self.F), len(P)
+        hint = np.asarray(hint, dtype=np.int64).reshape(p, -1)
+        if hint.size and (hint.min() < 0 or hint.max() >= m):
+            raise MeshError(f"hint faces must be in 0..{m - 1}")
+        self._try(P, np.arange(p), hint, face, bary)
+        rest = np.flatnonzero(face < 0)
+        if len(rest):
+            sub_f = np.full(len(rest), -1, dtype=np.int64)
+            sub_b = np.zeros((len(rest), 3))
+            self._grid(P[rest], sub_f, sub_b)
+            face[rest], bary[rest] = sub_f, sub_b
+
+    def _outside(self, P, todo, face, bary, dist):
+        """Place the points ``todo`` that no candidate face contains: snapped to the closest
+        boundary point where they lie outside; those on its inner side (never seen on
+        sound meshes) try more k-d candidates, then every face."""
+        uv, F = self.uv, self.F
+        m = len(F)
+        if self._edges is None:
+            self._edges = boundary_edges(F)
+        E = self._edges
+        if len(E) == 0:
+            raise MeshError(
+                f"{len(todo)} points lie outside a triangulation without boundary, e.g. point "
+                f"{int(todo[0])} at {P[todo[0]].tolist()}")
+        fo, bo, do, outward = _snap_to_boundary(uv, F, E, P[todo])
+        inner = todo[(do > 0) & ~outward]
+        for kk in sorted({min(64, m), min(512, m)}):
+            if len(inner):
+                _, cand = self._tree.query(P[inner], k=kk)
+                inner = self._try(P, inner, np.asarray(cand).reshape(len(inner), -1), face, bary)
+        chunk = max(1, 2_000_000 // m)
+        for s in range(0, len(inner), chunk):
+            ids = inner[s:s + chunk]
+            self._try(P, ids, np.broadcast_to(np.arange(m), (len(ids), m)), face, bary)
+        left = face[todo] < 0
+        todo = todo[left]
+        face[todo] = fo[left]
+        bary[todo] = bo[left]
+        dist[todo] = do[left]
+
+
+def _query_points(P):
+    P = np.asarray(P, dtype=np.float64)
+    if P.ndim != 2 or P.shape[1] != 2:
+        raise MeshError(f"query points must be (p,2) float, got shape {P.shape}")
+    finite = np.isfinite(P).all(axis=1)
+    if not finite.all():
+        bad = int(np.argmax(~finite))
+        raise MeshError(f"query point {bad} is not finite: {P[bad].tolist()}")
+    return P
 
 
 def locate_points(uv, F, P, *, k=8):
