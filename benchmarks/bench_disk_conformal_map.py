@@ -26,7 +26,7 @@ sys.path.insert(0, str(REPO))
 
 from solver.beltrami_coefficient import beltrami_coefficient  # noqa: E402
 from solver.disk_conformal_map import disk_conformal_map  # noqa: E402
-from solver.read_mesh import read_mesh  # noqa: E402
+from solver.io.read_mesh import read_mesh  # noqa: E402
 
 #: Choi and Lui's MATLAB code on the same meshes: (max |mu|, mean |mu|, seconds).
 CHOI = {

@@ -33,9 +33,9 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 
 from register_baseline import closest_point_baseline  # noqa: E402
 
-from solver.read_mesh import read_mesh  # noqa: E402
+from solver.io.read_mesh import read_mesh  # noqa: E402
 from solver.subdivide import subdivide  # noqa: E402
-from solver.write_obj import write_obj  # noqa: E402
+from solver.io.write_obj import write_obj  # noqa: E402
 from solver.register import register  # noqa: E402
 
 

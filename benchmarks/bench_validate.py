@@ -15,7 +15,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 from conftest import DATA, disk_mesh  # noqa: E402
-from solver.read_mesh import read_mesh  # noqa: E402
+from solver.io.read_mesh import read_mesh  # noqa: E402
 from solver.validate import validate_mesh  # noqa: E402
 
 

@@ -45,7 +45,7 @@ PAIRS = {
 
 class LoadedPair(NamedTuple):
     name: str
-    source: object  # solver.read_mesh.Mesh
+    source: object  # solver.io.read_mesh.Mesh
     target: object
     landmarks_s: dict  # name -> vertex id
     landmarks_t: dict
@@ -61,7 +61,7 @@ def landmarks_of(rel):
 
 def load_pair(name):
     """Read a pair of :data:`PAIRS` with its landmarks and scored points."""
-    from solver.read_mesh import read_mesh
+    from solver.io.read_mesh import read_mesh
 
     pair = PAIRS[name]
     s, t = read_mesh(DATA / pair.source), read_mesh(DATA / pair.target)

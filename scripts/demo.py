@@ -28,8 +28,8 @@ from matplotlib.collections import LineCollection  # noqa: E402
 
 from solver.demo_faces import LANDMARK_NAMES, demo_face  # noqa: E402
 from solver.register import register  # noqa: E402
-from solver.write_obj import write_obj  # noqa: E402
-from solver.write_outputs import write_outputs  # noqa: E402
+from solver.io.write_obj import write_obj  # noqa: E402
+from solver.io.write_outputs import write_outputs  # noqa: E402
 
 LM_COLOURS = ["#e6194b", "#f58231", "#ffe119", "#3cb44b", "#4363d8", "#911eb4", "#f032e6"]
 

@@ -13,7 +13,7 @@ from .landmarks import (
     read_landmarks,
     validate_landmarks,
 )
-from .read_mesh import Mesh, read_mesh
+from .io import Mesh, read_mesh
 from .register import Progress, Registration, iter_register, register
 from .validate import validate_mesh
 

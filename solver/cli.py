@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import LCDError, MeshError
-from .write_outputs import write_outputs
+from .io.write_outputs import write_outputs
 
 PREFIX = "lcd"
 
@@ -122,7 +122,7 @@ def _info(args, message):
 
 def _load_mesh(path):
     """read_mesh + validate_mesh, messages prefixed by the path."""
-    from .read_mesh import read_mesh
+    from .io.read_mesh import read_mesh
     from .validate import validate_mesh
 
     mesh = read_mesh(path)  # its errors already name the path

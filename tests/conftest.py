@@ -94,13 +94,13 @@ def data_id(path):
 
 @lru_cache(maxsize=None)
 def _read_cached(path):
-    from solver.read_mesh import read_mesh
+    from solver.io.read_mesh import read_mesh
 
     return read_mesh(path)
 
 
 def shared_mesh(rel):
-    """A shared mesh as a ``solver.read_mesh.Mesh`` (cached; do not modify its arrays).
+    """A shared mesh as a ``solver.io.read_mesh.Mesh`` (cached; do not modify its arrays).
 
     Parameters
     ----------

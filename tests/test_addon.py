@@ -758,7 +758,7 @@ def test_batch_register_fits_the_template_to_every_scan(fresh, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert "no landmark pairs" in summary["nolandmarks"]["error"]
     assert (out / "batch.blend").exists()
-    from solver.read_mesh import read_mesh
+    from solver.io.read_mesh import read_mesh
     for p, V in scans:
         entry = summary[p.stem]
         assert "error" not in entry and entry["mu_max"] < 1

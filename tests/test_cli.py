@@ -251,7 +251,7 @@ def test_internal_error_is_status_1_one_line(monkeypatch, capsys, tmp_path):
 
 
 def test_outputs_are_written_whole_or_not_at_all(tmp_path):
-    from solver.write_outputs import write_outputs as _write_outputs
+    from solver.io.write_outputs import write_outputs as _write_outputs
 
     good = tmp_path / "a.npz"
     bad = tmp_path / "missing_dir" / "b.json"
@@ -322,7 +322,7 @@ def test_disk_command_writes_uv(tmp_path):
 def test_register_writes_result_and_summary(case, with_uv):
     tgt = case.tgt
     if with_uv:
-        from solver.read_mesh import read_mesh
+        from solver.io.read_mesh import read_mesh
 
         m = read_mesh(case.tgt)
         uv = m.V[:, :2] * 0.5 + 0.5
@@ -372,7 +372,7 @@ def test_register_with_face_point_landmarks(case):
     p = case.register(None, None, a, b, "--quiet", "--summary", summary)
     assert p.returncode == 0, p.stderr
     S = json.loads(summary.read_text())
-    from solver.read_mesh import read_mesh
+    from solver.io.read_mesh import read_mesh
 
     Vt = read_mesh(case.tgt).V
     diag = np.linalg.norm(Vt.max(0) - Vt.min(0))

@@ -16,7 +16,7 @@ from solver.landmarks import (
     read_landmarks,
     validate_landmarks,
 )
-from solver.read_mesh import read_mesh
+from solver.io.read_mesh import read_mesh
 from solver.validate import validate_mesh
 from tolerances import BARY_SUM, FLOAT, SNAP_REL
 

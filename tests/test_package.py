@@ -16,8 +16,10 @@ def test_import_solver_does_not_load_bpy():
 
 def test_solver_modules_use_relative_imports_only():
     bad = []
-    for path in sorted((REPO / "solver").glob("*.py")):
+    paths = sorted((REPO / "solver").rglob("*.py"))
+    assert any(p.parent.name == "io" for p in paths)  # the sub-package is checked too
+    for path in paths:
         for n, line in enumerate(path.read_text().splitlines(), 1):
             if re.match(r"\s*(from solver\b|import solver\b|import bpy|from bpy\b)", line):
-                bad.append(f"{path.name}:{n}: {line.strip()}")
+                bad.append(f"{path.relative_to(REPO)}:{n}: {line.strip()}")
     assert not bad, "absolute or bpy imports in solver/: " + "; ".join(bad)

@@ -1,4 +1,4 @@
-"""solver.read_mesh.read_mesh: the file's vertex order and count, per-corner UVs, polygons,
+"""solver.io.read_mesh.read_mesh: the file's vertex order and count, per-corner UVs, polygons,
 PLY, and clear errors naming the path."""
 
 import struct
@@ -8,7 +8,7 @@ import pytest
 
 from conftest import data_id, disk_mesh, shared_mesh_paths, write_obj
 from solver.errors import MeshError
-from solver.read_mesh import Mesh, read_mesh
+from solver.io.read_mesh import Mesh, read_mesh
 
 
 def raw_obj(path):

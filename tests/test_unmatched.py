@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from conftest import require_data
-from solver.read_mesh import read_mesh
+from solver.io.read_mesh import read_mesh
 from solver.subdivide import subdivide
 from solver.unmatched import hole_fans, similarity, unmatched_faces
 

@@ -293,7 +293,7 @@ def test_checks_run_in_order_repeated_vertex_before_zero_area():
 
 @pytest.mark.parametrize("path", shared_mesh_paths("disk"), ids=data_id)
 def test_every_shared_disk_mesh_is_a_valid_disk(path):
-    from solver.read_mesh import read_mesh
+    from solver.io.read_mesh import read_mesh
 
     m = read_mesh(path)
     V, F = validate_mesh(m.V, m.F)
@@ -302,7 +302,7 @@ def test_every_shared_disk_mesh_is_a_valid_disk(path):
 
 @pytest.mark.parametrize("path", shared_mesh_paths("other"), ids=data_id)
 def test_shared_meshes_of_several_pieces_are_refused_as_disks_naming_the_pieces(path):
-    from solver.read_mesh import read_mesh
+    from solver.io.read_mesh import read_mesh
 
     m = read_mesh(path)
     with pytest.raises(MeshError, match=r"mesh has \d+ connected pieces \(sizes \d+"):
@@ -310,7 +310,7 @@ def test_shared_meshes_of_several_pieces_are_refused_as_disks_naming_the_pieces(
 
 
 def test_conte69_single_triangle_vertices_are_accepted(data_dir):
-    from solver.read_mesh import read_mesh
+    from solver.io.read_mesh import read_mesh
 
     m = read_mesh(data_dir / "other" / "conte69_32k_lh_cortex.obj")
     assert np.sum(np.bincount(m.F.ravel()) == 1) == 10

@@ -3,8 +3,8 @@
 import numpy as np
 
 from disk_meshes import planar_disk
-from solver.read_mesh import read_mesh
-from solver.write_obj import write_obj
+from solver.io.read_mesh import read_mesh
+from solver.io.write_obj import write_obj
 
 
 def test_round_trip_keeps_vertices_faces_and_corner_uvs(tmp_path):

@@ -20,7 +20,7 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-from .errors import MeshError
+from ..errors import MeshError
 
 
 class Mesh(NamedTuple):

@@ -10,7 +10,7 @@ from .write_outputs import write_outputs
 def write_obj(path, V, F, uv=None):
     """Write an OBJ file: 1-based faces and, with `uv`, one `vt` per distinct UV.
 
-    Written whole or not at all (:func:`solver.write_outputs.write_outputs`).
+    Written whole or not at all (:func:`solver.io.write_outputs.write_outputs`).
 
     Parameters
     ----------
