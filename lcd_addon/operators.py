@@ -225,7 +225,7 @@ class LCD_OT_disk_map(bpy.types.Operator):
         errors = _error_types(self)
         if errors is None:
             return {"CANCELLED"}
-        from ..solver.disk_conformal_map import disk_conformal_map
+        from ..solver import disk_conformal_map
 
         obj = context.active_object
         me = obj.data

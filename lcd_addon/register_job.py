@@ -27,16 +27,14 @@ MU_DEGENERATE = 1e3      # |mu| written for a face collapsed (or folded flat) on
 
 def solver_api():
     """The solver functions the add-on uses, imported on first use (keeps registration fast)."""
-    from ..solver.errors import LCDError
-    from ..solver.landmarks import landmark_from_weights, landmark_positions
-    from ..solver.register import iter_register
+    from ..solver import LCDError, iter_register, landmark_from_weights, landmark_positions
     return dict(iter_register=iter_register, landmark_from_weights=landmark_from_weights,
                 landmark_positions=landmark_positions, LCDError=LCDError)
 
 
 def solver_errors():
     """The exception types an operator turns into an error report."""
-    from ..solver.errors import LCDError
+    from ..solver import LCDError
     return (LCDError, AddonError)
 
 

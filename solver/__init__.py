@@ -1,37 +1,55 @@
 """LCD solver: landmark-constrained extremal maps between disk-topology surfaces.
 
-Pure numpy/scipy/clarabel/cvxpy; never imports bpy. This module only re-exports.
+Pure numpy/scipy/clarabel/cvxpy; never imports bpy. This module only re-exports what a
+user of the library needs, grouped by pipeline stage (docs/math.md section 1); the
+modules behind it hold the rest.
 """
 
-from .disk_conformal_map import disk_conformal_map
 from .errors import LCDError, LandmarkError, MeshError, SolveError
-from .landmarks import (
-    FacePoint,
-    landmark_from_weights,
-    landmark_positions,
-    match_landmarks,
-    read_landmarks,
-    validate_landmarks,
-)
-from .io import Mesh, read_mesh
-from .register import Progress, Registration, iter_register, register
+
+# 1. mesh and landmark input, checks
+from .boundary_loop import boundary_loop
+from .io import Mesh, read_mesh, write_obj
+from .landmarks import (FacePoint, landmark_from_weights, landmark_positions, match_landmarks, read_landmarks,
+                        validate_landmarks)
 from .validate import validate_mesh
 
-__all__ = ["LCDError", "LandmarkError", "MeshError", "SolveError"]
-__all__ += ["FacePoint", "landmark_from_weights", "landmark_positions", "match_landmarks",
-            "read_landmarks", "validate_landmarks", "Mesh", "read_mesh", "validate_mesh"]
-__all__ += ["Progress", "Registration", "iter_register", "register"]
-__all__ += ["disk_conformal_map"]
+# 2. disk conformal map
+from .disk_conformal_map import disk_conformal_map
 
-from .beltrami_coefficient import beltrami_coefficient, signed_areas
-from .boundary_loop import boundary_loop, boundary_loops
-from .convex_step import harmonic_step, teichmuller_step
-from .landmark_map import LandmarkMap, LandmarkMapState, iter_landmark_map, landmark_map
-from .linear_beltrami_solver import LinearBeltramiSolver, linear_beltrami_solve
+# 3. alignment
 from .moebius import DiskMoebius, fit_disk_moebius
-from .quadratic_differentials import admissible_basis, quadratic_differential_rows
 
-__all__ += ["beltrami_coefficient", "signed_areas", "boundary_loop", "boundary_loops", "harmonic_step", "teichmuller_step",
-            "LandmarkMap", "LandmarkMapState", "iter_landmark_map", "landmark_map", "LinearBeltramiSolver",
-            "linear_beltrami_solve", "DiskMoebius", "fit_disk_moebius", "admissible_basis",
-            "quadratic_differential_rows"]
+# 4.-6. the landmark map between disks: constraints, convex step, Beltrami solve
+from .beltrami_coefficient import beltrami_coefficient
+from .convex_step import harmonic_step, teichmuller_step
+from .landmark_map import LandmarkMap, LandmarkMapSolver, LandmarkMapState, iter_landmark_map, landmark_map
+from .linear_beltrami_solver import LinearBeltramiSolver, linear_beltrami_solve
+from .quadratic_differentials import quadratic_differential_rows
+
+# 7. registration and the dense correspondence
+from .locate_points import PointLocator, locate_points
+from .register import Progress, Registration, iter_register, register
+
+# 8. transfer
+from .transfer import transfer_corner_uvs, transfer_positions
+
+__all__ = [
+    # errors
+    "LCDError", "LandmarkError", "MeshError", "SolveError",
+    # 1. mesh and landmark input, checks
+    "FacePoint", "Mesh", "boundary_loop", "landmark_from_weights", "landmark_positions", "match_landmarks",
+    "read_landmarks", "read_mesh", "validate_landmarks", "validate_mesh", "write_obj",
+    # 2. disk conformal map
+    "disk_conformal_map",
+    # 3. alignment
+    "DiskMoebius", "fit_disk_moebius",
+    # 4.-6. the landmark map between disks
+    "LandmarkMap", "LandmarkMapSolver", "LandmarkMapState", "LinearBeltramiSolver", "beltrami_coefficient",
+    "harmonic_step", "iter_landmark_map", "landmark_map", "linear_beltrami_solve",
+    "quadratic_differential_rows", "teichmuller_step",
+    # 7. registration and the dense correspondence
+    "PointLocator", "Progress", "Registration", "iter_register", "locate_points", "register",
+    # 8. transfer
+    "transfer_corner_uvs", "transfer_positions",
+]

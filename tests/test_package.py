@@ -23,3 +23,43 @@ def test_solver_modules_use_relative_imports_only():
             if re.match(r"\s*(from solver\b|import solver\b|import bpy|from bpy\b)", line):
                 bad.append(f"{path.relative_to(REPO)}:{n}: {line.strip()}")
     assert not bad, "absolute or bpy imports in solver/: " + "; ".join(bad)
+
+
+def _all_groups():
+    """``solver.__all__`` as written: its groups (split at the comment lines), in order."""
+    text = (REPO / "solver" / "__init__.py").read_text()
+    body = text[text.index("__all__ = ["):]
+    body = body[:body.index("]")]
+    groups = []
+    for line in body.splitlines()[1:]:
+        if line.strip().startswith("#"):
+            groups.append([])
+        else:
+            groups[-1] += re.findall(r'"(\w+)"', line)
+    return groups
+
+
+def test_public_names_exist_once_sorted_within_each_stage():
+    import solver
+
+    groups = _all_groups()
+    names = [n for g in groups for n in g]
+    assert names == list(solver.__all__) and len(groups) >= 7
+    assert len(set(names)) == len(names), "a name is exported twice"
+    assert all(g == sorted(g) for g in groups), "each stage's names in sorted order"
+    assert not [n for n in names if n.startswith("_") or not hasattr(solver, n)]
+    public = {n for n in vars(solver) if not n.startswith("_")}
+    modules = {n for n in public if type(getattr(solver, n)).__name__ == "module"}
+    assert public - modules - set(names) == set(), "imported into solver but not exported"
+
+
+def test_the_addon_imports_the_solver_through_its_public_names():
+    import solver
+
+    bad = []
+    for path in sorted((REPO / "lcd_addon").glob("*.py")):
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            m = re.match(r"\s*from \.\.solver(\S*) import (.*)", line)
+            if m and (m.group(1) or not set(re.findall(r"\w+", m.group(2))) <= set(solver.__all__)):
+                bad.append(f"{path.name}:{n}: {line.strip()}")
+    assert not bad, "add-on imports past solver's public names: " + "; ".join(bad)
