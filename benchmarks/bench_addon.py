@@ -11,7 +11,7 @@ neutral face -> the smiling random identity (9412 vertices, 18618 faces each, 7 
 - the operator's own mesh I/O as it times itself (``Scene.lcd.summary.io_seconds``) and the
   time spent inside the solver's generator during the call (``solver_seconds``).
 
-The bar (issue 5): overhead = (operator - solver) / operator <= 10%.
+The bar: the add-on's overhead = (operator - solver) / operator <= 10%.
 """
 
 import argparse

@@ -4,7 +4,7 @@ Prints, per mesh: faces, seconds (median of --repeat runs of disk_conformal_map,
 process CPU), max |mu|, mean |mu| and the number of folded triangles; then the command
 line ``python -m solver disk MESH --out R.npz`` from process start to exit (median of
 --repeat runs, wall and CPU) on the two meshes of Choi and Lui's published code, beside
-that code's numbers (issue 2).
+that code's numbers (the bars ours must meet).
 
     .venv/bin/python benchmarks/bench_disk_conformal_map.py [--repeat 5] [--no-cli]
 """

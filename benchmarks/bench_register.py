@@ -2,7 +2,7 @@
 
     python benchmarks/bench_register.py [--repeat 5] [--skip-298k] [--no-cli]
 
-Accuracy (the bars of issue 4):
+Accuracy (each against the bar printed beside it):
 - ICT neutral -> ICT smiling identity (same triangulation, vertex i is vertex i): mean
   distance of each registered source vertex to its true partner, ours and the baseline
   (similarity fit on the landmarks, then the closest target point), plus landmark error and

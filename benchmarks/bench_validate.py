@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from conftest import DATA, disk_mesh  # noqa: E402
+from helpers import DATA, disk_mesh  # noqa: E402
 from solver.io.read_mesh import read_mesh  # noqa: E402
 from solver.validate import validate_mesh  # noqa: E402
 

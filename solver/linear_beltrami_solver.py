@@ -10,7 +10,6 @@ built once and only its values are refilled per solve.
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .beltrami_coefficient import signed_areas, triangle_coordinates
 from .boundary_loop import boundary_loop

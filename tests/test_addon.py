@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from conftest import REPO, shared_landmarks, shared_mesh
+from helpers import REPO, shared_landmarks, shared_mesh
 
 bpy = pytest.importorskip("bpy")
 

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import REPO, shared_landmarks, shared_mesh
+from helpers import REPO, shared_landmarks, shared_mesh
 
 
 def _write_obj(path, V, F, uv=None):

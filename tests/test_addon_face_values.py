@@ -5,7 +5,7 @@ import importlib.util
 import numpy as np
 import pytest
 
-from conftest import REPO
+from helpers import REPO
 from solver.beltrami_coefficient import beltrami_coefficient
 
 _spec = importlib.util.spec_from_file_location("face_values", REPO / "lcd_addon" / "face_values.py")

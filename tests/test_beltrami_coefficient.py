@@ -69,7 +69,7 @@ def test_signed_areas_are_positive_for_kept_and_negative_for_mirrored_triangles(
 
 
 def test_disk_map_problem_names_folds_and_a_boundary_out_of_order():
-    from conftest import disk_mesh
+    from helpers import disk_mesh
     from solver.beltrami_coefficient import disk_map_problem
     from solver.boundary_loop import boundary_loop
 

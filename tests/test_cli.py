@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import REPO, disk_mesh, write_obj
+from helpers import REPO, disk_mesh, write_obj
 
 GOOD_LM = {"a": 0, "b": 4, "c": 15, "d": 27}  # interior vertices of disk_mesh(5) (ring <= 3)
 
@@ -104,7 +104,7 @@ def test_bad_method_is_a_usage_error(case):
     assert_bad(p, case.out, "--method", "conformal")
 
 
-# --------------------------------------------------------------------------- bad input (issue 4 list)
+# --------------------------------------------------------------------------- bad input (each named, nothing written)
 
 
 def test_missing_file(case):

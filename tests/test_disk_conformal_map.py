@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from conftest import DATA, data_id, disk_mesh, require_data, shared_mesh, shared_mesh_paths
+from helpers import DATA, data_id, disk_mesh, require_data, shared_mesh, shared_mesh_paths
 from disk_meshes import planar_disk
 from tolerances import CIRCLE, FLOAT
 from solver.beltrami_coefficient import beltrami_coefficient
@@ -30,7 +30,7 @@ SIMILARITY_MU = 1e-6
 AREA_SUM_REL = 1e-9
 
 #: max |mu| and mean |mu| of Choi and Lui's published MATLAB code (fast disk conformal
-#: map) on the same meshes (issue 2): ours must be no worse.
+#: map) on the same meshes: ours must be no worse.
 CHOI_BARS = {
     "scans/choi_human_face.obj": (0.2831, 0.02142),
     "other/choi_chinese_lion.obj": (0.7328, 0.02406),

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import DATA, REPO, require_data
+from helpers import DATA, REPO, require_data
 
 SITE = Path(sys.prefix) / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}" / "site-packages"
 # bpy and what the bpy wheel depends on (Blender ships these with its own Python).

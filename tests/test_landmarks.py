@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import DATA, data_id, disk_mesh, landmarks7, mesh_of_landmarks, shared_landmark_paths, shared_mesh
+from helpers import DATA, data_id, disk_mesh, landmarks7, mesh_of_landmarks, shared_landmark_paths, shared_mesh
 from solver.boundary_loop import boundary_loop
 from solver.errors import LandmarkError
 from solver.landmarks import (

@@ -6,7 +6,7 @@ import struct
 import numpy as np
 import pytest
 
-from conftest import data_id, disk_mesh, shared_mesh_paths, write_obj
+from helpers import data_id, disk_mesh, shared_mesh_paths, write_obj
 from solver.errors import MeshError
 from solver.io.read_mesh import Mesh, read_mesh
 
@@ -324,7 +324,7 @@ def test_import_solver_does_not_load_trimesh():
     import subprocess
     import sys
 
-    from conftest import REPO
+    from helpers import REPO
 
     code = "import sys, solver; print('trimesh' in sys.modules, 'meshio' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)

@@ -1,8 +1,9 @@
-"""Registration (solver.register), point location, transfers and the demo faces.
+"""Registration (solver.register), the baseline it is measured against, and the demo faces.
 
 Properties, not golden numbers: landmarks exact, no flips, barycentric coordinates valid,
 the morph on the target surface, the identity registration, UVs at the landmarks, and on
-the shared ICT pair an error no larger than the closest-point baseline.
+the shared ICT pair an error no larger than the closest-point baseline. (Point location
+and the transfers have their own test files.)
 """
 
 import json
@@ -11,16 +12,15 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
-from scipy.spatial import Delaunay
 
-from conftest import REPO, require_data, shared_mesh
+from helpers import REPO, require_data, shared_mesh
 from tolerances import BARY_SUM, FLOAT, LANDMARK_REL
 
 from solver.beltrami_coefficient import beltrami_coefficient
 from solver.demo_faces import LANDMARK_NAMES, demo_face
 from solver.errors import LandmarkError, MeshError
 from solver.locate_points import locate_points
-from solver.transfer import transfer_corner_uvs, transfer_positions
+from solver.transfer import transfer_positions
 
 sys.path.insert(0, str(REPO / "benchmarks"))
 from register_baseline import closest_point_baseline, closest_points, umeyama  # noqa: E402
@@ -29,159 +29,6 @@ from register_baseline import closest_point_baseline, closest_points, umeyama  #
 ON_SURFACE_REL = 1e-9
 #: Barycentric coordinates are never below this.
 BARY_MIN = -1e-9
-
-
-def _random_disk(n_interior=3000, n_boundary=200, seed=0):
-    rng = np.random.default_rng(seed)
-    t = np.sort(rng.uniform(0, 2 * np.pi, n_boundary))
-    B = np.c_[np.cos(t), np.sin(t)]
-    r = np.sqrt(rng.random(n_interior)) * 0.97
-    a = rng.uniform(0, 2 * np.pi, n_interior)
-    uv = np.r_[B, np.c_[r * np.cos(a), r * np.sin(a)]]
-    F = Delaunay(uv).simplices.astype(np.int64)
-    e1 = uv[F[:, 1]] - uv[F[:, 0]]
-    e2 = uv[F[:, 2]] - uv[F[:, 0]]
-    neg = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
-    F[neg] = F[neg][:, ::-1]
-    return uv, F
-
-
-def _inside(uv, F, face, P, tol=1e-12):
-    T = uv[F[face]]
-    out = []
-    for k in range(3):
-        a, b = T[:, k], T[:, (k + 1) % 3]
-        out.append((b[:, 0] - a[:, 0]) * (P[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (P[:, 0] - a[:, 0]))
-    return np.min(out, axis=0) >= -tol
-
-
-# --- point location ----------------------------------------------------------------
-
-
-def test_locate_points_inside_is_exact_and_in_the_returned_face():
-    uv, F = _random_disk()
-    rng = np.random.default_rng(1)
-    r = np.sqrt(rng.random(20000)) * 0.9
-    a = rng.uniform(0, 2 * np.pi, 20000)
-    P = np.c_[r * np.cos(a), r * np.sin(a)]
-    face, bary, dist = locate_points(uv, F, P)
-    assert face.dtype == np.int64 and face.shape == (len(P),) and bary.shape == (len(P), 3)
-    assert np.all(dist == 0)
-    assert bary.min() >= BARY_MIN and np.abs(bary.sum(axis=1) - 1).max() <= BARY_SUM
-    assert np.all(_inside(uv, F, face, P))
-    rec = transfer_positions(uv, F, face, bary)
-    assert np.abs(rec - P).max() < 1e-13
-
-
-def test_locate_points_at_vertices_gives_the_vertex():
-    uv, F = _random_disk(seed=2)
-    face, bary, dist = locate_points(uv, F, uv)
-    rec = transfer_positions(uv, F, face, bary)
-    assert np.abs(rec - uv).max() < 1e-13
-    # Each vertex's face has it as a corner, with weight 1 there.
-    corner = F[face] == np.arange(len(uv))[:, None]
-    assert np.all(corner.any(axis=1))
-    assert np.allclose(bary[corner], 1.0, atol=1e-12)
-
-
-def test_locate_points_snaps_outside_points_to_the_closest_boundary_point():
-    uv, F = _random_disk(seed=3)
-    rng = np.random.default_rng(4)
-    t = rng.uniform(0, 2 * np.pi, 3000)
-    rad = rng.uniform(1.0, 1.5, 3000)
-    P = np.c_[rad * np.cos(t), rad * np.sin(t)]
-    face, bary, dist = locate_points(uv, F, P)
-    assert bary.min() >= BARY_MIN and np.abs(bary.sum(axis=1) - 1).max() <= BARY_SUM
-    rec = transfer_positions(uv, F, face, bary)
-    assert np.allclose(np.linalg.norm(rec - P, axis=1), dist, atol=1e-13)
-    # Brute force: the closest point on the boundary polygon.
-    from solver.boundary_loop import boundary_loop
-
-    loop = boundary_loop(F)
-    a = uv[loop]
-    d = uv[np.roll(loop, -1)] - a
-    s = np.clip(np.einsum("pej,ej->pe", P[:, None] - a[None], d) / np.einsum("ej,ej->e", d, d), 0, 1)
-    cp = a[None] + s[..., None] * d[None]
-    best = np.linalg.norm(P[:, None] - cp, axis=2).min(axis=1)
-    assert np.abs(dist - best).max() < 1e-12
-    # The located point is on the boundary: one barycentric coordinate is zero.
-    assert np.all(bary.min(axis=1) == 0)
-
-
-def test_locate_points_on_a_strongly_graded_mesh():
-    # Conformal maps crowd faces (here: density growing ~1000x towards the centre), which
-    # sends crowded grid cells to a finer sub-grid.
-    from solver.locate_points import PointLocator
-
-    rng = np.random.default_rng(8)
-    n = 20000
-    r = rng.random(n) ** 4 * 0.97
-    a = rng.uniform(0, 2 * np.pi, n)
-    t = np.linspace(0, 2 * np.pi, 150, endpoint=False)
-    uv = np.r_[np.c_[np.cos(t), np.sin(t)], np.c_[r * np.cos(a), r * np.sin(a)]]
-    F = Delaunay(uv).simplices.astype(np.int64)
-    e1, e2 = uv[F[:, 1]] - uv[F[:, 0]], uv[F[:, 2]] - uv[F[:, 0]]
-    neg = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0
-    F[neg] = F[neg][:, ::-1]
-    loc = PointLocator(uv, F)
-    assert loc._sub is not None  # the case this test is about
-    P = np.r_[uv[F].mean(axis=1), rng.normal(0, 0.01, (5000, 2))]
-    face, bary, dist = loc.locate(P)
-    assert np.all(dist == 0)
-    assert np.all(_inside(uv, F, face, P))
-    assert np.abs(transfer_positions(uv, F, face, bary) - P).max() < 1e-13
-
-
-def test_point_locator_hints_do_not_change_the_answer():
-    from solver.locate_points import PointLocator
-
-    uv, F = _random_disk(seed=6)
-    loc = PointLocator(uv, F)
-    rng = np.random.default_rng(7)
-    P = np.r_[uv[F].mean(axis=1), rng.uniform(-1.2, 1.2, (2000, 2))]
-    f0, b0, d0 = loc.locate(P)
-    hint = rng.integers(0, len(F), (len(P), 3))
-    hint[: len(F), 0] = np.arange(len(F))  # the right face among wrong ones
-    f1, b1, d1 = loc.locate(P, hint=hint)
-    assert np.all(f1[: len(F)] == np.arange(len(F)))
-    assert np.abs(transfer_positions(uv, F, f1, b1) - transfer_positions(uv, F, f0, b0)).max() < 1e-13
-    assert np.allclose(d0, d1, atol=1e-13)
-    with pytest.raises(MeshError, match="hint"):
-        loc.locate(P[:2], hint=np.array([[0], [len(F)]]))
-
-
-def test_locate_points_rejects_bad_shapes():
-    uv, F = _random_disk(n_interior=50, n_boundary=20)
-    with pytest.raises(MeshError, match="query points"):
-        locate_points(uv, F, np.zeros((4, 3)))
-    with pytest.raises(MeshError, match="not finite"):
-        locate_points(uv, F, np.array([[0.0, np.nan]]))
-
-
-# --- transfers ---------------------------------------------------------------------
-
-
-def test_corner_uvs_respect_target_seams():
-    # Target: a square split into two triangles whose UVs live in two separate charts.
-    V_t = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
-    F_t = np.array([[0, 1, 2], [0, 2, 3]])
-    uv_t = np.array([[[0, 0], [0.4, 0], [0.4, 0.4]], [[0.6, 0.6], [1.0, 1.0], [0.6, 1.0]]])
-    P = np.array([[0.7, 0.2], [0.2, 0.7], [0.5, 0.5]])
-    face, bary, _ = locate_points(V_t, F_t, P)
-    F_s = np.array([[0, 1, 2]])
-    uv = transfer_corner_uvs(uv_t, F_s, face, bary)
-    assert uv.shape == (1, 3, 2)
-    assert np.allclose(uv[0, 0], 0.4 * np.array([0.7, 0.2]))              # chart A: uv = 0.4 * xy
-    assert np.allclose(uv[0, 1], [0.6, 0.6] + 0.4 * np.array([0.2, 0.7]))  # chart B: offset
-    # A point on the seam takes one face's chart, not an average of the two.
-    ok_a = np.allclose(uv[0, 2], [0.2, 0.2])
-    ok_b = np.allclose(uv[0, 2], [0.8, 0.8])
-    assert ok_a or ok_b
-
-
-def test_transfer_rejects_out_of_range_faces():
-    with pytest.raises(MeshError, match="out of range"):
-        transfer_positions(np.zeros((3, 3)), np.array([[0, 1, 2]]), np.array([1]), np.ones((1, 3)) / 3)
 
 
 # --- baseline helper ---------------------------------------------------------------
@@ -420,7 +267,7 @@ def test_ict_pair_beats_the_closest_point_baseline():
 
     src = shared_mesh("ict/ict_neutral_face.obj")
     tgt = shared_mesh("ict/ict_random00_seed2024_smile.obj")
-    from conftest import shared_landmarks
+    from helpers import shared_landmarks
 
     L = shared_landmarks("ict/ict_neutral_face.obj")
     reg = register(src.V, src.F, tgt.V, tgt.F, L, L, uv_t=tgt.uv)
@@ -439,7 +286,7 @@ def test_registration_and_its_reverse_have_the_same_dilatation():
     # maxima differ: local spikes at the hole fans), from two different triangulations.
     # unmatched="keep" (the default, said here because it matters): the plain extremal map.
     require_data()
-    from conftest import shared_landmarks
+    from helpers import shared_landmarks
     from solver.register import register
 
     a, b = shared_mesh("ict/ict_neutral_face.obj"), shared_mesh("sfm/sfm_mean.obj")
@@ -458,7 +305,7 @@ def test_unmatched_parts_take_the_distortion_and_the_face_lines_up_better():
     # take the squeeze and the 43 unconstrained ibug points land closer to their
     # partners than with the plain extremal map; landmarks stay exact, nothing folds.
     require_data()
-    from conftest import shared_landmarks
+    from helpers import shared_landmarks
     from solver.register import register
 
     s, t = shared_mesh("ict/ict_neutral_face.obj"), shared_mesh("sfm/sfm_mean.obj")
@@ -494,7 +341,7 @@ def test_free_mode_slides_folds_away_instead_of_damping():
     # reaches its fixed point in a few rounds (damping instead took 12 and returned an
     # early round's map, 0.47 cm off the true partners where the fixed point is 0.67).
     require_data()
-    from conftest import shared_landmarks
+    from helpers import shared_landmarks
     from solver.landmark_map import landmark_map
     from solver.landmarks import landmark_positions
     from solver.register import UNMATCHED_WEIGHT, register
@@ -534,7 +381,7 @@ def test_bare_face_onto_one_with_a_neck_is_mapped_back_and_inverted(monkeypatch)
     # exact, no source triangle flipped.
     require_data()
     import importlib
-    from conftest import shared_landmarks
+    from helpers import shared_landmarks
 
     reg_mod = importlib.import_module("solver.register")  # the module: solver.register is also the function
 
@@ -559,7 +406,7 @@ def test_bare_face_onto_one_with_a_neck_is_mapped_back_and_inverted(monkeypatch)
 def test_source_face_points_keep_the_forward_map():
     # a source landmark inside a face would not stay exact through the inversion
     require_data()
-    from conftest import shared_landmarks
+    from helpers import shared_landmarks
     from solver.landmarks import FacePoint
     from solver.register import register
 

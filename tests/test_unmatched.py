@@ -4,7 +4,7 @@ parts far from the target."""
 import numpy as np
 import pytest
 
-from conftest import require_data
+from helpers import require_data
 from solver.io.read_mesh import read_mesh
 from solver.subdivide import subdivide
 from solver.unmatched import hole_fans, similarity, unmatched_faces

@@ -4,7 +4,7 @@
 import numpy as np
 import pytest
 
-from conftest import data_id, disk_mesh, shared_mesh_paths
+from helpers import data_id, disk_mesh, shared_mesh_paths
 from solver.errors import MeshError
 from solver.validate import validate_mesh
 
