@@ -1,4 +1,4 @@
-"""Beltrami coefficients of piecewise-linear maps (MATH.md section 2)."""
+"""Beltrami coefficients of piecewise-linear maps (docs/math.md section 2)."""
 
 import numpy as np
 

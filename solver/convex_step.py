@@ -1,4 +1,6 @@
-"""The convex step of the paper's Algorithm 1 (MATH.md sections 6 and 7).
+"""The convex step of Algorithm 1 of "Modeling the Space of Point Landmark Constrained
+Diffeomorphisms": docs/math.md section 6 (the extremal step and its dual) and section 7
+(the harmonic step).
 
 Given constraint rows `A` (J, m) (integrals of the admissible quadratic differentials
 over the triangles) and the current Beltrami coefficient `mu0`, find the coefficient
@@ -279,7 +281,8 @@ def harmonic_step(A, mu0, weights, bound=0.99, method="dual"):
     """Least `sum_t w_t |mu_t|^2` subject to `Re A mu = Re A mu0` and `|mu_t| <= bound`.
 
     With `w_t = |f_z|_t^2 area_t` from the current map this minimises the harmonic
-    energy `sum_t |f_z|^2 (1 + |mu_t|^2) area_t` (paper, section 4.1).
+    energy `sum_t |f_z|^2 (1 + |mu_t|^2) area_t` (section 4.1 of
+    "Modeling the Space of Point Landmark Constrained Diffeomorphisms").
 
     Parameters
     ----------

@@ -1,10 +1,11 @@
 """Landmark-matching extremal (Teichmueller) and harmonic maps of the unit disk onto itself.
 
-The paper's Algorithm 1 with the points fixed in MATH.md: the boundary circle maps onto
-the circle and slides freely, the constraints come from the `2n - 3` admissible quadratic
-differentials of the punctured disk integrated exactly, the convex step is exact, and the
-targets move in stages from the best-fitting Moebius map so that every stage stays
-fold-free.
+Algorithm 1 of "Modeling the Space of Point Landmark Constrained Diffeomorphisms" with
+the choices of docs/math.md: the boundary circle maps onto the circle and slides freely
+(section 4), the constraints come from the `2n - 3` admissible quadratic differentials of
+the punctured disk integrated exactly (section 5), the convex step is exact (section 6,
+section 7), and the targets move in stages from the best-fitting Moebius map so that every
+stage stays fold-free (section 8).
 """
 
 import time
@@ -236,8 +237,8 @@ class LandmarkMapSolver:
     landmark constraints, the rows of the admissible quadratic differentials at the
     landmarks, the :class:`~solver.linear_beltrami_solver.LinearBeltramiSolver` with its
     sparsity pattern, the source areas and triangle coordinates); :meth:`convex_step`,
-    :meth:`beltrami` and :meth:`round` are the steps of the paper's Algorithm 1
-    (docs/math.md sections 6-8), which :func:`iter_landmark_map` stages and iterates.
+    :meth:`beltrami` and :meth:`round` are the steps of Algorithm 1
+    (docs/math.md section 6 and section 7, staged as in section 8), which :func:`iter_landmark_map` stages and iterates.
 
     Parameters are those of :func:`iter_landmark_map`.
 

@@ -1,4 +1,4 @@
-"""Linear Beltrami solver (MATH.md section 3; Lui, Lam, Wong and Gu, SIAM J. Imaging
+"""Linear Beltrami solver (docs/math.md section 3; Lui, Lam, Wong and Gu, SIAM J. Imaging
 Sciences 6(4), 2013).
 
 With `mu = rho + i tau` constant per triangle, the Beltrami equation `f_zbar = mu f_z`
@@ -237,7 +237,7 @@ class LinearBeltramiSolver:
 
         Each round constrains every boundary vertex to the tangent line of the circle at
         its current position, solves, and projects the boundary back onto the circle
-        (MATH.md section 4), until the boundary moves less than `tol`.
+        (docs/math.md section 4), until the boundary moves less than `tol`.
 
         Parameters
         ----------

@@ -1,4 +1,4 @@
-"""Admissible holomorphic quadratic differentials of the punctured disk (MATH.md section 5)
+"""Admissible holomorphic quadratic differentials of the punctured disk (docs/math.md section 5)
 and their exact integrals over triangles.
 
 For the unit disk with interior punctures `p_1..p_n` and a free boundary, the admissible

@@ -1,4 +1,4 @@
-"""Landmark-matching registration of two disk-topology surfaces (MATH.md section 1).
+"""Landmark-matching registration of two disk-topology surfaces (docs/math.md section 1).
 
     source S --phi_S--> disk D_S --M--> D_S' --f--> disk D_T <--phi_T-- target T
     registration = phi_T^{-1} o f o M o phi_S

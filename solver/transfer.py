@@ -1,4 +1,5 @@
-"""Transfers through a dense correspondence: positions (the morph) and per-corner UVs.
+"""Transfers through a dense correspondence: positions (the morph) and per-corner UVs
+(docs/math.md section 13).
 
 A dense correspondence gives, for every source vertex, the target face it lands in and its
 barycentric coordinates there (see :func:`solver.locate_points.locate_points`).

@@ -1,4 +1,5 @@
-"""Parts of one surface with no counterpart on the other (register's ``unmatched``).
+"""Parts of one surface with no counterpart on the other (register's ``unmatched``;
+docs/math.md section 9).
 
 Two kinds: source faces far from the target once a similarity fit on the landmarks has
 put the two surfaces on top of each other (a neck or ears the target face lacks), and the

@@ -1,5 +1,5 @@
 """Admissible quadratic differentials of the punctured disk and their exact triangle
-integrals (MATH.md section 5), each claim checked independently."""
+integrals (docs/math.md section 5), each claim checked independently."""
 
 import numpy as np
 import pytest
