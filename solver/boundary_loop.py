@@ -11,7 +11,7 @@ def boundary_edges(F):
     Parameters
     ----------
     F : (m,3) int64
-        Faces, consistently oriented.
+        Faces, consistently oriented; any number of boundary loops (or none).
 
     Returns
     -------
@@ -78,7 +78,7 @@ def boundary_loop(F):
     Parameters
     ----------
     F : (m,3) int64
-        Faces, consistently oriented.
+        Faces of a disk, consistently oriented.
 
     Returns
     -------

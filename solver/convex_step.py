@@ -22,8 +22,11 @@ import numpy as np
 from .errors import SolveError
 
 
-def _rhs(A, mu0):
-    return np.real(A @ mu0)
+def _constraints(A, mu0):
+    """``A`` (J,m) and ``mu0`` (m,) as complex arrays, and the right-hand sides ``Re A mu0``."""
+    A = np.asarray(A, dtype=np.complex128)
+    mu0 = np.asarray(mu0, dtype=np.complex128)
+    return A, mu0, np.real(A @ mu0)
 
 
 def _newton(fun, x0, tol=1e-24, max_iter=100, value=None):
@@ -90,11 +93,9 @@ def teichmuller_step(A, mu0, method="dual", start=None, weights=None):
         The optimum; with ``"dual"`` exactly of (weighted) Teichmueller form
         `k weights conj(psi)/|psi|` (:func:`teichmuller_dual` also returns the multipliers).
     """
-    A = np.asarray(A, dtype=np.complex128)
-    mu0 = np.asarray(mu0, dtype=np.complex128)
+    A, mu0, beta = _constraints(A, mu0)
     if A.shape[0] == 0:
         return np.zeros_like(mu0)
-    beta = _rhs(A, mu0)
     if method == "dual":
         return teichmuller_dual(A, beta, start, weights)[0]
     c = check_weights(weights, A.shape[1])
@@ -296,12 +297,10 @@ def harmonic_step(A, mu0, weights, bound=0.99, method="dual"):
     -------
     mu : (m,) complex128
     """
-    A = np.asarray(A, dtype=np.complex128)
-    mu0 = np.asarray(mu0, dtype=np.complex128)
+    A, mu0, beta = _constraints(A, mu0)
     w = np.asarray(weights, dtype=np.float64)
     if A.shape[0] == 0:
         return np.zeros_like(mu0)
-    beta = _rhs(A, mu0)
     if method == "dual":
         return _harmonic_dual(A, beta, w, bound)
     if method == "clarabel":

@@ -16,6 +16,7 @@ import numpy as np
 
 from .boundary_loop import boundary_edges
 from .errors import LandmarkError
+from .io.read_file import read_file
 from .tolerances import BARY_NEG, BARY_SUM, BARY_ZERO, SNAP_REL
 
 
@@ -131,16 +132,11 @@ def read_landmarks(path):
         :func:`validate_landmarks`.
     """
     path = Path(path)
-    if not path.exists():
-        raise LandmarkError(f"{path}: no such file")
-    if not path.is_file():
-        raise LandmarkError(f"{path}: not a file")
+    data = read_file(path, LandmarkError)
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        text = data.decode("utf-8-sig").replace("\r\n", "\n").replace("\r", "\n")  # as text mode reads it
     except UnicodeDecodeError as e:
         raise LandmarkError(f"{path}: not a UTF-8 text file ({e.reason} at byte {e.start})") from None
-    except OSError as e:
-        raise LandmarkError(f"{path}: cannot read file ({e.strerror or e})") from None
     if not text.strip():
         raise LandmarkError(f"{path}: file is empty")
 

@@ -21,6 +21,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from ..errors import MeshError
+from .read_file import read_file
 
 
 class Mesh(NamedTuple):
@@ -70,16 +71,7 @@ def read_mesh(path):
         vertices or no faces. The message names the path.
     """
     path = Path(path)
-    if not path.exists():
-        raise MeshError(f"{path}: no such file")
-    if not path.is_file():
-        raise MeshError(f"{path}: not a file")
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise MeshError(f"{path}: cannot read file ({e.strerror or e})") from None
-    if len(data.strip()) == 0:
-        raise MeshError(f"{path}: file is empty")
+    data = read_file(path, MeshError)
     ext = path.suffix.lower()
     try:
         if ext == ".obj":
