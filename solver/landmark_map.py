@@ -107,7 +107,7 @@ class _Landmarks:
         on_bnd = np.zeros(len(uv), bool)
         on_bnd[bnd] = True
         self.kind = []  # per landmark: ("v", vertex) or ("f", face, bary)
-        for j, x in enumerate(validate_landmark_list(b, uv, F)):
+        for j, x in enumerate(validate_landmark_list(b, uv, F, loop=bnd)):
             if not isinstance(x, FacePoint):
                 self.kind.append(("v", x))
                 continue
@@ -244,7 +244,8 @@ class LandmarkMapSolver:
 
     Attributes
     ----------
-    landmarks : the landmark constraints (``image(z)`` gives their images under a map)
+    landmarks : _Landmarks
+        The landmark constraints (``image(z)`` gives their images under a map ``z``).
     q : (k,) complex128
         The targets.
     seconds : dict

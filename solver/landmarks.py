@@ -195,7 +195,7 @@ def validate_landmarks(landmarks, V, F, source=None):
     return dict(zip(landmarks, checked))
 
 
-def validate_landmark_list(b, V, F):
+def validate_landmark_list(b, V, F, loop=None):
     """Check a sequence of landmarks against a mesh, as :func:`validate_landmarks` does.
 
     The disk-level solvers take their landmarks this way; messages name a landmark by
@@ -206,6 +206,9 @@ def validate_landmark_list(b, V, F):
     b : sequence of int, FacePoint or (face, bary)
     V : (n,d) float64
     F : (m,3) int64
+    loop : (k,) int64, optional
+        The mesh's one boundary loop in order, when the caller has it (saves finding the
+        boundary edges again).
 
     Returns
     -------
@@ -218,13 +221,15 @@ def validate_landmark_list(b, V, F):
     """
     if len(b) == 0:
         raise LandmarkError("no landmarks given")
-    return _on_mesh([(str(j), x) for j, x in enumerate(b)], len(V), F, "")
+    E = None if loop is None else np.column_stack([loop, np.roll(loop, -1)])
+    return _on_mesh([(str(j), x) for j, x in enumerate(b)], len(V), F, "", E)
 
 
-def _on_mesh(items, n, F, where):
-    """``[(label, value)]`` parsed and checked against a mesh of ``n`` vertices ``F``."""
+def _on_mesh(items, n, F, where, E=None):
+    """``[(label, value)]`` parsed and checked against a mesh of ``n`` vertices ``F`` (its
+    boundary edges ``E`` (k,2), found here when not given)."""
     F = np.asarray(F, dtype=np.int64)
-    E = boundary_edges(F)
+    E = boundary_edges(F) if E is None else E
     on_bnd = np.zeros(n, dtype=bool)
     on_bnd[E.ravel()] = True
     bnd_edges = set(zip(np.minimum(E[:, 0], E[:, 1]).tolist(), np.maximum(E[:, 0], E[:, 1]).tolist()))

@@ -377,3 +377,23 @@ def test_weights_errors(disk, ids, w, word):
     V, F = disk
     with pytest.raises(LandmarkError, match=word):
         landmark_from_weights(V, F, np.array(ids), np.array(w, float))
+
+
+def test_landmark_lists_are_checked_as_named_sets_are(disk):
+    from solver.landmarks import validate_landmark_list
+
+    V, F = disk
+    loop = boundary_loop(F)
+    f, a, b = face_with_boundary_edge(F)
+    good = [0, FacePoint(7, (0.2, 0.3, 0.5)), (9, (0.0, 1.0, 0.0))]
+    out = validate_landmark_list(good, V, F)
+    assert out == validate_landmark_list(good, V, F, loop=loop)
+    assert out[:2] == [0, FacePoint(7, (0.2, 0.3, 0.5))] and out[2] == int(F[9, 1])  # a corner is its vertex
+    on_edge = [FacePoint(f, tuple(0.5 * (F[f] == a) + 0.5 * (F[f] == b)))]
+    for kw in ({}, {"loop": loop}):
+        with pytest.raises(LandmarkError, match=r"landmark 0 .* is on boundary edge"):
+            validate_landmark_list(on_edge, V, F, **kw)
+        with pytest.raises(LandmarkError, match=r"landmark 1 is vertex \d+, which is on the mesh boundary"):
+            validate_landmark_list([0, int(loop[2])], V, F, **kw)
+        with pytest.raises(LandmarkError, match="landmarks 0 and 2 are both on vertex 0"):
+            validate_landmark_list([0, 1, 0], V, F, **kw)
