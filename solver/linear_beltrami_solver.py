@@ -108,7 +108,7 @@ class LinearBeltramiSolver:
             self._area = sp.bmat([[None, C], [C.T, None]], format="csr")
         return self._area
 
-    def _solve_system(self, M, rhs, key, guess, Pm, c, xy, n_free):
+    def _solve_system(self, M, rhs, key, guess, Pm, c, xy):
         # Refactoring costs far more than a triangular solve, and successive solves of an
         # iteration differ little: so conjugate gradients preconditioned by the last
         # factorisation made for the same constraint pattern, refactoring only when that
@@ -128,7 +128,7 @@ class LinearBeltramiSolver:
         else:
             # The unknowns are [u_free, v_free, t_slide]: the u and v blocks are the same
             # matrix and meet only through the sliding unknowns.
-            order = geometric_order(M[:n_free, :n_free], xy, copies=2, tail=M.shape[0] - 2 * n_free)
+            order = geometric_order(M, xy, copies=2)
             factor = SPDFactor(M, order, what="linear Beltrami system")
         self.factorizations += 1
         self._pre = (key, factor)
@@ -181,7 +181,7 @@ class LinearBeltramiSolver:
         M = (Pm.T @ Q @ Pm).tocsr()
         rhs = -(Pm.T @ (Q @ c))
         key = (b.tobytes(), slide.tobytes(), None if ties is None else ties[0].tobytes())
-        x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[free], len(free))
+        x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[free])
         w = Pm @ x + c
         if not np.all(np.isfinite(w)):
             raise SolveError("linear Beltrami system is singular (too few constraints?)")

@@ -112,34 +112,33 @@ class SPDFactor:
         return x
 
 
-def geometric_order(A, pos, *, copies=1, tail=0):
+def geometric_order(A, pos, *, copies=1):
     """A fill-reducing elimination order for a system of mesh unknowns, or None.
 
-    The system's unknowns are ``copies`` copies of the unknowns of the (N,N) block ``A``
-    (one per vertex, at ``pos``: the u and then the v coordinates of a map, say) followed by
-    ``tail`` other unknowns (sliding boundary parameters). One nested dissection of the
-    block (:func:`solver.nested_dissection.nested_dissection`) orders every copy and the tail
-    goes last: where the copies meet only through the tail, this halves the ordering work
-    and fills less than dissecting the whole system (298K faces: ordering 0.7 s against
-    1.6 s, then 43M entries and 4.5 s to factor, against 47M and 6.2 s).
+    The unknowns of ``A`` are ``copies`` copies of the ``N = len(pos)`` unknowns of one
+    mesh (one per vertex, at ``pos``: the u and then the v coordinates of a map, say)
+    followed by any others (sliding boundary parameters). One nested dissection of the
+    leading (N,N) block (:func:`solver.nested_dissection.nested_dissection`) orders every
+    copy and the others go last: where the copies meet only through those, this halves
+    the ordering work and fills less than dissecting the whole system (298K faces:
+    ordering 0.7 s against 1.6 s, then 43M entries and 4.5 s to factor, against 47M and
+    6.2 s).
 
     Parameters
     ----------
-    A : (N,N) scipy.sparse matrix
-        The block of one copy (only its pattern is used).
+    A : (M,M) scipy.sparse matrix
+        The system (only the pattern of its leading block is used), M >= copies * N.
     pos : (N,d) float64
-        A position per unknown of the block.
-    copies, tail : int
+        A position per unknown of one copy.
+    copies : int
 
     Returns
     -------
-    order : (copies*N + tail,) int64 or None
-        None below :data:`MIN_UNKNOWNS` unknowns in all, where the backend's own order is
-        as good.
+    order : (M,) int64 or None
+        None below :data:`MIN_UNKNOWNS` unknowns, where the backend's own order is as good.
     """
-    N = A.shape[0]
-    total = copies * N + tail
+    N, total = len(pos), A.shape[0]
     if total < MIN_UNKNOWNS:
         return None
-    q = nested_dissection(A, pos)
+    q = nested_dissection(A.tocsr()[:N, :N], pos)
     return np.concatenate([c * N + q for c in range(copies)] + [np.arange(copies * N, total)])

@@ -65,7 +65,8 @@ def test_geometric_order_orders_every_copy_alike_and_the_tail_last(monkeypatch):
     N = A.shape[0]
     assert geometric_order(A, uv) is None  # below the threshold the backend orders
     monkeypatch.setattr(spd_factor, "MIN_UNKNOWNS", 100)
-    order = geometric_order(A, uv, copies=2, tail=5)
+    B = sp.block_diag((A, A, sp.identity(5)), format="csr")
+    order = geometric_order(B, uv, copies=2)
     assert np.array_equal(np.sort(order), np.arange(2 * N + 5))
     assert np.array_equal(order[N:2 * N], order[:N] + N)
     assert np.array_equal(order[2 * N:], np.arange(2 * N, 2 * N + 5))
