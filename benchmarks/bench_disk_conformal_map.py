@@ -4,7 +4,7 @@ Prints, per mesh: faces, seconds (median of --repeat runs of disk_conformal_map,
 process CPU), max |mu|, mean |mu| and the number of folded triangles; then the command
 line ``python -m solver disk MESH --out R.npz`` from process start to exit (median of
 --repeat runs, wall and CPU) on the two meshes of Choi and Lui's published code, beside
-that code's numbers (issue 2).
+that code's numbers (the bars ours must meet).
 
     .venv/bin/python benchmarks/bench_disk_conformal_map.py [--repeat 5] [--no-cli]
 """
@@ -26,7 +26,7 @@ sys.path.insert(0, str(REPO))
 
 from solver.beltrami_coefficient import beltrami_coefficient  # noqa: E402
 from solver.disk_conformal_map import disk_conformal_map  # noqa: E402
-from solver.read_mesh import read_mesh  # noqa: E402
+from solver.io.read_mesh import read_mesh  # noqa: E402
 
 #: Choi and Lui's MATLAB code on the same meshes: (max |mu|, mean |mu|, seconds).
 CHOI = {

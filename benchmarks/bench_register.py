@@ -2,7 +2,7 @@
 
     python benchmarks/bench_register.py [--repeat 5] [--skip-298k] [--no-cli]
 
-Accuracy (the bars of issue 4):
+Accuracy (each against the bar printed beside it):
 - ICT neutral -> ICT smiling identity (same triangulation, vertex i is vertex i): mean
   distance of each registered source vertex to its true partner, ours and the baseline
   (similarity fit on the landmarks, then the closest target point), plus landmark error and
@@ -33,9 +33,9 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 
 from register_baseline import closest_point_baseline  # noqa: E402
 
-from solver.read_mesh import read_mesh  # noqa: E402
+from solver.io.read_mesh import read_mesh  # noqa: E402
 from solver.subdivide import subdivide  # noqa: E402
-from solver.write_obj import write_obj  # noqa: E402
+from solver.io.write_obj import write_obj  # noqa: E402
 from solver.register import register  # noqa: E402
 
 

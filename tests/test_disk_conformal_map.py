@@ -7,7 +7,7 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from conftest import DATA, data_id, disk_mesh, require_data, shared_mesh, shared_mesh_paths
+from helpers import DATA, data_id, disk_mesh, require_data, shared_mesh, shared_mesh_paths
 from disk_meshes import planar_disk
 from tolerances import CIRCLE, FLOAT
 from solver.beltrami_coefficient import beltrami_coefficient
@@ -30,7 +30,7 @@ SIMILARITY_MU = 1e-6
 AREA_SUM_REL = 1e-9
 
 #: max |mu| and mean |mu| of Choi and Lui's published MATLAB code (fast disk conformal
-#: map) on the same meshes (issue 2): ours must be no worse.
+#: map) on the same meshes: ours must be no worse.
 CHOI_BARS = {
     "scans/choi_human_face.obj": (0.2831, 0.02142),
     "other/choi_chinese_lion.obj": (0.7328, 0.02406),
@@ -207,14 +207,14 @@ def test_folds_are_repaired_on_a_patch_without_a_second_factorisation(monkeypatc
 
     dcm = importlib.import_module("solver.disk_conformal_map")
     made = []
-    real = dcm._Factor
+    real = dcm.SPDFactor
 
-    class Counting(real):
+    class Counting(real):  # its refactor() makes Counting factors too
         def __init__(self, *a, **k):
             made.append(1)
             super().__init__(*a, **k)
 
-    monkeypatch.setattr(dcm, "_Factor", Counting)
+    monkeypatch.setattr(dcm, "SPDFactor", Counting)
     m = shared_mesh("ict/ict_neutral_face.obj")
     uv = disk_conformal_map(m.V, m.F)
     _check_disk_map(uv, m.F)
@@ -280,7 +280,7 @@ def test_single_triangle_and_ear_vertices():
     [
         (np.zeros((3, 4)), np.array([[0, 1, 2]]), "V must be"),
         (np.zeros((3, 3)), np.array([[0, 1, 2, 0]]), "F must be"),
-        (np.zeros((3, 3)), np.array([[0, 1, 3]]), "F indices"),
+        (np.zeros((3, 3)), np.array([[0, 1, 3]]), "out of range"),
         (np.array([[0.0, 0, 0], [1, 0, 0], [0, np.nan, 0]]), np.array([[0, 1, 2]]), "non-finite"),
         (np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]]), np.array([[0, 1, 2]]), "zero area"),
     ],

@@ -9,7 +9,7 @@ or to a path outside the repository (only the tests' and benchmarks' data folder
 import re
 from pathlib import Path
 
-from conftest import REPO
+from helpers import REPO
 
 DOC = REPO / "docs" / "math.md"
 

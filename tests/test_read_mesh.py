@@ -1,4 +1,4 @@
-"""solver.read_mesh.read_mesh: the file's vertex order and count, per-corner UVs, polygons,
+"""solver.io.read_mesh.read_mesh: the file's vertex order and count, per-corner UVs, polygons,
 PLY, and clear errors naming the path."""
 
 import struct
@@ -6,9 +6,9 @@ import struct
 import numpy as np
 import pytest
 
-from conftest import data_id, disk_mesh, shared_mesh_paths, write_obj
+from helpers import data_id, disk_mesh, shared_mesh_paths, write_obj
 from solver.errors import MeshError
-from solver.read_mesh import Mesh, read_mesh
+from solver.io.read_mesh import Mesh, read_mesh
 
 
 def raw_obj(path):
@@ -324,7 +324,7 @@ def test_import_solver_does_not_load_trimesh():
     import subprocess
     import sys
 
-    from conftest import REPO
+    from helpers import REPO
 
     code = "import sys, solver; print('trimesh' in sys.modules, 'meshio' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
