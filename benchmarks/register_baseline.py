@@ -92,7 +92,9 @@ def closest_points(V, F, Q, k=16):
 
     Candidates are the faces with the nearest centroids; a point is re-queried with more
     candidates until no unvisited face could be closer (centroid farther than the best
-    distance plus the largest centroid-to-corner radius).
+    distance plus the largest centroid-to-corner radius). The few faces far larger than the
+    rest (the fans closing eye and mouth holes), whose radius would make that bound useless,
+    are tested against every point instead.
 
     Returns
     -------
@@ -103,31 +105,55 @@ def closest_points(V, F, Q, k=16):
     Q = np.asarray(Q, dtype=np.float64)
     T = V[F]
     cen = T.mean(axis=1)
-    rad = float(np.linalg.norm(T - cen[:, None, :], axis=2).max())
+    r = np.linalg.norm(T - cen[:, None, :], axis=2).max(axis=1)
+    big = r > _BIG_RADIUS * np.median(r)
+    if big.sum() > _BIG_MAX:
+        big[:] = False
+    small = np.flatnonzero(~big)
+    P, face, dist = _closest_by_centroids(T[small], cen[small], r[small], Q, k)
+    face = small[face]
+    for f in np.flatnonzero(big):
+        cp = closest_point_on_triangles(Q, T[f, 0], T[f, 1], T[f, 2])
+        d = np.linalg.norm(cp - Q, axis=1)
+        better = d < dist
+        P[better], face[better], dist[better] = cp[better], f, d[better]
+    return P, face, dist
+
+
+#: closest_points: faces of radius above this many times the median are tested against
+#: every point (when there are at most _BIG_MAX of them).
+_BIG_RADIUS = 4.0
+_BIG_MAX = 1024
+
+
+def _closest_by_centroids(T, cen, r, Q, k):
+    """Closest points on faces ``T`` (centroids ``cen``, centroid-to-corner radii ``r``).
+
+    The k nearest centroids give an upper bound ``d`` on each point's distance; a face can
+    be closer only if its centroid is within ``d + r`` of the point, and those are tested.
+    """
+    rad = float(r.max())
     tree = cKDTree(cen)
+    _, cand = tree.query(Q, k=min(k, len(T)))
+    cand = np.asarray(cand).reshape(len(Q), -1)
+    q = np.broadcast_to(Q[:, None, :], cand.shape + (3,))
+    d = np.linalg.norm(closest_point_on_triangles(q, T[cand, 0], T[cand, 1], T[cand, 2]) - q, axis=2)
+    bound = d.min(axis=1) + rad
     P = np.zeros_like(Q)
     face = np.zeros(len(Q), dtype=np.int64)
     dist = np.full(len(Q), np.inf)
-    todo = np.arange(len(Q))
-    while len(todo):
-        kk = min(k, len(F))
-        dk, cand = tree.query(Q[todo], k=kk)
-        dk = np.asarray(dk).reshape(len(todo), -1)
-        cand = np.asarray(cand).reshape(len(todo), -1)
-        q = np.broadcast_to(Q[todo][:, None, :], cand.shape + (3,))
-        cp = closest_point_on_triangles(q, T[cand, 0], T[cand, 1], T[cand, 2])
-        d = np.linalg.norm(cp - q, axis=2)
-        j = np.argmin(d, axis=1)
-        r = np.arange(len(todo))
-        better = d[r, j] < dist[todo]
-        upd = todo[better]
-        P[upd] = cp[r, j][better]
-        face[upd] = cand[r, j][better]
-        dist[upd] = d[r, j][better]
-        if kk == len(F):
-            break
-        todo = todo[dk[:, -1] <= dist[todo] + rad]
-        k *= 4
+    for chunk in np.array_split(np.arange(len(Q)), max(1, len(Q) // 4096)):
+        balls = tree.query_ball_point(Q[chunk], bound[chunk] * (1 + 1e-12))
+        n = np.fromiter((len(x) for x in balls), dtype=np.int64, count=len(chunk))
+        who = np.repeat(chunk, n)
+        f = np.fromiter((j for x in balls for j in x), dtype=np.int64, count=int(n.sum()))
+        near = np.linalg.norm(Q[who] - cen[f], axis=1) - r[f] <= bound[who] - rad + 1e-9 * rad
+        who, f = who[near], f[near]
+        cp = closest_point_on_triangles(Q[who], T[f, 0], T[f, 1], T[f, 2])
+        dd = np.linalg.norm(cp - Q[who], axis=1)
+        order = np.lexsort((dd, who))  # by point, nearest first
+        first = order[np.r_[0, np.flatnonzero(np.diff(who[order])) + 1]]
+        P[who[first]], face[who[first]], dist[who[first]] = cp[first], f[first], dd[first]
     return P, face, dist
 
 
