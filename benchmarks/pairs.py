@@ -102,3 +102,227 @@ def score(pair, positions):
     d = np.linalg.norm(P[pair.scored_s] - pair.target.V[pair.scored_t], axis=1) / pair.eye
     return {"mean": float(d.mean()), "median": float(np.median(d)), "p90": float(np.quantile(d, 0.9)),
             "max": float(d.max()), "points": int(len(d))}
+
+
+# --- measures that apply to any method's result -----------------------------------------
+# A result is an (n_s,3) array of where each source vertex lands, on the target surface or
+# off it; the morphed triangle is straight between its corners' images.
+
+#: Degenerate: a morphed triangle of area below this share of the mean morphed area.
+DEGENERATE_SHARE = 1e-6
+#: Cells per side of the grid on [-1, 1]^2 on which :func:`covered_twice` rasterises.
+COVER_GRID = 2048
+
+
+def target_normals(V_t, F_t):
+    """(m_t,3) unnormalised face normals of the target (its corners' order)."""
+    T = np.asarray(V_t, dtype=np.float64)[F_t]
+    return np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+
+
+def project(V_t, F_t, positions):
+    """The closest target point of every result vertex: ``face`` (n,), ``bary`` (n,3), ``dist`` (n,)."""
+    from register_baseline import closest_points  # benchmarks/ is on sys.path for its scripts
+
+    P, face, dist = closest_points(V_t, F_t, positions)
+    T = np.asarray(V_t, dtype=np.float64)[F_t[face]]
+    return face, _bary3(P, T), dist
+
+
+def _bary3(P, T):
+    """Barycentric coordinates of points P (n,3) in triangles T (n,3,3), clipped to >= 0."""
+    e1, e2, d = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0], P - T[:, 0]
+    a, b, c = (np.einsum("ij,ij->i", x, y) for x, y in ((e1, e1), (e1, e2), (e2, e2)))
+    p, q = np.einsum("ij,ij->i", d, e1), np.einsum("ij,ij->i", d, e2)
+    den = a * c - b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = np.where(den > 0, (c * p - b * q) / den, 1 / 3)
+        w = np.where(den > 0, (a * q - b * p) / den, 1 / 3)
+    B = np.clip(np.stack([1 - v - w, v, w], axis=1), 0.0, None)
+    return B / B.sum(axis=1, keepdims=True)
+
+
+def flipped_triangles(F_s, V_t, F_t, uv_t, face, bary, positions):
+    """Morphed triangles facing against the target surface where they land.
+
+    The judgement of ``solver.register._surface_folds``, for a result that need not lie on
+    the target: a morphed triangle (straight between its corners' images) is compared with
+    the target faces holding its corners' closest target points (``face``); where all three
+    face normals agree with its own (positive dot products) it is not flipped, otherwise it
+    is judged against the target face holding its centroid's image on the target: the
+    centroid of its corners' closest points carried into the target's disk map (as in
+    :func:`covered_twice`), located there. (The closest target point of the straight
+    triangle's 3D centroid would be another choice; off the surface, across a crease, it
+    falls on the far side and flags triangles that lie flat on the surface: 42 against 15
+    on the ICT smile pair's Teichmueller map.) For a result made by
+    :func:`solver.register` this is exactly ``summary['surface_folds']``.
+
+    Parameters
+    ----------
+    F_s : (m_s,3) int64
+    V_t : (n_t,3) float64, F_t : (m_t,3) int64
+    uv_t : (n_t,2) float64
+        The target's disk conformal map.
+    face : (n_s,) int64, bary : (n_s,3) float64
+        Closest target point of each result vertex (:func:`project`).
+    positions : (n_s,3) float64
+
+    Returns
+    -------
+    int
+    """
+    from solver.locate_points import PointLocator
+
+    P = np.asarray(positions, dtype=np.float64)
+    n_t = target_normals(V_t, F_t)
+    T = P[F_s]
+    n_s = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    corner_faces = face[F_s]
+    dots = np.einsum("ijk,ik->ij", n_t[corner_faces], n_s)
+    unsure = np.flatnonzero(np.any(dots < 0, axis=1))
+    if not len(unsure):
+        return 0
+    w = np.einsum("ij,ijk->ik", bary, np.asarray(uv_t, dtype=np.float64)[F_t[face]])
+    cf, _, _ = PointLocator(uv_t, F_t).locate(w[F_s[unsure]].mean(axis=1), hint=corner_faces[unsure])
+    return int(np.count_nonzero(np.einsum("ij,ij->i", n_t[cf], n_s[unsure]) < 0))
+
+
+def degenerate_triangles(F_s, positions):
+    """Morphed triangles of area below :data:`DEGENERATE_SHARE` of the mean morphed area."""
+    T = np.asarray(positions, dtype=np.float64)[F_s]
+    area = 0.5 * np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    return int(np.count_nonzero(area < DEGENERATE_SHARE * area.mean()))
+
+
+def rasterise(uv, F, grid=COVER_GRID, budget=4_000_000):
+    """The cells of a grid on [-1, 1]^2 whose centres lie strictly inside each triangle.
+
+    Triangles of either orientation count; a centre on an edge or corner belongs to none of
+    the triangles sharing it, so a triangulation without overlaps covers no cell twice.
+
+    Parameters
+    ----------
+    uv : (n,2) float64, F : (m,3) int64
+    grid : int
+        Cells per side (cell width ``2 / grid``).
+    budget : int
+        Candidate cells tested at once (memory).
+
+    Returns
+    -------
+    tri, cell : (k,) int64
+        One pair per (triangle, cell centre inside it); ``cell = row * grid + column``.
+    """
+    T = np.asarray(uv, dtype=np.float64)[F]
+    h = 2.0 / grid
+    lo = np.clip(np.ceil((T.min(axis=1) + 1.0) / h - 0.5), 0, grid).astype(np.int64)
+    hi = np.clip(np.floor((T.max(axis=1) + 1.0) / h - 0.5), -1, grid - 1).astype(np.int64)
+    size = np.maximum(hi - lo + 1, 0)  # (m,2) cells along x, y
+    order = np.argsort(size.prod(axis=1), kind="stable")
+    order = order[size[order].prod(axis=1) > 0]
+    tris, cells = [], []
+    start = 0
+    while start < len(order):
+        rest = size[order[start:]]
+        cost = np.arange(1, len(rest) + 1) * np.maximum.accumulate(rest[:, 0]) * np.maximum.accumulate(rest[:, 1])
+        stop = start + max(1, int(np.searchsorted(cost, budget, side="right")))
+        idx = order[start:stop]
+        wx, wy = size[idx].max(axis=0)
+        ix = lo[idx, 0][:, None, None] + np.arange(wx)[None, None, :]
+        iy = lo[idx, 1][:, None, None] + np.arange(wy)[None, :, None]
+        ok = (ix <= hi[idx, 0][:, None, None]) & (iy <= hi[idx, 1][:, None, None])
+        x, y = -1.0 + (ix + 0.5) * h, -1.0 + (iy + 0.5) * h
+        A, B, C = T[idx, 0], T[idx, 1], T[idx, 2]
+        e = [(Q[:, 0, None, None] - P[:, 0, None, None]) * (y - P[:, 1, None, None])
+             - (Q[:, 1, None, None] - P[:, 1, None, None]) * (x - P[:, 0, None, None])
+             for P, Q in ((A, B), (B, C), (C, A))]
+        inside = ok & (((e[0] > 0) & (e[1] > 0) & (e[2] > 0)) | ((e[0] < 0) & (e[1] < 0) & (e[2] < 0)))
+        t, r, c = np.nonzero(inside)
+        tris.append(idx[t])
+        cells.append(iy[t, r, 0] * grid + ix[t, 0, c])
+        start = stop
+    if not tris:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(tris), np.concatenate(cells)
+
+
+def covered_twice(F_s, V_t, F_t, uv_t, face, bary, grid=COVER_GRID):
+    """Share of the target's area that the result covers twice or more.
+
+    Every result vertex is taken to its closest target point (``face``, ``bary``:
+    :func:`project`) and carried into the target's disk conformal map ``uv_t`` by those
+    barycentric coordinates; each source triangle becomes the straight triangle between its
+    corners' images there. The image triangles and the target's own disk triangles are
+    rasterised on a ``grid`` x ``grid`` grid over [-1, 1]^2 (:func:`rasterise`: a cell
+    counts for a triangle when its centre lies strictly inside it). A cell inside target
+    triangle ``t`` stands for ``area_3d(t) / area_disk(t)`` of target area per unit disk
+    area; the share is the target area of the cells inside two or more image triangles over
+    that of all cells inside the target. A one-to-one result (image triangles that do not
+    overlap) scores 0 exactly; the rasterisation error of a non-zero share is of the order
+    of the density-weighted area of the cells the overlaps' outlines cross (one cell,
+    ``2 / grid`` wide, along each outline).
+
+    Parameters
+    ----------
+    F_s : (m_s,3) int64
+    V_t : (n_t,3) float64, F_t : (m_t,3) int64
+    uv_t : (n_t,2) float64
+        The target's disk conformal map (``solver.disk_conformal_map(V_t, F_t)``).
+    face : (n_s,) int64, bary : (n_s,3) float64
+        Closest target point of each result vertex.
+    grid : int
+
+    Returns
+    -------
+    float
+    """
+    uv_t = np.asarray(uv_t, dtype=np.float64)
+    w = np.einsum("ij,ijk->ik", bary, uv_t[F_t[face]])
+    _, cell = rasterise(w, F_s, grid)
+    count = np.bincount(cell, minlength=grid * grid)
+    ttri, tcell = rasterise(uv_t, F_t, grid)
+    Tt, Tu = np.asarray(V_t, dtype=np.float64)[F_t], uv_t[F_t]
+    a3 = 0.5 * np.linalg.norm(np.cross(Tt[:, 1] - Tt[:, 0], Tt[:, 2] - Tt[:, 0]), axis=1)
+    e1, e2 = Tu[:, 1] - Tu[:, 0], Tu[:, 2] - Tu[:, 0]
+    a2 = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    dens = a3[ttri] / a2[ttri]
+    return float(dens[count[tcell] >= 2].sum() / dens.sum())
+
+
+def landmark_error(pair, positions):
+    """Largest distance between a source landmark's image and its target landmark, over the
+    target's bounding-box diagonal (as ``summary['landmark_error_relative']``)."""
+    P = np.asarray(positions, dtype=np.float64)
+    names = sorted(set(pair.landmarks_s) & set(pair.landmarks_t))
+    d = np.linalg.norm(P[[pair.landmarks_s[n] for n in names]] - pair.target.V[[pair.landmarks_t[n] for n in names]], axis=1)
+    diag = float(np.linalg.norm(pair.target.V.max(axis=0) - pair.target.V.min(axis=0)))
+    return float(d.max() / diag)
+
+
+def quality(pair, positions, uv_t, grid=COVER_GRID):
+    """The measures above for one result on a loaded pair.
+
+    Parameters
+    ----------
+    pair : LoadedPair
+    positions : (n_s,3) float64
+    uv_t : (n_t,2) float64
+        The target's disk conformal map.
+
+    Returns
+    -------
+    dict
+        ``flipped``, ``degenerate``, ``covered_twice`` (share of the target's area),
+        ``landmark_error`` (relative to the target's diagonal), ``off_surface`` (mean
+        distance to the target surface, outer-eye units).
+    """
+    P = np.asarray(positions, dtype=np.float64)
+    if P.shape != pair.source.V.shape:
+        raise ValueError(f"positions must be {pair.source.V.shape}, got {P.shape}")
+    F_s, V_t, F_t = pair.source.F, pair.target.V, pair.target.F
+    face, bary, dist = project(V_t, F_t, P)
+    return {"flipped": flipped_triangles(F_s, V_t, F_t, uv_t, face, bary, P),
+            "degenerate": degenerate_triangles(F_s, P),
+            "covered_twice": covered_twice(F_s, V_t, F_t, uv_t, face, bary, grid),
+            "landmark_error": landmark_error(pair, P),
+            "off_surface": float(dist.mean() / pair.eye)}

@@ -1,0 +1,87 @@
+"""The benchmark's measures of any method's result (benchmarks/pairs.py).
+
+On generated flat disks with known answers (a fold across a line covers a known share of
+the target twice and flips the triangles past it; collapsed vertices make degenerate
+triangles), and on a shared pair, where they must agree with the registration's own
+summary: the flipped count is ``summary['surface_folds']`` and our one-to-one map covers
+nothing twice.
+"""
+
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import DATA, REPO, disk_mesh
+
+sys.path.insert(0, str(REPO / "benchmarks"))
+import pairs  # noqa: E402
+
+needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"shared test data not found at {DATA}")
+
+
+def _measures(V, F, P, uv=None):
+    """flipped, degenerate, covered twice of result P on the flat target (V, F)."""
+    uv = V[:, :2] if uv is None else uv  # a flat disk inside [-1, 1]^2 is its own parametrisation
+    face, bary, _ = pairs.project(V, F, P)
+    return (pairs.flipped_triangles(F, V, F, uv, face, bary, P), pairs.degenerate_triangles(F, P),
+            pairs.covered_twice(F, V, F, uv, face, bary, grid=1024))
+
+
+def test_identity_result_has_no_flips_no_degenerate_triangles_and_covers_once():
+    V, F = disk_mesh(n_rings=8, jitter=0.2)
+    assert _measures(V, F, V.copy()) == (0, 0, 0.0)
+
+
+def test_a_fold_along_a_row_of_edges_covers_the_folded_share_twice_and_flips_what_it_turns_over():
+    R = 16
+    V, F = disk_mesh(n_rings=R)  # hexagon of circumradius 1, corners at (+-1, 0), rows of edges along x
+    b = np.sqrt(3) / 2 * (R // 2) / R  # the row at half the hexagon's height
+    P = V.copy()
+    P[:, 1] = np.where(V[:, 1] > b, 2 * b - V[:, 1], V[:, 1])
+    flipped, degenerate, twice = _measures(V, F, P)
+    # The part above y = b (a trapezoid, 5/24 of the hexagon) is laid back onto the part below.
+    assert abs(twice - 5 / 24) < 2e-3
+    above = np.all(V[F, 1] >= b - 1e-12, axis=1)
+    assert flipped == int(above.sum()) > 0
+    assert degenerate == 0
+
+
+def test_collapsed_vertices_make_exactly_the_triangles_that_lose_an_edge_degenerate():
+    V, F = disk_mesh(n_rings=6)
+    P = V.copy()
+    P[[0, 1, 2]] = P[0]  # the centre and two neighbours on one point
+    lost = np.array([len(set(f) & {0, 1, 2}) >= 2 for f in F])
+    assert pairs.degenerate_triangles(F, P) == int(lost.sum()) > 0
+
+
+def test_landmark_error_is_relative_to_the_target_diagonal():
+    V, F = disk_mesh(n_rings=3)
+    mesh = type("M", (), {"V": V, "F": F})
+    pair = pairs.LoadedPair("flat", mesh, mesh, {"a": 0, "b": 5}, {"a": 0, "b": 5}, np.arange(3), np.arange(3), 1.0)
+    P = V.copy()
+    P[5] += [0.3, 0.4, 0.0]
+    diag = np.linalg.norm(V.max(axis=0) - V.min(axis=0))
+    assert pairs.landmark_error(pair, P) == pytest.approx(0.5 / diag)
+
+
+@needs_data
+@pytest.mark.parametrize("method", ["teichmuller", "harmonic"])
+def test_on_a_shared_pair_flips_are_the_registrations_surface_folds_and_nothing_is_covered_twice(method):
+    import solver
+
+    pair = pairs.load_pair("sfm_identity")
+    s, t = pair.source, pair.target
+    reg = solver.register(s.V, s.F, t.V, t.F, pair.landmarks_s, pair.landmarks_t, method=method, workers=1)
+    uv_t = solver.disk_conformal_map(t.V, t.F)
+    q = pairs.quality(pair, reg.positions, uv_t)
+    assert q["flipped"] == reg.summary["surface_folds"]
+    # One-to-one in the disk: image triangles do not overlap, so no cell centre lies
+    # strictly inside two of them (0 exactly; the tolerance allows for source vertices
+    # snapped onto the target disk's boundary polygon).
+    assert q["covered_twice"] <= 1e-4
+    assert q["degenerate"] == 0
+    assert q["landmark_error"] <= 1e-9
+    assert q["off_surface"] <= 1e-9
+    # and the scoring sees the same morph the summary describes
+    assert q["landmark_error"] == pytest.approx(reg.summary["landmark_error_relative"], abs=1e-12)
