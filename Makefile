@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench bench-peers clean
 
 $(VENV)/.runtime: requirements.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -31,6 +31,20 @@ bench: $(VENV)/.runtime
 	$(PY) benchmarks/bench_landmark_map.py
 	$(PY) benchmarks/bench_register.py
 	$(PY) benchmarks/bench_validate.py
+
+# The peers (MeshMonk, trimesh's non-rigid ICP) in their own environment, never the
+# project's; then every method side by side (benchmarks/bench_fit.py, in .venv).
+PEERS_VENV := .venv-peers
+
+$(PEERS_VENV)/.peers: benchmarks/requirements-peers.txt
+	@test -x $(PEERS_VENV)/bin/python || $(PYTHON) -m venv $(PEERS_VENV)
+	$(PEERS_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(PEERS_VENV)/bin/python -m pip install --quiet -r benchmarks/requirements-peers.txt
+	@touch $@
+
+bench-peers: $(PEERS_VENV)/.peers $(VENV)/.runtime
+	$(PEERS_VENV)/bin/python benchmarks/bench_peers.py
+	$(PY) benchmarks/bench_fit.py
 
 clean:
 	rm -rf out build dist
