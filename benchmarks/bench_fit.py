@@ -1,0 +1,128 @@
+"""Our methods, the closest-point baseline and the peers side by side on every pair.
+
+Runs in the project's environment. For every pair of ``benchmarks/pairs.py``:
+
+- ours: every method in ``solver.register.METHODS`` (a method added there is measured
+  without touching this file), through ``solver.register`` with its defaults;
+- ``baseline``: a similarity fit on the landmarks, then the closest target point
+  (``benchmarks/register_baseline.py``);
+- the peers, read from ``out/bench/peers/<pair>_<peer>.npz`` where
+  ``benchmarks/bench_peers.py`` (run in the peers' environment) wrote them.
+
+and prints one table: the error at the scored points (mean, median, 90th percentile, in
+units of the target's outer-eye distance: ``pairs.score``), flipped and degenerate
+triangles and the share of the target covered twice or more (``pairs.quality``), the
+landmark error relative to the target's diagonal, and wall-clock seconds (ours and the
+baseline: median of ``--repeat`` runs here; the peers: median of theirs). The two pairs the
+methods are tuned on are marked ``tuned``, the others ``held out``. The table also goes to
+``out/bench/fit.json``.
+
+Usage: ``make bench-peers`` (peers first, then this), or alone::
+
+    .venv/bin/python benchmarks/bench_fit.py [--pairs ict_smile ict_sfm] [--repeat 3]
+"""
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+import pairs  # noqa: E402
+import solver  # noqa: E402
+from register_baseline import closest_point_baseline  # noqa: E402
+from solver.register import METHODS  # noqa: E402
+
+PEERS_DIR = pairs.REPO / "out" / "bench" / "peers"
+PEER_ORDER = ("meshmonk", "meshmonk_rigid", "meshmonk_face", "amberg", "sumner")
+COLUMNS = ("mean", "median", "p90", "flipped", "degenerate", "covered2", "landmark", "seconds")
+
+
+def timed(fn, repeat):
+    """(result of the last run, median wall-clock seconds of ``repeat`` runs)."""
+    runs = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        runs.append(time.perf_counter() - t0)
+    return out, statistics.median(runs)
+
+
+def results(pair, repeat):
+    """(name, positions, seconds, extra) for every method measured on a loaded pair."""
+    s, t = pair.source, pair.target
+    for method in METHODS:
+        reg, sec = timed(lambda: solver.register(s.V, s.F, t.V, t.F, pair.landmarks_s, pair.landmarks_t,
+                                                 method=method), repeat)
+        yield method, reg.positions, sec, {"surface_folds": reg.summary["surface_folds"]}
+    names = sorted(set(pair.landmarks_s) & set(pair.landmarks_t))
+    lm_s = s.V[[pair.landmarks_s[n] for n in names]]
+    lm_t = t.V[[pair.landmarks_t[n] for n in names]]
+    P, sec = timed(lambda: closest_point_baseline(s.V, t.V, t.F, lm_s, lm_t), repeat)
+    yield "baseline", P, sec, {}
+    for peer in PEER_ORDER:
+        path = PEERS_DIR / f"{pair.name}_{peer}.npz"
+        if not path.exists():
+            continue
+        with np.load(path) as d:
+            if d["faces"].shape != s.F.shape or not np.array_equal(d["faces"], s.F):
+                raise SystemExit(f"{path}: its source faces are not those of pair {pair.name}; rerun bench_peers.py")
+            yield peer, np.asarray(d["positions"], dtype=np.float64), float(d["seconds"]), {}
+
+
+def measure(name, repeat):
+    pair = pairs.load_pair(name)
+    uv_t = solver.disk_conformal_map(pair.target.V, pair.target.F)
+    rows = []
+    for method, P, sec, extra in results(pair, repeat):
+        e, q = pairs.score(pair, P), pairs.quality(pair, P, uv_t)
+        if "surface_folds" in extra and extra["surface_folds"] != q["flipped"]:
+            print(f"  note: {method} summary surface_folds {extra['surface_folds']} != measured {q['flipped']}")
+        rows.append({"method": method, "mean": e["mean"], "median": e["median"], "p90": e["p90"],
+                     "flipped": q["flipped"], "degenerate": q["degenerate"], "covered2": q["covered_twice"],
+                     "landmark": q["landmark_error"], "off_surface": q["off_surface"], "seconds": sec})
+    return pair, rows
+
+
+def print_table(pair, rows):
+    p = pairs.PAIRS[pair.name]
+    kind = "held out" if p.held_out else "tuned"
+    print(f"\n{pair.name} ({kind}): {p.source} -> {p.target}, {len(pair.source.F)} -> {len(pair.target.F)} faces, "
+          f"{len(pair.scored_s)} scored points ({p.scored}); errors in outer-eye units")
+    print(f"{'method':15s} {'mean':>7s} {'median':>7s} {'p90':>7s} {'flipped':>8s} {'degen':>6s} "
+          f"{'cover2':>7s} {'landmark':>9s} {'seconds':>8s}")
+    for r in rows:
+        print(f"{r['method']:15s} {r['mean']:7.3f} {r['median']:7.3f} {r['p90']:7.3f} {r['flipped']:8d} "
+              f"{r['degenerate']:6d} {100 * r['covered2']:6.2f}% {r['landmark']:9.1e} {r['seconds']:8.2f}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--pairs", nargs="+", default=list(pairs.PAIRS), choices=list(pairs.PAIRS))
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args(argv)
+    if not pairs.DATA.is_dir():
+        raise SystemExit(f"shared data not found at {pairs.DATA}")
+    table = {}
+    for name in args.pairs:
+        pair, rows = measure(name, args.repeat)
+        print_table(pair, rows)
+        table[name] = {"held_out": pairs.PAIRS[name].held_out, "rows": rows}
+    out = pairs.REPO / "out" / "bench" / "fit.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(json.dumps(table, indent=1))
+    tmp.replace(out)
+    print(f"\n(cover2: share of the target's area covered twice or more; landmark: largest landmark error "
+          f"over the target's diagonal; seconds: median wall clock)  -> {out.relative_to(pairs.REPO)}")
+
+
+if __name__ == "__main__":
+    main()
