@@ -85,3 +85,23 @@ def test_on_a_shared_pair_flips_are_the_registrations_surface_folds_and_nothing_
     assert q["off_surface"] <= 1e-9
     # and the scoring sees the same morph the summary describes
     assert q["landmark_error"] == pytest.approx(reg.summary["landmark_error_relative"], abs=1e-12)
+
+
+def test_closest_points_with_a_few_long_fan_faces_match_brute_force():
+    from register_baseline import closest_point_on_triangles, closest_points
+
+    V, F = disk_mesh(n_rings=10, z=lambda x, y: 0.2 * np.sin(3 * x) * np.cos(2 * y))
+    # a fan of long triangles hanging off the rim (radius far above the median: tested whole)
+    hub = len(V)
+    V = np.vstack([V, [[0.0, 0.0, -1.5]]])
+    rim = np.arange(len(V) - 1 - 60, len(V) - 1)
+    F = np.vstack([F, np.stack([rim[:-1], rim[1:], np.full(len(rim) - 1, hub)], axis=1)])
+    Q = np.random.default_rng(1).uniform(-1.3, 1.3, (400, 3))
+    P, face, dist = closest_points(V, F, Q)
+    T = V[F]
+    allp = closest_point_on_triangles(np.broadcast_to(Q[:, None], (len(Q), len(F), 3)),
+                                      T[None, :, 0], T[None, :, 1], T[None, :, 2])
+    d = np.linalg.norm(allp - Q[:, None], axis=2)
+    assert np.allclose(dist, d.min(axis=1), atol=1e-12)
+    assert np.allclose(np.linalg.norm(P - Q, axis=1), dist, atol=1e-12)
+    assert np.any(face >= len(F) - len(rim) + 1)  # some points are closest to the fan
