@@ -15,6 +15,18 @@ points whose true partners are known:
 
 Errors are distances in units of the target's outer-eye distance (the sets use different
 units and scales).
+
+Beside the errors (:func:`score`), :func:`quality` measures what any method's result does
+to the surfaces, from nothing but where each source vertex lands: flipped triangles
+(:func:`flipped_triangles`, the judgement of the registration's ``surface_folds``),
+degenerate triangles (:func:`degenerate_triangles`), the share of the target covered twice
+or more (:func:`covered_twice`) and the landmark error (:func:`landmark_error`).
+
+The MediaPipe face is not a pair: besides the seven landmarks, the only point it names
+with a partner on ICT or SFM is the chin (``mediapipe_landmarks.json``: ``chin`` 152,
+ICT's 966, SFM's 33; its ``forehead_top`` has none), and that lies on the MediaPipe
+mesh's boundary, where every method's answer is decided by how it treats the boundary:
+one such point cannot rank methods.
 """
 
 import json
@@ -260,7 +272,9 @@ def covered_twice(F_s, V_t, F_t, uv_t, face, bary, grid=COVER_GRID):
     that of all cells inside the target. A one-to-one result (image triangles that do not
     overlap) scores 0 exactly; the rasterisation error of a non-zero share is of the order
     of the density-weighted area of the cells the overlaps' outlines cross (one cell,
-    ``2 / grid`` wide, along each outline).
+    ``2 / grid`` wide, along each outline). Measured on the peers' results on the two tuned
+    pairs (shares of 2% to 27%), grids of 1024, 2048 and 4096 agree within 0.08 percentage
+    points.
 
     Parameters
     ----------
