@@ -308,7 +308,9 @@ def landmark_error(pair, positions):
     target's bounding-box diagonal (as ``summary['landmark_error_relative']``)."""
     P = np.asarray(positions, dtype=np.float64)
     names = sorted(set(pair.landmarks_s) & set(pair.landmarks_t))
-    d = np.linalg.norm(P[[pair.landmarks_s[n] for n in names]] - pair.target.V[[pair.landmarks_t[n] for n in names]], axis=1)
+    ids_s = [pair.landmarks_s[n] for n in names]
+    ids_t = [pair.landmarks_t[n] for n in names]
+    d = np.linalg.norm(P[ids_s] - pair.target.V[ids_t], axis=1)
     diag = float(np.linalg.norm(pair.target.V.max(axis=0) - pair.target.V.min(axis=0)))
     return float(d.max() / diag)
 
