@@ -103,8 +103,8 @@ def triangle_spans(P, width, height, offset=(0.5, 0.5)):
         a_low = (a[:, 1] < b[:, 1]) | ((a[:, 1] == b[:, 1]) & (a[:, 0] <= b[:, 0]))
         lo = np.where(a_low[:, None], a, b)
         hi = np.where(a_low[:, None], b, a)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            slope = (hi[:, 0] - lo[:, 0]) / (hi[:, 1] - lo[:, 1])
+        flat = hi[:, 1] == lo[:, 1]        # a horizontal edge bounds no row (dy == 0)
+        slope = (hi[:, 0] - lo[:, 0]) / np.where(flat, 1.0, hi[:, 1] - lo[:, 1])
         xk = lo[tri, 0] + (y - lo[tri, 1]) * slope[tri]
         d = dy[tri]
         x_lo = np.where(d < 0, np.maximum(x_lo, xk), x_lo)
