@@ -83,12 +83,14 @@ class RasterLocator:
         lo = uv[F].min(axis=(0, 1))
         span = np.maximum(uv[F].max(axis=(0, 1)) - lo, 1e-300)
         self._h = float(span.max()) / int(resolution)
-        self._lo = lo
-        self._shape = (max(1, int(np.ceil(span[1] / self._h))), max(1, int(np.ceil(span[0] / self._h))))
+        # One empty cell all round: a point off the grid is clamped into a border cell,
+        # which no face contains whole, so it is always checked.
+        self._lo = lo - self._h
+        self._shape = (int(np.ceil(span[1] / self._h)) + 2, int(np.ceil(span[0] / self._h)) + 2)
         # Cell (i, j) holds f >= 0 when all four of its corners lie in face f (then so does
         # the whole cell: faces are convex), else -2 - f for the face f containing its
         # centre (to be checked), else -1 (centre outside the triangulation).
-        T = (uv[F] - lo) / self._h
+        T = (uv[F] - self._lo) / self._h
         gy, gx = self._shape
         centre = rasterize_ids(T, gx, gy)
         corner = rasterize_ids(T, gx + 1, gy + 1, offset=(0.0, 0.0))
@@ -144,12 +146,11 @@ class RasterLocator:
             Their barycentric coordinates (of the snapped position) in ``face``.
         """
         gy, gx = self._shape
-        u = (x - self._lo[0]) * (1.0 / self._h)
-        v = (y - self._lo[1]) * (1.0 / self._h)
-        on = (u >= 0) & (u < gx) & (v >= 0) & (v < gy)
-        g = np.where(on, self._grid.take(np.where(on, v.astype(np.int64) * gx + u.astype(np.int64), 0)), -1)
-        face = g.astype(np.int64)
-        check = np.flatnonzero(g < 0)
+        inv = 1.0 / self._h
+        cu = np.clip(((x - self._lo[0]) * inv).astype(np.int64), 0, gx - 1)
+        cv = np.clip(((y - self._lo[1]) * inv).astype(np.int64), 0, gy - 1)
+        face = self._grid.take(cv * gx + cu).astype(np.int64)
+        check = np.flatnonzero(face < 0)
         if not len(check):
             return face, np.zeros(0, np.int64), np.zeros((0, 3))
         f = -2 - face[check]
