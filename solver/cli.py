@@ -1,4 +1,4 @@
-"""Command line: ``python -m solver disk ...`` and ``python -m solver register ...``.
+"""Command line: ``python -m solver disk ...``, ``register ...`` and ``bake ...``.
 
 Exit status: 0 on success; 2 for bad input (one line on stderr naming the problem and
 where, nothing written); 1 for an unexpected internal error (one line; the traceback only
@@ -79,6 +79,39 @@ def build_parser():
                    "(default auto: 2 on Linux with two cores and meshes of 10000 faces or more)")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
     r.set_defaults(func=_cmd_register)
+
+    b = sub.add_parser(
+        "bake",
+        help="carry the target's texture and shape keys onto the source through a registration",
+        description="Through RESULT.npz (written by `register` for SOURCE and TARGET): bake the "
+        "target's texture IMAGE into the source's own UV layout (--image, --out), and/or carry "
+        "target shape keys onto the source (--target-shapes, --out-shapes).",
+    )
+    b.add_argument("source", metavar="SOURCE", help="source mesh (OBJ or PLY), as registered")
+    b.add_argument("target", metavar="TARGET", help="target mesh (OBJ or PLY) with the image's UVs")
+    b.add_argument("result", metavar="RESULT.npz", help="the registration of SOURCE onto TARGET")
+    b.add_argument("--source-uv", metavar="UV.obj",
+                   help="take the UV layout to bake into from this file (the same mesh as SOURCE, "
+                   "e.g. exported with another UV map; default: SOURCE's own UVs)")
+    b.add_argument("--image", metavar="IMAGE", help="the target's texture (PNG, JPEG, ...)")
+    b.add_argument("--out", metavar="BAKED.png", help="the baked texture (8-bit RGBA PNG)")
+    b.add_argument("--size", type=int, metavar="N",
+                   help="baked texture size N x N (default: the image's own size)")
+    b.add_argument("--margin", type=int, default=8, metavar="N",
+                   help="texels of margin grown around the UV islands (default 8); beyond it "
+                   "the texture is transparent")
+    b.add_argument("--samples", type=int, default=2, metavar="N",
+                   help="N x N samples per texel (default 2)")
+    b.add_argument("--target-shapes", nargs="+", metavar="SHAPE.obj",
+                   help="target shape keys: meshes with the target's vertices in the target's "
+                   "order; each becomes a source shape named after its file")
+    b.add_argument("--out-shapes", metavar="DIR",
+                   help="folder for the source shapes (DIR/<name>.obj: SOURCE with the key's "
+                   "positions; created if missing)")
+    b.add_argument("--shape-scale", type=float, default=1.0, metavar="S",
+                   help="factor on the offsets, source units per target unit (default 1)")
+    b.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    b.set_defaults(func=_cmd_bake)
     return p
 
 
@@ -242,6 +275,135 @@ def _cmd_register(args):
                     "rounds ran out); the result is fold-free and landmark-exact but not optimal")
     _info(args, "wrote " + ", ".join(str(k) for k in outputs))
     return 0
+
+
+def _cmd_bake(args):
+    if (args.image is None) != (args.out is None):
+        raise LCDError("--image and --out go together (the texture to bake and where to write it)")
+    if (args.target_shapes is None) != (args.out_shapes is None):
+        raise LCDError("--target-shapes and --out-shapes go together")
+    if args.image is None and args.target_shapes is None:
+        raise LCDError("nothing to do: give --image and --out, or --target-shapes and --out-shapes")
+    if args.out:
+        _check_output(args.out, "--out")
+    if args.out_shapes and Path(args.out_shapes).exists() and not Path(args.out_shapes).is_dir():
+        raise LCDError(f"{args.out_shapes}: not a folder (for --out-shapes)")
+    (src_mesh, V_s, F_s), (tgt_mesh, V_t, F_t) = _load_meshes(args.source, args.target, "auto")
+    reg = _read_registration(args.result, len(V_s), len(V_t), len(F_t))
+    keys = _read_shapes(args.target_shapes, V_t, F_t) if args.target_shapes else None
+    outputs = {}
+    if args.image:
+        outputs[args.out] = _baked_png(args, src_mesh, F_s, tgt_mesh, F_t, reg)
+    if keys:
+        outputs.update(_shape_files(args, src_mesh, V_s, V_t, F_t, reg, keys))
+    made = None
+    if args.out_shapes and not Path(args.out_shapes).exists():
+        made = Path(args.out_shapes)
+        made.mkdir(parents=True)
+    try:
+        write_outputs(outputs)
+    except BaseException:
+        if made is not None and not any(made.iterdir()):
+            made.rmdir()
+        raise
+    _info(args, "wrote " + (", ".join(str(k) for k in outputs) if len(outputs) <= 4 else
+                            f"{len(outputs)} files"))
+    return 0
+
+
+_REGISTRATION_ARRAYS = ("disk_map", "target_disk", "target_face", "target_bary")
+
+
+def _read_registration(path, n_s, n_t, m_t):
+    """The arrays of a RESULT.npz that the transfers read, checked against the meshes."""
+    try:
+        with np.load(path) as z:
+            missing = [k for k in _REGISTRATION_ARRAYS if k not in z.files]
+            if missing:
+                raise LCDError(f"{path}: not a registration written by `register` (no "
+                               f"{', '.join(missing)})")
+            reg = {k: np.asarray(z[k]) for k in _REGISTRATION_ARRAYS}
+    except (OSError, ValueError) as e:
+        if isinstance(e, FileNotFoundError):
+            raise LCDError(f"{path}: no such file") from None
+        raise LCDError(f"{path}: cannot read the registration ({e})") from None
+    want = {"disk_map": (n_s, 2), "target_disk": (n_t, 2), "target_face": (n_s,),
+            "target_bary": (n_s, 3)}
+    for k, shape in want.items():
+        if reg[k].shape != shape:
+            raise LCDError(f"{path}: {k} has shape {reg[k].shape}, but SOURCE and TARGET need "
+                           f"{shape}: was it made for these two meshes?")
+    f = reg["target_face"]
+    if len(f) and (f.min() < 0 or f.max() >= m_t):
+        raise LCDError(f"{path}: target_face refers to face {int(f.max())}; TARGET has {m_t} faces")
+    return reg
+
+
+def _baked_png(args, src_mesh, F_s, tgt_mesh, F_t, reg):
+    from .bake import bake_texture
+    from .read_image import png_bytes, read_image
+
+    uv_s = src_mesh.uv
+    where = args.source
+    if args.source_uv:
+        uv_mesh, _V, F = _load_mesh(args.source_uv)
+        if not np.array_equal(F, F_s):
+            raise LCDError(f"{args.source_uv}: not the same mesh as {args.source} (its "
+                           f"{len(F)} triangles differ from the source's {len(F_s)})")
+        uv_s, where = uv_mesh.uv, args.source_uv
+    if uv_s is None:
+        raise LCDError(f"{where}: no UVs to bake into (give the source's UV layout with --source-uv)")
+    if tgt_mesh.uv is None:
+        raise LCDError(f"{args.target}: the target has no UVs, so its image cannot be read")
+    image = read_image(args.image)
+    last = [-1]
+
+    def progress(p):
+        step = int(10 * p.fraction)
+        if step != last[0]:
+            last[0] = step
+            _info(args, f"[bake] {100 * p.fraction:3.0f}% {p.message}")
+
+    res = bake_texture(F_s, uv_s, reg["disk_map"], reg["target_disk"], F_t, tgt_mesh.uv, image,
+                       size=args.size, margin=args.margin, samples=args.samples, callback=progress)
+    if res.overlap_samples:
+        _info(args, f"warning: {res.overlap_samples} samples fell where the source's UV islands "
+                    "overlap; those texels show one of the overlapping faces")
+    return png_bytes(res.image)
+
+
+def _read_shapes(paths, V_t, F_t):
+    """Target shapes by name (their file stems), each checked to be the target's mesh."""
+    from .read_mesh import read_mesh
+
+    keys = {}
+    for path in paths:
+        name = Path(path).stem
+        if name in keys:
+            raise LCDError(f"{path}: two target shapes are named '{name}' (names come from the files)")
+        mesh = read_mesh(path)
+        if len(mesh.V) != len(V_t) or len(mesh.F) != len(F_t):
+            raise LCDError(f"{path}: {len(mesh.V)} vertices and {len(mesh.F)} triangles, but the "
+                           f"target has {len(V_t)} and {len(F_t)}: a shape must be the target's "
+                           "mesh with moved vertices, in the target's vertex order")
+        keys[name] = mesh.V
+    return keys
+
+
+def _shape_files(args, src_mesh, V_s, V_t, F_t, reg, keys):
+    from .shape_transfer import transfer_shape_keys
+    from .write_obj import obj_bytes, obj_with_positions
+
+    shapes = transfer_shape_keys(V_s, V_t, F_t, reg["target_face"], reg["target_bary"], keys,
+                                 scale=args.shape_scale)
+    original = Path(args.source).read_bytes() if Path(args.source).suffix.lower() == ".obj" else None
+    out = {}
+    for name, X in shapes.items():
+        data = obj_with_positions(original, X) if original is not None else None
+        out[str(Path(args.out_shapes) / f"{name}.obj")] = (
+            data if data is not None else obj_bytes(X, src_mesh.F, src_mesh.uv))
+    _info(args, f"carried {len(shapes)} shape keys onto {len(V_s)} source vertices")
+    return out
 
 
 # --------------------------------------------------------------------------- output

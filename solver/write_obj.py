@@ -21,6 +21,11 @@ def write_obj(path, V, F, uv=None):
         Per-corner texture coordinates. Corners with exactly equal UVs share one `vt`
         line, as in files from modelling tools; corners across a seam keep their own.
     """
+    write_outputs({path: obj_bytes(V, F, uv)})
+
+
+def obj_bytes(V, F, uv=None):
+    """The text of :func:`write_obj`'s file, encoded (for writing with other outputs at once)."""
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     buf = io.StringIO()
@@ -35,4 +40,37 @@ def write_obj(path, V, F, uv=None):
         t = inv.reshape(-1, 3) + 1
         np.savetxt(buf, np.c_[F[:, 0] + 1, t[:, 0], F[:, 1] + 1, t[:, 1], F[:, 2] + 1, t[:, 2]],
                    fmt="f %d/%d %d/%d %d/%d")
-    write_outputs({path: buf.getvalue().encode()})
+    return buf.getvalue().encode()
+
+
+def obj_with_positions(data, V):
+    """An OBJ file's text with its vertex positions replaced, everything else kept.
+
+    For writing a shape of a mesh read from an OBJ file: polygons, UVs, groups and
+    materials stay exactly as in the file, so the result imports as the same mesh (e.g.
+    joined as a shape key in Blender).
+
+    Parameters
+    ----------
+    data : bytes
+        The original file.
+    V : (n,3) float64
+        New positions, one per ``v`` line, in the file's order.
+
+    Returns
+    -------
+    bytes or None
+        None when the file's ``v`` lines are not exactly ``n`` plain lines (then write the
+        triangles with :func:`obj_bytes` instead).
+    """
+    V = np.asarray(V, dtype=np.float64)
+    lines = data.decode("utf-8", errors="surrogateescape").split("\n")
+    rows = [i for i, line in enumerate(lines) if line.startswith(("v ", "v\t"))]
+    if len(rows) != len(V) or any(line.endswith("\\") for line in lines):
+        return None
+    for i, p in zip(rows, V):
+        line = lines[i]
+        end = "\r" if line.endswith("\r") else ""
+        extra = line.split()[4:]
+        lines[i] = f"v {p[0]:.10g} {p[1]:.10g} {p[2]:.10g}" + "".join(" " + t for t in extra) + end
+    return "\n".join(lines).encode("utf-8", errors="surrogateescape")
