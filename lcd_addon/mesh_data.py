@@ -291,3 +291,104 @@ def write_color_attribute(mesh, name, rgba, activate=False):
     write_attribute(mesh, name, "FLOAT_COLOR", "CORNER", rgba)
     if activate:
         mesh.color_attributes.active_color_name = name
+
+
+# ---------------------------------------------------------------- shape keys
+
+#: Shape key settings carried with a transferred key (``relative_key`` by name).
+KEY_SETTINGS = ("slider_min", "slider_max", "vertex_group", "interpolation", "mute")
+
+
+def shape_keys(obj):
+    """Every shape key of the object's mesh, positions and settings.
+
+    Returns
+    -------
+    names : list of str
+        In the mesh's order; ``names[0]`` is the reference (basis) key.
+    co : (k,n,3) float64
+        Positions per key, object space.
+    settings : dict of str -> dict
+        Per key: ``relative_key`` (a name) and :data:`KEY_SETTINGS`.
+
+    An object without shape keys gives ``[]``, a (0,n,3) array and ``{}``.
+    """
+    me = obj.data
+    n = len(me.vertices)
+    if me.shape_keys is None:
+        return [], np.zeros((0, n, 3)), {}
+    blocks = me.shape_keys.key_blocks
+    co = np.empty((len(blocks), n, 3))
+    settings = {}
+    for i, kb in enumerate(blocks):
+        co[i] = _get(kb.data, "co", len(kb.data), 3, np.float32).astype(np.float64)
+        settings[kb.name] = dict(relative_key=kb.relative_key.name,
+                                 **{k: getattr(kb, k) for k in KEY_SETTINGS})
+    return [kb.name for kb in blocks], co, settings
+
+
+def write_shape_keys(obj, keys, settings, basis_name="Basis"):
+    """Create or overwrite shape keys with positions and settings; other keys untouched.
+
+    Parameters
+    ----------
+    keys : dict of str -> (n,3) float
+        Positions in object space, in an order where every key comes after the key it is
+        relative to.
+    settings : dict of str -> dict
+        Per key, any of ``relative_key`` (a key name; missing: the reference key) and
+        :data:`KEY_SETTINGS`. A replaced key keeps its value (clamped to the new range);
+        a new one starts at 0.
+    """
+    mesh = obj.data
+    n = len(mesh.vertices)
+    for name, co in keys.items():
+        if np.shape(co) != (n, 3):
+            raise AddonError(f"shape key '{name}': expected ({n}, 3) positions, got {np.shape(co)}")
+    if mesh.shape_keys is None:
+        obj.shape_key_add(name=basis_name, from_mix=False)
+    blocks = mesh.shape_keys.key_blocks
+    for name, co in keys.items():
+        kb = blocks.get(name)
+        if kb is None:
+            kb = obj.shape_key_add(name=name, from_mix=False)
+            kb.value = 0.0
+        _set(kb.data, "co", co, 3, np.float32, f"shape key '{name}'")
+        s = settings.get(name, {})
+        ref = blocks.get(s.get("relative_key") or "") or mesh.shape_keys.reference_key
+        kb.relative_key = ref
+        for k in KEY_SETTINGS:
+            if k in s:
+                setattr(kb, k, s[k])
+        kb.value = min(max(kb.value, kb.slider_min), kb.slider_max)
+
+
+# ---------------------------------------------------------------- images
+
+def image_pixels(image):
+    """An image's pixels as stored (float, its own colour space), row 0 at the bottom.
+
+    Returns
+    -------
+    (h,w,c) float32
+        ``c`` is the image's channel count (4 for most).
+    """
+    w, h = (int(s) for s in image.size)
+    c = int(image.channels)
+    if w == 0 or h == 0 or c == 0:
+        raise AddonError(f"image '{image.name}' has no pixels (is its file missing? "
+                         f"{image.filepath or 'no file path'})")
+    buf = np.empty(w * h * c, dtype=np.float32)
+    image.pixels.foreach_get(buf)
+    return buf.reshape(h, w, c)
+
+
+def write_image_pixels(image, pixels):
+    """Set every pixel of ``image`` from (h,w,4) floats, row 0 at the bottom."""
+    w, h = (int(s) for s in image.size)
+    c = int(image.channels)
+    pixels = np.ascontiguousarray(pixels, dtype=np.float32)
+    if pixels.shape != (h, w, c):
+        raise AddonError(f"image '{image.name}': expected ({h}, {w}, {c}) pixels, got {pixels.shape}")
+    image.pixels.foreach_set(pixels.reshape(-1))
+    image.update()

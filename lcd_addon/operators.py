@@ -10,7 +10,8 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 
 from . import landmarks, mesh_data, preferences, register_job
 from .errors import AddonError
-from .properties import REGISTER_OPTIONS, RegisterOptions
+from .properties import (BAKE_OPTIONS, REGISTER_OPTIONS, TRANSFER_REGISTRATION, BakeOptions,
+                         RegisterOptions, TransferRegistration)
 
 TIMER_STEP = 0.02        # seconds between modal ticks; the work per tick is in the preferences
 DISK_UV_MAP = "LCD_Disk"
@@ -43,6 +44,12 @@ class RegisterRunner:
 
     _job = None
     _timer = None
+    #: What an ESC says (the job writes nothing before it has finished).
+    cancel_text = "LCD registration cancelled; meshes unchanged"
+
+    def make_job(self, context):
+        """The job this operator steps (``RegisterJob``; the transfer operators make theirs)."""
+        return register_job.RegisterJob(context, **self.job_kwargs())
 
     def job_kwargs(self):
         options = {name: getattr(self, name) for name in REGISTER_OPTIONS}
@@ -55,7 +62,7 @@ class RegisterRunner:
             return {"CANCELLED"}
         prefs = preferences.get(context)
         try:
-            job = register_job.RegisterJob(context, **self.job_kwargs())
+            job = self.make_job(context)
             job.run(log=_print_line if prefs.print_progress else None)
             summary = job.finish(prefs.mu_color_max)
         except errors as ex:
@@ -75,7 +82,7 @@ class RegisterRunner:
         if errors is None:
             return {"CANCELLED"}
         try:
-            self._job = register_job.RegisterJob(context, **self.job_kwargs())
+            self._job = self.make_job(context)
         except errors as ex:
             self.report({"ERROR"}, str(ex))
             return {"CANCELLED"}
@@ -90,7 +97,7 @@ class RegisterRunner:
         if event.type == "ESC" and event.value == "PRESS":
             self._job.close()
             self._end(context)
-            self.report({"INFO"}, "LCD registration cancelled; meshes unchanged")
+            self.report({"INFO"}, self.cancel_text)
             return {"CANCELLED"}
         if event.type != "TIMER" or event.timer != self._timer:
             return {"PASS_THROUGH"}
@@ -175,16 +182,83 @@ class LCD_OT_register(RegisterRunner, RegisterOptions, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if context.mode != "OBJECT":
-            cls.poll_message_set("Switch to Object Mode")
-            return False
-        meshes = 0
-        for obj in context.scene.objects:
-            meshes += obj.type == "MESH"
-            if meshes >= 2:
-                return True
-        cls.poll_message_set("Needs a source and a target mesh in the scene")
+        return _two_meshes(cls, context)
+
+
+class TransferRunner(RegisterRunner):
+    """``RegisterRunner`` for the transfers: the job is a bake or a shape-key transfer."""
+
+    cancel_text = "LCD transfer cancelled; nothing written"
+    job_options = TRANSFER_REGISTRATION
+
+    def make_job(self, context):
+        from . import transfer_job
+
+        kwargs = {name: getattr(self, name) for name in self.job_options}
+        return getattr(transfer_job, self.job_class)(context, source=self.source,
+                                                     target=self.target, **kwargs)
+
+    def _done(self, context, job, summary):
+        for w in job.warnings:
+            self.report({"WARNING"}, w)
+        how = "registered first" if summary["registered"] else "the last registration"
+        if summary["kind"] == "bake":
+            where = summary["file"] or "packed in the .blend"
+            self.report({"INFO"}, f"LCD: baked '{summary['image']}' ({summary['width']} x "
+                                  f"{summary['height']}, {where}) into '{summary['source']}' UV map "
+                                  f"'{summary['uv_map']}' ({how}, {summary['seconds']:.1f} s)")
+        else:
+            self.report({"INFO"}, f"LCD: {summary['keys']} shape keys of '{summary['target']}' "
+                                  f"on '{summary['source']}' ({how}, {summary['seconds']:.1f} s)")
+
+
+def _two_meshes(cls, context):
+    """poll: Object Mode and at least two meshes in the scene."""
+    if context.mode != "OBJECT":
+        cls.poll_message_set("Switch to Object Mode")
         return False
+    meshes = 0
+    for obj in context.scene.objects:
+        meshes += obj.type == "MESH"
+        if meshes >= 2:
+            return True
+    cls.poll_message_set("Needs a source and a target mesh in the scene")
+    return False
+
+
+_SOURCE = StringProperty(name="Source", description="Mesh object that receives the result "
+                         "(empty: the active object)", search=_mesh_names, options={"SKIP_SAVE"})
+_TARGET = StringProperty(name="Target", description="Mesh object it comes from (empty: the "
+                         "other selected mesh)", search=_mesh_names, options={"SKIP_SAVE"})
+
+
+class LCD_OT_bake_texture(TransferRunner, TransferRegistration, BakeOptions, bpy.types.Operator):
+    """Bake the target's texture into the source's own UV layout through the registration
+    (a new image '<image>_on_<source>', saved beside the .blend or packed)"""
+
+    bl_idname = "lcd.bake_texture"
+    bl_label = "Bake Texture"
+    bl_options = {"REGISTER", "UNDO"}
+    job_class = "BakeJob"
+    job_options = TRANSFER_REGISTRATION + BAKE_OPTIONS
+
+    source: _SOURCE
+    target: _TARGET
+    poll = classmethod(_two_meshes)
+
+
+class LCD_OT_transfer_shape_keys(TransferRunner, TransferRegistration, bpy.types.Operator):
+    """Carry every shape key of the target but its basis onto the source, as keys of the same
+    names on the source's own basis (a second run replaces them; other keys stay)"""
+
+    bl_idname = "lcd.transfer_shape_keys"
+    bl_label = "Transfer Shape Keys"
+    bl_options = {"REGISTER", "UNDO"}
+    job_class = "ShapeKeyJob"
+
+    source: _SOURCE
+    target: _TARGET
+    poll = classmethod(_two_meshes)
 
 
 class LCD_OT_disk_map(bpy.types.Operator):
@@ -331,6 +405,6 @@ class LCD_OT_use_selection(bpy.types.Operator):
         return {"FINISHED"}
 
 
-classes = (LCD_OT_register, LCD_OT_disk_map, LCD_OT_add_landmark, LCD_OT_mirror_landmarks,
-           LCD_OT_use_selection)
+classes = (LCD_OT_register, LCD_OT_bake_texture, LCD_OT_transfer_shape_keys, LCD_OT_disk_map,
+           LCD_OT_add_landmark, LCD_OT_mirror_landmarks, LCD_OT_use_selection)
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -3,7 +3,7 @@
 import bpy
 
 from . import landmarks
-from .properties import REGISTER_OPTIONS
+from .properties import BAKE_OPTIONS, REGISTER_OPTIONS, TRANSFER_REGISTRATION
 
 
 class _LCDPanel:
@@ -100,5 +100,41 @@ class LCD_PT_result(_LCDPanel, bpy.types.Panel):
             col.label(text=r.message, icon="INFO")
 
 
-classes = (LCD_PT_main, LCD_PT_landmarks, LCD_PT_result)
+class LCD_PT_transfer(_LCDPanel, bpy.types.Panel):
+    """Under the last run: bake the target's texture into the source's UVs, carry its keys."""
+
+    bl_label = "Transfer"
+    bl_parent_id = "LCD_PT_result"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.lcd
+        src, tgt = s.source, s.target
+        col = layout.column(align=True)
+        if src is not None:
+            col.prop_search(s, "source_uv_map", src.data, "uv_layers", text="Source UVs")
+        col.prop_search(s, "image", bpy.data, "images", text="Image")
+        row = col.row(align=True)
+        row.prop(s, "size")
+        row.prop(s, "margin")
+        col.prop(s, "save")
+        col.prop(s, "show_material")
+        ready = src is not None and tgt is not None
+        row = layout.row()
+        row.enabled = ready
+        _hand_over(row.operator("lcd.bake_texture", icon="TEXTURE"), s, BAKE_OPTIONS)
+        row = layout.row()
+        row.enabled = ready and tgt.data.shape_keys is not None
+        _hand_over(row.operator("lcd.transfer_shape_keys", icon="SHAPEKEY_DATA"), s, ())
+
+
+def _hand_over(op, s, options):
+    """The panel's source, target and options into an operator button."""
+    op.source = s.source.name if s.source else ""
+    op.target = s.target.name if s.target else ""
+    for name in TRANSFER_REGISTRATION + tuple(options):
+        setattr(op, name, getattr(s, name))
+
+
+classes = (LCD_PT_main, LCD_PT_landmarks, LCD_PT_result, LCD_PT_transfer)
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -63,6 +63,53 @@ def register_option_defaults():
     return {name: prop.keywords["default"] for name, prop in RegisterOptions.__annotations__.items()}
 
 
+class TransferRegistration:
+    """The registration options a transfer needs when it has to register first (the same
+    properties as :class:`RegisterOptions`, without the outputs)."""
+
+    method: RegisterOptions.__annotations__["method"]
+    free_unmatched: RegisterOptions.__annotations__["free_unmatched"]
+    landmark_prefix: RegisterOptions.__annotations__["landmark_prefix"]
+    uv_map: RegisterOptions.__annotations__["uv_map"]
+
+
+#: The names of :class:`TransferRegistration`'s options.
+TRANSFER_REGISTRATION = tuple(TransferRegistration.__annotations__)
+
+SAVE_MODES = (
+    ("AUTO", "Auto", "A PNG beside the .blend when it has been saved, else packed into it"),
+    ("FILE", "PNG file", "A PNG beside the .blend (<image>.png)"),
+    ("PACK", "Pack", "Packed into the .blend"),
+)
+
+
+class BakeOptions:
+    """The options of a texture bake, shared by the scene's settings and ``lcd.bake_texture``."""
+
+    source_uv_map: StringProperty(
+        name="Source UV map", default="",
+        description="The source's UV layout to bake into (empty: its active one, never "
+                    f"{UV_MAP})")
+    image: StringProperty(
+        name="Target image", default="",
+        description="The image to bake (empty: the image on the base colour of the target's "
+                    "material)")
+    size: IntProperty(name="Size", default=0, min=0, max=16384, subtype="PIXEL",
+                      description="Width and height of the baked image (0: the target image's)")
+    margin: IntProperty(name="Margin", default=8, min=0, max=256, subtype="PIXEL",
+                        description="Texels grown around the UV islands")
+    save: EnumProperty(name="Save", items=SAVE_MODES, default="AUTO",
+                       description="Where the baked image goes")
+    show_material: BoolProperty(
+        name="Show on source", default=True,
+        description="Give the source a material showing the baked image (object-linked "
+                    "material slots: the mesh keeps its own materials)")
+
+
+#: The names of the bake options.
+BAKE_OPTIONS = tuple(BakeOptions.__annotations__)
+
+
 def _is_mesh(_self, obj):
     return obj.type == "MESH"
 
@@ -97,8 +144,8 @@ class LCD_PG_summary(bpy.types.PropertyGroup):
     message: StringProperty(name="Message")
 
 
-class LCD_PG_settings(RegisterOptions, bpy.types.PropertyGroup):
-    """The panel's choices; the Register button passes them to ``lcd.register``."""
+class LCD_PG_settings(RegisterOptions, BakeOptions, bpy.types.PropertyGroup):
+    """The panel's choices; the buttons pass them to ``lcd.register`` and the transfers."""
 
     source: PointerProperty(name="Source", type=bpy.types.Object, poll=_is_mesh,
                             description="Mesh that receives the outputs")

@@ -15,7 +15,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from . import face_values, landmarks, mesh_data
+from . import face_values, landmarks, last_registration, mesh_data
 from .errors import AddonError
 from .properties import (MU, MU_ABS, MU_COLOR, REGISTER_OPTIONS, SHAPE_KEY, UV_MAP,
                          register_option_defaults)
@@ -113,6 +113,7 @@ class RegisterJob:
         src, tgt = resolve_objects(context, source, target)
         self.warnings = []
         self.method = opt.method
+        self.free_unmatched = opt.free_unmatched
         self.outputs = dict(uv=opt.output_uv, shape_key=opt.output_shape_key,
                             distortion=opt.output_distortion)
         self.activate = activate
@@ -168,6 +169,11 @@ class RegisterJob:
                                              self.names)
         self.lm_t = landmarks.read_landmarks(tgt, self.tgt.V, self.tgt.F, from_weights, prefix,
                                              self.names)
+
+    def fingerprint(self):
+        """The key of this registration in :mod:`.last_registration` (its inputs' digest)."""
+        return last_registration.fingerprint(self.src.V, self.src.F, self.tgt.V, self.tgt.F,
+                                             self.lm_s, self.lm_t, self.method, self.free_unmatched)
 
     # ---------------------------------------------------------------- solving
 
@@ -308,6 +314,7 @@ class RegisterJob:
         t0 = time.perf_counter()
         out = self.compute_outputs(mu_color_max)
         self.write(out)
+        last_registration.store(self.fingerprint(), self.result)   # for the transfers
         self.write_seconds = time.perf_counter() - t0
         s = out["summary"]
         s["solver_seconds"] = self.solver_seconds

@@ -177,7 +177,7 @@ def iter_bake_texture(F_s, uv_s, disk_map, target_disk, F_t, uv_t, image, *, siz
                 pix, x, y, face = pix[keep], x[keep], y[keep], face[keep]
             add(p, pix, *_apply(to_uv, face, x, y))
             yield BakeProgress("samples", 0.05 + 0.9 * n_samples / total,
-                               f"baking: {n_samples / 1e6:.1f} of {total / 1e6:.1f} M samples")
+                               f"baking: {_count(n_samples)} of {_count(total)} samples")
         if later:
             pix, x, y = (np.concatenate(c) for c in zip(*later))
             face, snapped, snapped_bary = locator.locate_faces(x, y)
@@ -197,6 +197,10 @@ def iter_bake_texture(F_s, uv_s, disk_map, target_disk, F_t, uv_t, image, *, siz
     seconds["total"] = time.perf_counter() - t0
     yield BakeProgress("done", 1.0, f"baked {W} x {H} in {seconds['total']:.2f} s")
     return BakeResult(out_img, covered.reshape(H, W), n_samples, n_outside, n_overlap, seconds)
+
+
+def _count(n):
+    return f"{n / 1e6:.1f} M" if n >= 1e6 else f"{n:,}"
 
 
 def _affine_maps(P, D):
