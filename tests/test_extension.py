@@ -208,6 +208,71 @@ out["folded_agree_share"] = float(np.mean(folded == (written >= 1)))
 bpy.ops.ed.undo()
 A = bpy.data.objects["A"]
 out["undo_restored"] = snapshot(A) == before
+
+# The transfers (issue 13). B wears an image encoding its own UVs (R = u, G = v); baked into
+# A's own UVs, each texel holds the target UV its point lands on, which at A's vertices is
+# what the registration wrote as LCD_Transfer (uv_a, read before the undo).
+B = bpy.data.objects["B"]
+img = bpy.data.images.new("Skin", 256, 256, float_buffer=True)
+img.colorspace_settings.name = "Non-Color"
+tv, tu = (np.mgrid[0:256, 0:256] + 0.5) / 256.0
+img.pixels.foreach_set(np.stack([tu, tv, 0.5 + 0.0 * tu, 1.0 + 0.0 * tu], axis=2).astype(np.float32).ravel())
+mat = bpy.data.materials.new("Skin")
+tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
+tex.image = img
+mat.node_tree.links.new(tex.outputs["Color"], mat.node_tree.nodes["Principled BSDF"].inputs["Base Color"])
+B.data.materials.append(mat)
+before, n_images = snapshot(A), len(bpy.data.images)
+try:
+    bpy.ops.lcd.bake_texture(source="A", target="B", image="Nope")
+    out["bake_error"] = None
+except RuntimeError as ex:
+    out["bake_error"] = str(ex)
+out["bake_error_unchanged"] = snapshot(A) == before and len(bpy.data.images) == n_images
+bpy.ops.ed.undo_push(message="before the bake")
+t = time.perf_counter()
+out["bake"] = sorted(bpy.ops.lcd.bake_texture("EXEC_DEFAULT", True, source="A", target="B", size=1024))
+out["bake_seconds"] = time.perf_counter() - t
+A = bpy.data.objects["A"]
+baked = bpy.data.images.get("Skin_on_A")
+out["baked"] = dict(size=list(baked.size), packed=baked.packed_file is not None,
+                    slots=[(s.link, s.material.name) for s in A.material_slots])
+buf = np.empty(1024 * 1024 * 4, np.float32)
+baked.pixels.foreach_get(buf)
+buf = buf.reshape(1024, 1024, 4)
+own = arr(A.data.uv_layers["UVMap"].uv, "vector", 2)
+ij = np.clip(np.floor(own * 1024).astype(int), 0, 1023)
+got = buf[ij[:, 1], ij[:, 0], :2]
+out["bake_uv_err_median"] = float(np.median(np.linalg.norm(got - uv_a, axis=1)))
+bpy.ops.ed.undo()
+A = bpy.data.objects["A"]
+out["bake_undone"] = "Skin_on_A" not in bpy.data.images and not A.material_slots
+
+# Shape keys against the ICT ground truth: C is the random identity with the smile of the
+# same identity as a key; on A (the neutral face) it must be A + (smile - C) at the same ids.
+C, lm_c = load("ict/ict_random00_seed2024.obj", "C", (20, -5, 3), (0.1, 0.3, -0.2), 1.3)
+bpy.ops.wm.obj_import(filepath=DATA + "/ict/ict_random00_seed2024_smile.obj", forward_axis="Y",
+                      up_axis="Z")
+S = bpy.context.selected_objects[0]
+S_co = arr(S.data.vertices, "co", 3)
+bpy.data.objects.remove(S)
+C_co = arr(C.data.vertices, "co", 3)
+C.shape_key_add(name="Basis")
+C.shape_key_add(name="smile").data.foreach_set("co", S_co.astype(np.float32).ravel())
+bpy.context.view_layer.update()
+bpy.ops.ed.undo_push(message="before the keys")
+out["keys"] = sorted(bpy.ops.lcd.transfer_shape_keys("EXEC_DEFAULT", True, source="A", target="C"))
+A, C = bpy.data.objects["A"], bpy.data.objects["C"]
+kb = A.data.shape_keys.key_blocks
+out["key_names"] = [k.name for k in kb]
+D = arr(kb["smile"].data, "co", 3) - arr(kb["Basis"].data, "co", 3)
+L_a, L_c = np.array(A.matrix_world)[:3, :3], np.array(C.matrix_world)[:3, :3]
+truth = (S_co - C_co) @ L_c.T @ np.linalg.inv(L_a).T
+mag = np.linalg.norm(truth, axis=1)
+moved = mag > 0.05 * mag.max()
+out["key_err_mean"] = float(np.mean(np.linalg.norm(D - truth, axis=1)[moved]) / mag[moved].mean())
+bpy.ops.ed.undo()
+out["keys_undone"] = bpy.data.objects["A"].data.shape_keys is None
 bpy.ops.wm.save_userpref()          # as `blender --command extension install-file -e` does
 print("RESULT:" + json.dumps(out))
 '''
@@ -298,6 +363,26 @@ def test_installed_register_outputs_match_the_target(installed_run):
 def test_undo_restores_the_installed_run(installed_run):
     out, _ = installed_run
     assert out["undo_restored"]
+
+
+def test_installed_bake_reads_the_target_where_the_registration_lands(installed_run):
+    out, _ = installed_run
+    assert out["bake_error"] is not None and "no image 'Nope'" in out["bake_error"]
+    assert out["bake_error_unchanged"]
+    assert out["bake"] == ["FINISHED"]
+    assert out["baked"]["size"] == [1024, 1024] and out["baked"]["packed"]
+    assert out["baked"]["slots"] == [["OBJECT", "LCD_Skin_on_A"]]
+    # texels at A's vertices hold the target UV the registration sends them to, to about a
+    # texel of the 1024 bake (float image: no 8-bit rounding)
+    assert out["bake_uv_err_median"] < 2.0 / 1024, out["bake_uv_err_median"]
+    assert out["bake_undone"]
+
+
+def test_installed_shape_keys_meet_the_ict_ground_truth(installed_run):
+    out, _ = installed_run
+    assert out["keys"] == ["FINISHED"] and out["key_names"] == ["Basis", "smile"]
+    assert out["key_err_mean"] < 0.1, out["key_err_mean"]      # the solver: 0.050
+    assert out["keys_undone"]
 
 
 def test_readme_headless_command_registers_and_saves(installed_run):
