@@ -77,8 +77,12 @@ def target_image(obj):
 
 
 def output_name(image, source):
-    """``<target image>_on_<source>``, the image's file extension dropped."""
+    """``<target image>_on_<source>``, the image's Blender number (``.001``) and file
+    extension dropped: ``Skin.png.001`` gives ``Skin_on_<source>``."""
     stem = image.name
+    root, ext = os.path.splitext(stem)
+    if ext[1:].isdigit():
+        stem = root
     root, ext = os.path.splitext(stem)
     if ext.lower() in IMAGE_EXTENSIONS:
         stem = root

@@ -389,3 +389,17 @@ def test_lps_scan_texture_baked_onto_the_ict_face():
     tex = read_image(DATA / LPS_TEXTURE)
     assert tex.dtype == np.uint8 and tex.shape == (1024, 1024, 3)
     _check_against_references(ICT, LPS, tex, 1024)
+
+
+def test_the_scans_landmarks_are_the_same_everywhere():
+    # picked once by hand; the benchmark and the picture script carry copies
+    import importlib.util
+
+    from conftest import REPO
+    from transfer_cases import LPS_LANDMARKS
+
+    for rel in ("benchmarks/bench_transfer.py", "scripts/transfer_pictures.py"):
+        spec = importlib.util.spec_from_file_location("copy_" + rel.split("/")[-1][:-3], REPO / rel)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        assert mod.LPS_LANDMARKS == LPS_LANDMARKS, rel
