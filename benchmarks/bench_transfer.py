@@ -54,8 +54,9 @@ def landmarks(rel):
 
 def test_texture(n=1024):
     v, u = (np.mgrid[0:n, 0:n] + 0.5) / n
+    checker = ((8 * u).astype(int) + (8 * v).astype(int)) % 2
     return np.stack([0.5 + 0.5 * np.sin(40 * u), 0.5 + 0.5 * np.sin(40 * v),
-                     0.1 + 0.8 * (((8 * u).astype(int) + (8 * v).astype(int)) % 2)], axis=2).astype(np.float32)
+                     0.1 + 0.8 * checker], axis=2).astype(np.float32)
 
 
 def timed_bakes(args, src, tgt, reg, img, size, repeat):

@@ -35,3 +35,8 @@ __all__ += ["beltrami_coefficient", "signed_areas", "boundary_loop", "boundary_l
             "LandmarkMap", "LandmarkMapState", "iter_landmark_map", "landmark_map", "LinearBeltramiSolver",
             "linear_beltrami_solve", "DiskMoebius", "fit_disk_moebius", "admissible_basis",
             "quadratic_differential_rows"]
+
+from .bake import BakeResult, bake_texture, iter_bake_texture
+from .shape_transfer import transfer_offsets, transfer_shape_keys
+
+__all__ += ["BakeResult", "bake_texture", "iter_bake_texture", "transfer_offsets", "transfer_shape_keys"]

@@ -228,7 +228,8 @@ def _affine_maps(P, D):
     M = G @ inv
     t = D[:, 0] - np.einsum("mij,mj->mi", M, P[:, 0])
     t[~ok] = 0.0
-    return [np.ascontiguousarray(c) for c in (M[:, 0, 0], M[:, 0, 1], t[:, 0], M[:, 1, 0], M[:, 1, 1], t[:, 1])]
+    cols = (M[:, 0, 0], M[:, 0, 1], t[:, 0], M[:, 1, 0], M[:, 1, 1], t[:, 1])
+    return [np.ascontiguousarray(c) for c in cols]
 
 
 def _apply(maps, face, x, y):

@@ -79,7 +79,11 @@ def build_parser():
                    "(default auto: 2 on Linux with two cores and meshes of 10000 faces or more)")
     r.add_argument("--quiet", action="store_true", help="no progress on stderr")
     r.set_defaults(func=_cmd_register)
+    _add_bake_parser(sub)
+    return p
 
+
+def _add_bake_parser(sub):
     b = sub.add_parser(
         "bake",
         help="carry the target's texture and shape keys onto the source through a registration",
@@ -112,7 +116,6 @@ def build_parser():
                    help="factor on the offsets, source units per target unit (default 1)")
     b.add_argument("--quiet", action="store_true", help="no progress on stderr")
     b.set_defaults(func=_cmd_bake)
-    return p
 
 
 def main(argv=None):
