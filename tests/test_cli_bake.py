@@ -134,3 +134,16 @@ def test_a_source_without_uvs_is_named(case):
             case.src, "--size", 16)
     assert p.returncode == 0, p.stderr
     assert read_image(png).shape == (16, 16, 4)
+
+
+def test_obj_with_positions_keeps_everything_but_the_positions():
+    from solver.write_obj import obj_with_positions
+
+    text = ("# a quad\r\nmtllib m.mtl\r\nv 0 0 0 1 0 0\r\nv 1 0 0\r\nv 1 1 0\r\nv 0 1 0\r\n"
+            "vt 0 0\r\nusemtl skin\r\nf 1/1 2/1 3/1 4/1\r\n")
+    V = np.array([[0.5, 0, 0], [1, 0.25, 0], [1, 1, 2], [0, 1, -1.5]])
+    out = obj_with_positions(text.encode(), V).decode()
+    lines = out.split("\n")
+    assert lines[2] == "v 0.5 0 0 1 0 0\r"                 # vertex colour kept, CRLF kept
+    assert [x for x in lines if not x.startswith("v ")] == [x for x in text.split("\n") if not x.startswith("v ")]
+    assert obj_with_positions(text.encode(), V[:3]) is None  # not the file's vertices: no
