@@ -31,7 +31,9 @@ from .quadratic_differentials import quadratic_differential_rows
 from .locate_points import PointLocator, locate_points
 from .register import Progress, Registration, iter_register, register
 
-# 8. transfer
+# 8. transfer: morph, UVs, texture bake, shape keys
+from .bake import BakeResult, bake_texture, iter_bake_texture
+from .shape_transfer import transfer_offsets, transfer_shape_keys
 from .transfer import transfer_corner_uvs, transfer_positions
 
 __all__ = [
@@ -51,5 +53,6 @@ __all__ = [
     # 7. registration and the dense correspondence
     "PointLocator", "Progress", "Registration", "iter_register", "locate_points", "register",
     # 8. transfer
-    "transfer_corner_uvs", "transfer_positions",
+    "BakeResult", "bake_texture", "iter_bake_texture", "transfer_corner_uvs", "transfer_offsets",
+    "transfer_positions", "transfer_shape_keys",
 ]

@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import DATA, REPO, disk_mesh
+from helpers import DATA, REPO, disk_mesh
 
 sys.path.insert(0, str(REPO / "benchmarks"))
 import pairs  # noqa: E402
