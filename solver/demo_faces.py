@@ -1,10 +1,12 @@
 """Procedural face-like disk surfaces for the demo (no data files needed).
 
-Two different "faces": height fields over an elliptic disk with eye sockets, brows, a nose,
-cheeks, lips and a chin, with different proportions and different triangulations (a
-jittered hexagonal grid and a sunflower spiral, both Delaunay), the seven named landmarks
-placed exactly on vertices, and per-corner UVs (a frontal projection) for the target.
-Faces look along +z with +y up; the subject's right is -x.
+Two visibly different "faces": height fields over an elliptic disk with eye sockets, brows,
+a nose, cheeks, lips and a chin. The source is a wider, rounder face with a broad smile
+(mouth corners raised, cheeks lifted), the target a longer, narrower, neutral face with a
+longer nose; they are triangulated differently (a jittered hexagonal grid and a sunflower
+spiral, both Delaunay), the seven named landmarks are placed exactly on vertices, and the
+target has per-corner UVs (a frontal projection). Faces look along +z with +y up; the
+subject's right is -x.
 """
 
 import numpy as np
@@ -14,13 +16,15 @@ LANDMARK_NAMES = ("right_eye_outer", "right_eye_inner", "left_eye_inner", "left_
                   "nose_tip", "mouth_right", "mouth_left")
 
 # Proportions of the two demo faces (units: about a decimetre).
+# smile: how far the mouth corners rise above the middle of the mouth; cheek_y: height of
+# the cheek pads over the nose tip (a smile lifts them).
 _STYLES = {
-    "source": dict(rx=0.80, ry=1.05, eye_y=0.28, eye_dx=0.30, eye_w=0.13, nose_y=-0.12,
-                   nose_h=0.30, nose_w=0.10, mouth_y=-0.46, mouth_w=0.21, brow=0.07,
-                   cheek=0.07, lip=0.05, dome=0.42, chin=0.08),
-    "target": dict(rx=0.90, ry=1.00, eye_y=0.22, eye_dx=0.34, eye_w=0.12, nose_y=-0.16,
-                   nose_h=0.24, nose_w=0.13, mouth_y=-0.50, mouth_w=0.26, brow=0.10,
-                   cheek=0.11, lip=0.07, dome=0.36, chin=0.05),
+    "source": dict(rx=0.85, ry=0.98, eye_y=0.24, eye_dx=0.31, eye_w=0.13, nose_y=-0.12,
+                   nose_h=0.22, nose_w=0.14, mouth_y=-0.44, mouth_w=0.27, smile=0.09,
+                   brow=0.07, cheek=0.10, cheek_y=0.08, lip=0.045, dome=0.38, chin=0.05),
+    "target": dict(rx=0.79, ry=1.05, eye_y=0.30, eye_dx=0.29, eye_w=0.11, nose_y=-0.16,
+                   nose_h=0.30, nose_w=0.09, mouth_y=-0.52, mouth_w=0.20, smile=0.0,
+                   brow=0.10, cheek=0.07, cheek_y=0.0, lip=0.07, dome=0.40, chin=0.09),
 }
 
 
@@ -38,7 +42,7 @@ def _height(x, y, s):
         z -= 0.09 * _g(x, y, sg * edx, ey, 0.16, 0.10)                     # eye socket
         z += 0.03 * _g(x, y, sg * edx, ey, 0.07, 0.04)                     # eyeball
         z += s["brow"] * _g(x, y, sg * edx, ey + 0.17, 0.22, 0.06)         # brow ridge
-        z += s["cheek"] * _g(x, y, sg * 0.45 * s["rx"] / 0.8, s["nose_y"], 0.18, 0.16)
+        z += s["cheek"] * _g(x, y, sg * 0.45 * s["rx"] / 0.8, s["nose_y"] + s["cheek_y"], 0.18, 0.16)
         z += 0.04 * _g(x, y, sg * 0.09, s["nose_y"] + 0.02, 0.05, 0.04)    # nostril wing
     # Nose: a ridge from between the eyes to the tip, widening downwards, and the tip.
     t = np.clip((ey - y) / (ey - s["nose_y"]), 0.0, 1.2)
@@ -47,12 +51,14 @@ def _height(x, y, s):
     fall = np.exp(-np.clip((s["nose_y"] - y) / 0.07, 0.0, None) ** 2)  # under the tip
     z += s["nose_h"] * ridge * np.exp(-(x / width) ** 2) * fall
     z += 0.05 * _g(x, y, 0.0, s["nose_y"], 0.06, 0.05)
-    # Lips and mouth groove, chin.
-    my, mw = s["mouth_y"], s["mouth_w"]
-    z += s["lip"] * _g(x, y, 0.0, my + 0.045, mw * 0.85, 0.035)
-    z += s["lip"] * 1.1 * _g(x, y, 0.0, my - 0.05, mw * 0.75, 0.045)
-    z -= 0.02 * _g(x, y, 0.0, my, mw, 0.012)
-    z += s["chin"] * _g(x, y, 0.0, my - 0.33, 0.25, 0.12)
+    # Lips and mouth groove along the mouth line (a parabola through the corners: a smile
+    # bends it up), chin.
+    mw = s["mouth_w"]
+    my = s["mouth_y"] + s["smile"] * np.minimum((x / mw) ** 2, 1.5)
+    z += s["lip"] * _g(x, y - my, 0.0, 0.045, mw * 0.85, 0.035)
+    z += s["lip"] * 1.1 * _g(x, y - my, 0.0, -0.05, mw * 0.75, 0.045)
+    z -= 0.02 * _g(x, y - my, 0.0, 0.0, mw, 0.012)
+    z += s["chin"] * _g(x, y, 0.0, s["mouth_y"] - 0.33, 0.25, 0.12)
     return z
 
 
@@ -60,7 +66,8 @@ def _landmark_xy(s):
     ey, edx, ew = s["eye_y"], s["eye_dx"], s["eye_w"]
     return np.array([
         [-(edx + ew), ey], [-(edx - ew), ey], [edx - ew, ey], [edx + ew, ey],
-        [0.0, s["nose_y"]], [-s["mouth_w"], s["mouth_y"]], [s["mouth_w"], s["mouth_y"]],
+        [0.0, s["nose_y"]], [-s["mouth_w"], s["mouth_y"] + s["smile"]],
+        [s["mouth_w"], s["mouth_y"] + s["smile"]],
     ])
 
 
@@ -99,8 +106,10 @@ def demo_face(which="source", resolution=None, seed=0):
     Parameters
     ----------
     which : {'source', 'target'}
-        'source': narrower face on a jittered hexagonal grid (about 8K faces);
-        'target': wider face with a flatter nose on a sunflower spiral (about 14K faces).
+        'source': wider, rounder, smiling face on a jittered hexagonal grid (about 7.5K
+        faces);
+        'target': longer, narrower, neutral face with a longer nose on a sunflower
+        spiral (about 12K faces).
     resolution : float, optional
         Target edge length (default 0.028 for the source, 0.022 for the target).
     seed : int
