@@ -8,7 +8,9 @@ The solver works on the loop triangles; Blender shows polygons (n-gons) and corn
 - per-face values (``lcd_mu``, ``lcd_mu_abs``) are those of the polygon's most distorted
   triangle, the largest ``|mu|``, so ``|lcd_mu| == lcd_mu_abs`` on every face. ``mu``'s
   argument depends on the frame it is measured in; ``lcd_mu`` is given in the polygon's
-  tangent frame: x along its first edge (first corner to second), y = normal x x.
+  tangent frame: x along its first edge (first corner to second), y = normal x x;
+- ``lcd_mu_color`` shows ``|mu|`` per face on a perceptual ramp (viridis) scaled to the
+  mesh's own distribution, and folded faces in a red that is not on the ramp.
 """
 
 import numpy as np
@@ -86,21 +88,79 @@ def triangle_areas(V, F):
     return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
 
 
-# sRGB stops of a blue-cyan-green-yellow-red ramp, converted to linear for FLOAT_COLOR.
-_RAMP = np.array([[0.05, 0.10, 0.60], [0.00, 0.70, 0.90], [0.20, 0.80, 0.20],
-                  [0.98, 0.85, 0.10], [0.85, 0.10, 0.10]]) ** 2.2
+# viridis (perceptually uniform, readable by colour-blind eyes) at 11 even stops, sRGB.
+_RAMP = np.array([[0.2670, 0.0049, 0.3294], [0.2826, 0.1409, 0.4575], [0.2539, 0.2653, 0.5300],
+                  [0.2068, 0.3718, 0.5531], [0.1636, 0.4711, 0.5581], [0.1276, 0.5669, 0.5506],
+                  [0.1347, 0.6586, 0.5176], [0.2669, 0.7488, 0.4406], [0.4775, 0.8214, 0.3182],
+                  [0.7414, 0.8734, 0.1496], [0.9932, 0.9062, 0.1439]])
+#: Folded (or collapsed) faces: a red that is nowhere on the ramp, sRGB.
+FOLDED_SRGB = (1.0, 0.08, 0.08)
+#: The ramp spans [0, this many times the mesh's median |mu|] (at most the preference's
+#: maximum, at least ``MIN_RANGE``): a typical face sits half way up (teal), yellow marks
+#: twice its distortion or more, and the variation inside the face shows (the extremal
+#: map keeps |mu| nearly even there: on ICT neutral onto a smile, ICT onto the SFM mean,
+#: the inner face's quartiles are within 0.04-0.09 and 0.08-0.11). Not a high percentile:
+#: where a neck, ears or hole fans take large |mu| over much of the mesh, the percentile
+#: lands on them (ICT onto the SFM mean, 33% of the faces unmatched: 98th percentile 0.73,
+#: median 0.099; ICT neutral onto a smile: 0.375 and 0.048).
+RANGE_MEDIANS = 2.0
+#: Below this range the ramp would paint noise (an identity map's |mu| ~ 1e-4) as colours.
+MIN_RANGE = 0.05
 
 
-def mu_colors(mu_abs, vmax):
-    """Linear RGBA colours showing |mu| from 0 (blue) to ``vmax`` and above (red).
+def _srgb_to_linear(c):
+    c = np.asarray(c, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def polygon_any(polygon, mask, n_polys):
+    """(n_polys,) bool: polygons with at least one triangle in the (m,) bool ``mask``."""
+    out = np.zeros(n_polys, dtype=bool)
+    out[np.asarray(polygon)[np.asarray(mask, dtype=bool)]] = True
+    return out
+
+
+def mu_color_range(mu_abs, vmax, folded=None):
+    """Top of the lcd_mu_color ramp: ``RANGE_MEDIANS`` times the median |mu| of the faces
+    that are neither folded nor collapsed (|mu| >= 1), within [``MIN_RANGE``, ``vmax``]."""
+    mu_abs = np.asarray(mu_abs, dtype=np.float64)
+    ok = np.isfinite(mu_abs) & (mu_abs < 1.0)
+    if folded is not None:
+        ok &= ~np.asarray(folded, dtype=bool)
+    if not ok.any():
+        return float(vmax)
+    top = RANGE_MEDIANS * float(np.median(mu_abs[ok]))
+    return min(max(top, MIN_RANGE), float(vmax))
+
+
+def mu_colors(mu_abs, vmax, folded=None):
+    """Linear RGBA colours of |mu| on the viridis ramp, folded faces in ``FOLDED_SRGB``.
+
+    Parameters
+    ----------
+    mu_abs : (k,) float
+        |mu| per face.
+    vmax : float
+        Largest top of the ramp (the add-on's preference); the ramp runs from 0 (dark
+        purple) to :func:`mu_color_range` (yellow), values above it are yellow.
+    folded : (k,) bool, optional
+        Faces folded over on the target. They, and faces with |mu| >= 1 (collapsed), are
+        red, a colour off the ramp.
 
     Returns
     -------
-    (len(mu_abs),4) float64
+    (k,4) float64
+        Linear RGB (for a FLOAT_COLOR attribute) and alpha 1.
     """
-    t = np.clip(np.asarray(mu_abs, dtype=np.float64) / float(vmax), 0.0, 1.0)
+    mu_abs = np.asarray(mu_abs, dtype=np.float64)
+    finite = np.where(np.isfinite(mu_abs), mu_abs, 0.0)      # (the others are red below)
+    t = np.clip(finite / mu_color_range(mu_abs, vmax, folded), 0.0, 1.0)
     x = np.linspace(0.0, 1.0, len(_RAMP))
     rgba = np.ones((len(t), 4))
-    for c in range(3):
-        rgba[:, c] = np.interp(t, x, _RAMP[:, c])
+    for c in range(3):           # interpolated in sRGB (the ramp's own space), then linear
+        rgba[:, c] = _srgb_to_linear(np.interp(t, x, _RAMP[:, c]))
+    off = ~np.isfinite(mu_abs) | (mu_abs >= 1.0)
+    if folded is not None:
+        off |= np.asarray(folded, dtype=bool)
+    rgba[off, :3] = _srgb_to_linear(FOLDED_SRGB)
     return rgba

@@ -12,7 +12,8 @@ class LCD_AddonPreferences(bpy.types.AddonPreferences):
 
     mu_color_max: FloatProperty(
         name="|mu| colour range", default=0.5, min=0.01, max=1.0,
-        description="|mu| shown as the hottest colour in lcd_mu_color (0 is the coldest)")
+        description="lcd_mu_color runs from dark purple (|mu| 0) to yellow at twice the "
+                    "mesh's median |mu|, or at this value if that is lower; folded faces are red")
     tick_seconds: FloatProperty(
         name="Work per UI tick (s)", default=0.05, min=0.005, max=1.0,
         description="How long an interactive run computes before letting the UI redraw")

@@ -77,11 +77,58 @@ def test_corner_values_scatter_and_flag_missing_corners():
     assert np.isnan(out[4]).all()                          # in no triangle
 
 
-def test_mu_colors_ramp_and_clip():
-    c = fv.mu_colors([0.0, 0.25, 0.5, 2.0], 0.5)
-    assert c.shape == (4, 4) and np.all(c[:, 3] == 1)
-    assert np.allclose(c[2], c[3])                        # clipped above the range
-    assert c[0, 2] > c[0, 0] and c[2, 0] > c[2, 2]        # blue at 0, red at the top
+def _srgb(linear):
+    c = np.asarray(linear)[..., :3]
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+def test_mu_colors_ramp_scaled_to_the_face_not_the_neck():
+    """A face whose |mu| is even (0.06-0.12) with a neck at 0.6-0.7 on 30% of the faces: the
+    ramp's top is twice the median, so the face spans over a quarter of the ramp and the neck
+    is at its top, where a range up to the preference's 0.5 would put the whole face in its
+    bottom quarter."""
+    rng = np.random.default_rng(3)
+    face = rng.uniform(0.06, 0.12, 700)
+    mu_abs = np.r_[face, rng.uniform(0.6, 0.7, 300)]
+    top = fv.mu_color_range(mu_abs, 0.5)
+    assert abs(top - 2 * np.median(mu_abs)) < 1e-12 and top < 0.5
+    c = _srgb(fv.mu_colors(mu_abs, 0.5))
+    assert c.shape == (1000, 3)
+    lo, hi = c[np.argmin(face)], c[np.argmax(face)]
+    assert (face.max() - face.min()) / top > 0.25 and face.max() / top < 0.7
+    assert np.abs(hi - lo).max() > 0.25                   # the face's own range is visible
+    assert np.allclose(c[700:], c[700])                    # neck: all at the top (yellow)
+    assert c[700, 0] > 0.9 and c[700, 1] > 0.85 and c[700, 2] < 0.2
+    # viridis runs dark purple -> yellow, brighter all the way (perceptual)
+    ramp = _srgb(fv.mu_colors(np.linspace(0, top, 50), 0.5))
+    lum = ramp @ [0.2126, 0.7152, 0.0722]
+    assert np.all(np.diff(lum) > 0) and ramp[0, 2] > ramp[0, 1]
+
+
+def test_mu_colors_range_is_capped_and_floored():
+    assert fv.mu_color_range([0.4, 0.5, 0.6], 0.5) == 0.5            # the preference caps it
+    assert fv.mu_color_range(np.full(10, 1e-4), 0.5) == fv.MIN_RANGE  # identity noise stays dark
+    c = _srgb(fv.mu_colors(np.r_[0.0, np.full(9, 1e-4)], 0.5))
+    assert np.abs(c - c[0]).max() < 0.01
+
+
+def test_mu_colors_folded_and_collapsed_faces_are_off_the_ramp():
+    mu_abs = np.r_[np.linspace(0.0, 0.3, 20), 0.1, 1.0, 1e3, np.inf]
+    folded = np.zeros(len(mu_abs), dtype=bool)
+    folded[20] = True                                   # |mu| 0.1, but folded
+    c = fv.mu_colors(mu_abs, 0.5, folded)
+    red = fv._srgb_to_linear(fv.FOLDED_SRGB)
+    assert np.allclose(c[20:, :3], red) and np.all(c[:, 3] == 1)
+    ramp = _srgb(fv.mu_colors(np.linspace(0, 0.99, 200), 1.0))
+    assert np.linalg.norm(ramp - np.asarray(fv.FOLDED_SRGB), axis=1).min() > 0.5
+    # folded and collapsed faces do not set the range
+    assert fv.mu_color_range(mu_abs, 0.5, folded) == fv.mu_color_range(mu_abs[:20], 0.5)
+
+
+def test_polygon_any():
+    polygon = np.array([0, 0, 1, 2, 2, 2])
+    got = fv.polygon_any(polygon, [False, True, False, False, False, False], 4)
+    assert got.tolist() == [True, False, False, False]
 
 
 def test_polygon_mu_rotates_with_the_first_edge():
