@@ -268,7 +268,8 @@ class RegisterJob:
         poly_mu = face_values.polygon_mu(self.src.V, self.src.F, self.src.tris.polygon,
                                          first_edge, mu, self.src.sizes[2])
         mu_abs = np.abs(poly_mu)
-        colors = face_values.mu_colors(mu_abs, mu_color_max)
+        folded = face_values.polygon_any(self.src.tris.polygon, self.result.folded, self.src.sizes[2])
+        colors = face_values.mu_colors(mu_abs, mu_color_max, folded)
         return {"mu": np.stack([poly_mu.real, poly_mu.imag], axis=1), "mu_abs": mu_abs,
                 "mu_color": colors[mesh_data.loop_polygons(me)]}
 
@@ -286,7 +287,7 @@ class RegisterJob:
             mu_max=float(mu_abs.max()) if len(mu_abs) else 0.0,
             mu_mean=float(np.sum(mu_abs * area) / max(np.sum(area), 1e-300)),
             flipped_faces=int(self.result.summary["flipped_faces"]),
-            folded_faces=int(np.count_nonzero(mu_abs >= 1.0)),
+            folded_faces=int(np.count_nonzero(self.result.folded | (mu_abs >= 1.0))),
         )
 
     def write(self, out):

@@ -222,6 +222,7 @@ def _cmd_register(args):
         "target_face": np.asarray(reg.target_face, dtype=np.int64),
         "target_bary": np.asarray(reg.target_bary, dtype=np.float64),
         "mu": np.asarray(reg.mu, dtype=np.complex128),
+        "folded": np.asarray(reg.folded, dtype=bool),
         "source_disk": np.asarray(reg.source_disk, dtype=np.float64),
         "target_disk": np.asarray(reg.target_disk, dtype=np.float64),
         "disk_map": np.asarray(reg.disk_map, dtype=np.float64),

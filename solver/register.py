@@ -110,12 +110,16 @@ class Registration(NamedTuple):
         map taking source vertices to ``positions``) per source face, as
         :func:`~solver.beltrami_coefficient.beltrami_coefficient` gives it: each image triangle
         is laid flat positively oriented, so `|mu| < 1` unless degenerate (folds on the surface
-        are counted in ``summary['surface_folds']``). `|mu|` is frame free;
+        are in ``folded``). `|mu|` is frame free;
         `arg mu` is measured in each source face's own frame: the face laid flat with its
         corner 0 at the origin and the edge from corner 0 to corner 1 along the positive real
         axis (the target triangle's frame does not affect `mu`).
     landmark_names : list of str
         Names of the matched landmarks, in the order used everywhere.
+    folded : (m_s,) bool
+        Source faces whose morphed triangle faces away from the target surface where it lands
+        (folded over on the target; `mu` cannot show these); their count is
+        ``summary['surface_folds']``.
     summary : dict
         ``landmark_error`` (max distance between the registration's image of a source
         landmark and the target landmark, target units), ``landmark_error_relative`` (the same
@@ -142,6 +146,7 @@ class Registration(NamedTuple):
     mu: np.ndarray
     landmark_names: list
     summary: dict
+    folded: np.ndarray
 
 
 def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method="teichmuller",
@@ -339,7 +344,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     positions = transfer_positions(V_t, F_t, face, bary)
     uv = None if uv_t is None else transfer_corner_uvs(uv_t, F_s, face, bary)
     mu = beltrami_coefficient(V_s, F_s, positions)
-    folds = _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator)
+    folded = _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator)
 
     # The registration at each landmark: f at the source landmark, then phi_T^{-1}.
     f_p = landmark_positions(b_s, disk_map, F_s)
@@ -358,7 +363,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
         "landmark_error_disk": float(np.linalg.norm(f_p - q, axis=1).max()),
         "landmark_errors": {nm: float(e) for nm, e in zip(names, err)},
         "flipped_faces": int(np.count_nonzero(signed_areas(disk_map, F_s) <= 0)),
-        "surface_folds": folds,
+        "surface_folds": int(np.count_nonzero(folded)),
         "mu_max": float(np.abs(mu).max()),
         "mu_mean": float(np.abs(mu).mean()),
         "disk_mu_max": float(np.abs(disk_mu).max()),
@@ -384,6 +389,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
         mu=np.asarray(mu, dtype=np.complex128),
         landmark_names=names,
         summary=summary,
+        folded=folded,
     )
     yield Progress("done", 1.0,
                    f"done in {seconds['total']:.2f} s: max |mu| {summary['mu_max']:.3f}, "
@@ -449,7 +455,7 @@ def _disk_map_job(V, F):
 
 
 def _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):
-    """Source faces whose morphed triangle faces away from the target surface.
+    """Source faces whose morphed triangle faces away from the target surface: (m_s,) bool.
 
     A morphed triangle (straight between its corners' images) is compared with the target
     surface where it lands: where the normals of the target faces its three corners land in
@@ -469,7 +475,7 @@ def _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):
         c = disk_map[F_s[unsure]].mean(axis=1)
         tf, _, _ = locator.locate(c, hint=corner_faces[unsure])
         folded[unsure] = np.einsum("ij,ij->i", n_t[tf], n_s[unsure]) < 0
-    return int(np.count_nonzero(folded))
+    return folded
 
 
 def _validated(V, F, which):

@@ -491,6 +491,11 @@ def test_register_maps_polygons_and_corners(fresh):
     lp = fresh.mesh_data.loop_polygons(src.data)
     same = np.abs(colors - colors[src.data.polygons[lp[0]].loop_start]).max(1) == 0
     assert same[lp == lp[0]].all()        # one colour per polygon
+    # ... the ramp's colour of the polygon's |mu|, red where the solver found a fold
+    fv = importlib.import_module(PACKAGE + ".lcd_addon.face_values")
+    folded = fv.polygon_any(tris.polygon, R.folded, len(src.data.polygons))
+    want = fv.mu_colors(mu_abs, 0.5, folded)[lp]
+    assert np.abs(colors - want).max() < 1e-5
 
 
 def test_rerun_replaces_only_its_own_layers(fresh):

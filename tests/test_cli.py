@@ -337,6 +337,9 @@ def test_register_writes_result_and_summary(case, with_uv):
     assert R["target_face"].shape == (n_s,) and R["target_face"].dtype.kind == "i"
     assert R["target_bary"].shape == (n_s, 3)
     assert R["mu"].shape == (m_s,) and np.iscomplexobj(R["mu"])
+    assert R["folded"].shape == (m_s,) and R["folded"].dtype == bool
+    S0 = json.loads(summary.read_text())
+    assert int(R["folded"].sum()) == S0["surface_folds"]
     assert R["source_disk"].shape == (n_s, 2) and R["disk_map"].shape == (n_s, 2)
     assert R["target_disk"].shape[1] == 2
     assert ("uv" in R.files) == with_uv

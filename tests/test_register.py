@@ -262,6 +262,7 @@ def test_register_demo_faces_properties(method):
     assert reg.target_bary.shape == (n_s, 3) and reg.positions.shape == (n_s, 3)
     assert reg.uv.shape == (m_s, 3, 2)
     assert reg.mu.shape == (m_s,) and reg.mu.dtype == np.complex128
+    assert reg.folded.shape == (m_s,) and reg.folded.dtype == bool
     assert sorted(reg.landmark_names) == sorted(LANDMARK_NAMES)
     s = reg.summary
     for key in ("landmark_error", "flipped_faces", "mu_max", "mu_mean", "iterations", "seconds"):
@@ -314,6 +315,7 @@ def test_register_demo_faces_properties(method):
     assert abs(s["mu_max"] - np.abs(reg.mu).max()) < FLOAT
     assert abs(s["mu_mean"] - np.abs(reg.mu).mean()) < FLOAT
     assert np.abs(reg.mu).max() < 1
+    assert int(reg.folded.sum()) == s["surface_folds"]
     # Progress: every stage reported in order, fractions non-decreasing in [0, 1].
     stages = [p.stage for p in states]
     order = ["validate", "source_disk", "target_disk", "align", method, "correspondence", "transfer", "done"]
@@ -333,6 +335,32 @@ def test_register_a_mesh_to_itself_is_the_identity():
     assert np.abs(reg.uv - uv).max() < 1e-6
     assert reg.summary["flipped_faces"] == 0
     assert reg.summary["surface_folds"] == 0
+    assert reg.folded.shape == (len(F),) and reg.folded.dtype == bool and not reg.folded.any()
+
+
+def test_surface_folds_mark_exactly_the_faces_folded_over():
+    """A flat target, its own disk; the morph pushes one interior vertex across its
+    neighbours: the faces around it that turn over are folded, no other."""
+    from solver.locate_points import PointLocator
+    from solver.register import _surface_folds
+
+    t = np.linspace(-1, 1, 9)
+    X, Y = np.meshgrid(t, t)
+    V_t = np.c_[X.ravel(), Y.ravel(), np.zeros(X.size)]
+    F = Delaunay(V_t[:, :2]).simplices.astype(np.int64)
+    e1, e2 = V_t[F[:, 1]] - V_t[F[:, 0]], V_t[F[:, 2]] - V_t[F[:, 0]]
+    F[np.cross(e1, e2)[:, 2] < 0] = F[np.cross(e1, e2)[:, 2] < 0][:, ::-1]
+    k = 40                                   # the centre vertex
+    positions = V_t.copy()
+    positions[k, :2] += [0.4, 0.1]           # past its right-hand neighbour (spacing 0.25)
+    disk_map = positions[:, :2]
+    locator = PointLocator(V_t[:, :2], F)
+    face = locator.locate(disk_map)[0]
+    folded = _surface_folds(F, V_t, F, positions, disk_map, face, locator)
+    P = positions[F]
+    turned = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])[:, 2] < 0
+    assert folded.dtype == bool and folded.shape == (len(F),)
+    assert turned.any() and np.array_equal(folded, turned)
 
 
 def test_iter_register_returns_the_registration():
