@@ -19,9 +19,10 @@ $(VENV)/.test: $(VENV)/.blender requirements-test.txt
 	$(PY) -m pip install --quiet -r requirements-test.txt
 	@touch $@
 
+# Also rewrites the README's pictures in docs/images (mu.png, checkerboard.png, demo_render.jpg).
 demo: $(VENV)/.blender
-	$(PY) scripts/demo.py --out out/demo
-	$(PY) scripts/demo_blender.py --demo out/demo
+	$(PY) scripts/demo.py --out out/demo --docs docs/images
+	$(PY) scripts/demo_blender.py --demo out/demo --docs docs/images
 
 test: $(VENV)/.test
 	$(PY) -m pytest -q tests

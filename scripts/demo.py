@@ -66,12 +66,15 @@ def vertex_normals(V, F):
     return N / np.linalg.norm(N, axis=1, keepdims=True)
 
 
-def render(V, F, *, face_colours=None, corner_uv=None, texture=None, width=520):
+def render(V, F, *, face_colours=None, corner_uv=None, texture=None, width=520, ambient=0.3,
+           unshaded=None, background=None):
     """Front view (looking down -z) of a height-field-like surface, per pixel.
 
     Pixels are located in the xy projection with solver.locate_points; colour comes from
     per-face colours, or from the texture at the pixel's interpolated per-corner UV;
-    shading from interpolated vertex normals. Returns an RGBA image and its extent.
+    shading from interpolated vertex normals, from ``ambient`` (facing away from the light)
+    to 1; faces in the (m,) bool mask ``unshaded`` keep their colour as is. Outside the
+    surface: transparent, or the RGB ``background``. Returns an RGBA image and its extent.
     """
     from solver.locate_points import locate_points
 
@@ -94,18 +97,20 @@ def render(V, F, *, face_colours=None, corner_uv=None, texture=None, width=520):
     N /= np.linalg.norm(N, axis=1, keepdims=True)
     light = np.array([-0.35, 0.45, 0.82])
     light /= np.linalg.norm(light)
-    shade = 0.3 + 0.7 * np.clip(N @ light, 0.0, 1.0)
+    shade = ambient + (1.0 - ambient) * np.clip(N @ light, 0.0, 1.0)
+    if unshaded is not None:
+        shade = np.where(np.asarray(unshaded)[face], 1.0, shade)
     img = np.ones((len(P), 4))
     img[:, :3] = rgb * shade[:, None]
-    img[~inside] = [1, 1, 1, 0]
+    img[~inside] = [1, 1, 1, 0] if background is None else [*matplotlib.colors.to_rgb(background), 1]
     return img.reshape(height, width, 4), (lo[0], hi[0], lo[1], hi[1])
 
 
 def draw_face(ax, V, F, title, **kw):
     img, ext = render(V, F, **kw)
-    ax.imshow(img, extent=ext, interpolation="bilinear")
+    ax.imshow(img, extent=ext, interpolation="bilinear" if "background" not in kw else "nearest")
     ax.set_aspect("equal")
-    ax.set_title(title, fontsize=11)
+    ax.set_title(title, fontsize=13)
     ax.axis("off")
 
 
@@ -123,85 +128,158 @@ def draw_disk(ax, uv, F, pts, title):
     ax.axis("off")
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
-    ap.add_argument("--method", default="teichmuller", choices=["teichmuller", "harmonic"])
-    args = ap.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
+# The |mu| picture: a perceptual ramp from 0 to a cap; above the cap, and for folded faces,
+# colours that are not on the ramp.
+MU_CMAP = "viridis"
+MU_OVER = "#ffffff"       # |mu| above the cap (said on the colour bar: "> cap")
+MU_FOLDED = "#ff1f1f"     # faces folded over on the target (not a |mu| at all)
+MU_BACKGROUND = "0.2"     # behind the face, so that white reads as a colour
+#: The scale covers the whole range unless the largest |mu| is more than this many times
+#: the 99th percentile; then it stops at that percentile and says so.
+MU_TAIL = 1.5
+#: Largest size of every picture the demo writes (the README embeds them).
+MAX_PICTURE_BYTES = 300_000
 
-    V_s, F_s, _, L_s = demo_face("source")
-    V_t, F_t, uv_t, L_t = demo_face("target")
-    write_obj(out / "source_face.obj", V_s, F_s)
-    write_obj(out / "target_face.obj", V_t, F_t, uv_t)
-    for name, L in (("source_face", L_s), ("target_face", L_t)):
-        write_outputs({out / f"{name}.landmarks.json": (json.dumps(L, indent=1) + "\n").encode()})
-    print(f"source face: {len(V_s)} vertices, {len(F_s)} faces; target face: {len(V_t)} vertices, "
-          f"{len(F_t)} faces (with UVs)")
 
-    def progress(p):
-        if p.iteration is None:
-            print(f"  [{p.fraction:5.1%}] {p.stage}: {p.message}")
-        elif p.iteration % 5 == 0:
-            print(f"  [{p.fraction:5.1%}] {p.stage}: iteration {p.iteration}, max |mu| {p.mu_max:.4f}")
+def _nice_ceil(x, step=0.05):
+    return max(step, float(np.ceil(x / step - 1e-9) * step))
 
-    reg = register(V_s, F_s, V_t, F_t, L_s, L_t, uv_t=uv_t, method=args.method, callback=progress)
-    s = reg.summary
+
+def mu_scale(mu_abs):
+    """Colour scale for ``mu_abs`` (k,): ``(cap, clips)``.
+
+    The whole range [0, max] (rounded up to 0.05) when the largest value is at most
+    ``MU_TAIL`` times the 99th percentile, else [0, 99th percentile rounded up] and
+    ``clips`` True (the picture must then say that it clips).
+    """
+    mu_abs = np.asarray(mu_abs, dtype=np.float64)
+    if len(mu_abs) == 0:
+        return 0.05, False
+    top = float(mu_abs.max())
+    q = float(np.quantile(mu_abs, 0.99))
+    if top <= MU_TAIL * q:
+        return _nice_ceil(top), False
+    cap = _nice_ceil(q)
+    return cap, top > cap
+
+
+def save_png(fig, path, dpi):
+    """Save ``fig`` as an RGB PNG; returns its size in bytes.
+
+    (No palette: quantizing to 256 colours drops rare colours, such as a few folded faces.)
+    """
+    from PIL import Image
 
     buf = io.BytesIO()
-    np.savez(buf, target_face=reg.target_face, target_bary=reg.target_bary, mu=reg.mu,
-             source_disk=reg.source_disk, target_disk=reg.target_disk, disk_map=reg.disk_map,
-             uv=reg.uv, positions=reg.positions)
-    write_outputs({out / "registration.npz": buf.getvalue(),
-                   out / "summary.json": (json.dumps(s, indent=1) + "\n").encode()})
+    fig.savefig(buf, format="png", dpi=dpi, facecolor="white")
+    buf.seek(0)
+    out = io.BytesIO()
+    Image.open(buf).convert("RGB").save(out, format="PNG", optimize=True)
+    write_outputs({Path(path): out.getvalue()})
+    return len(out.getvalue())
 
-    # Texture of the target: a checkerboard with the landmarks as coloured dots.
-    lm_uv = np.array([uv_t[np.argwhere(F_t == L_t[nm])[0][0], np.argwhere(F_t == L_t[nm])[0][1]]
-                      for nm in LANDMARK_NAMES])
-    tex = make_texture(lm_uv)
-    plt.imsave(out / "target_texture.png", tex)
 
-    # 1. The source coloured by |mu|.
-    fig, axs = plt.subplots(1, 2, figsize=(11, 6.2))
-    absmu = np.abs(reg.mu)
-    cmap = plt.get_cmap("magma")
-    vmax = max(float(np.quantile(absmu, 0.995)), 1e-6)
-    draw_face(axs[0], V_s, F_s, "source face, coloured by |mu| of the registration",
-              face_colours=cmap(np.clip(absmu / vmax, 0, 1)))
-    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, vmax))
-    fig.colorbar(sm, ax=axs[0], fraction=0.04, pad=0.02, label="|mu|")
-    axs[1].hist(absmu, bins=80, color="0.3")
-    axs[1].axvline(s["mu_mean"], color="C1", label=f"mean {s['mu_mean']:.3f}")
-    axs[1].axvline(s["disk_mu_max"], color="C0", ls="--",
-                   label=f"max |mu| of the disk map f: {s['disk_mu_max']:.3f}")
-    axs[1].set_xlabel("|mu| per source face (source surface -> target surface)")
-    axs[1].set_ylabel("faces")
-    axs[1].legend(fontsize=9)
-    axs[1].set_title(f"|mu| nearly constant, as for an extremal map (max {s['mu_max']:.3f}: faces\n"
-                     "whose straight image cuts across the target's sharp features)", fontsize=10)
+def mu_picture(path, V, F, mu, folded, mean_line=None):
+    """The source coloured by |mu| with its colour bar, and the histogram of |mu|.
+
+    Returns the scale as drawn (written beside the picture as ``mu_scale.json``): the colour
+    bar's limits, whether it marks the values above its cap, and the data it shows.
+    """
+    from matplotlib.colors import Normalize
+    from matplotlib.patches import Patch
+
+    absmu = np.abs(mu)
+    shown = absmu[~folded]
+    cap, clips = mu_scale(shown)
+    cmap = plt.get_cmap(MU_CMAP).with_extremes(over=MU_OVER)
+    norm = Normalize(0.0, cap)
+    colours = cmap(norm(absmu))
+    colours[folded] = matplotlib.colors.to_rgba(MU_FOLDED)
+    fig, axs = plt.subplots(1, 2, figsize=(12, 6.4), gridspec_kw={"width_ratios": [1.25, 1]})
+    draw_face(axs[0], V, F, "angle distortion |mu|: 0 = shapes kept", face_colours=colours,
+              ambient=0.55, unshaded=folded | (absmu > cap), background=MU_BACKGROUND)
+    if folded.any():          # circled too, so that a single small face cannot be missed
+        c = V[F[folded]].mean(axis=1)
+        axs[0].scatter(c[:, 0], c[:, 1], s=90, facecolors="none", edgecolors=MU_FOLDED, linewidths=1.2)
+    cb = fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axs[0], fraction=0.05,
+                      pad=0.02, extend="max" if clips else "neither")
+    cb.set_label("|mu|  (0: angles kept; 1: a face squashed flat)", fontsize=11)
+    n_over = int(np.count_nonzero(shown > cap))
+    handles = [Patch(facecolor=MU_FOLDED, edgecolor="k", lw=0.5,
+                     label=f"folded over on the target (circled): {int(folded.sum())} faces")]
+    if clips:
+        cb.ax.text(0.5, 1.09, f"> {cap:.2f}", transform=cb.ax.transAxes, ha="center", fontsize=11)
+        handles.append(Patch(facecolor=MU_OVER, edgecolor="k", lw=0.5,
+                             label=f"|mu| > {cap:.2f} (off the scale): {n_over} faces"))
+    axs[0].legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.02), fontsize=10,
+                  frameon=False)
+    _mu_histogram(axs[1], shown, cap, cmap, norm, mean_line)
     fig.tight_layout()
-    fig.savefig(out / "mu.png", dpi=110)
+    size = save_png(fig, path, dpi=90)
     plt.close(fig)
+    return {"colormap": MU_CMAP, "vmin": float(norm.vmin), "cap": float(norm.vmax),
+            "clips": cb.extend in ("max", "both"), "data_max": float(shown.max()) if len(shown) else 0.0,
+            "faces": int(len(absmu)), "faces_over_cap": n_over, "folded_faces": int(folded.sum()),
+            "over_colour": MU_OVER, "folded_colour": MU_FOLDED, "bytes": size}
 
-    # 2. The target's texture carried onto the source.
-    fig, axs = plt.subplots(1, 3, figsize=(15, 6.6))
-    draw_face(axs[0], V_t, F_t, "target face with its texture", corner_uv=uv_t, texture=tex)
-    draw_face(axs[1], V_s, F_s, "source face wearing the target's texture\n(transferred UVs)",
-              corner_uv=reg.uv, texture=tex)
-    draw_face(axs[2], reg.positions, F_s, "source mesh morphed onto the target\n(same UVs)",
-              corner_uv=reg.uv, texture=tex)
-    for ax, V, L in ((axs[0], V_t, L_t), (axs[1], V_s, L_s)):
+
+def _mu_histogram(ax, shown, cap, cmap, norm, mean_line):
+    top = max(float(shown.max()) if len(shown) else 0.0, cap)
+    counts, edges, bars = ax.hist(shown, bins=np.linspace(0.0, top, 61), edgecolor="none")
+    for bar, lo_edge in zip(bars, edges[:-1]):
+        bar.set_facecolor(cmap(norm(lo_edge + 0.5 * (edges[1] - edges[0]))))
+        bar.set_edgecolor("0.4" if lo_edge >= cap else "none")
+        bar.set_linewidth(0.4)
+    ax.axvline(cap, color="0.3", ls=":", lw=1)
+    ax.text(cap, 0.97, f" top of the colour bar ({cap:.2f})", transform=ax.get_xaxis_transform(),
+            ha="left", va="top", fontsize=9, color="0.3")
+    if mean_line is not None:
+        ax.axvline(mean_line, color="k", lw=1, label=f"mean {mean_line:.3f}")
+        ax.legend(fontsize=10, frameon=False, loc="center right")
+    ax.set_yscale("log")
+    ax.set_xlabel("|mu| per source face (whole range)", fontsize=11)
+    ax.set_ylabel("faces (log scale)", fontsize=11)
+    ax.set_title(f"how many faces distort how much (max {shown.max():.2f})", fontsize=13)
+    ax.spines[["top", "right"]].set_visible(False)
+
+
+def checkerboard_picture(path, V_s, F_s, L_s, V_t, F_t, uv_t, L_t, uv, tex):
+    """Source, target with its checkerboard, and the source wearing it, all at one scale.
+
+    Returns the bytes written.
+    """
+    fig, axs = plt.subplots(1, 3, figsize=(14, 6.4), layout="constrained")
+    draw_face(axs[0], V_s, F_s, "source", face_colours=np.full((len(F_s), 3), 0.8))
+    draw_face(axs[1], V_t, F_t, "target, with its texture", corner_uv=uv_t, texture=tex)
+    draw_face(axs[2], V_s, F_s, "source wearing the target's texture\n(the checkerboard carried across)",
+              corner_uv=uv, texture=tex)
+    for ax, V, L in ((axs[0], V_s, L_s), (axs[1], V_t, L_t), (axs[2], V_s, L_s)):
         P = np.array([V[L[nm]] for nm in LANDMARK_NAMES])
-        ax.scatter(P[:, 0], P[:, 1], s=60, facecolors="none", edgecolors="k", linewidths=1.0)
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
-    fig.savefig(out / "checkerboard.png", dpi=110)
+        if ax is axs[0]:
+            ax.scatter(P[:, 0], P[:, 1], s=60, c=LM_COLOURS, edgecolors="k", linewidths=0.8, zorder=3)
+        else:   # a ring, so the texture's own dot shows inside it
+            ax.scatter(P[:, 0], P[:, 1], s=140, facecolors="none", edgecolors="k", linewidths=1.2,
+                       zorder=3)
+    handles = [plt.Line2D([], [], ls="", marker="o", ms=8, mfc=c, mec="k", label=nm.replace("_", " "))
+               for c, nm in zip(LM_COLOURS, LANDMARK_NAMES)]
+    fig.legend(handles=handles, loc="lower center", ncol=7, fontsize=10, frameon=False,
+               title="landmarks: dots on the source and in the texture, rings at the landmark vertices",
+               title_fontsize=10)
+    fig.get_layout_engine().set(rect=(0, 0.1, 1, 0.9))
+    lo = np.minimum(V_s.min(axis=0), V_t.min(axis=0))
+    hi = np.maximum(V_s.max(axis=0), V_t.max(axis=0))
+    for ax in axs:                      # one scale for all three: the shapes differ
+        ax.set_xlim(lo[0] - 0.02, hi[0] + 0.02)
+        ax.set_ylim(lo[1] - 0.02, hi[1] + 0.02)
+    size = save_png(fig, path, dpi=85)
     plt.close(fig)
+    return size
 
-    # 3. The disk maps.
+
+def disks_picture(path, reg, F_s, F_t, L_s, L_t, method):
+    """The disk maps side by side, turned by one rotation so the target's eyes are up."""
+    s = reg.summary
     fig, axs = plt.subplots(1, 3, figsize=(15, 5.4))
-    # Shown turned by one common rotation (a disk isometry) so the target's eyes are up.
     zt = reg.target_disk[:, 0] + 1j * reg.target_disk[:, 1]
     up = zt[[L_t[nm] for nm in LANDMARK_NAMES[:4]]].mean() - zt[[L_t[nm] for nm in LANDMARK_NAMES[5:]]].mean()
     rot = np.exp(1j * (np.pi / 2 - np.angle(up)))
@@ -216,21 +294,89 @@ def main(argv=None):
     draw_disk(axs[0], sd, F_s, p, "source disk (conformal, Moebius-aligned;\nx: target landmarks)")
     draw_disk(axs[1], td, F_t, q, "target disk (conformal)")
     draw_disk(axs[2], dm, F_s, q,
-              f"{args.method} map f of the source disk\nmax |mu| {s['disk_mu_max']:.3f}, landmarks on target's")
+              f"{method} map f of the source disk\nmax |mu| {s['disk_mu_max']:.3f}, landmarks on target's")
     axs[0].plot(q[:, 0], q[:, 1], "x", color="k", ms=6)
     axs[1].legend(loc="lower center", bbox_to_anchor=(0.5, -0.16), ncol=4, fontsize=8, frameon=False)
     fig.tight_layout()
-    fig.savefig(out / "disks.png", dpi=110)
+    size = save_png(fig, path, dpi=90)
     plt.close(fig)
+    return size
+
+
+def write_faces(out):
+    """The two demo faces as OBJ + landmark JSON in ``out``."""
+    V_s, F_s, _, L_s = demo_face("source")
+    V_t, F_t, uv_t, L_t = demo_face("target")
+    write_obj(out / "source_face.obj", V_s, F_s)
+    write_obj(out / "target_face.obj", V_t, F_t, uv_t)
+    for name, L in (("source_face", L_s), ("target_face", L_t)):
+        write_outputs({out / f"{name}.landmarks.json": (json.dumps(L, indent=1) + "\n").encode()})
+    print(f"source face: {len(V_s)} vertices, {len(F_s)} faces; target face: {len(V_t)} vertices, "
+          f"{len(F_t)} faces (with UVs)")
+    return (V_s, F_s, L_s), (V_t, F_t, uv_t, L_t)
+
+
+def _progress(p):
+    if p.iteration is None:
+        print(f"  [{p.fraction:5.1%}] {p.stage}: {p.message}")
+    elif p.iteration % 5 == 0:
+        print(f"  [{p.fraction:5.1%}] {p.stage}: iteration {p.iteration}, max |mu| {p.mu_max:.4f}")
+
+
+def write_registration(out, reg, folded):
+    buf = io.BytesIO()
+    np.savez(buf, target_face=reg.target_face, target_bary=reg.target_bary, mu=reg.mu,
+             folded=folded, source_disk=reg.source_disk, target_disk=reg.target_disk,
+             disk_map=reg.disk_map, uv=reg.uv, positions=reg.positions)
+    write_outputs({out / "registration.npz": buf.getvalue(),
+                   out / "summary.json": (json.dumps(reg.summary, indent=1) + "\n").encode()})
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    ap.add_argument("--method", default="teichmuller", choices=["teichmuller", "harmonic"])
+    ap.add_argument("--docs", default=None,
+                    help="also copy mu.png and checkerboard.png here (make demo: docs/images)")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+
+    (V_s, F_s, L_s), (V_t, F_t, uv_t, L_t) = write_faces(out)
+    reg = register(V_s, F_s, V_t, F_t, L_s, L_t, uv_t=uv_t, method=args.method, callback=_progress)
+    s = reg.summary
+    folded = np.asarray(reg.folded, dtype=bool)
+    write_registration(out, reg, folded)
+
+    # Texture of the target: a checkerboard with the landmarks as coloured dots.
+    lm_uv = np.array([uv_t[np.argwhere(F_t == L_t[nm])[0][0], np.argwhere(F_t == L_t[nm])[0][1]]
+                      for nm in LANDMARK_NAMES])
+    tex = make_texture(lm_uv)
+    plt.imsave(out / "target_texture.png", tex)
+
+    scale = mu_picture(out / "mu.png", V_s, F_s, reg.mu, folded, mean_line=s["mu_mean"])
+    write_outputs({out / "mu_scale.json": (json.dumps(scale, indent=1) + "\n").encode()})
+    checkerboard_picture(out / "checkerboard.png", V_s, F_s, L_s, V_t, F_t, uv_t, L_t, reg.uv, tex)
+    disks_picture(out / "disks.png", reg, F_s, F_t, L_s, L_t, args.method)
+    if args.docs:
+        docs = Path(args.docs)
+        docs.mkdir(parents=True, exist_ok=True)
+        write_outputs({docs / n: (out / n).read_bytes() for n in ("mu.png", "checkerboard.png")})
 
     print(f"registration: landmark error {s['landmark_error']:.2e} ({s['landmark_error_relative']:.1e} of the "
-          f"target's diagonal), {s['flipped_faces']} flipped faces, max |mu| {s['mu_max']:.3f}, mean |mu| "
-          f"{s['mu_mean']:.3f} (disk map f: max {s['disk_mu_max']:.3f}), {s['iterations']} iterations, "
-          f"{s['seconds']['total']:.2f} s")
+          f"target's diagonal), {s['flipped_faces']} flipped faces, {int(folded.sum())} folded, max |mu| "
+          f"{s['mu_max']:.3f}, mean |mu| {s['mu_mean']:.3f} (disk map f: max {s['disk_mu_max']:.3f}), "
+          f"{s['iterations']} iterations, {s['seconds']['total']:.2f} s")
+    print(f"|mu| colour scale 0 to {scale['cap']:.2f} (data max {scale['data_max']:.3f}"
+          f"{', clipped above the cap and marked' if scale['clips'] else ', whole range'})")
     print(f"wrote to {out.resolve()}/:")
     for f in ("source_face.obj", "source_face.landmarks.json", "target_face.obj", "target_face.landmarks.json",
-              "target_texture.png", "registration.npz", "summary.json", "mu.png", "checkerboard.png", "disks.png"):
+              "target_texture.png", "registration.npz", "summary.json", "mu.png", "mu_scale.json",
+              "checkerboard.png", "disks.png"):
         print(f"  {f}")
+    if args.docs:
+        print(f"copied mu.png and checkerboard.png to {Path(args.docs).resolve()}/")
     print("try the command line on them:\n"
           f"  python -m solver register {out}/source_face.obj {out}/target_face.obj "
           f"--source-landmarks {out}/source_face.landmarks.json --target-landmarks {out}/target_face.landmarks.json "

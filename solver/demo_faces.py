@@ -48,7 +48,7 @@ def _height(x, y, s):
     t = np.clip((ey - y) / (ey - s["nose_y"]), 0.0, 1.2)
     ridge = np.where(y < ey + 0.05, t ** 1.3, 0.0)
     width = 0.05 + s["nose_w"] * t
-    fall = np.exp(-np.clip((s["nose_y"] - y) / 0.07, 0.0, None) ** 2)  # under the tip
+    fall = np.exp(-np.clip((s["nose_y"] - y) / 0.09, 0.0, None) ** 2)  # under the tip
     z += s["nose_h"] * ridge * np.exp(-(x / width) ** 2) * fall
     z += 0.05 * _g(x, y, 0.0, s["nose_y"], 0.06, 0.05)
     # Lips and mouth groove along the mouth line (a parabola through the corners: a smile
