@@ -1,11 +1,13 @@
 """The demo: register two procedurally generated faces and draw what came out.
 
-    python scripts/demo.py --out out/demo
+    python scripts/demo.py --out out/demo [--docs docs/images]
 
 Writes the two faces (OBJ + landmark JSON, so the command line can be tried on them), the
-target's texture, the registration (``registration.npz``, ``summary.json``) and three
-pictures: the source coloured by ``|mu|``, the target's texture carried onto the source,
-and the disk maps side by side.
+target's texture, the registration (``registration.npz`` with the fold mask,
+``summary.json``) and three pictures: ``mu.png``, the source coloured by its angle
+distortion ``|mu|`` (the colour bar as drawn in ``mu_scale.json``), ``checkerboard.png``,
+the target's texture carried onto the source, and ``disks.png``, the disk maps side by
+side. ``--docs`` copies the first two there (the README shows them).
 """
 
 import argparse
@@ -359,6 +361,11 @@ def main(argv=None):
     write_outputs({out / "mu_scale.json": (json.dumps(scale, indent=1) + "\n").encode()})
     checkerboard_picture(out / "checkerboard.png", V_s, F_s, L_s, V_t, F_t, uv_t, L_t, reg.uv, tex)
     disks_picture(out / "disks.png", reg, F_s, F_t, L_s, L_t, args.method)
+
+    for name in ("mu.png", "checkerboard.png"):
+        if (out / name).stat().st_size > MAX_PICTURE_BYTES:
+            print(f"warning: {name} is {(out / name).stat().st_size} bytes, over the "
+                  f"{MAX_PICTURE_BYTES} the README's pictures may take")
     if args.docs:
         docs = Path(args.docs)
         docs.mkdir(parents=True, exist_ok=True)
