@@ -4,7 +4,8 @@
 
 Writes the demo faces once (scripts/demo.py) into a temporary folder, then runs
 scripts/demo_blender.py on them --runs times and reads the render time it prints (the
-render alone, from bpy.ops.render.render to the PNG on disk) and its whole run. With
+render alone, from bpy.ops.render.render to the PNG on disk, in wall clock and in CPU time
+over all threads, which a shared machine disturbs less) and its whole run. With
 --no-denoise-too, the same without OpenImageDenoise, run for run beside it.
 """
 
@@ -19,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-RENDER = re.compile(r"render ([0-9.]+) s at (\d+) px, (\d+) samples(, denoised)?")
+RENDER = re.compile(r"render ([0-9.]+) s \(CPU ([0-9.]+) s\) at (\d+) px, (\d+) samples(, denoised)?")
 
 
 def run_blender(demo, extra=()):
@@ -30,7 +31,7 @@ def run_blender(demo, extra=()):
     m = RENDER.search(r.stdout)
     if r.returncode != 0 or m is None:
         raise SystemExit(f"demo_blender failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
-    return float(m.group(1)), wall, m.group(0)
+    return float(m.group(1)), float(m.group(2)), wall, m.group(0)
 
 
 def main(argv=None):
@@ -47,14 +48,14 @@ def main(argv=None):
         times = {name: [] for name, _ in variants}
         for _ in range(args.runs):
             for name, extra in variants:
-                render, wall, what = run_blender(tmp, extra)
-                times[name].append((render, wall))
+                render, cpu, wall, what = run_blender(tmp, extra)
+                times[name].append((render, cpu, wall))
                 print(f"  {name}: {what}, whole run {wall:.1f} s", flush=True)
     for name, t in times.items():
         t = np.array(t)
         print(f"{name}: render median {np.median(t[:, 0]):.1f} s (min {t[:, 0].min():.1f}, "
-              f"max {t[:, 0].max():.1f}), whole demo_blender run median {np.median(t[:, 1]):.1f} s, "
-              f"{args.runs} runs")
+              f"max {t[:, 0].max():.1f}; CPU median {np.median(t[:, 1]):.1f} s over all threads), "
+              f"whole demo_blender run median {np.median(t[:, 2]):.1f} s, {args.runs} runs")
     return 0
 
 

@@ -256,6 +256,10 @@ def cycles_settings(width, height, samples, denoise=True):
     c.use_adaptive_sampling = True
     c.max_bounces = 3
     c.diffuse_bounces = c.glossy_bounces = 2
+    # Three lights need no light tree, and a smooth dim world no importance map: measured on
+    # this scene, 27 -> 15 s of CPU for the same picture.
+    c.use_light_tree = False
+    scene.world.cycles.sampling_method = "NONE"
     c.use_denoising = False
     denoised = False
     if denoise:
@@ -346,15 +350,15 @@ def main(argv=None):
         bpy.ops.wm.save_as_mainfile(filepath=str(blend), check_existing=False, compress=True)
         scene = bpy.context.scene
         scene.render.filepath = str(demo / "demo_render.png")
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         bpy.ops.render.render(write_still=True)
-        t_render = time.perf_counter() - t1
+        t_render, c_render = time.perf_counter() - t1, time.process_time() - c1
         if args.docs:
             docs_copy(demo / "demo_render.png", Path(args.docs) / "demo_render.jpg")
         summary = s.summary
         print(f"demo_blender: {blend.name} and demo_render.png in {demo} "
               f"(register {summary.seconds:.1f} s, |mu| max {summary.mu_max:.3f}, "
-              f"landmark error {summary.landmark_error:.2g}; render {t_render:.1f} s at "
+              f"landmark error {summary.landmark_error:.2g}; render {t_render:.1f} s (CPU {c_render:.1f} s) at "
               f"{args.width} px, {args.samples} samples{', denoised' if denoised else ''}; "
               f"total {time.perf_counter() - t0:.1f} s)")
     return 0
