@@ -16,7 +16,8 @@ and, in the ``bpy`` module with the add-on enabled from this checkout:
    three soft area lights and a sky-to-floor world;
 4. saves ``demo.blend`` (texture packed in) and renders ``demo_render.png`` with Cycles on
    the CPU, denoised with OpenImageDenoise when the build has it (16 samples, 1100 x 495:
-   about 20 s on two idle cores); with ``--docs``, also a JPEG copy for the README.
+   22 s on the project's 2-core machine while other work ran, 14 s of CPU; see
+   benchmarks/bench_demo_render.py); with ``--docs``, also a JPEG copy for the README.
 """
 
 import argparse
