@@ -419,7 +419,14 @@ def test_register_writes_every_output(fresh):
     assert close.mean() > 0.99 and np.median(np.abs(mu_abs - expect)) < MU_F32
     assert np.allclose(np.hypot(*attribute(src, "lcd_mu").T), mu_abs, rtol=1e-6)
     assert summary.mu_max == pytest.approx(float(mu_abs.max()), rel=1e-5)
-    assert summary.folded_faces == int(folded.sum())
+    # Folded faces (the solver's fold mask, and any collapsed) are red in lcd_mu_color, off
+    # the ramp, and counted in the summary (all faces are triangles here: one face each).
+    col = attribute(src, "lcd_mu_color")
+    red_corner = (col[:, 0] > 0.9) & (col[:, 1] < 0.05) & (col[:, 2] < 0.05)
+    red = np.zeros(len(src.data.polygons), dtype=bool)
+    red[fresh.mesh_data.loop_polygons(src.data)[red_corner]] = True
+    assert red[folded].all()
+    assert summary.folded_faces == int(red.sum())
 
     # Transferred UVs at the landmarks equal the target's UVs there.
     uv_s = fresh.mesh_data.corner_uvs(src.data, "LCD_Transfer")

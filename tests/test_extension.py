@@ -203,6 +203,14 @@ out["mu_diff_percentiles"] = np.percentile(diff[agree], [50, 90, 99, 99.5, 99.9]
 out["folded_test"] = int(folded.sum())
 out["folded_written"] = int((written >= 1).sum())
 out["folded_agree_share"] = float(np.mean(folded == (written >= 1)))
+# lcd_mu_color: red (off the viridis ramp) on the polygons the solver judged folded.
+col = arr(me.attributes["lcd_mu_color"].data, "color", 4)
+tri_loop = arr(me.loop_triangles, "loops", 3, np.int32)[:, 0].astype(int)
+red = (col[tri_loop, 0] > 0.9) & (col[tri_loop, 1] < 0.05) & (col[tri_loop, 2] < 0.05)
+tri_poly = arr(me.loop_triangles, "polygon_index", 1, np.int32)
+out["red_triangles"] = int(red.sum())
+out["red_polygons"] = len(set(tri_poly[red].tolist()))
+out["red_agree_share"] = float(np.mean(red == folded))
 
 # Undo restores the source.
 bpy.ops.ed.undo()
@@ -291,7 +299,9 @@ def test_installed_register_outputs_match_the_target(installed_run):
     assert max(out["landmark_err_rel"].values()) < LANDMARK_REL, out["landmark_err_rel"]
     assert max(out["uv_err"].values()) < UV_ABS, out["uv_err"]
     assert out["mu_diff_median"] < MU_MEDIAN and out["mu_close_share"] > 0.999
-    assert out["folded_written"] == out["summary"]["folded_faces"]
+    # the summary counts the solver's folded triangles; lcd_mu_color paints their polygons
+    assert out["red_polygons"] <= out["summary"]["folded_faces"] <= out["red_triangles"], out
+    assert out["red_agree_share"] > 0.98, out["red_agree_share"]
     assert out["folded_agree_share"] > 0.98       # fold tests differ near the eye and mouth fans
 
 
