@@ -52,7 +52,7 @@ FACE_RIGID = {"num_iterations": 30, "use_scaling": True, "inlier_kappa": 3.0}
 
 
 def read_obj(rel):
-    """(V, F) of a shared triangle mesh, in the file's order (as ``solver.read_mesh`` keeps it)."""
+    """(V, F) of a shared triangle mesh, in the file's order (as ``solver.io.read_mesh`` keeps it)."""
     import trimesh
 
     m = trimesh.load(str(pairs.DATA / rel), process=False, maintain_order=True)

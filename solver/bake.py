@@ -25,7 +25,7 @@ so mipmaps and bilinear lookups at island borders do not bleed the background in
 
 Images are ``(height, width, channels)`` arrays whose row 0 is the bottom of the image
 (``v`` from 0 at row 0 to 1 at the top, as in Blender's ``Image.pixels``; files store the
-top row first, see :mod:`solver.read_image`). Texel ``(i, j)`` covers
+top row first, see :mod:`solver.io.read_image`). Texel ``(i, j)`` covers
 ``u in [j/W, (j+1)/W], v in [i/H, (i+1)/H]``.
 """
 
