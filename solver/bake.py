@@ -73,6 +73,9 @@ class BakeResult(NamedTuple):
         such texel shows one of the faces) or, rarely, a sample exactly on a shared edge.
     seconds : dict
         ``locator``, ``samples``, ``margin`` and ``total``.
+    skipped_faces : int
+        Source faces not baked because they are not registered (a corner's ``disk_map`` is
+        NaN: a carried piece or a part cut away, docs/math.md section 12).
     """
 
     image: np.ndarray
@@ -81,6 +84,7 @@ class BakeResult(NamedTuple):
     outside_samples: int
     overlap_samples: int
     seconds: dict
+    skipped_faces: int = 0
 
 
 def bake_texture(F_s, uv_s, disk_map, target_disk, F_t, uv_t, image, *, size=None, margin=8,
@@ -94,9 +98,11 @@ def bake_texture(F_s, uv_s, disk_map, target_disk, F_t, uv_t, image, *, size=Non
     uv_s : (m_s,3,2) float64
         The source's own UVs per face corner (the layout to bake into).
     disk_map : (n_s,2) float64
-        Where each source vertex lands in the target disk (``Registration.disk_map``).
+        Where each source vertex lands in the target disk (``Registration.disk_map``); a
+        source face with a NaN corner (not registered) is not baked.
     target_disk : (n_t,2) float64
-        The target's disk map (``Registration.target_disk``).
+        The target's disk map (``Registration.target_disk``); target faces with a NaN
+        corner (off the disk the registration computed on) are left out.
     F_t : (m_t,3) int64
         Target faces.
     uv_t : (m_t,3,2) float64
@@ -196,7 +202,8 @@ def iter_bake_texture(F_s, uv_s, disk_map, target_disk, F_t, uv_t, image, *, siz
     seconds["margin"] = time.perf_counter() - t2
     seconds["total"] = time.perf_counter() - t0
     yield BakeProgress("done", 1.0, f"baked {W} x {H} in {seconds['total']:.2f} s")
-    return BakeResult(out_img, covered.reshape(H, W), n_samples, n_outside, n_overlap, seconds)
+    return BakeResult(out_img, covered.reshape(H, W), n_samples, n_outside, n_overlap, seconds,
+                      a["skipped"])
 
 
 def _count(n):
@@ -387,7 +394,9 @@ def _checked(F_s, uv_s, disk_map, target_disk, F_t, uv_t, image, size, margin, s
             raise MeshError(f"{name} must be {shape} (one UV per face corner), got shape {x.shape}")
         if shape is None and (x.ndim != 2 or x.shape[1] != 2):
             raise MeshError(f"{name} must be (n,2) float, got shape {x.shape}")
-        if not np.all(np.isfinite(x)):
+        if shape is None and not np.any(np.isinf(x)) and np.isfinite(x).all(axis=1).any():
+            pass  # NaN rows: vertices off the registered disk, their faces left out below
+        elif not np.all(np.isfinite(x)):
             raise MeshError(f"{name} has non-finite values (first at row "
                             f"{int(np.argmax(~np.isfinite(x.reshape(len(x), -1)).all(axis=1)))})")
         arrays[name.split()[-1]] = x
@@ -395,6 +404,9 @@ def _checked(F_s, uv_s, disk_map, target_disk, F_t, uv_t, image, size, margin, s
         if F.min() < 0 or F.max() >= n:
             raise MeshError(f"{name} refers to vertex {int(F.max() if F.max() >= n else F.min())}, "
                             f"out of range for {n} vertices")
+    F_s, uv_s_in, skipped = _registered_faces(F_s, arrays["uv_s"], arrays["disk_map"], "source")
+    F_t, uv_t_in, _ = _registered_faces(F_t, arrays["uv_t"], arrays["target_disk"], "target")
+    arrays["uv_s"], arrays["uv_t"] = uv_s_in, uv_t_in
     img = _image_float(image)
     if size is None:
         size = (img.shape[1], img.shape[0])
@@ -411,8 +423,17 @@ def _checked(F_s, uv_s, disk_map, target_disk, F_t, uv_t, image, size, margin, s
     if fill.shape != (4,) or not np.all(np.isfinite(fill)):
         raise MeshError(f"fill must be 4 finite values (RGBA), got {fill.tolist()}")
     return dict(F_s=F_s, F_t=F_t, uv_s=arrays["uv_s"], uv_t=arrays["uv_t"],
-                disk_map=arrays["disk_map"], target_disk=arrays["target_disk"], image=img,
-                size=(W, H), margin=int(margin), fill=fill)
+                disk_map=np.nan_to_num(arrays["disk_map"]), target_disk=np.nan_to_num(arrays["target_disk"]),
+                image=img, size=(W, H), margin=int(margin), fill=fill, skipped=skipped)
+
+
+def _registered_faces(F, uv, disk, which):
+    """The faces whose corners all have a (finite) disk position, their UVs, and how many
+    were left out."""
+    ok = np.isfinite(disk[F]).all(axis=(1, 2))
+    if not ok.any():
+        raise MeshError(f"no {which} face has all its corners on the registered disk")
+    return F[ok], uv[ok], int(np.count_nonzero(~ok))
 
 
 def _image_float(image):

@@ -54,8 +54,11 @@ def build_parser():
         "register",
         help="register a source surface onto a target surface by landmarks",
         description="Landmark-matching registration phi_T^-1 o f o phi_S of SOURCE onto TARGET. "
-        "RESULT.npz holds target_face (n_s,), target_bary (n_s,3), mu (m_s,), source_disk (n_s,2), "
-        "target_disk (n_t,2), disk_map (n_s,2) and, when the target has UVs, uv (m_s,3,2).",
+        "Meshes are taken as they come: the piece with the landmarks is registered (its openings "
+        "filled, a closed piece opened), the other pieces are carried along. RESULT.npz holds "
+        "positions (n_s,3), target_face (n_s,), target_bary (n_s,3), mu (m_s,), folded (m_s,), "
+        "registered (m_s,), registered_vertices (n_s,), source_disk (n_s,2), target_disk (n_t,2), "
+        "disk_map (n_s,2) and, when the target has UVs, uv (m_s,3,2) (see the README).",
     )
     r.add_argument("source", metavar="SOURCE", help="source mesh (OBJ or PLY)")
     r.add_argument("target", metavar="TARGET", help="target mesh (OBJ or PLY)")
@@ -74,6 +77,12 @@ def build_parser():
                    "similarity fit on the landmarks): free (default) lets them take the distortion "
                    "(on the target's side by mapping target onto source and inverting), keep gives "
                    "the plain extremal map")
+    r.add_argument("--outer-boundary", type=int, metavar="VERTEX",
+                   help="a source vertex on the boundary loop that becomes the circle of the disk "
+                   "map (default: the longest loop in 3D; every other loop is an opening, filled "
+                   "for the computation)")
+    r.add_argument("--target-outer-boundary", type=int, metavar="VERTEX",
+                   help="the same for the target")
     r.add_argument("--workers", choices=("auto", "1", "2"), default="auto",
                    help="processes for the two disk maps: 2 maps the target in a forked worker "
                    "(default auto: 2 on Linux with two cores and meshes of 10000 faces or more)")
@@ -156,26 +165,34 @@ def _info(args, message):
 # --------------------------------------------------------------------------- commands
 
 
-def _load_mesh(path):
-    """read_mesh + validate_mesh, messages prefixed by the path."""
+def _load_mesh(path, disk=True):
+    """read_mesh + validate_mesh (``disk``) or coerce_mesh (a mesh as it comes, for
+    ``register``, whose piece to register is checked as a disk there), messages prefixed
+    by the path."""
     from .io.read_mesh import read_mesh
-    from .validate import validate_mesh
+    from .validate import coerce_mesh, validate_mesh
 
     mesh = read_mesh(path)  # its errors already name the path
     try:
-        V, F = validate_mesh(mesh.V, mesh.F)
+        V, F = (validate_mesh if disk else coerce_mesh)(mesh.V, mesh.F)
     except MeshError as e:
         raise MeshError(f"{path}: {e}") from None
     return mesh, V, F
 
 
+def _load_any_mesh(path):
+    return _load_mesh(path, disk=False)
+
+
 #: With ``--workers auto``, target files at least this large are read in a worker while the
-#: source is read (``--workers 2`` always does): a 37 MB OBJ with UVs took 2.4 s to parse.
-PARALLEL_READ_BYTES = 4_000_000
+#: source is read (``--workers 2`` always does): a 37 MB OBJ with UVs took 2.4 s to parse,
+#: the 2.6 MB ICT head 0.48 s.
+PARALLEL_READ_BYTES = 2_000_000
 
 
-def _load_meshes(source, target, workers):
-    """:func:`_load_mesh` of both files, the target's in a worker process when it pays."""
+def _load_meshes(source, target, workers, load=None):
+    """:func:`_load_mesh` (or ``load``) of both files, the target's in a worker process when
+    it pays."""
     from . import worker
 
     try:
@@ -183,13 +200,14 @@ def _load_meshes(source, target, workers):
     except OSError:
         big = False  # read_mesh names the problem
     parallel = workers == "2" or (workers == "auto" and big and worker.can_fork())
-    job = worker.start(_load_mesh, target) if parallel else None
+    load = _load_mesh if load is None else load
+    job = worker.start(load, target) if parallel else None
     try:
-        src = _load_mesh(source)
+        src = load(source)
     except BaseException:
         worker.close(job)
         raise
-    return src, (_load_mesh(target) if job is None else worker.finish(job))
+    return src, (load(target) if job is None else worker.finish(job))
 
 
 def _check_output(path, option):
@@ -226,15 +244,98 @@ def _cmd_register(args):
         if Path(args.summary).resolve() == Path(args.out).resolve():
             raise LCDError(f"{args.out}: --out and --summary name the same file")
 
-    (src_mesh, V_s, F_s), (tgt_mesh, V_t, F_t) = _load_meshes(args.source, args.target, args.workers)
+    (src_mesh, V_s, F_s), (tgt_mesh, V_t, F_t) = _load_meshes(args.source, args.target, args.workers,
+                                                              _load_any_mesh)
     lm_s = read_landmarks(args.source_landmarks)
     lm_t = read_landmarks(args.target_landmarks)
     match_landmarks(lm_s, lm_t, f"source ({args.source_landmarks})", f"target ({args.target_landmarks})")
-    lm_s = validate_landmarks(lm_s, V_s, F_s, source=f"{args.source_landmarks} on {args.source}")
-    lm_t = validate_landmarks(lm_t, V_t, F_t, source=f"{args.target_landmarks} on {args.target}")
+    lm_s = validate_landmarks(lm_s, V_s, F_s, source=f"{args.source_landmarks} on {args.source}", boundary=())
+    lm_t = validate_landmarks(lm_t, V_t, F_t, source=f"{args.target_landmarks} on {args.target}", boundary=())
+    _check_topology(V_s, F_s, lm_s, args.outer_boundary, args.source, args.source_landmarks, "source")
+    _check_topology(V_t, F_t, lm_t, args.target_outer_boundary, args.target, args.target_landmarks, "target")
 
     from .register import register
 
+    workers = args.workers if args.workers == "auto" else int(args.workers)
+    reg = register(V_s, F_s, V_t, F_t, lm_s, lm_t, uv_t=tgt_mesh.uv, method=args.method,
+                   unmatched=args.unmatched, workers=workers, callback=_progress_printer(args),
+                   uv_s=src_mesh.uv, outer_s=args.outer_boundary, outer_t=args.target_outer_boundary)
+    outputs = {args.out: _npz_bytes(registration_arrays(reg, tgt_mesh.uv is not None))}
+    if args.summary:
+        summary = dict(reg.summary)
+        summary.setdefault("method", args.method)
+        summary.setdefault("landmark_names", list(reg.landmark_names))
+        text = json.dumps(json_safe(summary), indent=1, allow_nan=False) + "\n"
+        outputs[args.summary] = text.encode()
+    write_outputs(outputs)
+    for side in ("source", "target"):
+        _info(args, f"{side}: {describe_side(reg.summary.get(side))}")
+    if not reg.summary.get("converged", True):
+        _info(args, f"warning: the {args.method} map stopped after {reg.summary['iterations']} rounds "
+                    "without meeting its stopping test (a further step would fold the map or the "
+                    "rounds ran out); the result is fold-free and landmark-exact but not optimal")
+    for line in reg.summary.get("warnings", ()):
+        _info(args, f"warning: {line}")
+    _info(args, "wrote " + ", ".join(str(k) for k in outputs))
+    return 0
+
+
+def _check_topology(V, F, landmarks, outer, mesh_path, lm_path, which):
+    """The disk ``register`` will compute on, made here first so that a problem with the
+    mesh or its landmarks stops the command before any progress, named with the files."""
+    from .errors import LandmarkError
+    from .pieces import prepare
+
+    try:
+        prepare(V, F, landmarks, outer, which)
+    except LandmarkError as e:
+        raise LandmarkError(f"{lm_path} on {mesh_path}: {e}") from None
+    except MeshError as e:
+        raise MeshError(f"{mesh_path}: {e}") from None
+
+
+def registration_arrays(reg, with_uv=True):
+    """The arrays of RESULT.npz (every key is documented in the README)."""
+    arrays = {
+        "positions": np.asarray(reg.positions, dtype=np.float64),
+        "target_face": np.asarray(reg.target_face, dtype=np.int64),
+        "target_bary": np.asarray(reg.target_bary, dtype=np.float64),
+        "mu": np.asarray(reg.mu, dtype=np.complex128),
+        "folded": np.asarray(reg.folded, dtype=bool),
+        "registered": np.asarray(reg.registered, dtype=bool),
+        "registered_vertices": np.asarray(reg.registered_vertices, dtype=bool),
+        "source_disk": np.asarray(reg.source_disk, dtype=np.float64),
+        "target_disk": np.asarray(reg.target_disk, dtype=np.float64),
+        "disk_map": np.asarray(reg.disk_map, dtype=np.float64),
+    }
+    if with_uv and reg.uv is not None:
+        arrays["uv"] = np.asarray(reg.uv, dtype=np.float64)
+    return arrays
+
+
+def describe_side(side):
+    """One line for what was done with a mesh (``Registration.summary['source']``)."""
+    if not side:
+        return "?"
+    parts = [f"piece {side['piece']} registered ({side['piece_faces']} faces)" if side["pieces"] > 1
+             else f"{side['piece_faces']} faces"]
+    outer = side["outer"]
+    parts.append(f"circle: {'a cut opening the closed mesh' if outer['cut'] else 'outer loop'} "
+                 f"({outer['vertices']} vertices)")
+    if side["openings"]:
+        parts.append(f"{len(side['openings'])} opening(s) filled ({', '.join(map(str, side['openings']))} "
+                     "vertices)")
+    if "focus_faces" in side:
+        parts.append(f"computed on {side['focus_faces']} of its faces")
+    if side.get("cut_faces"):
+        parts.append(f"{side['cut_faces']} faces carried with the registered surface")
+    if side["carried"]:
+        faces = sum(c["faces"] for c in side["carried"])
+        parts.append(f"{len(side['carried'])} other piece(s) carried ({faces} faces)")
+    return "; ".join(parts)
+
+
+def _progress_printer(args):
     def progress(p):
         if args.quiet:
             return
@@ -250,35 +351,7 @@ def _cmd_register(args):
             parts.append("(" + ", ".join(extra) + ")")
         print(" ".join(parts), file=sys.stderr, flush=True)
 
-    workers = args.workers if args.workers == "auto" else int(args.workers)
-    reg = register(V_s, F_s, V_t, F_t, lm_s, lm_t, uv_t=tgt_mesh.uv, method=args.method,
-                   unmatched=args.unmatched, workers=workers, callback=progress)
-
-    arrays = {
-        "target_face": np.asarray(reg.target_face, dtype=np.int64),
-        "target_bary": np.asarray(reg.target_bary, dtype=np.float64),
-        "mu": np.asarray(reg.mu, dtype=np.complex128),
-        "folded": np.asarray(reg.folded, dtype=bool),
-        "source_disk": np.asarray(reg.source_disk, dtype=np.float64),
-        "target_disk": np.asarray(reg.target_disk, dtype=np.float64),
-        "disk_map": np.asarray(reg.disk_map, dtype=np.float64),
-    }
-    if tgt_mesh.uv is not None and reg.uv is not None:
-        arrays["uv"] = np.asarray(reg.uv, dtype=np.float64)
-    outputs = {args.out: _npz_bytes(arrays)}
-    if args.summary:
-        summary = dict(reg.summary)
-        summary.setdefault("method", args.method)
-        summary.setdefault("landmark_names", list(reg.landmark_names))
-        text = json.dumps(json_safe(summary), indent=1, allow_nan=False) + "\n"
-        outputs[args.summary] = text.encode()
-    write_outputs(outputs)
-    if not reg.summary.get("converged", True):
-        _info(args, f"warning: the {args.method} map stopped after {reg.summary['iterations']} rounds "
-                    "without meeting its stopping test (a further step would fold the map or the "
-                    "rounds ran out); the result is fold-free and landmark-exact but not optimal")
-    _info(args, "wrote " + ", ".join(str(k) for k in outputs))
-    return 0
+    return progress
 
 
 def _cmd_bake(args):
@@ -292,7 +365,8 @@ def _cmd_bake(args):
         _check_output(args.out, "--out")
     if args.out_shapes and Path(args.out_shapes).exists() and not Path(args.out_shapes).is_dir():
         raise LCDError(f"{args.out_shapes}: not a folder (for --out-shapes)")
-    (src_mesh, V_s, F_s), (tgt_mesh, V_t, F_t) = _load_meshes(args.source, args.target, "auto")
+    (src_mesh, V_s, F_s), (tgt_mesh, V_t, F_t) = _load_meshes(args.source, args.target, "auto",
+                                                              _load_any_mesh)
     reg = _read_registration(args.result, len(V_s), len(V_t), len(F_t))
     keys = _read_shapes(args.target_shapes, V_t, F_t) if args.target_shapes else None
     outputs = {}
@@ -350,7 +424,7 @@ def _baked_png(args, src_mesh, F_s, tgt_mesh, F_t, reg):
     uv_s = src_mesh.uv
     where = args.source
     if args.source_uv:
-        uv_mesh, _V, F = _load_mesh(args.source_uv)
+        uv_mesh, _V, F = _load_any_mesh(args.source_uv)
         if not np.array_equal(F, F_s):
             raise LCDError(f"{args.source_uv}: not the same mesh as {args.source} (its "
                            f"{len(F)} triangles differ from the source's {len(F_s)})")
@@ -370,6 +444,9 @@ def _baked_png(args, src_mesh, F_s, tgt_mesh, F_t, reg):
 
     res = bake_texture(F_s, uv_s, reg["disk_map"], reg["target_disk"], F_t, tgt_mesh.uv, image,
                        size=args.size, margin=args.margin, samples=args.samples, callback=progress)
+    if res.skipped_faces:
+        _info(args, f"warning: {res.skipped_faces} source faces are not registered (carried pieces, "
+                    "parts cut away) and were not baked")
     if res.overlap_samples:
         _info(args, f"warning: {res.overlap_samples} samples fell where the source's UV islands "
                     "overlap; those texels show one of the overlapping faces")

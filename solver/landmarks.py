@@ -162,7 +162,7 @@ def read_landmarks(path):
     return {str(k): _parse_value(f"'{k}'", v, where) for k, v in data.items()}
 
 
-def validate_landmarks(landmarks, V, F, source=None):
+def validate_landmarks(landmarks, V, F, source=None, boundary=None):
     """Check landmarks against a (validated) disk mesh.
 
     Parameters
@@ -174,6 +174,11 @@ def validate_landmarks(landmarks, V, F, source=None):
         A validated disk mesh (see :func:`solver.validate.validate_mesh`).
     source : str, optional
         Where the landmarks come from (e.g. the file path), to name in messages.
+    boundary : (k,2) int array_like, optional
+        The edges a landmark must not lie on (default: every boundary edge of ``F``).
+        A mesh as it comes (several pieces, openings) passes only its outer loop's edges,
+        or none, since a landmark on the rim of an opening is inside the disk the solver
+        computes on (docs/math.md section 12).
 
     Returns
     -------
@@ -191,7 +196,8 @@ def validate_landmarks(landmarks, V, F, source=None):
     where = _where(source)
     if not isinstance(landmarks, dict) or not landmarks:
         raise LandmarkError(f"{where}no landmarks")
-    checked = _on_mesh([(f"'{name}'", value) for name, value in landmarks.items()], len(V), F, where)
+    E = None if boundary is None else np.asarray(boundary, dtype=np.int64).reshape(-1, 2)
+    checked = _on_mesh([(f"'{name}'", value) for name, value in landmarks.items()], len(V), F, where, E)
     return dict(zip(landmarks, checked))
 
 

@@ -26,8 +26,9 @@ from .run_generator import run_generator
 from .transfer import transfer_corner_uvs, transfer_positions
 from .tolerances import LANDMARK_DISK
 from .unmatched import hole_fans, unmatched_faces
-from .validate import validate_mesh
-from . import worker
+from .validate import coerce_mesh
+from . import focus, pieces, worker
+from .whole_mesh import whole_mesh
 
 #: With ``workers='auto'``, the disk maps run in two processes when both meshes have at
 #: least this many faces. Below, the fork costs about what the second core saves
@@ -48,12 +49,15 @@ REVERSE_SHARE = 2.0
 # Share of the whole run each stage is expected to take, for Progress.fraction.
 _WEIGHTS = {
     "validate": 0.02,
-    "source_disk": 0.10,
-    "target_disk": 0.10,
+    "topology": 0.02,
+    "source_disk": 0.09,
+    "target_disk": 0.09,
+    "focus": 0.06,
     "align": 0.01,
-    "landmark_map": 0.67,
+    "landmark_map": 0.59,
     "correspondence": 0.06,
-    "transfer": 0.04,
+    "transfer": 0.03,
+    "carry": 0.03,
 }
 
 
@@ -63,8 +67,8 @@ class Progress(NamedTuple):
     Attributes
     ----------
     stage : str
-        'validate', 'source_disk', 'target_disk', 'align', the method name
-        ('teichmuller' or 'harmonic'), 'correspondence', 'transfer' or 'done'.
+        'validate', 'topology', 'source_disk', 'target_disk', 'focus', 'align', the method
+        name ('teichmuller' or 'harmonic'), 'correspondence', 'transfer', 'carry' or 'done'.
     fraction : float
         Estimated share of the whole run done so far, in [0, 1].
     message : str
@@ -83,41 +87,55 @@ class Progress(NamedTuple):
 
 
 class Registration(NamedTuple):
-    """Result of :func:`register`.
+    """Result of :func:`register`, for every vertex, corner and face of the meshes given.
+
+    The map is computed on one disk per side (docs/math.md section 12): the registered
+    piece (the one with the landmarks), its openings filled, a closed piece opened, and,
+    where one surface is a whole head, the part that corresponds (``summary['source']``,
+    ``summary['target']`` say what was done). The rest of the source (its other pieces,
+    what was cut away) is carried along the registered surface. ``registered`` and
+    ``registered_vertices`` say which faces and vertices the map itself places.
 
     Attributes
     ----------
     source_disk : (n_s,2) float64
         Source disk map, already Moebius-aligned to the target (the domain of `f`); not
         aligned when the map was made target onto source and inverted (``summary['inverted']``).
+        NaN at vertices not registered.
     target_disk : (n_t,2) float64
-        Target disk map.
+        Target disk map; NaN at target vertices off its disk.
     disk_map : (n_s,2) float64
-        `f` at every source vertex: where it lands in the target disk.
+        `f` at every registered source vertex: where it lands in the target disk (NaN at the
+        others).
     target_face : (n_s,) int64
-        Target face each source vertex lands in.
+        Target face each source vertex lands in (the target's own face ids). A registered
+        vertex that lands in a fill of a target opening, and every vertex not registered,
+        get the target face closest to its position (``positions``), which is where its UV
+        and shape keys are read.
     target_bary : (n_s,3) float64
         Its barycentric coordinates there (>= 0, rows sum to 1).
     positions : (n_s,3) float64
-        The morph: each source vertex's position on the target surface, in target
-        coordinates.
+        The morph of every source vertex in target coordinates: registered vertices on the
+        target surface (on a fill where they land in one), the others carried
+        (:mod:`solver.carry`).
     uv : (m_s,3,2) float64 or None
-        Per source face corner, the target's UV where that corner's vertex lands (None when
-        the target has no UVs).
+        Per source face corner, the target's UV at ``target_face``, ``target_bary`` of the
+        corner's vertex; faces of the source's other pieces keep their own UVs when
+        ``uv_s`` is given (None when the target has no UVs).
     mu : (m_s,) complex128
         Beltrami coefficient of the registration (source surface -> target surface, the PL
-        map taking source vertices to ``positions``) per source face, as
+        map taking source vertices to ``positions``) per registered source face, as
         :func:`~solver.beltrami_coefficient.beltrami_coefficient` gives it: each image triangle
         is laid flat positively oriented, so `|mu| < 1` unless degenerate (folds on the surface
         are in ``folded``). `|mu|` is frame free;
         `arg mu` is measured in each source face's own frame: the face laid flat with its
         corner 0 at the origin and the edge from corner 0 to corner 1 along the positive real
-        axis (the target triangle's frame does not affect `mu`).
+        axis (the target triangle's frame does not affect `mu`). NaN on faces not registered.
     landmark_names : list of str
         Names of the matched landmarks, in the order used everywhere.
     folded : (m_s,) bool
-        Source faces whose morphed triangle faces away from the target surface where it lands
-        (folded over on the target; `mu` cannot show these); their count is
+        Registered source faces whose morphed triangle faces away from the target surface
+        where it lands (folded over on the target; `mu` cannot show these); their count is
         ``summary['surface_folds']``.
     summary : dict
         ``landmark_error`` (max distance between the registration's image of a source
@@ -126,13 +144,23 @@ class Registration(NamedTuple):
         disk), ``flipped_faces`` (source faces whose disk map has non-positive signed area),
         ``surface_folds`` (morphed faces facing away from the target surface
         where they land; `mu` cannot show these, see above), ``mu_max``, ``mu_mean`` (of
-        ``mu``), ``disk_mu_max``, ``disk_mu_mean`` (of `f`), ``iterations``, ``converged``
+        ``mu`` on the registered faces), ``disk_mu_max``, ``disk_mu_mean`` (of `f`),
+        ``iterations``, ``converged``
         (the landmark map met its stopping test; see :class:`solver.landmark_map.LandmarkMap`),
         ``unmatched_faces`` (freed with ``unmatched='free'``), ``unmatched_target_faces`` and
         ``inverted`` (the map made target onto source and inverted), ``method``,
         ``outside_points`` (source vertices snapped onto the target disk's boundary polygon;
-        when inverted, onto that of the target mesh laid in the source's disk), ``seconds`` (per
+        when inverted, onto that of the target mesh laid in the source's disk), ``source``
+        and ``target`` (what each mesh is and what was done with it: pieces, the registered
+        piece, its outer loop, the openings filled, a closed piece opened, the faces cut away
+        and carried, the carried pieces and their faces), ``focus`` (where the map was
+        computed, docs/math.md section 12), ``registered_faces``, ``landed_in_fill``,
+        ``warnings`` (a list of sentences), ``seconds`` (per
         stage, plus ``total`` and ``teichmuller``: the landmark map stage, whichever method).
+    registered : (m_s,) bool
+        Source faces placed by the map itself (the others are carried).
+    registered_vertices : (n_s,) bool
+        Source vertices placed by the map itself.
     """
 
     source_disk: np.ndarray
@@ -146,24 +174,33 @@ class Registration(NamedTuple):
     landmark_names: list
     summary: dict
     folded: np.ndarray
+    registered: Optional[np.ndarray] = None
+    registered_vertices: Optional[np.ndarray] = None
 
 
 def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method="teichmuller",
-             unmatched="free", workers="auto", callback=None):
+             unmatched="free", workers="auto", callback=None, uv_s=None, outer_s=None, outer_t=None):
     """Register a source surface onto a target surface with matching landmarks.
+
+    The meshes are taken as they come (docs/math.md section 12): several connected pieces
+    (the one that holds the landmarks is registered, the others are carried along), a piece
+    with openings (every boundary loop but the outer one is filled for the computation), a
+    closed piece (opened far from the landmarks). A piece with handles, or not a manifold,
+    is refused.
 
     Parameters
     ----------
     V_s : (n_s,3) float64
         Source vertices.
     F_s : (m_s,3) int64
-        Source faces (disk topology).
+        Source faces.
     V_t : (n_t,3) float64
         Target vertices.
     F_t : (m_t,3) int64
-        Target faces (disk topology).
+        Target faces.
     landmarks_s, landmarks_t : dict of str -> int or FacePoint
-        Landmarks by name (a vertex id, or a point inside a face); matched by name.
+        Landmarks by name (a vertex id, or a point inside a face); matched by name. All on
+        one piece of each mesh, none on its outer loop (on the rim of an opening is fine).
     uv_t : (m_t,3,2) float64, optional
         Target UVs per face corner, transferred to the source.
     method : {'teichmuller', 'harmonic'}
@@ -193,6 +230,12 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         the serial map.
     callback : callable, optional
         Called with each :class:`Progress`.
+    uv_s : (m_s,3,2) float64, optional
+        The source's own UVs per face corner: the faces of its carried pieces keep them in
+        ``Registration.uv`` (without them, they read the target's UVs where they land).
+    outer_s, outer_t : int, optional
+        A vertex on the boundary loop of the registered piece that becomes the circle of
+        the disk map (default: the longest loop in 3D).
 
     Returns
     -------
@@ -206,11 +249,13 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         If no fold-free landmark-matching map was found.
     """
     return run_generator(iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t=uv_t, method=method,
-                                       unmatched=unmatched, workers=workers), callback)
+                                       unmatched=unmatched, workers=workers, uv_s=uv_s, outer_s=outer_s,
+                                       outer_t=outer_t), callback)
 
 
 def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
-                  method="teichmuller", unmatched="free", workers="auto"):
+                  method="teichmuller", unmatched="free", workers="auto", uv_s=None, outer_s=None,
+                  outer_t=None):
     """Generator form of :func:`register`.
 
     Yields a :class:`Progress` at the start of every stage and once per landmark map
@@ -222,47 +267,118 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     _check_options(method, unmatched, workers)
     clock = _Clock()
     yield Progress("validate", _done_before("validate"), "checking meshes and landmarks")
-    V_s, F_s, V_t, F_t, names, b_s, b_t, uv_t = _validated_input(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t)
+    V_s, F_s, V_t, F_t, names, lm_s, lm_t, uv_t, uv_s = _validated_input(
+        V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, uv_s)
     clock.lap("validate")
-    uv_s, uv_td = yield from _disk_maps(V_s, F_s, V_t, F_t, workers, clock)
+    yield Progress("topology", _done_before("topology"), "pieces, openings and outer loops")
+    src = pieces.prepare(V_s, F_s, lm_s, outer_s, "source")
+    tgt = pieces.prepare(V_t, F_t, lm_t, outer_t, "target")
+    clock.lap("topology")
+    uv_sd, uv_td = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, clock)
+    src, tgt, uv_sd, uv_td, chosen = yield from _focus(src, tgt, uv_sd, uv_td, names, workers, clock)
+    b_s = [src.landmarks[k] for k in names]
+    b_t = [tgt.landmarks[k] for k in names]
     yield Progress("align", _done_before("align"), f"Moebius alignment of {len(names)} landmarks")
-    free = _unmatched_parts(V_s, F_s, V_t, F_t, b_s, b_t, unmatched, method)
+    free = _unmatched_parts(src, tgt, b_s, b_t, unmatched, method)
     clock.lap("align")
-    disk = yield from _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free)
+    disk = yield from _landmark_disk_map(uv_sd, src.F, uv_td, tgt.F, b_s, b_t, method, free)
     clock.lap(method)
     clock.seconds["teichmuller"] = clock.seconds[method]
     yield Progress("correspondence", _done_before("correspondence"),
-                   f"locating {len(V_s)} source vertices in the target disk")
-    locator, (face, bary, dist) = _correspondence(uv_td, F_t, disk)
+                   f"locating {len(src.V)} source vertices in the target disk")
+    locator, (face, bary, dist) = _correspondence(uv_td, tgt.F, disk)
     clock.lap("correspondence")
-    yield Progress("transfer", _done_before("transfer"), "morph, UVs and distortion")
-    positions = transfer_positions(V_t, F_t, face, bary)
-    uv = None if uv_t is None else transfer_corner_uvs(uv_t, F_s, face, bary)
-    mu = beltrami_coefficient(V_s, F_s, positions)
-    folded = _surface_folds(F_s, V_t, F_t, positions, disk.disk_map, face, locator)
-    summary = _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, dist,
-                       method)
+    yield Progress("transfer", _done_before("transfer"), "morph and distortion")
+    positions = transfer_positions(tgt.V, tgt.F, face, bary)
+    mu = beltrami_coefficient(src.V, src.F, positions)
+    folded = _surface_folds(src.F, tgt.V, tgt.F, positions, disk.disk_map, face, locator)
+    summary = _summary(src.V, src.F, tgt.V, tgt.F, b_s, b_t, names, uv_td, disk, locator, folded, mu, free,
+                       dist, method)
     clock.lap("transfer")
+    yield Progress("carry", _done_before("carry"), "carrying the other pieces, writing every vertex")
+    whole = whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, _DiskResult(
+        disk.source_disk, uv_td, disk.disk_map, face, bary, positions, mu, folded))
+    _whole_summary(summary, src, tgt, whole, chosen)
+    clock.lap("carry")
     clock.seconds["total"] = time.perf_counter() - clock.start
     summary["seconds"] = clock.seconds
     summary["landmark_map_seconds"] = {k: float(v) for k, v in disk.lm.seconds.items()}
     reg = Registration(
-        source_disk=disk.source_disk,
-        target_disk=np.asarray(uv_td, dtype=np.float64),
-        disk_map=disk.disk_map,
-        target_face=face,
-        target_bary=bary,
-        positions=positions,
-        uv=uv,
-        mu=np.asarray(mu, dtype=np.complex128),
+        source_disk=whole.source_disk,
+        target_disk=whole.target_disk,
+        disk_map=whole.disk_map,
+        target_face=whole.target_face,
+        target_bary=whole.target_bary,
+        positions=whole.positions,
+        uv=whole.uv,
+        mu=whole.mu,
         landmark_names=names,
         summary=summary,
-        folded=folded,
+        folded=whole.folded,
+        registered=whole.registered,
+        registered_vertices=whole.registered_vertices,
     )
     yield Progress("done", 1.0,
                    f"done in {clock.seconds['total']:.2f} s: max |mu| {summary['mu_max']:.3f}, "
                    f"landmark error {summary['landmark_error']:.3g}")
     return reg
+
+
+class _DiskResult(NamedTuple):
+    """The registration between the computation disks, as :func:`solver.whole_mesh.whole_mesh` reads it."""
+
+    source_disk: np.ndarray
+    target_disk: np.ndarray
+    disk_map: np.ndarray
+    face: np.ndarray
+    bary: np.ndarray
+    positions: np.ndarray
+    mu: np.ndarray
+    folded: np.ndarray
+
+
+def _focus(src, tgt, uv_s, uv_t, names, workers, clock):
+    """Stage 'focus': where to compute (:func:`solver.focus.choose`); the disks cut down
+    and mapped again where it says so. Returns ``src, tgt, uv_s, uv_t, focus``."""
+    yield Progress("focus", _done_before("focus"), "where the surfaces correspond")
+    chosen = focus.choose(src, tgt, uv_s, uv_t, names)
+    if chosen.keep_s is not None:
+        src = pieces.restrict(src, chosen.keep_s, "source")
+    if chosen.keep_t is not None:
+        tgt = pieces.restrict(tgt, chosen.keep_t, "target")
+    if chosen.keep_s is not None and chosen.keep_t is not None:
+        uv_s, uv_t = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, _Clock())
+    elif chosen.keep_s is not None:
+        uv_s = disk_conformal_map(src.V, src.F)
+    elif chosen.keep_t is not None:
+        uv_t = disk_conformal_map(tgt.V, tgt.F)
+    clock.lap("focus")
+    return src, tgt, uv_s, uv_t, chosen
+
+
+def _whole_summary(summary, src, tgt, whole, chosen):
+    """The summary's whole-mesh entries; |mu| and folds counted on the user's faces."""
+    reg = whole.registered
+    amu = np.abs(whole.mu[reg])
+    summary["mu_max"] = float(amu.max()) if len(amu) else 0.0
+    summary["mu_mean"] = float(amu.mean()) if len(amu) else 0.0
+    summary["surface_folds"] = int(np.count_nonzero(whole.folded))
+    summary["registered_faces"] = int(np.count_nonzero(reg))
+    summary["landed_in_fill"] = whole.report["landed_in_fill"]
+    side = dict(src.report, cut_faces=whole.report["cut_faces"],
+                carried_vertices=whole.report["carried_vertices"])
+    summary["source"] = side
+    summary["target"] = dict(tgt.report)
+    summary["focus"] = {"rule": chosen.rule, "spread_source": chosen.spread_s,
+                        "spread_target": chosen.spread_t}
+    warnings = []
+    if summary["surface_folds"]:
+        warnings.append(f"{summary['surface_folds']} registered faces fold over on the target "
+                        "surface (the map between the disks is fold-free; see folded)")
+    if whole.report["landed_in_fill"]:
+        warnings.append(f"{whole.report['landed_in_fill']} source vertices land in a fill of a "
+                        "target opening: on the fill, with the UV of the closest target face")
+    summary["warnings"] = warnings
 
 
 class _Clock:
@@ -297,10 +413,11 @@ def _check_options(method, unmatched, workers):
         raise ValueError(f"workers must be 'auto', 1 or 2, got {workers!r}")
 
 
-def _validated_input(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t):
-    """Stage 'validate': both meshes and landmark sets checked, the landmarks matched by
-    name, the target UVs checked. Returns ``V_s, F_s, V_t, F_t, names, b_s, b_t, uv_t``
-    (``b_s``, ``b_t`` the matched landmarks in the order of ``names``)."""
+def _validated_input(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, uv_s):
+    """Stage 'validate': both meshes coerced, both landmark sets checked on them (range,
+    duplicates; the boundary is checked on the disks) and matched by name, the UVs checked.
+    Returns ``V_s, F_s, V_t, F_t, names, lm_s, lm_t, uv_t, uv_s`` (``lm_s``, ``lm_t`` the
+    matched landmarks by name, in the order of ``names``)."""
     V_s, F_s = _validated(V_s, F_s, "source")
     V_t, F_t = _validated(V_t, F_t, "target")
     landmarks_s = _validated_landmarks(landmarks_s, V_s, F_s, "source")
@@ -308,17 +425,24 @@ def _validated_input(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t):
     names = list(match_landmarks(landmarks_s, landmarks_t, "source", "target"))
     if not names:
         raise LandmarkError("source and target share no landmark name")
-    if uv_t is not None:
-        uv_t = np.asarray(uv_t, dtype=np.float64)
-        if uv_t.shape != (len(F_t), 3, 2):
-            raise MeshError(
-                f"target UVs must be (m_t,3,2) = ({len(F_t)}, 3, 2), got shape {uv_t.shape}")
-        if not np.all(np.isfinite(uv_t)):
-            bad = int(np.argmax(~np.all(np.isfinite(uv_t), axis=(1, 2))))
-            raise MeshError(f"target UVs of face {bad} are not finite: {uv_t[bad].tolist()}")
-    b_s = [landmarks_s[nm] for nm in names]
-    b_t = [landmarks_t[nm] for nm in names]
-    return V_s, F_s, V_t, F_t, names, b_s, b_t, uv_t
+    uv_t = _checked_uvs(uv_t, F_t, "target")
+    uv_s = _checked_uvs(uv_s, F_s, "source")
+    return (V_s, F_s, V_t, F_t, names, {k: landmarks_s[k] for k in names},
+            {k: landmarks_t[k] for k in names}, uv_t, uv_s)
+
+
+def _checked_uvs(uv, F, which):
+    if uv is None:
+        return None
+    uv = np.asarray(uv, dtype=np.float64)
+    sym = which[0]
+    if uv.shape != (len(F), 3, 2):
+        raise MeshError(
+            f"{which} UVs must be (m_{sym},3,2) = ({len(F)}, 3, 2), got shape {uv.shape}")
+    if not np.all(np.isfinite(uv)):
+        bad = int(np.argmax(~np.all(np.isfinite(uv), axis=(1, 2))))
+        raise MeshError(f"{which} UVs of face {bad} are not finite: {uv[bad].tolist()}")
+    return uv
 
 
 def _disk_maps(V_s, F_s, V_t, F_t, workers, clock):
@@ -352,19 +476,21 @@ class _Unmatched(NamedTuple):
     n_t: int
 
 
-def _unmatched_parts(V_s, F_s, V_t, F_t, b_s, b_t, unmatched, method):
-    """Stage 'align': the parts of either surface with no counterpart, as an :class:`_Unmatched`.
+def _unmatched_parts(src, tgt, b_s, b_t, unmatched, method):
+    """Stage 'align': the parts of either disk with no counterpart, as an :class:`_Unmatched`.
 
-    When the target has most of the unmatched surface (a bare face onto one with a neck),
-    its parts are the ones to free: the map is made the other way (target onto source,
-    those parts weighted) and inverted. Source landmarks inside faces would not stay exact
-    through the inversion, so they keep the forward map.
+    The fills of openings count as unmatched (docs/math.md section 12). When the target has
+    most of the unmatched surface (a bare face onto one with a neck), its parts are the
+    ones to free: the map is made the other way (target onto source, those parts weighted)
+    and inverted. Source landmarks inside faces would not stay exact through the
+    inversion, so they keep the forward map.
     """
     if unmatched != "free" or method != "teichmuller":
         return _Unmatched(None, None, 0, 0)
+    V_s, F_s, V_t, F_t = src.V, src.F, tgt.V, tgt.F
     P3, Q3 = landmark_positions(b_s, V_s, F_s), landmark_positions(b_t, V_t, F_t)
-    far = unmatched_faces(V_s, F_s, V_t, F_t, P3, Q3, fans=False)
-    far_t = unmatched_faces(V_t, F_t, V_s, F_s, Q3, P3, fans=False)
+    far = unmatched_faces(V_s, F_s, V_t, F_t, P3, Q3, fans=False) | src.fill
+    far_t = unmatched_faces(V_t, F_t, V_s, F_s, Q3, P3, fans=False) | tgt.fill
     share_s, share_t = _area_share(V_s, F_s, far), _area_share(V_t, F_t, far_t)
     if share_t > REVERSE_SHARE * share_s and not any(is_face_point(x) for x in b_s):
         far_t |= hole_fans(V_t, F_t)
@@ -532,8 +658,9 @@ def _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):
 
 
 def _validated(V, F, which):
+    """The mesh coerced; the registered piece is checked as a disk later (solver.pieces)."""
     try:
-        return validate_mesh(V, F)
+        return coerce_mesh(V, F)
     except MeshError as e:
         raise MeshError(f"{which} mesh: {e}") from None
 
@@ -543,4 +670,4 @@ def _validated_landmarks(landmarks, V, F, which):
         raise LandmarkError(
             f"{which} landmarks must be a dict name -> vertex id or FacePoint, got "
             f"{type(landmarks).__name__}")
-    return validate_landmarks(landmarks, V, F, source=f"{which} landmarks")
+    return validate_landmarks(landmarks, V, F, source=f"{which} landmarks", boundary=())

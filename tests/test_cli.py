@@ -133,19 +133,34 @@ def test_face_index_out_of_range(case):
     assert_bad(case.register(bad), case.out, str(bad), "vertex 998", "out of range")
 
 
-def test_closed_mesh(case):
-    from test_validate import octahedron
+def test_a_mesh_with_a_handle_is_refused(case):
+    from test_validate import torus
 
-    bad = write_obj(case.tmp / "closed.obj", *octahedron())
-    assert_bad(case.register(None, bad), case.out, str(bad), "closed")
+    bad = write_obj(case.tmp / "torus.obj", *torus())
+    bad_lm = case.tmp / "torus.json"
+    bad_lm.write_text(json.dumps({"a": 0, "b": 7, "c": 20, "d": 33}))
+    assert_bad(case.register(None, bad, None, bad_lm), case.out, str(bad), "handle")
 
 
-def test_several_boundary_loops(case):
+def test_an_opening_is_filled_and_every_vertex_written(case):
+    """A source with a hole (two boundary loops) registers; the npz has every vertex and face
+    of the file, and the summary says which loop became the circle."""
     from test_validate import compact
 
     keep = ~(case.F == 0).any(axis=1)
-    bad = write_obj(case.tmp / "annulus.obj", *compact(case.V, case.F[keep]))
-    assert_bad(case.register(bad), case.out, str(bad), "2 boundary loops", "sizes 30, 6")
+    V, F = compact(case.V, case.F[keep])
+    src = write_obj(case.tmp / "annulus.obj", V, F)
+    lm = case.tmp / "annulus.json"
+    lm.write_text(json.dumps({"a": 1, "b": 3, "c": 14, "d": 26}))  # vertex 0 is gone: ids shift by 1
+    summ = case.tmp / "out" / "S.json"
+    p = case.register(src, None, lm, None, "--summary", summ)
+    assert p.returncode == 0, p.stderr
+    z = np.load(case.out)
+    assert z["positions"].shape == (len(V), 3) and z["registered"].shape == (len(F),)
+    assert z["registered"].all() and z["registered_vertices"].all()
+    s = json.loads(summ.read_text())
+    assert s["source"]["openings"] == [6] and s["source"]["outer"]["vertices"] == 30
+    assert "opening(s) filled" in p.stderr
 
 
 def test_non_manifold_edge(case):

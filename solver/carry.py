@@ -1,0 +1,176 @@
+"""Carrying along what is not registered (docs/math.md section 12).
+
+The registration gives a position on the target to every vertex of the computation disk.
+The rest of the user's mesh follows it:
+
+- what was cut away from the registered piece (a cap that opened a closed mesh, the parts
+  :mod:`solver.focus` left out) is attached to the registered vertices: its displacement
+  is the discrete harmonic extension (uniform Laplacian) of theirs (:func:`harmonic_carry`),
+  so it moves with the surface around it and meets it without a seam;
+- every other piece (eyeballs, teeth, lashes) moves by the similarity that best fits the
+  displacement of the registered vertices near it, weighted by their distance to it
+  (:func:`piece_carry`): an eyeball keeps its shape and stays in its socket.
+
+:func:`closest_points` finds, for carried vertices and for registered ones that land in a
+fill, the nearest point of the target's own faces (their UVs and shape keys read there).
+"""
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+from .landmarks import _closest_point_bary
+
+#: Registered vertices within this many times (gap + piece radius) of a carried piece's
+#: centre fit its motion (gap: the piece's distance to the registered surface).
+NEAR = 1.5
+
+
+def harmonic_carry(F, n, known, D):
+    """Displacements of the vertices joined to ``known`` ones: the uniform-Laplacian harmonic
+    extension of ``D`` over the faces ``F``.
+
+    Parameters
+    ----------
+    F : (m,3) int64
+        Faces whose edges join the vertices (the registered piece).
+    n : int
+    known : (n,) bool
+    D : (n,3) float64
+        Displacements, read where ``known``.
+
+    Returns
+    -------
+    D : (n,3) float64
+        ``D`` with every vertex joined (through ``F``) to a known one filled in.
+    reached : (n,) bool
+        ``known`` and those.
+    """
+    D = np.array(D, dtype=np.float64)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    A = sp.csr_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n))
+    A = ((A + A.T) > 0).astype(np.float64).tocsr()
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    free = np.flatnonzero(~known & (deg > 0))
+    if not len(free):
+        return D, known.copy()
+    L = (sp.diags(deg) - A).tocsr()
+    Lff = L[free][:, free].tocsc()
+    # a free vertex not joined to any known one makes Lff singular: keep the joined ones
+    from scipy.sparse.csgraph import connected_components
+
+    _, lab = connected_components(A, directed=False)
+    joined = np.isin(lab[free], np.unique(lab[known]))
+    free = free[joined]
+    reached = known.copy()
+    if len(free):
+        Lff = L[free][:, free].tocsc()
+        rhs = -(L[free][:, np.flatnonzero(known)] @ D[known])
+        D[free] = sla.splu(Lff).solve(rhs)
+        reached[free] = True
+    return D, reached
+
+
+def weighted_similarity(P, Q, w):
+    """Weighted least-squares similarity ``Q ~ s R P + t`` (Umeyama 1991 with weights ``w``)."""
+    w = np.asarray(w, dtype=np.float64) / np.sum(w)
+    mp, mq = w @ P, w @ Q
+    X, Y = P - mp, Q - mq
+    U, S, Wt = np.linalg.svd((Y * w[:, None]).T @ X)
+    d = np.ones(3)
+    if np.linalg.det(U) * np.linalg.det(Wt) < 0:
+        d[2] = -1.0
+    R = (U * d) @ Wt
+    var = float(w @ (X ** 2).sum(axis=1))
+    s = float((S * d).sum() / var) if var > 0 else 1.0
+    return s, R, mq - s * R @ mp
+
+
+def piece_carry(V, X, pieces, V_reg, X_reg):
+    """Positions of carried pieces: each moved by the similarity that best fits the motion
+    ``V_reg -> X_reg`` of the registered vertices near it.
+
+    Parameters
+    ----------
+    V : (n,3) float64
+        Vertices before.
+    X : (n,3) float64
+        Positions so far (those of the pieces are replaced).
+    pieces : list of (k_i,) int64
+        The vertices of each carried piece.
+    V_reg, X_reg : (r,3) float64
+        Registered vertices before and after.
+
+    Returns
+    -------
+    X : (n,3) float64
+        ``X`` with every piece's vertices moved. A registered vertex's weight is
+        ``exp(-(d / sigma)^2)``, ``d`` its distance to the piece's nearest vertex, ``sigma``
+        the piece's gap to the registered surface plus its radius; those farther than
+        ``NEAR`` times that from the piece's centre are not used.
+    """
+    from scipy.spatial import cKDTree
+
+    X = np.array(X, dtype=np.float64)
+    tree = cKDTree(V_reg)
+    for ids in pieces:
+        P = V[ids]
+        c = P.mean(axis=0)
+        radius = float(np.linalg.norm(P - c, axis=1).max())
+        gap = float(tree.query(P)[0].min())
+        sigma = max(gap + radius, 1e-12)
+        near = np.asarray(tree.query_ball_point(c, NEAR * sigma + radius), dtype=np.int64)
+        if len(near) < 4:
+            near = tree.query(c, k=min(16, len(V_reg)))[1]
+        d = cKDTree(P).query(V_reg[near])[0]
+        s, R, t = weighted_similarity(V_reg[near], X_reg[near], np.exp(-(d / sigma) ** 2) + 1e-12)
+        X[ids] = s * P @ R.T + t
+    return X
+
+
+def closest_points(V, F, Q, k=8):
+    """The closest point of the triangle mesh (V, F) to every query point.
+
+    Candidates are the ``k`` faces with the nearest centroids and the faces at the nearest
+    vertex; exact for meshes whose faces are small against the distances asked (as here:
+    points on or near the surface).
+
+    Returns
+    -------
+    face : (q,) int64
+    bary : (q,3) float64
+    dist : (q,) float64
+    """
+    from scipy.spatial import cKDTree
+
+    Q = np.asarray(Q, dtype=np.float64)
+    if len(Q) == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
+    T = V[F]
+    k = min(k, len(F))
+    _, cand = cKDTree(T.mean(axis=1), balanced_tree=False, compact_nodes=False).query(Q, k=k)
+    cand = np.asarray(cand).reshape(len(Q), k)
+    _, nv = cKDTree(V, balanced_tree=False, compact_nodes=False).query(Q)
+    at = _faces_at(F, len(V), nv, 8)
+    cand = np.concatenate([cand, at], axis=1)
+    rows = np.repeat(np.arange(len(Q)), cand.shape[1])
+    f = cand.ravel()
+    bary = _closest_point_bary(Q[rows], T[f, 0], T[f, 1], T[f, 2])
+    P = np.einsum("ij,ijk->ik", bary, T[f])
+    d2 = ((P - Q[rows]) ** 2).sum(axis=1).reshape(len(Q), -1)
+    best = np.argmin(d2, axis=1)
+    pick = np.arange(len(Q)) * cand.shape[1] + best
+    return f[pick], bary[pick], np.sqrt(d2[np.arange(len(Q)), best])
+
+
+def _faces_at(F, n, verts, width):
+    """(len(verts), width) faces at each vertex (a vertex's faces repeated to fill its row;
+    face 0 for a vertex in no face)."""
+    corners = F.ravel()
+    order = np.argsort(corners, kind="stable")
+    start = np.searchsorted(corners[order], np.arange(n + 1))
+    count = (start[1:] - start[:-1])[verts]
+    pick = start[verts][:, None] + np.arange(width)[None, :] % np.maximum(count, 1)[:, None]
+    out = order[np.minimum(pick, len(order) - 1)] // 3
+    out[count == 0] = 0
+    return out

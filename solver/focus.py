@@ -1,0 +1,168 @@
+"""Where to compute: the part of each surface the registration is made on (docs/math.md
+section 12).
+
+A disk conformal map is unique up to a Moebius map, and it places the landmarks where the
+surface's shape says: on a face mask they spread over the disk (the largest distance from
+their conformal centre is 0.3 to 0.55 on the shared faces), on a whole head, whose neck is
+the only boundary, the face is a small cap far (conformally) from that boundary and the
+landmarks crowd within 0.03 of each other. The extremal map between a crowded and a
+spread disk must stretch the crowded face tenfold and squeeze the rest of the head into
+the rim of the face mask: more than a hundred stages of landmark motion, `|mu|` near 1 and
+folds on the surface. Between two crowded disks the map is cheap, but its constant `|mu|`
+is spread over the back of the head, where it accumulates into centimetres of drift.
+
+So, from the disk maps (which are computed anyway):
+
+- a side is *crowded* when its landmarks' spread (:func:`landmark_spread`) is below
+  ``CROWDED``;
+- crowded onto spread (a head onto a face): the crowded side is cut down to the part that
+  has a counterpart on the other surface (:func:`matched_faces`: near it once a similarity
+  fit on the landmarks puts one on the other, and facing the same way, which leaves out the
+  back of the head and the inside of the mouth and the eye sockets as well);
+- crowded onto crowded (a head onto a head): each side is cut down to the conformal disk
+  around its landmarks in which they reach ``TRIM_SPREAD`` of its radius
+  (:func:`conformal_disk_faces`);
+- otherwise both are computed on whole, as before.
+
+What is cut away is carried (:mod:`solver.carry`).
+"""
+
+from typing import NamedTuple, Optional
+
+import numpy as np
+import scipy.sparse as sp
+
+from .landmarks import landmark_positions
+from .unmatched import UNMATCHED_DISTANCE, similarity
+
+#: A side whose landmarks' spread in its disk is below this is crowded (faces measure
+#: 0.30-0.55, whole heads 0.03).
+CROWDED = 0.15
+#: Two crowded sides are each cut to the conformal disk in which the landmarks reach this
+#: share of its radius (ICT head onto the smiling head, mean error over the skin: 0.6
+#: gives 0.86 cm, 0.8 gives 0.77 cm; the closest-point baseline 0.81 cm).
+TRIM_SPREAD = 0.8
+#: A face is matched when its vertices' normals, once fitted, are within this angle's
+#: cosine of the normal of the nearest point of the other surface (60 degrees).
+NORMAL_COS = 0.5
+#: Faces within this many rings of a landmark are always kept.
+PROTECT_RINGS = 2
+
+
+class Focus(NamedTuple):
+    """What :func:`choose` decided: the faces of each computation disk to keep (None: all)."""
+
+    keep_s: Optional[np.ndarray]
+    keep_t: Optional[np.ndarray]
+    spread_s: float
+    spread_t: float
+    rule: str  # 'whole', 'matched source', 'matched target', 'conformal'
+
+
+def landmark_spread(uv, F, b):
+    """How far the landmarks spread in a disk map: the largest ``|p_i|`` once a disk
+    Moebius map puts their centroid at 0 (a fixed-point iteration on the centre).
+
+    Parameters
+    ----------
+    uv : (n,2) float64
+    F : (m,3) int64
+    b : list of int or FacePoint
+
+    Returns
+    -------
+    spread : float
+        In [0, 1).
+    centre : complex
+        The point ``a`` of the disk moved to 0 (``w = (z - a) / (1 - conj(a) z)``).
+    """
+    p = landmark_positions(b, uv, F)
+    z = p[:, 0] + 1j * p[:, 1]
+    a = 0j
+    for _ in range(50):
+        w = (z - a) / (1 - np.conj(a) * z)
+        c = w.mean()
+        a = (c + a) / (1 + np.conj(a) * c)  # the point the centroid of w comes from
+        if abs(c) < 1e-12:
+            break
+    w = (z - a) / (1 - np.conj(a) * z)
+    return float(np.abs(w).max()), complex(a)
+
+
+def choose(src, tgt, uv_s, uv_t, names):
+    """Decide where to compute (module docstring): returns a :class:`Focus`.
+
+    ``src``, ``tgt`` are :class:`solver.pieces.Surface`; ``uv_s``, ``uv_t`` their disk maps.
+    """
+    b_s = [src.landmarks[k] for k in names]
+    b_t = [tgt.landmarks[k] for k in names]
+    ss, a_s = landmark_spread(uv_s, src.F, b_s)
+    st, a_t = landmark_spread(uv_t, tgt.F, b_t)
+    cs, ct = ss < CROWDED, st < CROWDED
+    if cs and ct:
+        return Focus(conformal_disk_faces(uv_s, src.F, a_s, ss, b_s),
+                     conformal_disk_faces(uv_t, tgt.F, a_t, st, b_t), ss, st, "conformal")
+    P = landmark_positions(b_s, src.V, src.F)
+    Q = landmark_positions(b_t, tgt.V, tgt.F)
+    if cs:
+        return Focus(matched_faces(src.V, src.F, tgt.V, tgt.F, P, Q, b_s), None, ss, st, "matched source")
+    if ct:
+        return Focus(None, matched_faces(tgt.V, tgt.F, src.V, src.F, Q, P, b_t), ss, st, "matched target")
+    return Focus(None, None, ss, st, "whole")
+
+
+def conformal_disk_faces(uv, F, a, spread, b):
+    """Faces inside the conformal disk around the landmarks where they reach
+    ``TRIM_SPREAD`` of its radius: all corners within ``spread / TRIM_SPREAD`` of 0 once
+    ``a`` is moved to 0. (m,) bool, the landmarks' neighbourhoods always in."""
+    z = uv[:, 0] + 1j * uv[:, 1]
+    w = np.abs((z - a) / (1 - np.conj(a) * z))
+    keep = np.all(w[F] < spread / TRIM_SPREAD, axis=1)
+    return keep | _near_landmarks(F, b, len(uv))
+
+
+def matched_faces(V, F, V_o, F_o, P, Q, b):
+    """Faces of (V, F) with a counterpart on the other surface (V_o, F_o): (m,) bool.
+
+    The similarity fit of the landmarks ``P`` onto ``Q`` (:func:`solver.unmatched.similarity`)
+    puts the surface on the other; a vertex is matched when the nearest vertex of the other
+    is within the distance of the unmatched test (``UNMATCHED_DISTANCE`` of the landmarks'
+    RMS radius, docs/math.md section 9) and its normal is within 60 degrees of that vertex's
+    normal (``NORMAL_COS``). A face is matched when its corners are; the faces within
+    ``PROTECT_RINGS`` of a landmark always are.
+    """
+    from scipy.spatial import cKDTree
+
+    s, R, t = similarity(P, Q)
+    radius = float(np.sqrt(((Q - Q.mean(axis=0)) ** 2).sum(axis=1).mean()))
+    X = s * V @ R.T + t
+    dist, j = cKDTree(V_o).query(X)
+    facing = np.einsum("ij,ij->i", vertex_normals(V, F) @ R.T, vertex_normals(V_o, F_o)[j]) >= NORMAL_COS
+    ok = (dist <= UNMATCHED_DISTANCE * radius) & facing
+    return ok[F].all(axis=1) | _near_landmarks(F, b, len(V))
+
+
+def vertex_normals(V, F):
+    """(n,3) unit area-weighted vertex normals (0 for a vertex in no face)."""
+    nrm = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    N = np.zeros_like(V)
+    for i in range(3):
+        np.add.at(N, F[:, i], nrm)
+    return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+
+
+def _near_landmarks(F, b, n):
+    """(m,) bool: the faces within ``PROTECT_RINGS`` rings of the landmarks."""
+    mark = np.zeros(n, dtype=bool)
+    for lm in b:
+        if hasattr(lm, "face"):
+            mark[F[int(lm.face)]] = True
+        else:
+            mark[int(lm)] = True
+    rows = np.repeat(np.arange(len(F)), 3)
+    A = sp.csr_matrix((np.ones(3 * len(F), dtype=np.int8), (rows, F.ravel())), shape=(len(F), n))
+    faces = np.zeros(len(F), dtype=bool)
+    for _ in range(PROTECT_RINGS):
+        faces = np.asarray(A @ mark.astype(np.int8)).ravel() > 0
+        mark = np.asarray(A.T @ faces.astype(np.int8)).ravel() > 0
+    return faces

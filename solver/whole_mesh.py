@@ -1,0 +1,152 @@
+"""The registration computed on the disks, written for every vertex, corner and face of
+the user's meshes (docs/math.md section 12).
+
+The solver computes on two :class:`solver.pieces.Surface` disks; their ``vert`` and ``face``
+maps say which of the user's vertices and faces each disk vertex and face is, and which
+were added by fills. Here the disk results become whole-mesh outputs:
+
+- registered vertices (those of the source disk) keep the disk registration's position;
+  one that lands in a fill of the target keeps its position on the fill and reads its
+  target face and barycentric coordinates (so its UV) at the closest point of the target's
+  registered faces;
+- every other vertex is carried (:mod:`solver.carry`) and reads its target face at the
+  closest point of the target (of its registered faces for what was cut from the source's
+  registered piece, of all its faces for the other pieces);
+- faces of the source's other pieces keep their own UVs when the source's are given;
+- ``mu`` and the disk maps are NaN off the registered part (``registered`` says where).
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .carry import closest_points, harmonic_carry, piece_carry
+from .pieces import mesh_pieces
+from .transfer import transfer_corner_uvs
+
+
+class WholeMesh(NamedTuple):
+    """Outputs on the user's meshes (the fields of :class:`solver.register.Registration`)."""
+
+    source_disk: np.ndarray
+    target_disk: np.ndarray
+    disk_map: np.ndarray
+    target_face: np.ndarray
+    target_bary: np.ndarray
+    positions: np.ndarray
+    uv: object
+    mu: np.ndarray
+    folded: np.ndarray
+    registered: np.ndarray
+    registered_vertices: np.ndarray
+    report: dict
+
+
+def whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, disk):
+    """Every output on the user's meshes from the registration of the disks.
+
+    Parameters
+    ----------
+    src, tgt : solver.pieces.Surface
+        The disks the registration was made on.
+    V_s, F_s, V_t, F_t : arrays
+        The user's meshes.
+    uv_s : (m_s,3,2) float64 or None
+        The source's own UVs (its other pieces keep them).
+    uv_t : (m_t,3,2) float64 or None
+        The target's UVs.
+    disk : object
+        The disk registration: ``source_disk``, ``target_disk``, ``disk_map`` (disk
+        vertices), ``face``, ``bary`` (target disk face of each source disk vertex),
+        ``positions``, ``mu`` and ``folded`` (source disk faces).
+
+    Returns
+    -------
+    WholeMesh
+    """
+    n_s, m_s, n_t = len(V_s), len(F_s), len(V_t)
+    rows = np.flatnonzero(src.vert >= 0)
+    reg_v = src.vert[rows]
+    known = np.zeros(n_s, dtype=bool)
+    known[reg_v] = True
+    X = np.array(V_s, dtype=np.float64)
+    X[reg_v] = disk.positions[rows]
+    fp, vp, _ = mesh_pieces(F_s, n_s)
+    in_piece = fp == src.piece
+    D, reached = harmonic_carry(F_s[in_piece], n_s, known, X - V_s)
+    X[reached] = V_s[reached] + D[reached]
+    X, others = _carry_others(V_s, X, vp, reached, known)
+    tface, tbary, landed = _target_points(src, tgt, V_t, F_t, X, rows, reg_v, disk, known, reached)
+    uv = None
+    if uv_t is not None:
+        uv = transfer_corner_uvs(uv_t, F_s, tface, tbary)
+        if uv_s is not None:
+            uv[~in_piece] = np.asarray(uv_s, dtype=np.float64)[~in_piece]
+    real = np.flatnonzero(src.face >= 0)
+    registered = np.zeros(m_s, dtype=bool)
+    registered[src.face[real]] = True
+    mu = np.full(m_s, np.nan + 1j * np.nan, dtype=np.complex128)
+    mu[src.face[real]] = disk.mu[real]
+    folded = np.zeros(m_s, dtype=bool)
+    folded[src.face[real]] = disk.folded[real]
+    report = {"carried_vertices": int(np.count_nonzero(~known)), "landed_in_fill": landed,
+              "cut_faces": int(np.count_nonzero(in_piece & ~registered)),
+              "carried_pieces": others}
+    return WholeMesh(_on(n_s, rows, reg_v, disk.source_disk), _on(n_t, *_rows(tgt), disk.target_disk),
+                     _on(n_s, rows, reg_v, disk.disk_map), tface, tbary, X, uv, mu, folded, registered,
+                     known, report)
+
+
+def _rows(surface):
+    rows = np.flatnonzero(surface.vert >= 0)
+    return rows, surface.vert[rows]
+
+
+def _on(n, rows, ids, values):
+    """(n,d) NaN but for ``values[rows]`` at the user's vertices ``ids``."""
+    out = np.full((n,) + np.shape(values)[1:], np.nan)
+    out[ids] = np.asarray(values)[rows]
+    return out
+
+
+def _carry_others(V_s, X, vp, reached, known):
+    """Carry the vertices neither registered nor joined to the registered piece: each piece
+    by :func:`solver.carry.piece_carry`; loose vertices with the nearest registered one."""
+    from scipy.spatial import cKDTree
+
+    rest = np.flatnonzero(~reached)
+    if not len(rest):
+        return X, []
+    V_reg, X_reg = V_s[known], X[known]
+    loose = rest[vp[rest] < 0]
+    if len(loose):
+        j = cKDTree(V_reg).query(V_s[loose])[1]
+        X[loose] = V_s[loose] + (X_reg[j] - V_reg[j])
+    rest = rest[vp[rest] >= 0]
+    order = np.argsort(vp[rest], kind="stable")
+    labels, starts = np.unique(vp[rest][order], return_index=True)
+    groups = np.split(rest[order], starts[1:]) if len(rest) else []
+    X = piece_carry(V_s, X, groups, V_reg, X_reg) if groups else X
+    return X, [int(p) for p in labels]
+
+
+def _target_points(src, tgt, V_t, F_t, X, rows, reg_v, disk, known, reached):
+    """Target face and barycentric coordinates (the user's target ids) of every source
+    vertex, and how many registered vertices landed in a fill of the target."""
+    n_s = len(X)
+    tface = np.zeros(n_s, dtype=np.int64)
+    tbary = np.zeros((n_s, 3))
+    user_face = tgt.face[disk.face[rows]]
+    ok = user_face >= 0
+    tface[reg_v[ok]] = user_face[ok]
+    tbary[reg_v[ok]] = disk.bary[rows][ok]
+    tgt_real = np.unique(tgt.face[tgt.face >= 0])
+    near_piece = np.concatenate([reg_v[~ok], np.flatnonzero(reached & ~known)])
+    if len(near_piece):
+        f, b, _ = closest_points(V_t, F_t[tgt_real], X[near_piece])
+        tface[near_piece], tbary[near_piece] = tgt_real[f], b
+    far = np.flatnonzero(~reached)
+    if len(far):
+        f, b, _ = closest_points(V_t, F_t, X[far])
+        tface[far], tbary[far] = f, b
+    return tface, tbary, int(np.count_nonzero(~ok))
