@@ -113,6 +113,30 @@ def _srgb_to_linear(c):
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
 
+#: ``lcd_mu_abs`` of a face that is not registered (a carried piece, a part cut away): a
+#: value no registered face has (those are in [0, 1]).
+NOT_REGISTERED = -1.0
+#: Not registered faces in ``lcd_mu_color``: a neutral grey, off the ramp, sRGB.
+CARRIED_SRGB = (0.55, 0.55, 0.55)
+
+
+def registered_polygon_mu(V, F, polygon, first_edge, mu, registered, n_polys):
+    """:func:`polygon_mu` over the registered triangles only, and which polygons are
+    registered (those with a registered triangle); the others get 0.
+
+    Returns
+    -------
+    poly_mu : (n_polys,) complex128
+    poly_registered : (n_polys,) bool
+    """
+    registered = np.asarray(registered, dtype=bool)
+    mu = np.where(registered, np.nan_to_num(mu), 0.0)
+    poly_mu = polygon_mu(V, F, polygon, first_edge, mu, n_polys)
+    poly_reg = polygon_any(polygon, registered, n_polys)
+    poly_mu[~poly_reg] = 0.0
+    return poly_mu, poly_reg
+
+
 def polygon_any(polygon, mask, n_polys):
     """(n_polys,) bool: polygons with at least one triangle in the (m,) bool ``mask``."""
     out = np.zeros(n_polys, dtype=bool)
@@ -133,7 +157,7 @@ def mu_color_range(mu_abs, vmax, folded=None):
     return min(max(top, MIN_RANGE), float(vmax))
 
 
-def mu_colors(mu_abs, vmax, folded=None):
+def mu_colors(mu_abs, vmax, folded=None, registered=None):
     """Linear RGBA colours of |mu| on the viridis ramp, folded faces in ``FOLDED_SRGB``.
 
     Parameters
@@ -146,6 +170,8 @@ def mu_colors(mu_abs, vmax, folded=None):
     folded : (k,) bool, optional
         Faces folded over on the target. They, and faces with |mu| >= 1 (collapsed), are
         red, a colour off the ramp.
+    registered : (k,) bool, optional
+        Faces the map places; the others (carried) are grey, ``CARRIED_SRGB``.
 
     Returns
     -------
@@ -154,13 +180,18 @@ def mu_colors(mu_abs, vmax, folded=None):
     """
     mu_abs = np.asarray(mu_abs, dtype=np.float64)
     finite = np.where(np.isfinite(mu_abs), mu_abs, 0.0)      # (the others are red below)
-    t = np.clip(finite / mu_color_range(mu_abs, vmax, folded), 0.0, 1.0)
+    ranged = mu_abs if registered is None else np.where(registered, mu_abs, np.nan)
+    t = np.clip(finite / mu_color_range(ranged, vmax, folded), 0.0, 1.0)
     x = np.linspace(0.0, 1.0, len(_RAMP))
     rgba = np.ones((len(t), 4))
     for c in range(3):           # interpolated in sRGB (the ramp's own space), then linear
         rgba[:, c] = _srgb_to_linear(np.interp(t, x, _RAMP[:, c]))
     off = ~np.isfinite(mu_abs) | (mu_abs >= 1.0)
+    if registered is not None:
+        off &= np.asarray(registered, dtype=bool)
     if folded is not None:
         off |= np.asarray(folded, dtype=bool)
     rgba[off, :3] = _srgb_to_linear(FOLDED_SRGB)
+    if registered is not None:
+        rgba[~np.asarray(registered, dtype=bool), :3] = _srgb_to_linear(CARRIED_SRGB)
     return rgba

@@ -259,7 +259,8 @@ def write_shape_key(obj, name, co, basis_name="Basis"):
     _set(key.data, "co", co, 3, np.float32, f"shape key '{name}'")
 
 
-_ATTRIBUTE_FIELD = {"FLOAT": ("value", 1), "FLOAT2": ("vector", 2), "FLOAT_COLOR": ("color", 4)}
+_ATTRIBUTE_FIELD = {"FLOAT": ("value", 1), "FLOAT2": ("vector", 2), "FLOAT_COLOR": ("color", 4),
+                    "BOOLEAN": ("value", 1)}
 
 
 def _fresh_attribute(mesh, name, data_type, domain):
@@ -277,13 +278,25 @@ def _fresh_attribute(mesh, name, data_type, domain):
 
 
 def write_attribute(mesh, name, data_type, domain, values):
-    """Create or overwrite a generic attribute (FLOAT, FLOAT2 or FLOAT_COLOR) on a domain.
+    """Create or overwrite a generic attribute (FLOAT, FLOAT2, FLOAT_COLOR or BOOLEAN) on a
+    domain.
 
-    values : (n_domain,) or (n_domain, width) float
+    values : (n_domain,) or (n_domain, width) float (bool for BOOLEAN)
     """
     field, width = _ATTRIBUTE_FIELD[data_type]
     attr = _fresh_attribute(mesh, name, data_type, domain)
-    _set(attr.data, field, values, width, np.float32, f"attribute '{name}'")
+    dtype = bool if data_type == "BOOLEAN" else np.float32
+    _set(attr.data, field, values, width, dtype, f"attribute '{name}'")
+
+
+def group_vertex(obj, name):
+    """The first vertex of the vertex group ``name`` (lowest id), or None if the object has
+    no such group or it is empty."""
+    group = obj.vertex_groups.get(name)
+    if group is None:
+        return None
+    ids, _w = vertex_group_members(obj, [group.index])[group.index]
+    return int(ids.min()) if len(ids) else None
 
 
 def write_color_attribute(mesh, name, rgba, activate=False):

@@ -2,8 +2,8 @@
 
 import bpy
 
-from . import landmarks
-from .properties import BAKE_OPTIONS, REGISTER_OPTIONS, TRANSFER_REGISTRATION
+from . import landmarks, mesh_info
+from .properties import BAKE_OPTIONS, MU_COLOR, REGISTER_OPTIONS, TRANSFER_REGISTRATION
 
 
 class _LCDPanel:
@@ -28,6 +28,13 @@ class LCD_PT_main(_LCDPanel, bpy.types.Panel):
         layout.prop(s, "landmark_prefix")
         if s.target is not None:
             layout.prop_search(s, "uv_map", s.target.data, "uv_layers", text="Target UVs")
+        for role, obj in (("Source", s.source), ("Target", s.target)):
+            lines = mesh_info.mesh_lines(obj, s.landmark_prefix) if obj is not None else []
+            if lines:
+                box = layout.box().column(align=True)
+                box.label(text=f"{role}: {lines[0]}", icon="MESH_DATA")
+                for line in lines[1:]:
+                    box.label(text=line)
         col = layout.column(heading="Outputs", align=True)
         col.prop(s, "output_uv")
         col.prop(s, "output_shape_key")
@@ -94,6 +101,13 @@ class LCD_PT_result(_LCDPanel, bpy.types.Panel):
         if r.flipped_faces or r.folded_faces:
             col.label(text=f"Flipped in the disk: {r.flipped_faces}, folded on the target: "
                            f"{r.folded_faces}", icon="ERROR")
+        if r.triangles and r.registered_faces < r.triangles:
+            col.label(text=f"Registered {r.registered_faces} of {r.triangles} triangles "
+                           f"(the rest carried, grey in {MU_COLOR})")
+        for role, text in (("Source", r.done_source), ("Target", r.done_target)):
+            if text:
+                for line in mesh_info.wrapped(f"{role}: {text}"):
+                    col.label(text=line)
         col.label(text=f"{r.seconds:.1f} s (solver {r.solver_seconds:.1f} s, "
                        f"mesh I/O {r.io_seconds:.2f} s)")
         if r.message:

@@ -26,6 +26,10 @@ SHAPE_KEY = "LCD_Target"
 MU_ABS = "lcd_mu_abs"
 MU = "lcd_mu"
 MU_COLOR = "lcd_mu_color"
+#: Boolean face attribute: the faces the map places (the others are carried along).
+REGISTERED = "lcd_registered"
+#: A vertex group with a vertex on the boundary loop to make the circle of the disk map.
+OUTER_GROUP = "LCD_Outer"
 
 
 class RegisterOptions:
@@ -50,8 +54,8 @@ class RegisterOptions:
                                    description=f"Write the source morphed onto the target "
                                                f"({SHAPE_KEY})")
     output_distortion: BoolProperty(name="Distortion", default=True,
-                                    description=f"Write {MU_ABS}, {MU} and the colour attribute "
-                                                f"{MU_COLOR}")
+                                    description=f"Write {MU_ABS}, {MU}, {REGISTERED} and the "
+                                                f"colour attribute {MU_COLOR}")
 
 
 #: The names of the registration options, in the panel's order.
@@ -141,6 +145,12 @@ class LCD_PG_summary(bpy.types.PropertyGroup):
     solver_seconds: FloatProperty(name="Solver seconds", precision=2)
     io_seconds: FloatProperty(name="Mesh I/O seconds", precision=3,
                               description="Reading the meshes and writing the outputs")
+    registered_faces: IntProperty(name="Registered triangles",
+                                  description="Triangles of the source placed by the map (the "
+                                              "others, other pieces and parts cut away, are carried)")
+    triangles: IntProperty(name="Triangles", description="Triangles of the source")
+    done_source: StringProperty(name="Source", description="What was done with the source mesh")
+    done_target: StringProperty(name="Target", description="What was done with the target mesh")
     message: StringProperty(name="Message")
 
 

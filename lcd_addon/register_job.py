@@ -15,10 +15,10 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from . import face_values, landmarks, last_registration, mesh_data
+from . import face_values, landmarks, last_registration, mesh_data, mesh_info
 from .errors import AddonError
-from .properties import (MU, MU_ABS, MU_COLOR, REGISTER_OPTIONS, SHAPE_KEY, UV_MAP,
-                         register_option_defaults)
+from .properties import (MU, MU_ABS, MU_COLOR, OUTER_GROUP, REGISTERED, REGISTER_OPTIONS, SHAPE_KEY,
+                         UV_MAP, register_option_defaults)
 
 
 def solver_api():
@@ -82,6 +82,7 @@ class _MeshInput:
         self.tris = mesh_data.loop_triangles(me)
         self.F = self.tris.F
         self.sizes = _sizes(me)
+        self.outer = mesh_data.group_vertex(obj, OUTER_GROUP)   # None: the longest loop
 
 
 def _sizes(me):
@@ -126,7 +127,9 @@ class RegisterJob:
         self._gen = api["iter_register"](
             self.src.V, self.src.F, self.tgt.V, self.tgt.F, self.lm_s, self.lm_t,
             uv_t=uv_t, method=opt.method.lower(), unmatched="free" if opt.free_unmatched else "keep",
-            workers=1)  # Blender's Python must not fork
+            workers=1,  # Blender's Python must not fork
+            uv_s=self._source_uvs(src) if opt.output_uv else None,
+            outer_s=self.src.outer, outer_t=self.tgt.outer)
         self.progress = None
         self.result = None
         self.solver_seconds = 0.0
@@ -146,6 +149,17 @@ class RegisterJob:
             raise AddonError(f"source '{src.name}' already has {mesh_data.MAX_UV_MAPS} UV "
                              f"maps; remove one to make room for '{UV_MAP}'")
         return mesh_data.corner_uvs(tgt.data, uv_name)[self.tgt.tris.loops]
+
+    def _source_uvs(self, src):
+        """The source's own UVs per triangle corner (its carried pieces keep them in
+        ``LCD_Transfer``): its active UV map, or the first that is not ``LCD_Transfer``;
+        None if it has none."""
+        names = [l.name for l in src.data.uv_layers if l.name != UV_MAP]
+        active = mesh_data.uv_layer_name(src.data)
+        name = active if active in names else (names[0] if names else None)
+        if name is None:
+            return None
+        return mesh_data.corner_uvs(src.data, name)[self.src.tris.loops]
 
     def _read_landmarks(self, src, tgt, prefix):
         """The landmarks both meshes have (``names``, ``lm_s``, ``lm_t``), matched by name."""
@@ -269,17 +283,26 @@ class RegisterJob:
         start, _total = mesh_data.polygon_loops(me)
         loop_vert = mesh_data.loop_vertices(me)
         first_edge = np.stack([loop_vert[start], loop_vert[start + 1]], axis=1)
-        poly_mu = face_values.polygon_mu(self.src.V, self.src.F, self.src.tris.polygon,
-                                         first_edge, mu, self.src.sizes[2])
-        mu_abs = np.abs(poly_mu)
+        poly_mu, registered = face_values.registered_polygon_mu(
+            self.src.V, self.src.F, self.src.tris.polygon, first_edge, mu, self._registered(),
+            self.src.sizes[2])
+        mu_abs = np.where(registered, np.abs(poly_mu), face_values.NOT_REGISTERED)
         folded = face_values.polygon_any(self.src.tris.polygon, self.result.folded, self.src.sizes[2])
-        colors = face_values.mu_colors(mu_abs, mu_color_max, folded)
+        colors = face_values.mu_colors(mu_abs, mu_color_max, folded, registered)
         return {"mu": np.stack([poly_mu.real, poly_mu.imag], axis=1), "mu_abs": mu_abs,
-                "mu_color": colors[mesh_data.loop_polygons(me)]}
+                "mu_color": colors[mesh_data.loop_polygons(me)], "registered": registered}
+
+    def _registered(self):
+        """(m,) bool: the triangles the map places (the others are carried)."""
+        reg = getattr(self.result, "registered", None)
+        return np.ones(len(self.src.F), dtype=bool) if reg is None else np.asarray(reg, dtype=bool)
 
     def _summary(self, src, tgt, P, mu_abs):
-        """The run's summary: landmark error of the morph ``P`` (n,3), |mu| per triangle."""
-        area = face_values.triangle_areas(self.src.V, self.src.F)
+        """The run's summary: landmark error of the morph ``P`` (n,3), |mu| per triangle
+        (NaN where not registered), what was done with each mesh."""
+        reg = self._registered()
+        area = np.where(reg, face_values.triangle_areas(self.src.V, self.src.F), 0.0)
+        mu_abs = np.where(reg, np.nan_to_num(mu_abs), 0.0)
         positions = self.api["landmark_positions"]
         lp_s = positions([self.lm_s[k] for k in self.names], P, self.src.F)
         lp_t = positions([self.lm_t[k] for k in self.names], self.tgt.V, self.tgt.F)
@@ -292,6 +315,9 @@ class RegisterJob:
             mu_mean=float(np.sum(mu_abs * area) / max(np.sum(area), 1e-300)),
             flipped_faces=int(self.result.summary["flipped_faces"]),
             folded_faces=int(np.count_nonzero(self.result.folded | (mu_abs >= 1.0))),
+            registered_faces=int(np.count_nonzero(reg)), triangles=len(reg),
+            done_source=mesh_info.done_text(self.result.summary.get("source")),
+            done_target=mesh_info.done_text(self.result.summary.get("target")),
         )
 
     def write(self, out):
@@ -303,6 +329,7 @@ class RegisterJob:
         if "shape_key" in out:
             mesh_data.write_shape_key(src, SHAPE_KEY, out["shape_key"])
         if "mu" in out:
+            mesh_data.write_attribute(me, REGISTERED, "BOOLEAN", "FACE", out["registered"])
             mesh_data.write_attribute(me, MU_ABS, "FLOAT", "FACE", out["mu_abs"])
             mesh_data.write_attribute(me, MU, "FLOAT2", "FACE", out["mu"])
             mesh_data.write_color_attribute(me, MU_COLOR, out["mu_color"], activate=self.activate)

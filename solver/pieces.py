@@ -168,6 +168,43 @@ def describe(V, F):
     return out
 
 
+def what_it_is(V, F, landmark_vertices=(), outer=None):
+    """What :func:`prepare` will do with a mesh, told before a run (the add-on's panel).
+
+    Parameters
+    ----------
+    V, F : the mesh
+    landmark_vertices : sequence of int
+        Vertices of the landmarks (the piece holding the first is the one registered;
+        none given: the largest piece).
+    outer : int, optional
+        A vertex naming the outer loop.
+
+    Returns
+    -------
+    dict
+        ``pieces`` (count), ``piece`` (the one to register), ``faces`` (its faces),
+        ``loops`` (its loops as (vertices, length), longest first), ``outer`` (index of the
+        loop that becomes the circle in ``loops``, None when closed: a cut opens it),
+        ``genus`` (None: not a manifold), ``carried`` (other pieces), ``carried_faces``.
+    """
+    info = describe(V, F)
+    F = np.asarray(F, dtype=np.int64)
+    fp, vp, _ = mesh_pieces(F, len(V))
+    ids = [int(v) for v in landmark_vertices if 0 <= int(v) < len(V) and vp[int(v)] >= 0]
+    p = int(vp[ids[0]]) if ids else int(np.argmax([i.faces for i in info]))
+    me = info[p]
+    k = None
+    if me.loops:
+        k = 0
+        if outer is not None and 0 <= int(outer) < len(V) and vp[int(outer)] == p:
+            loops = sorted(boundary_loops(F[fp == p]), key=lambda l: -loop_length(V, l))
+            k = next((i for i, l in enumerate(loops) if int(outer) in set(l.tolist())), 0)
+    return {"pieces": len(info), "piece": p, "faces": me.faces, "loops": me.loops, "outer": k,
+            "genus": me.genus, "carried": len(info) - 1,
+            "carried_faces": int(sum(i.faces for i in info if i.index != p))}
+
+
 def _piece_info(V, F, p, faces):
     Fp = F[faces]
     nv = len(np.unique(Fp))

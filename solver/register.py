@@ -479,7 +479,8 @@ class _Unmatched(NamedTuple):
 def _unmatched_parts(src, tgt, b_s, b_t, unmatched, method):
     """Stage 'align': the parts of either disk with no counterpart, as an :class:`_Unmatched`.
 
-    The fills of openings count as unmatched (docs/math.md section 12). When the target has
+    The fills of openings count as unmatched together with faces the distance test finds,
+    as hole fans do (docs/math.md sections 9 and 12). When the target has
     most of the unmatched surface (a bare face onto one with a neck), its parts are the
     ones to free: the map is made the other way (target onto source, those parts weighted)
     and inverted. Source landmarks inside faces would not stay exact through the
@@ -489,8 +490,8 @@ def _unmatched_parts(src, tgt, b_s, b_t, unmatched, method):
         return _Unmatched(None, None, 0, 0)
     V_s, F_s, V_t, F_t = src.V, src.F, tgt.V, tgt.F
     P3, Q3 = landmark_positions(b_s, V_s, F_s), landmark_positions(b_t, V_t, F_t)
-    far = unmatched_faces(V_s, F_s, V_t, F_t, P3, Q3, fans=False) | src.fill
-    far_t = unmatched_faces(V_t, F_t, V_s, F_s, Q3, P3, fans=False) | tgt.fill
+    far = _with_fills(unmatched_faces(V_s, F_s, V_t, F_t, P3, Q3, fans=False), src.fill)
+    far_t = _with_fills(unmatched_faces(V_t, F_t, V_s, F_s, Q3, P3, fans=False), tgt.fill)
     share_s, share_t = _area_share(V_s, F_s, far), _area_share(V_t, F_t, far_t)
     if share_t > REVERSE_SHARE * share_s and not any(is_face_point(x) for x in b_s):
         far_t |= hole_fans(V_t, F_t)
@@ -499,6 +500,13 @@ def _unmatched_parts(src, tgt, b_s, b_t, unmatched, method):
         far |= hole_fans(V_s, F_s)
         return _Unmatched(np.where(far, UNMATCHED_WEIGHT, 1.0), None, int(np.count_nonzero(far)), 0)
     return _Unmatched(None, None, 0, 0)
+
+
+def _with_fills(far, fill):
+    """The unmatched faces and, when there are any, the fills: alone, the fills would soak
+    up the whole mismatch (ICT head onto the SFM face, on the ibug points: 1.27x the
+    closest-point baseline with them freed alone, 1.12x without)."""
+    return far | fill if far.any() else far
 
 
 class _DiskMap(NamedTuple):

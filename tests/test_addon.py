@@ -547,14 +547,14 @@ def test_free_unmatched_parts_reaches_the_solver(fresh, monkeypatch):
 
 def test_errors_write_nothing(fresh):
     src, tgt, lm = face_pair(fresh)
-    bpy.ops.mesh.primitive_uv_sphere_add(segments=16, ring_count=8)
-    ball = bpy.context.active_object
-    ball.name = "Ball"
-    add_landmarks(fresh, ball, {k: i for i, k in enumerate(lm, start=20)})
+    bpy.ops.mesh.primitive_torus_add(major_segments=24, minor_segments=8)
+    ring = bpy.context.active_object
+    ring.name = "Ring"
+    add_landmarks(fresh, ring, {k: i for i, k in enumerate(lm, start=20)})
     before_src, before_tgt, co_src = layers(src), layers(tgt), co(src)
 
-    with pytest.raises(RuntimeError, match="boundary"):
-        bpy.ops.lcd.register(source="Src", target="Ball")
+    with pytest.raises(RuntimeError, match="handle"):   # a closed mesh is opened, a torus is not
+        bpy.ops.lcd.register(source="Src", target="Ring")
     with pytest.raises(RuntimeError, match="does not exist"):
         bpy.ops.lcd.register(source="Src", target="Nope")
     with pytest.raises(RuntimeError, match="same object"):
