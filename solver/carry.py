@@ -9,7 +9,11 @@ The rest of the user's mesh follows it:
   so it moves with the surface around it and meets it without a seam;
 - every other piece (eyeballs, teeth, lashes) moves by the similarity that best fits the
   displacement of the registered vertices near it, weighted by their distance to it
-  (:func:`piece_carry`): an eyeball keeps its shape and stays in its socket.
+  (:func:`piece_carry`): an eyeball keeps its shape and stays in its socket;
+- where the target has a piece of the same mesh (same vertices and faces in the same
+  order: two heads made from one template), a carried piece is then fitted onto it, vertex
+  by vertex, by the best similarity (:func:`template_pieces`): the source's teeth land on
+  the target's teeth, which the surface near them (the lips) does not say.
 
 :func:`closest_points` finds, for carried vertices and for registered ones that land in a
 fill, the nearest point of the target's own faces (their UVs and shape keys read there).
@@ -122,18 +126,68 @@ def piece_carry(V, X, pieces, V_reg, X_reg):
         near = np.asarray(tree.query_ball_point(c, NEAR * sigma + radius), dtype=np.int64)
         if len(near) < 4:
             near = tree.query(c, k=min(16, len(V_reg)))[1]
-        d = cKDTree(P).query(V_reg[near])[0]
+        d = np.maximum(np.linalg.norm(V_reg[near] - c, axis=1) - radius, 0.0)
         s, R, t = weighted_similarity(V_reg[near], X_reg[near], np.exp(-(d / sigma) ** 2) + 1e-12)
         X[ids] = s * P @ R.T + t
     return X
 
 
-def closest_points(V, F, Q, k=8):
+def template_pieces(F_s, fp_s, pieces_s, F_t, fp_t, skip_t, X, V_t, reach):
+    """Pairs of a carried source piece and the target piece of the same mesh it corresponds to.
+
+    Parameters
+    ----------
+    F_s, F_t : (m,3) int64
+        The two meshes' faces.
+    fp_s, fp_t : (m,) int64
+        Piece of every face (:func:`solver.pieces.mesh_pieces`).
+    pieces_s : list of int
+        The source's carried pieces.
+    skip_t : int
+        The target's registered piece (never a counterpart).
+    X : (n_s,3) float64
+        Where the carried pieces are (their carried positions).
+    V_t : (n_t,3) float64
+    reach : float
+        A counterpart's centre is at most this far from the carried piece's.
+
+    Returns
+    -------
+    list of (src_vertices, tgt_vertices)
+        Vertex ids in corresponding order. Pieces of one shape are paired by the assignment
+        of least total distance between centres (so two mirrored eyes cannot swap).
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    sig_s = {p: _signature(F_s, fp_s, p) for p in pieces_s}
+    sig_t = {p: _signature(F_t, fp_t, p) for p in np.unique(fp_t) if p != skip_t}
+    out = []
+    for key in {k for k, _ in sig_s.values()} & {k for k, _ in sig_t.values()}:
+        S = [p for p, (k, _) in sig_s.items() if k == key]
+        T = [p for p, (k, _) in sig_t.items() if k == key]
+        cs = np.array([X[sig_s[p][1]].mean(axis=0) for p in S])
+        ct = np.array([V_t[sig_t[p][1]].mean(axis=0) for p in T])
+        D = np.linalg.norm(cs[:, None] - ct[None], axis=2)
+        for i, j in zip(*linear_sum_assignment(D)):
+            if D[i, j] <= reach:
+                out.append((sig_s[S[i]][1], sig_t[T[j]][1]))
+    return out
+
+
+def _signature(F, fp, p):
+    """A piece's mesh up to where its vertices are numbered: (key, its vertex ids)."""
+    Fp = F[fp == p]
+    ids, local = np.unique(Fp, return_inverse=True)
+    local = local.reshape(Fp.shape)
+    return (len(ids), len(Fp), hash(local.tobytes())), ids
+
+
+def closest_points(V, F, Q, k=1):
     """The closest point of the triangle mesh (V, F) to every query point.
 
-    Candidates are the ``k`` faces with the nearest centroids and the faces at the nearest
-    vertex; exact for meshes whose faces are small against the distances asked (as here:
-    points on or near the surface).
+    Candidates are the faces (up to 8 each) at the ``k`` nearest vertices of ``F``: exact
+    for meshes whose faces are small against the distances asked (as here: points on or
+    near the surface, whose UVs and shape keys are read there).
 
     Returns
     -------
@@ -147,12 +201,11 @@ def closest_points(V, F, Q, k=8):
     if len(Q) == 0:
         return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
     T = V[F]
-    k = min(k, len(F))
-    _, cand = cKDTree(T.mean(axis=1), balanced_tree=False, compact_nodes=False).query(Q, k=k)
-    cand = np.asarray(cand).reshape(len(Q), k)
-    _, nv = cKDTree(V, balanced_tree=False, compact_nodes=False).query(Q)
-    at = _faces_at(F, len(V), nv, 8)
-    cand = np.concatenate([cand, at], axis=1)
+    used = np.unique(F)
+    k = min(k, len(used))
+    _, nv = cKDTree(V[used], balanced_tree=False, compact_nodes=False).query(Q, k=k)
+    nv = used[np.asarray(nv).reshape(len(Q), k)]
+    cand = np.concatenate([_faces_at(F, len(V), nv[:, i], 8) for i in range(k)], axis=1)
     rows = np.repeat(np.arange(len(Q)), cand.shape[1])
     f = cand.ravel()
     bary = _closest_point_bary(Q[rows], T[f, 0], T[f, 1], T[f, 2])

@@ -424,6 +424,10 @@ def _landmark_piece(landmarks, fp, vp, count, which):
     pieces = [int(fp[int(lm.face if hasattr(lm, "face") else lm[0])]) if is_face_point(lm)
               else int(vp[int(lm)]) for lm in landmarks.values()]
     labels = list(landmarks)
+    if -1 in pieces:
+        j = pieces.index(-1)
+        raise LandmarkError(f"{which} landmark '{labels[j]}' is vertex {int(landmarks[labels[j]])}, "
+                            "which belongs to no face")
     found = sorted(set(pieces))
     if len(found) == 1:
         return found[0]

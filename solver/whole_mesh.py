@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .carry import closest_points, harmonic_carry, piece_carry
+from .carry import closest_points, harmonic_carry, piece_carry, template_pieces, weighted_similarity
 from .pieces import mesh_pieces
 from .transfer import transfer_corner_uvs
 
@@ -76,6 +76,7 @@ def whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, disk):
     D, reached = harmonic_carry(F_s[in_piece], n_s, known, X - V_s)
     X[reached] = V_s[reached] + D[reached]
     X, others = _carry_others(V_s, X, vp, reached, known)
+    matched = _onto_target_pieces(src, tgt, V_s, F_s, fp, others, V_t, F_t, X)
     tface, tbary, landed = _target_points(src, tgt, V_t, F_t, X, rows, reg_v, disk, known, reached)
     uv = None
     if uv_t is not None:
@@ -91,7 +92,7 @@ def whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, disk):
     folded[src.face[real]] = disk.folded[real]
     report = {"carried_vertices": int(np.count_nonzero(~known)), "landed_in_fill": landed,
               "cut_faces": int(np.count_nonzero(in_piece & ~registered)),
-              "carried_pieces": others}
+              "carried_pieces": others, "onto_target_pieces": matched}
     return WholeMesh(_on(n_s, rows, reg_v, disk.source_disk), _on(n_t, *_rows(tgt), disk.target_disk),
                      _on(n_s, rows, reg_v, disk.disk_map), tface, tbary, X, uv, mu, folded, registered,
                      known, report)
@@ -128,6 +129,21 @@ def _carry_others(V_s, X, vp, reached, known):
     groups = np.split(rest[order], starts[1:]) if len(rest) else []
     X = piece_carry(V_s, X, groups, V_reg, X_reg) if groups else X
     return X, [int(p) for p in labels]
+
+
+def _onto_target_pieces(src, tgt, V_s, F_s, fp, others, V_t, F_t, X):
+    """Carried pieces with a counterpart of the same mesh among the target's pieces, fitted
+    onto it (in place in ``X``); returns how many."""
+    if not others or tgt.report["pieces"] < 2:
+        return 0
+    fp_t, _, _ = mesh_pieces(F_t, len(V_t))
+    P = V_t[tgt.vert[tgt.vert >= 0]]
+    reach = 2.0 * float(np.sqrt(((P - P.mean(axis=0)) ** 2).sum(axis=1).mean()))
+    pairs = template_pieces(F_s, fp, others, F_t, fp_t, tgt.piece, X, V_t, 0.5 * reach)
+    for ids_s, ids_t in pairs:
+        s, R, t = weighted_similarity(V_s[ids_s], V_t[ids_t], np.ones(len(ids_s)))
+        X[ids_s] = s * V_s[ids_s] @ R.T + t
+    return len(pairs)
 
 
 def _target_points(src, tgt, V_t, F_t, X, rows, reg_v, disk, known, reached):

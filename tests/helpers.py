@@ -191,3 +191,51 @@ def write_obj(path, V, F, uv=None, Fuv=None):
         lines += ["f " + " ".join(str(int(v) + 1) for v in f) for f in F]
     Path(path).write_text("\n".join(lines) + "\n")
     return Path(path)
+
+
+def holed_disk(n_rings=8, holes=((-0.35, 0.2, 0.16), (0.35, 0.2, 0.16)), z=None, jitter=0.0, seed=0):
+    """A :func:`disk_mesh` with round openings cut in it (faces whose centroid lies within
+    ``(x, y, r)`` of a hole centre removed), vertices renumbered in their order.
+
+    Returns
+    -------
+    V : (n,3) float64
+    F : (m,3) int64
+    old : (n,) int64
+        The :func:`disk_mesh` vertex id of every vertex (to place landmarks).
+    """
+    V, F = disk_mesh(n_rings, z=z, jitter=jitter, seed=seed)
+    c = V[F].mean(axis=1)
+    keep = np.ones(len(F), dtype=bool)
+    for x, y, r in holes:
+        keep &= np.hypot(c[:, 0] - x, c[:, 1] - y) > r
+    F = F[keep]
+    old = np.unique(F)
+    new = np.full(len(V), -1)
+    new[old] = np.arange(len(old))
+    return V[old], new[F], old
+
+
+def sphere_mesh(subdivisions=2, radius=1.0, centre=(0.0, 0.0, 0.0)):
+    """A closed triangulated sphere (a subdivided octahedron pushed onto the sphere),
+    outward oriented: 4^s * 8 faces."""
+    V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    F = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+    for _ in range(subdivisions):
+        edges = {}
+        Vl = list(V)
+
+        def mid(a, b):
+            key = (min(a, b), max(a, b))
+            if key not in edges:
+                edges[key] = len(Vl)
+                Vl.append((Vl[a] + Vl[b]) / 2)
+            return edges[key]
+
+        out = []
+        for a, b, c in F:
+            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            out += [[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]
+        V, F = np.array(Vl), np.array(out)
+    V = V / np.linalg.norm(V, axis=1, keepdims=True)
+    return V * radius + np.asarray(centre, float), F.astype(np.int64)
