@@ -11,17 +11,20 @@ the rim of the face mask: more than a hundred stages of landmark motion, `|mu|` 
 folds on the surface. Between two crowded disks the map is cheap, but its constant `|mu|`
 is spread over the back of the head, where it accumulates into centimetres of drift.
 
-So, from the disk maps (which are computed anyway):
+Whether a surface wraps around its landmarks that way shows before any disk map, in its
+isoperimetric ratio ``L^2 / (4 pi A)`` (``L`` the length of its outer loop, ``A`` its area;
+1 for a round flat disk): the shared faces measure 0.72-0.94, the ICT head 0.18, and a
+closed mesh opened by a small cap far less. So:
 
-- a side is *crowded* when its landmarks' spread (:func:`landmark_spread`) is below
-  ``CROWDED``;
-- crowded onto spread (a head onto a face): the crowded side is cut down to the part that
-  has a counterpart on the other surface (:func:`matched_faces`: near it once a similarity
-  fit on the landmarks puts one on the other, and facing the same way, which leaves out the
-  back of the head and the inside of the mouth and the eye sockets as well);
-- crowded onto crowded (a head onto a head): each side is cut down to the conformal disk
-  around its landmarks in which they reach ``TRIM_SPREAD`` of its radius
-  (:func:`conformal_disk_faces`);
+- a side is *enclosing* when its ratio is below ``ENCLOSING``;
+- enclosing onto not (a head onto a face): before any disk map, the enclosing side is cut
+  down to the part that has a counterpart on the other surface (:func:`matched_faces`: near
+  it once a similarity fit on the landmarks puts one on the other, and facing the same way,
+  which leaves out the back of the head and the inside of the mouth and the eye sockets as
+  well); only that part is mapped to the disk;
+- enclosing onto enclosing (a head onto a head): both are mapped, then each is cut down to
+  the conformal disk around its landmarks in which they reach ``TRIM_SPREAD`` of its radius
+  (:func:`conformal_disk_faces`, from :func:`landmark_spread`), and mapped again;
 - otherwise both are computed on whole, as before.
 
 What is cut away is carried (:mod:`solver.carry`).
@@ -35,9 +38,10 @@ import scipy.sparse as sp
 from .landmarks import landmark_positions
 from .unmatched import UNMATCHED_DISTANCE, similarity
 
-#: A side whose landmarks' spread in its disk is below this is crowded (faces measure
-#: 0.30-0.55, whole heads 0.03).
-CROWDED = 0.15
+#: A side whose isoperimetric ratio (outer loop length^2 / (4 pi area)) is below this
+#: encloses its landmarks (faces measure 0.72-0.94, the ICT head 0.18); there, the spread of
+#: the landmarks in the disk map is 0.03 against 0.30-0.55 on the faces.
+ENCLOSING = 0.4
 #: Two crowded sides are each cut to the conformal disk in which the landmarks reach this
 #: share of its radius (ICT head onto the smiling head, mean error over the skin: 0.6
 #: gives 0.86 cm, 0.8 gives 0.77 cm; the closest-point baseline 0.81 cm).
@@ -50,13 +54,26 @@ PROTECT_RINGS = 2
 
 
 class Focus(NamedTuple):
-    """What :func:`choose` decided: the faces of each computation disk to keep (None: all)."""
+    """What :func:`choose` decided: the faces of each computation disk to keep (None: all;
+    for the rule 'conformal', decided after the disk maps by :func:`conformal_keep`)."""
 
     keep_s: Optional[np.ndarray]
     keep_t: Optional[np.ndarray]
-    spread_s: float
-    spread_t: float
+    ratio_s: float
+    ratio_t: float
     rule: str  # 'whole', 'matched source', 'matched target', 'conformal'
+
+
+def isoperimetric_ratio(surface):
+    """``L^2 / (4 pi A)`` of a computation disk: its boundary loop's length, its area."""
+    from .boundary_loop import boundary_loop
+
+    V, F = surface.V, surface.F
+    loop = boundary_loop(F)
+    L = float(np.linalg.norm(V[loop] - V[np.roll(loop, -1)], axis=1).sum())
+    T = V[F]
+    A = 0.5 * float(np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1).sum())
+    return L * L / (4 * np.pi * A) if A > 0 else 1.0
 
 
 def landmark_spread(uv, F, b):
@@ -89,26 +106,32 @@ def landmark_spread(uv, F, b):
     return float(np.abs(w).max()), complex(a)
 
 
-def choose(src, tgt, uv_s, uv_t, names):
-    """Decide where to compute (module docstring): returns a :class:`Focus`.
+def choose(src, tgt, names):
+    """Decide where to compute (module docstring), before the disk maps: a :class:`Focus`.
 
-    ``src``, ``tgt`` are :class:`solver.pieces.Surface`; ``uv_s``, ``uv_t`` their disk maps.
+    ``src``, ``tgt`` are :class:`solver.pieces.Surface`; ``names`` the landmark names.
     """
+    qs, qt = isoperimetric_ratio(src), isoperimetric_ratio(tgt)
+    es, et = qs < ENCLOSING, qt < ENCLOSING
+    if es and et:
+        return Focus(None, None, qs, qt, "conformal")
     b_s = [src.landmarks[k] for k in names]
     b_t = [tgt.landmarks[k] for k in names]
-    ss, a_s = landmark_spread(uv_s, src.F, b_s)
-    st, a_t = landmark_spread(uv_t, tgt.F, b_t)
-    cs, ct = ss < CROWDED, st < CROWDED
-    if cs and ct:
-        return Focus(conformal_disk_faces(uv_s, src.F, a_s, ss, b_s),
-                     conformal_disk_faces(uv_t, tgt.F, a_t, st, b_t), ss, st, "conformal")
     P = landmark_positions(b_s, src.V, src.F)
     Q = landmark_positions(b_t, tgt.V, tgt.F)
-    if cs:
-        return Focus(matched_faces(src.V, src.F, tgt.V, tgt.F, P, Q, b_s), None, ss, st, "matched source")
-    if ct:
-        return Focus(None, matched_faces(tgt.V, tgt.F, src.V, src.F, Q, P, b_t), ss, st, "matched target")
-    return Focus(None, None, ss, st, "whole")
+    if es:
+        return Focus(matched_faces(src.V, src.F, tgt.V, tgt.F, P, Q, b_s), None, qs, qt, "matched source")
+    if et:
+        return Focus(None, matched_faces(tgt.V, tgt.F, src.V, src.F, Q, P, b_t), qs, qt, "matched target")
+    return Focus(None, None, qs, qt, "whole")
+
+
+def conformal_keep(surface, uv, names):
+    """The faces of a computation disk to keep under the rule 'conformal', from its disk map
+    ``uv``: (m,) bool (:func:`conformal_disk_faces`), and the landmarks' spread."""
+    b = [surface.landmarks[k] for k in names]
+    spread, a = landmark_spread(uv, surface.F, b)
+    return conformal_disk_faces(uv, surface.F, a, spread, b), spread
 
 
 def conformal_disk_faces(uv, F, a, spread, b):

@@ -23,7 +23,9 @@ What the disk leaves out (the other pieces, a cap cut away) is carried along by
 :mod:`solver.carry`.
 """
 
+import hashlib
 import re
+from collections import OrderedDict
 from typing import NamedTuple
 
 import numpy as np
@@ -249,8 +251,14 @@ def _check_manifold(F, faces, what):
 # --------------------------------------------------------------------------- the disk
 
 
+#: The last disks made (see :func:`prepare`): the command line checks each mesh before it
+#: registers them, and the registration reuses that work.
+_MADE = OrderedDict()
+
+
 def prepare(V, F, landmarks, outer=None, which="source"):
-    """The disk the solver computes on, made from a mesh as it comes.
+    """The disk the solver computes on, made from a mesh as it comes (the last few made are
+    kept by their inputs' digest, so asking again costs nothing).
 
     Parameters
     ----------
@@ -279,6 +287,26 @@ def prepare(V, F, landmarks, outer=None, which="source"):
     LandmarkError
         Landmarks on several pieces, or on the outer loop.
     """
+    key = _digest(V, F, landmarks, outer, which)
+    if key not in _MADE:
+        _MADE[key] = _prepare(V, F, landmarks, outer, which)
+        while len(_MADE) > 4:
+            _MADE.popitem(last=False)
+    return _MADE[key]
+
+
+def _digest(V, F, landmarks, outer, which):
+    h = hashlib.blake2b(digest_size=16)
+    for a in (np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64)):
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    items = [(k, (int(v.face), tuple(map(float, v.bary))) if is_face_point(v) and hasattr(v, "face")
+              else v) for k, v in landmarks.items()]
+    h.update(repr((items, outer, which)).encode())
+    return h.hexdigest()
+
+
+def _prepare(V, F, landmarks, outer, which):
     fp, vp, count = mesh_pieces(F, len(V))
     piece = _landmark_piece(landmarks, fp, vp, count, which)
     faces = np.flatnonzero(fp == piece)

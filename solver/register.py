@@ -50,9 +50,10 @@ REVERSE_SHARE = 2.0
 _WEIGHTS = {
     "validate": 0.02,
     "topology": 0.02,
+    "focus": 0.01,
     "source_disk": 0.09,
     "target_disk": 0.09,
-    "focus": 0.06,
+    "refocus": 0.05,
     "align": 0.01,
     "landmark_map": 0.59,
     "correspondence": 0.06,
@@ -67,8 +68,9 @@ class Progress(NamedTuple):
     Attributes
     ----------
     stage : str
-        'validate', 'topology', 'source_disk', 'target_disk', 'focus', 'align', the method
-        name ('teichmuller' or 'harmonic'), 'correspondence', 'transfer', 'carry' or 'done'.
+        'validate', 'topology', 'source_disk', 'target_disk', 'focus' (where to compute; for
+        two whole heads after the disk maps too), 'align', the method name ('teichmuller' or
+        'harmonic'), 'correspondence', 'transfer', 'carry' or 'done'.
     fraction : float
         Estimated share of the whole run done so far, in [0, 1].
     message : str
@@ -274,8 +276,13 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     src = pieces.prepare(V_s, F_s, lm_s, outer_s, "source")
     tgt = pieces.prepare(V_t, F_t, lm_t, outer_t, "target")
     clock.lap("topology")
+    yield Progress("focus", _done_before("focus"), "where the surfaces correspond")
+    chosen = focus.choose(src, tgt, names)
+    src, tgt = _restricted(src, tgt, chosen.keep_s, chosen.keep_t)
+    clock.lap("focus")
     uv_sd, uv_td = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, clock)
-    src, tgt, uv_sd, uv_td, chosen = yield from _focus(src, tgt, uv_sd, uv_td, names, workers, clock)
+    if chosen.rule == "conformal":
+        src, tgt, uv_sd, uv_td = yield from _conformal_focus(src, tgt, uv_sd, uv_td, names, workers, clock)
     b_s = [src.landmarks[k] for k in names]
     b_t = [tgt.landmarks[k] for k in names]
     yield Progress("align", _done_before("align"), f"Moebius alignment of {len(names)} landmarks")
@@ -337,23 +344,26 @@ class _DiskResult(NamedTuple):
     folded: np.ndarray
 
 
-def _focus(src, tgt, uv_s, uv_t, names, workers, clock):
-    """Stage 'focus': where to compute (:func:`solver.focus.choose`); the disks cut down
-    and mapped again where it says so. Returns ``src, tgt, uv_s, uv_t, focus``."""
-    yield Progress("focus", _done_before("focus"), "where the surfaces correspond")
-    chosen = focus.choose(src, tgt, uv_s, uv_t, names)
-    if chosen.keep_s is not None:
-        src = pieces.restrict(src, chosen.keep_s, "source")
-    if chosen.keep_t is not None:
-        tgt = pieces.restrict(tgt, chosen.keep_t, "target")
-    if chosen.keep_s is not None and chosen.keep_t is not None:
-        uv_s, uv_t = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, _Clock())
-    elif chosen.keep_s is not None:
-        uv_s = disk_conformal_map(src.V, src.F)
-    elif chosen.keep_t is not None:
-        uv_t = disk_conformal_map(tgt.V, tgt.F)
+def _restricted(src, tgt, keep_s, keep_t):
+    """The disks cut down to the faces ``keep_s``, ``keep_t`` (None: whole)."""
+    if keep_s is not None:
+        src = pieces.restrict(src, keep_s, "source")
+    if keep_t is not None:
+        tgt = pieces.restrict(tgt, keep_t, "target")
+    return src, tgt
+
+
+def _conformal_focus(src, tgt, uv_s, uv_t, names, workers, clock):
+    """Stage 'focus' for two whole heads (:func:`solver.focus.conformal_keep`): each disk cut
+    to the conformal disk around its landmarks and mapped again. Returns ``src, tgt, uv_s,
+    uv_t``."""
+    yield Progress("focus", _done_before("refocus"), "the conformal disks around the landmarks")
+    keep_s, _ = focus.conformal_keep(src, uv_s, names)
+    keep_t, _ = focus.conformal_keep(tgt, uv_t, names)
+    src, tgt = _restricted(src, tgt, keep_s, keep_t)
+    uv_s, uv_t = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, _Clock())
     clock.lap("focus")
-    return src, tgt, uv_s, uv_t, chosen
+    return src, tgt, uv_s, uv_t
 
 
 def _whole_summary(summary, src, tgt, whole, chosen):
@@ -369,8 +379,8 @@ def _whole_summary(summary, src, tgt, whole, chosen):
                 carried_vertices=whole.report["carried_vertices"])
     summary["source"] = side
     summary["target"] = dict(tgt.report)
-    summary["focus"] = {"rule": chosen.rule, "spread_source": chosen.spread_s,
-                        "spread_target": chosen.spread_t}
+    summary["focus"] = {"rule": chosen.rule, "isoperimetric_source": chosen.ratio_s,
+                        "isoperimetric_target": chosen.ratio_t}
     warnings = []
     if summary["surface_folds"]:
         warnings.append(f"{summary['surface_folds']} registered faces fold over on the target "
@@ -390,7 +400,7 @@ class _Clock:
 
     def lap(self, stage):
         now = time.perf_counter()
-        self.seconds[stage] = now - self.last
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + now - self.last
         self.last = now
 
 

@@ -76,8 +76,8 @@ def whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, disk):
     D, reached = harmonic_carry(F_s[in_piece], n_s, known, X - V_s)
     X[reached] = V_s[reached] + D[reached]
     X, others = _carry_others(V_s, X, vp, reached, known)
-    matched = _onto_target_pieces(src, tgt, V_s, F_s, fp, others, V_t, F_t, X)
-    tface, tbary, landed = _target_points(src, tgt, V_t, F_t, X, rows, reg_v, disk, known, reached)
+    pairs = _onto_target_pieces(src, tgt, V_s, F_s, fp, others, V_t, F_t, X)
+    tface, tbary, landed = _target_points(src, tgt, V_t, F_t, X, rows, reg_v, disk, known, reached, pairs)
     uv = None
     if uv_t is not None:
         uv = transfer_corner_uvs(uv_t, F_s, tface, tbary)
@@ -92,7 +92,7 @@ def whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, disk):
     folded[src.face[real]] = disk.folded[real]
     report = {"carried_vertices": int(np.count_nonzero(~known)), "landed_in_fill": landed,
               "cut_faces": int(np.count_nonzero(in_piece & ~registered)),
-              "carried_pieces": others, "onto_target_pieces": matched}
+              "carried_pieces": others, "onto_target_pieces": len(pairs)}
     return WholeMesh(_on(n_s, rows, reg_v, disk.source_disk), _on(n_t, *_rows(tgt), disk.target_disk),
                      _on(n_s, rows, reg_v, disk.disk_map), tface, tbary, X, uv, mu, folded, registered,
                      known, report)
@@ -133,9 +133,9 @@ def _carry_others(V_s, X, vp, reached, known):
 
 def _onto_target_pieces(src, tgt, V_s, F_s, fp, others, V_t, F_t, X):
     """Carried pieces with a counterpart of the same mesh among the target's pieces, fitted
-    onto it (in place in ``X``); returns how many."""
+    onto it (in place in ``X``); returns the pairs of vertex ids."""
     if not others or tgt.report["pieces"] < 2:
-        return 0
+        return []
     fp_t, _, _ = mesh_pieces(F_t, len(V_t))
     P = V_t[tgt.vert[tgt.vert >= 0]]
     reach = 2.0 * float(np.sqrt(((P - P.mean(axis=0)) ** 2).sum(axis=1).mean()))
@@ -143,12 +143,13 @@ def _onto_target_pieces(src, tgt, V_s, F_s, fp, others, V_t, F_t, X):
     for ids_s, ids_t in pairs:
         s, R, t = weighted_similarity(V_s[ids_s], V_t[ids_t], np.ones(len(ids_s)))
         X[ids_s] = s * V_s[ids_s] @ R.T + t
-    return len(pairs)
+    return pairs
 
 
-def _target_points(src, tgt, V_t, F_t, X, rows, reg_v, disk, known, reached):
+def _target_points(src, tgt, V_t, F_t, X, rows, reg_v, disk, known, reached, pairs):
     """Target face and barycentric coordinates (the user's target ids) of every source
-    vertex, and how many registered vertices landed in a fill of the target."""
+    vertex, and how many registered vertices landed in a fill of the target. A vertex of a
+    piece fitted onto the target's (``pairs``) lands on its counterpart vertex."""
     n_s = len(X)
     tface = np.zeros(n_s, dtype=np.int64)
     tbary = np.zeros((n_s, 3))
@@ -161,7 +162,18 @@ def _target_points(src, tgt, V_t, F_t, X, rows, reg_v, disk, known, reached):
     if len(near_piece):
         f, b, _ = closest_points(V_t, F_t[tgt_real], X[near_piece])
         tface[near_piece], tbary[near_piece] = tgt_real[f], b
-    far = np.flatnonzero(~reached)
+    done = np.zeros(n_s, dtype=bool)
+    if pairs:
+        ids_s = np.concatenate([a for a, _ in pairs])
+        ids_t = np.concatenate([b for _, b in pairs])
+        corner = np.full(len(V_t), -1, dtype=np.int64)
+        corner[F_t.ravel()] = np.arange(F_t.size)
+        c = corner[ids_t]
+        tface[ids_s] = c // 3
+        tbary[ids_s] = 0.0
+        tbary[ids_s, c % 3] = 1.0
+        done[ids_s] = True
+    far = np.flatnonzero(~reached & ~done)
     if len(far):
         f, b, _ = closest_points(V_t, F_t, X[far])
         tface[far], tbary[far] = f, b

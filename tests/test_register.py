@@ -165,7 +165,7 @@ def test_register_demo_faces_properties(method):
     assert int(reg.folded.sum()) == s["surface_folds"]
     # Progress: every stage reported in order, fractions non-decreasing in [0, 1].
     stages = [p.stage for p in states]
-    order = ["validate", "topology", "source_disk", "target_disk", "focus", "align", method,
+    order = ["validate", "topology", "focus", "source_disk", "target_disk", "align", method,
              "correspondence", "transfer", "carry", "done"]
     assert [st for i, st in enumerate(stages) if i == 0 or stages[i - 1] != st] == order
     fr = [p.fraction for p in states]
