@@ -123,9 +123,9 @@ def world(M, P):
 
 A, lm_a = load("ict/ict_neutral_face.obj", "A", (1, 2, 3), (0.2, 0.1, -0.3), 2.0)
 B, lm_b = load("ict/ict_random00_seed2024_smile.obj", "B", (-40, 5, 10), (0.5, -0.4, 0.2), 0.7)
-bpy.ops.mesh.primitive_uv_sphere_add(segments=32, ring_count=16, radius=10)
+bpy.ops.mesh.primitive_torus_add(major_segments=48, minor_segments=12, major_radius=10)
 ball = bpy.context.active_object
-ball.name = "Ball"
+ball.name = "Ball"          # a closed mesh is opened; one with a handle is refused
 for i, k in enumerate(lm_b):
     ball.vertex_groups.new(name="LM_" + k).add([40 + 3 * i], 1.0, "REPLACE")
 bpy.context.view_layer.update()
@@ -281,6 +281,51 @@ moved = mag > 0.05 * mag.max()
 out["key_err_mean"] = float(np.mean(np.linalg.norm(D - truth, axis=1)[moved]) / mag[moved].mean())
 bpy.ops.ed.undo()
 out["keys_undone"] = bpy.data.objects["A"].data.shape_keys is None
+
+# ICT-FaceKit's full head as one object with its 56 pieces, onto the same head smiling.
+from bl_ext.user_default.lcd.solver.pieces import mesh_pieces
+H, lm_h = load("heads/ict_head_neutral.obj", "Head", (0, 0, 0), (0, 0, 0), 1.0)
+Hs, lm_hs = load("heads/ict_head_neutral_smile.obj", "HeadSmile", (0, 0, 0), (0, 0, 0), 1.0)
+H.data.calc_loop_triangles()
+Fh = arr(H.data.loop_triangles, "vertices", 3, np.int32).astype(int)
+head = {"pieces": int(mesh_pieces(Fh, len(H.data.vertices))[2])}
+before_h = snapshot(H)
+H.vertex_groups.new(name="LCD_Outer").add([lm_h["nose_tip"]], 1.0, "REPLACE")   # on no loop
+try:
+    bpy.ops.lcd.register(source="Head", target="HeadSmile")
+    head["error"] = None
+except RuntimeError as ex:
+    head["error"] = str(ex)
+head["error_unchanged"] = snapshot(H) == before_h
+H.vertex_groups.remove(H.vertex_groups["LCD_Outer"])
+bpy.ops.ed.undo_push(message="before the head")
+t = time.perf_counter()
+head["register"] = sorted(bpy.ops.lcd.register("EXEC_DEFAULT", True, source="Head", target="HeadSmile"))
+head["seconds"] = time.perf_counter() - t
+H = bpy.data.objects["Head"]
+me = H.data
+s = bpy.context.scene.lcd.summary
+head["summary"] = {k: getattr(s, k) for k in ("registered_faces", "triangles", "done_source", "landmark_error")}
+head["layers"] = snapshot(H)
+del head["layers"]["co"]
+K = arr(me.shape_keys.key_blocks["LCD_Target"].data, "co", 3)
+uv = arr(me.uv_layers["LCD_Transfer"].uv, "vector", 2)
+mu_abs = arr(me.attributes["lcd_mu_abs"].data, "value", 1)
+reg = arr(me.attributes["lcd_registered"].data, "value", 1, bool)
+head["sizes"] = [len(K), len(me.vertices), len(uv), len(me.loops), len(mu_abs), len(reg), len(me.polygons)]
+head["finite"] = bool(np.isfinite(K).all() and np.isfinite(uv).all() and np.isfinite(mu_abs).all())
+head["mu_abs_off"] = sorted(set(np.round(mu_abs[~reg], 6).tolist()))
+head["mu_abs_on"] = [float(mu_abs[reg].min()), float(mu_abs[reg].max())]
+Vs = arr(Hs.data.vertices, "co", 3)
+tri_poly = arr(me.loop_triangles, "polygon_index", 1, np.int32)
+fp, vp, _ = mesh_pieces(Fh, len(me.vertices))
+d = np.linalg.norm(K - Vs, axis=1)
+head["eyes_teeth_max"] = float(d[(vp >= 2) & (vp <= 37)].max())
+head["skin_mean"] = float(d[vp == 0].mean())
+head["landmark_err"] = float(max(np.linalg.norm(K[v] - Vs[lm_hs[k]]) for k, v in lm_h.items()))
+bpy.ops.ed.undo()
+head["undone"] = snapshot(bpy.data.objects["Head"]) == before_h
+out["head"] = head
 bpy.ops.wm.save_userpref()          # as `blender --command extension install-file -e` does
 print("RESULT:" + json.dumps(out))
 '''
@@ -348,10 +393,31 @@ def test_solver_packages_come_only_from_the_zip(installed_run):
         assert path.startswith(ext_site), (name, path)
 
 
-def test_closed_target_is_refused_and_the_source_unchanged(installed_run):
+def test_a_target_with_a_handle_is_refused_and_the_source_unchanged(installed_run):
     out, _ = installed_run
-    assert out["closed_error"] is not None and "boundary" in out["closed_error"]
+    assert out["closed_error"] is not None and "handle" in out["closed_error"]
     assert out["closed_unchanged"]
+
+
+def test_installed_head_with_its_pieces_gets_every_output(installed_run):
+    """ICT-FaceKit's full head imported as one object (56 pieces) onto itself smiling: all
+    three outputs on the whole object, one undo step, nothing written on error."""
+    out, _ = installed_run
+    h = out["head"]
+    assert h["pieces"] == 56
+    assert h["error"] is not None and "none of its boundary loops" in h["error"] and h["error_unchanged"]
+    assert h["register"] == ["FINISHED"]
+    lay = h["layers"]
+    assert "LCD_Transfer" in lay["uv"] and lay["shape_keys"] == ["Basis", "LCD_Target"]
+    assert {"lcd_mu_abs", "lcd_mu", "lcd_mu_color", "lcd_registered"} <= set(lay["attributes"])
+    n, nv, nuv, nl, nmu, nreg, npoly = h["sizes"]
+    assert n == nv and nuv == nl and nmu == nreg == npoly and h["finite"]
+    assert h["mu_abs_off"] == [-1.0] and 0 <= h["mu_abs_on"][0] and h["mu_abs_on"][1] <= 1
+    assert 0 < h["summary"]["registered_faces"] < h["summary"]["triangles"]
+    assert "55 pieces carried" in h["summary"]["done_source"]
+    assert h["landmark_err"] < 1e-4                              # cm, float32 storage
+    assert h["eyes_teeth_max"] < 0.3 and h["skin_mean"] < 1.0    # cm
+    assert h["undone"]
 
 
 def test_installed_register_outputs_match_the_target(installed_run):
