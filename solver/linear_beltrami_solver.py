@@ -90,6 +90,7 @@ class LinearBeltramiSolver:
         self._indptr = np.searchsorted(ukey // self.n, np.arange(self.n + 1)).astype(np.int32)
         self._nnz = len(ukey)
         self._pre = None
+        self._other = {}
         self._area = None
         self.rtol = 1e-8
         self.max_cg = 25
@@ -143,7 +144,9 @@ class LinearBeltramiSolver:
         # iteration differ little: so conjugate gradients preconditioned by the last
         # factorisation made for the same constraint pattern, refactoring only when that
         # preconditioner has gone stale (too many CG steps) or none exists yet.
-        pre = self._pre if (self._pre is not None and self._pre[0] == key) else None
+        # The last factorisation of each constraint pattern is kept (at most two patterns:
+        # the fit alternates a pulled solve with a plain one on the same mesh).
+        pre = self._pre if (self._pre is not None and self._pre[0] == key) else self._other.get(key)
         if pre is not None:
             x0 = None
             if guess is not None:
@@ -152,13 +155,18 @@ class LinearBeltramiSolver:
             x, its = _pcg(M, rhs, pre[1].solve, x0, rtol=self.rtol, maxiter=self.max_cg)
             self.cg_iterations += its
             if its < self.max_cg:
+                if pre is not self._pre:  # make the pattern just used the current one
+                    self._other = {self._pre[0]: self._pre} if self._pre is not None else {}
+                    self._pre = pre
                 return x
         lu = _Factor(M, xy, n_free)
         self.factorizations += 1
+        if self._pre is not None and self._pre[0] != key:
+            self._other = {self._pre[0]: self._pre}
         self._pre = (key, lu)
         return lu.solve(rhs)
 
-    def solve(self, mu, b, bc, slide=None, slide_points=None, slide_dirs=None, guess=None, ties=None):
+    def solve(self, mu, b, bc, slide=None, slide_points=None, slide_dirs=None, guess=None, ties=None, pull=None):
         """Map with Beltrami coefficient `mu`, Dirichlet vertices and sliding vertices.
 
         Parameters
@@ -178,6 +186,11 @@ class LinearBeltramiSolver:
             neighbours `o[i]` (t,2) by `w[e] = const[i] + coef[i,0] w[o0] + coef[i,1] w[o1]`
             (`const` (t,2)), so that a barycentric point of the face maps exactly to its
             target. Tied vertices must be otherwise free; `o` must not be tied.
+        pull : tuple (c, t), optional
+            Least-squares pull towards targets: `c` (n,) float64 >= 0 weights, `t` (n,2)
+            float64 targets. The map then minimises the Beltrami energy of `mu` plus
+            `sum_i c_i |w_i - t_i|^2` (docs/math.md section 11): with `c = 0` it is the
+            map with coefficient `mu`, with large `c` it follows `t`.
 
         Returns
         -------
@@ -233,9 +246,18 @@ class LinearBeltramiSolver:
             # E_mu to tangential motion (E_mu - 2 Area = 4 int |f_zbar - mu f_z|^2/(1-|mu|^2)
             # vanishes on the exact solution), so sliding converges in a few rounds.
             Q = Q - self._area_form()
+        pulled = np.zeros(2 * n)
+        if pull is not None:
+            pc, pt = np.asarray(pull[0], dtype=np.float64), np.asarray(pull[1], dtype=np.float64)
+            if pc.shape != (n,) or pt.shape != (n, 2) or np.any(pc < 0) or not np.all(np.isfinite(pt)):
+                raise ValueError(f"pull must be weights (n,) >= 0 and finite targets (n,2) with n = {n}, "
+                                 f"got shapes {pc.shape} and {pt.shape}")
+            Q = Q + sp.diags(np.r_[pc, pc])
+            pulled = np.r_[pc * pt[:, 0], pc * pt[:, 1]]
         M = (Pm.T @ Q @ Pm).tocsr()
-        rhs = -(Pm.T @ (Q @ c))
-        key = (b.tobytes(), slide.tobytes(), None if ties is None else np.asarray(ties[0]).tobytes())
+        rhs = Pm.T @ (pulled - Q @ c)
+        key = (b.tobytes(), slide.tobytes(), None if ties is None else np.asarray(ties[0]).tobytes(),
+               pull is not None)
         x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[free], nf)
         w = Pm @ x + c
         if not np.all(np.isfinite(w)):
@@ -273,11 +295,14 @@ class LinearBeltramiSolver:
                 break
         return w
 
-    def slide_step(self, mu, b, bc, w, bnd, ties=None):
-        """One tangent-line round of :meth:`solve_disk`; returns `(w, boundary_move)`."""
+    def slide_step(self, mu, b, bc, w, bnd, ties=None, pull=None):
+        """One tangent-line round of :meth:`solve_disk`; returns `(w, boundary_move)`.
+
+        ``pull`` is that of :meth:`solve`.
+        """
         nb = w[bnd] / np.linalg.norm(w[bnd], axis=1, keepdims=True)
         dirs = np.column_stack([-nb[:, 1], nb[:, 0]])
-        w = self.solve(mu, b, bc, slide=bnd, slide_points=nb, slide_dirs=dirs, guess=w, ties=ties)
+        w = self.solve(mu, b, bc, slide=bnd, slide_points=nb, slide_dirs=dirs, guess=w, ties=ties, pull=pull)
         proj = w[bnd] / np.linalg.norm(w[bnd], axis=1, keepdims=True)
         move = float(np.max(np.linalg.norm(proj - nb, axis=1)))
         w[bnd] = proj
