@@ -1,0 +1,115 @@
+"""Closest points on a triangle mesh (the fit method's correspondences, docs/math.md section 11)."""
+
+import numpy as np
+
+from .errors import MeshError
+
+
+def closest_point_barycentric(P, A, B, C):
+    """Barycentric coordinates of the closest point of triangle (A, B, C) to each point P.
+
+    The closest point of the plane is clamped into the triangle by the region it falls in
+    (Ericson, Real-Time Collision Detection, 5.1.5).
+
+    Parameters
+    ----------
+    P, A, B, C : (p,3) float64
+
+    Returns
+    -------
+    bary : (p,3) float64
+        Non-negative, rows sum to 1.
+    """
+    ab, ac, ap = B - A, C - A, P - A
+    d1 = np.einsum("ij,ij->i", ab, ap)
+    d2 = np.einsum("ij,ij->i", ac, ap)
+    bp = P - B
+    d3 = np.einsum("ij,ij->i", ab, bp)
+    d4 = np.einsum("ij,ij->i", ac, bp)
+    cp = P - C
+    d5 = np.einsum("ij,ij->i", ab, cp)
+    d6 = np.einsum("ij,ij->i", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        den = va + vb + vc
+        v = np.where(den != 0, vb / den, 1 / 3)
+        w = np.where(den != 0, vc / den, 1 / 3)
+        t_ab = np.clip(d1 / (d1 - d3), 0, 1)
+        t_ac = np.clip(d2 / (d2 - d6), 0, 1)
+        t_bc = np.clip((d4 - d3) / ((d4 - d3) + (d5 - d6)), 0, 1)
+    bary = np.column_stack([1 - v - w, v, w])
+    # From the least to the most specific region: later assignments win.
+    regions = [
+        ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), lambda s: np.column_stack([0 * s, 1 - t_bc[s], t_bc[s]])),
+        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), lambda s: np.column_stack([1 - t_ac[s], 0 * s, t_ac[s]])),
+        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), lambda s: np.column_stack([1 - t_ab[s], t_ab[s], 0 * s])),
+        ((d6 >= 0) & (d5 <= d6), lambda s: np.tile([0.0, 0.0, 1.0], (len(s), 1))),
+        ((d3 >= 0) & (d4 <= d3), lambda s: np.tile([0.0, 1.0, 0.0], (len(s), 1))),
+        ((d1 <= 0) & (d2 <= 0), lambda s: np.tile([1.0, 0.0, 0.0], (len(s), 1))),
+    ]
+    for mask, value in regions:
+        s = np.flatnonzero(mask)
+        if len(s):
+            bary[s] = value(s)
+    bary = np.clip(np.nan_to_num(bary, nan=1 / 3), 0, None)
+    return bary / bary.sum(axis=1, keepdims=True)
+
+
+class ClosestPoints:
+    """Closest points on a triangle mesh for points near it, built once and queried often.
+
+    Candidates of a query point are the faces around its ``k`` nearest mesh vertices, which
+    holds the closest point whenever the point is nearer the surface than about an edge
+    length (the fit's templates are; a point far away gets a near, not always the nearest,
+    surface point).
+
+    Parameters
+    ----------
+    V : (n,3) float64
+    F : (m,3) int64
+    k : int
+        Nearest vertices whose faces are tried.
+    """
+
+    def __init__(self, V, F, k=2):
+        from scipy.spatial import cKDTree  # slow to import; only the fit needs it
+
+        self.V = np.asarray(V, dtype=np.float64)
+        self.F = np.asarray(F, dtype=np.int64)
+        if self.V.ndim != 2 or self.V.shape[1] != 3 or self.F.ndim != 2 or self.F.shape[1] != 3:
+            raise MeshError(f"need V (n,3) and F (m,3), got shapes {self.V.shape} and {self.F.shape}")
+        self.k = int(k)
+        self.tree = cKDTree(self.V)
+        corners = self.F.ravel()
+        order = np.argsort(corners, kind="stable")
+        self._vf = order // 3
+        self._start = np.searchsorted(corners[order], np.arange(len(self.V) + 1))
+
+    def query(self, Q):
+        """Face, barycentric coordinates and distance of the closest point of every query point.
+
+        Parameters
+        ----------
+        Q : (q,3) float64
+
+        Returns
+        -------
+        face : (q,) int64
+        bary : (q,3) float64
+        dist : (q,) float64
+        """
+        Q = np.asarray(Q, dtype=np.float64)
+        _, near = self.tree.query(Q, k=self.k)
+        near = np.asarray(near).reshape(len(Q), -1).ravel()
+        count = self._start[near + 1] - self._start[near]
+        owner = np.repeat(np.repeat(np.arange(len(Q)), self.k), count)
+        offset = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+        cand = self._vf[np.repeat(self._start[near], count) + offset]
+        T = self.V[self.F[cand]]
+        bary = closest_point_barycentric(Q[owner], T[:, 0], T[:, 1], T[:, 2])
+        dist = np.linalg.norm(np.einsum("ij,ijk->ik", bary, T) - Q[owner], axis=1)
+        order = np.lexsort((dist, owner))
+        first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
+        return cand[first], bary[first], dist[first]

@@ -1,0 +1,540 @@
+"""The fit method: the landmark map bent towards the target surface (docs/math.md section 11).
+
+The Teichmueller map knows the landmarks and the two conformal structures, not where the
+target surface is between the landmarks. The registration ``phi_T^-1 o f o phi_S`` always
+lands on the target surface, so what decides its accuracy is which target point each
+source point goes to. The fit takes that from a free template, as non-rigid ICP does, and
+keeps the map itself in the space the paper models:
+
+1. **Template** (a viscoelastic non-rigid ICP, after MeshMonk, White et al., Sci. Rep. 9,
+   2019): the source, similarity-aligned on the landmarks, is pulled towards the target by
+   a force field (each template point towards the affinity-weighted average of its nearest
+   target points in position and normal, weighted by how well the normals agree) that is
+   smoothed by repeated neighbour averaging, and its accumulated displacement is smoothed
+   the same way ("viscous" and "elastic" smoothing). The number of averaging rounds, the
+   stiffness, decreases geometrically over the iterations, and the template is fitted in
+   layers of growing resolution (voxel subsets of the source, the displacement carried to
+   the rest by inverse-distance weights), each layer's displacement measured from where
+   the previous layer left the template. After every update a smooth correction (Gaussian
+   bumps centred on the landmarks) puts the template's landmarks exactly on the target's.
+2. **Projection** (after each layer): each template vertex's closest target point gives
+   a target-disk position `t_i`; the disk map follows them by the linear Beltrami solve
+   with a pull `sum c_i |f_i - t_i|^2` (:meth:`LinearBeltramiSolver.solve`, landmarks
+   exact, boundary sliding on the circle), where the confidence `c_i` is 0 for parts with
+   no counterpart: template vertices far from the target (``DATA_DISTANCE``), those whose
+   closest point is on the target's boundary or in its hole fans, the source's own hole
+   fans, and the corners of triangles the `t_i` fold. The Beltrami coefficient of that map,
+   capped at ``MAX_MU``, is rebuilt by the linear Beltrami solver (Lam and Lui, SIAM J.
+   Imaging Sci. 7(4), 2014); if the rebuilt map folds, the coefficient is damped towards
+   the last fold-free one. So every map the fit reports is fold-free in the disk,
+   landmark-exact, and built from a Beltrami coefficient with `|mu| <= MAX_MU`.
+
+Tried and measured on benchmarks/pairs.py (error in target outer-eye distances, mean over
+the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; Teichmueller
+0.083 / 0.042 / 0.061 / 0.023 / 0.052, closest point 0.120 / 0.038 / 0.065 / 0.028 / 0.050):
+
+- Gauss-Newton on the disk map for the membrane energy of the 3D displacement from the
+  aligned source (the map on the surface by construction): steps fold the disk map in the
+  small triangles long before the energy is low; with the mu-projection it crawls (ict_smile
+  0.083 -> 0.070 in 5 rounds), and that energy's minimum is not the true correspondence
+  (ICT smile: 55 at error 0.060 against 84 at the truth).
+- Point-to-plane non-rigid ICP with membrane or bending stiffness on the template
+  (annealed 30 -> 0.1): ict_smile 0.088 from the aligned source, 0.060 from the Teichmueller
+  map; 0.022 only after a whole-surface similarity ICP, which in turn hurts ict_identity
+  (0.066) and ict_sfm. Coupling the template to the Teichmueller map, 0.035-0.05.
+- The viscoelastic template (above), full resolution, no layers: 0.050 / - / 0.049;
+  layers (50/75/100 % of the vertices) make the smoothing act at large scale first:
+  0.030 / 0.039 / 0.018 / 0.011 / 0.043 with 90 iterations, 0.032 / 0.039 / 0.018 / 0.013 /
+  0.043 with 60. Smoothing by an implicit heat step instead of averaging rounds:
+  0.033 / 0.042 / 0.020 / 0.019 / 0.044. Landmarks as a force instead of the exact
+  correction: ict_sfm 0.031-0.037 depending on the weight (an over-relaxed pull, unstable
+  above 10), the others no better. Symmetric (target-to-template) correspondences and
+  inlier weights: no gain; zero force at the source's unmatched parts and the target's
+  boundary: worse on the homologous pairs (ict_smile 0.033 -> 0.040).
+- The projection: smoothing mu (Laplacian, weight 0.5) moves the rebuilt map far from the
+  fit where |mu| is large (sfm_ict 0.043 -> 0.064-0.085); capping alone costs little.
+"""
+
+import time
+from dataclasses import dataclass, field
+from typing import NamedTuple, Optional
+
+import numpy as np
+import scipy.sparse as sp
+
+from .beltrami_coefficient import beltrami_coefficient, signed_areas
+from .boundary_loop import boundary_loop
+from .closest_points import ClosestPoints
+from .landmark_map import _Landmarks, _fold_free
+from .landmarks import landmark_positions
+from .linear_beltrami_solver import LinearBeltramiSolver
+from .locate_points import PointLocator
+from .run_generator import run_generator
+from .unmatched import hole_fans, similarity
+
+#: Share of the source vertices in each template layer (at most ``MAX_LAYER_POINTS``).
+LAYERS = (0.5, 0.75, 1.0)
+#: Template layers use at most this many vertices; the rest follow by interpolation.
+MAX_LAYER_POINTS = 12000
+#: Template iterations over all layers, and the averaging rounds of the first (decreasing
+#: geometrically to 1 at the last).
+ITERATIONS = 60
+SMOOTHING_START = 60
+#: Neighbours averaged by the smoothing, and target points averaged into a correspondence.
+NEIGHBOURS = 10
+CORRESPONDENCE_NEIGHBOURS = 3
+#: Relative slack of the nearest-neighbour search (an approximate search is faster).
+SEARCH_EPS = 0.0
+#: Normals enter the correspondence search scaled by this fraction of the RMS radius of the
+#: target's landmarks (a unit normal is then worth that length).
+NORMAL_SCALE = 0.3
+#: Radius of the landmark correction's Gaussian bumps, in units of the smallest distance
+#: between two landmarks.
+LANDMARK_RADIUS = 0.5
+#: The projection trusts a template vertex closer to the target than this many times the
+#: median distance (and at least ``DATA_FLOOR`` of the landmarks' RMS radius).
+DATA_DISTANCE = 5.0
+DATA_FLOOR = 0.01
+#: Weight of the pull towards the template's disk positions, per vertex, against the
+#: Beltrami energy (resolution independent: both are O(1) per vertex).
+PULL = 1.0
+#: ... times this per level (the regularisation decreases).
+PULL_GROWTH = 1.0
+#: Bound on |mu| of the fitted maps.
+MAX_MU = 0.95
+#: Damping of a rebuilt coefficient that folds the map, tried in turn.
+DAMPING = (1.0, 0.5, 0.25, 0.125, 0.0625)
+#: A rebuilt map that folds is retried keeping the current coefficient on its folds grown
+#: by ``REPAIR_RINGS`` rings of faces (``REPAIRS`` times), then also without pulling there
+#: (``EASES`` times: where the map cannot follow the template), before its coefficient is
+#: damped towards the current one.
+REPAIRS = 1
+EASES = 2
+REPAIR_RINGS = 2
+#: Tangent-line rounds of each sliding-boundary solve.
+SLIDE_ROUNDS = 3
+
+
+class FitState(NamedTuple):
+    """What :func:`iter_fit` reports after each template iteration.
+
+    Attributes
+    ----------
+    level : int
+        Template layer, 1-based.
+    n_levels : int
+    iteration, n_iterations : int
+        Template iteration (over all layers) and their number.
+    smoothing : int
+        Averaging rounds of this iteration (the stiffness).
+    template_distance : float
+        Mean distance from the template to its correspondences (target units).
+    w : (n,2) float64
+        The current disk map: fold-free, landmark-exact (it changes after each layer).
+    message : str
+    """
+
+    level: int
+    n_levels: int
+    iteration: int
+    n_iterations: int
+    smoothing: int
+    template_distance: float
+    w: np.ndarray
+    message: str = ""
+
+
+@dataclass
+class Fit:
+    """Result of :func:`fit`.
+
+    Attributes
+    ----------
+    w : (n,2) float64
+        The fitted disk map (source disk -> target disk): fold-free, landmark-exact,
+        boundary on the unit circle.
+    mu : (m,) complex128
+        Its Beltrami coefficient, `|mu| <= MAX_MU`.
+    template : (n,3) float64
+        The final template (target coordinates).
+    levels : list of dict
+        One per layer: ``level``, ``points`` (template vertices), ``smoothing`` (averaging
+        rounds at its start), ``residual`` (mean distance from the registration to the
+        template over the trusted vertices, target units), ``template_distance`` (mean
+        distance from the template to the target), ``trusted`` (share of vertices pulled),
+        ``mu_mean``, ``mu_max``, ``damping``.
+    seconds : dict
+        'setup', 'template', 'projection', 'total'.
+    """
+
+    w: np.ndarray
+    mu: np.ndarray
+    template: np.ndarray
+    levels: list = field(default_factory=list)
+    seconds: dict = field(default_factory=dict)
+
+
+class _Layer(NamedTuple):
+    idx: np.ndarray  # (K,) source vertices of the layer
+    avg: sp.csr_matrix  # (K,K) neighbour averaging
+    normals_avg: Optional[sp.csr_matrix]  # (K,K) normal smoothing of a coarse layer, or None
+    lm_pos: np.ndarray  # (k,3) rows of idx holding each landmark's corners
+
+
+class FitSolver:
+    """The fit of a source surface onto a target through a landmark-exact disk map.
+
+    Parameters
+    ----------
+    V_s : (n,3) float64
+    F_s : (m,3) int64
+        Source mesh.
+    V_t : (n_t,3) float64
+    F_t : (m_t,3) int64
+        Target mesh.
+    uv_s : (n,2) float64
+        Source disk map (the domain of the disk map `f`), boundary on the circle.
+    uv_t : (n_t,2) float64
+        Target disk map.
+    b_s, b_t : sequence of int or FacePoint
+        Matched landmarks of the source and the target, in the same order.
+    w0 : (n,2) float64
+        Starting disk map (the Teichmueller map): fold-free, the source landmarks on the
+        target landmarks' disk positions.
+
+    Notes
+    -----
+    Build once (the set-up is about a tenth of the run), then step :meth:`iterate` or call
+    :func:`fit`.
+    """
+
+    def __init__(self, V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0):
+        t0 = time.perf_counter()
+        self.V_s, self.F_s = np.asarray(V_s, np.float64), np.asarray(F_s, np.int64)
+        self.V_t, self.F_t = np.asarray(V_t, np.float64), np.asarray(F_t, np.int64)
+        self.uv_s, self.uv_t = np.asarray(uv_s, np.float64), np.asarray(uv_t, np.float64)
+        self.w0 = np.asarray(w0, np.float64)
+        if self.w0.shape != self.uv_s.shape:
+            raise ValueError(f"w0 must be {self.uv_s.shape}, got shape {self.w0.shape}")
+        self.bnd = boundary_loop(self.F_s)
+        self.lm = _Landmarks(self.uv_s, self.F_s, list(b_s), self.bnd)
+        self.q = landmark_positions(list(b_t), self.uv_t, self.F_t)
+        self.lm_target = landmark_positions(list(b_t), self.V_t, self.F_t)
+        P = landmark_positions(list(b_s), self.V_s, self.F_s)
+        self.radius = _rms_radius(self.lm_target, self.V_t)
+        if len(P) >= 3:
+            s, R, t = similarity(P, self.lm_target)
+            self.X = s * self.V_s @ R.T + t
+        else:
+            self.X = self.V_s + (self.lm_target.mean(axis=0) - P.mean(axis=0))
+        self._setup_target()
+        self._setup_source()
+        self.layers = [self._layer(share) for share in LAYERS]
+        self.solver = LinearBeltramiSolver(self.uv_s, self.F_s)
+        self.solver.rtol = 1e-6
+        self.locator = PointLocator(self.uv_t, self.F_t)
+        self.mu0 = beltrami_coefficient(self.uv_s, self.F_s, self.w0)
+        self.setup_seconds = time.perf_counter() - t0
+
+    def _setup_target(self):
+        from scipy.spatial import cKDTree  # slow to import; only the fit needs it
+
+        self.N_t = _vertex_normals(self.V_t, self.F_t)
+        self.normal_scale = NORMAL_SCALE * self.radius
+        self.tree6 = cKDTree(np.column_stack([self.V_t, self.normal_scale * self.N_t]))
+        self.closest = ClosestPoints(self.V_t, self.F_t)
+        # target faces that are no surface to land on: hole fans and faces at the boundary
+        on_bnd = np.zeros(len(self.V_t), bool)
+        on_bnd[boundary_loop(self.F_t)] = True
+        self.no_surface_t = hole_fans(self.V_t, self.F_t) | on_bnd[self.F_t].any(axis=1)
+
+    def _setup_source(self):
+        n, m = len(self.V_s), len(self.F_s)
+        self.fan_v = np.zeros(n, bool)
+        self.fan_v[self.F_s[hole_fans(self.V_s, self.F_s)].ravel()] = True
+        self.incidence = sp.csr_matrix((np.ones(3 * m), (self.F_s.ravel(), np.repeat(np.arange(m), 3))),
+                                       shape=(n, m))
+        corners, bary = [], []
+        for kind in self.lm.kind:  # a vertex landmark is its vertex three times
+            corners.append([kind[1]] * 3 if kind[0] == "v" else list(self.F_s[kind[1]]))
+            bary.append([1.0, 0.0, 0.0] if kind[0] == "v" else list(kind[2]))
+        self.lm_corners = np.array(corners, dtype=np.int64).reshape(-1, 3)
+        self.lm_bary = np.array(bary, dtype=np.float64).reshape(-1, 3)
+
+    def _layer(self, share):
+        """A template layer of about ``share`` of the source vertices, with the landmarks' corners."""
+        from scipy.spatial import cKDTree
+
+        n = len(self.X)
+        k = min(int(round(share * n)), MAX_LAYER_POINTS)
+        idx = np.arange(n) if k >= n else _voxel_subsample(self.X, k)
+        idx = np.union1d(idx, self.lm_corners.ravel())
+        K = len(idx)
+        nb = np.asarray(cKDTree(self.X[idx]).query(self.X[idx], k=min(NEIGHBOURS, K))[1]).reshape(K, -1)
+        rows = np.repeat(np.arange(K), nb.shape[1])
+        avg = sp.csr_matrix((np.full(nb.size, 1.0 / nb.shape[1]), (rows, nb.ravel())), shape=(K, K))
+        normals_avg = None
+        if K < n:  # a coarse layer sees the surface at its own scale: normals over 6 neighbours
+            nb6 = nb[:, :min(6, nb.shape[1])]
+            normals_avg = sp.csr_matrix((np.ones(nb6.size), (np.repeat(np.arange(K), nb6.shape[1]), nb6.ravel())),
+                                        shape=(K, K))
+        return _Layer(idx, avg, normals_avg, np.searchsorted(idx, self.lm_corners))
+
+    # --- the iteration -----------------------------------------------------------------
+    def smoothing_schedule(self):
+        """Averaging rounds of every template iteration: ``SMOOTHING_START`` down to 1."""
+        rate = (1.0 / SMOOTHING_START) ** (1.0 / max(ITERATIONS - 1, 1))
+        return [max(1, int(round(SMOOTHING_START * rate ** i))) for i in range(ITERATIONS)]
+
+    def iterate(self):
+        """Generator: yields a :class:`FitState` per template iteration, returns the :class:`Fit`."""
+        t_start = time.perf_counter()
+        seconds = {"setup": self.setup_seconds, "template": 0.0, "projection": 0.0}
+        w = self.w0.copy()
+        mu = beltrami_coefficient(self.uv_s, self.F_s, w)
+        template = self.X.copy()
+        rounds = self.smoothing_schedule()
+        per = int(np.ceil(ITERATIONS / len(self.layers)))
+        levels, it = [], 0
+        for li, layer in enumerate(self.layers):
+            t0 = time.perf_counter()
+            spread = self._spread(layer, template)
+            base = template
+            D = np.zeros((len(layer.idx), 3))
+            bumps = self._landmark_bumps(layer, base)
+            start_rounds = rounds[min(it, ITERATIONS - 1)]
+            for _ in range(per if li < len(self.layers) - 1 else ITERATIONS - it):
+                D, dist = self._template_step(layer, base, D, spread, bumps, rounds[it])
+                it += 1
+                yield FitState(li + 1, len(self.layers), it, ITERATIONS, rounds[it - 1], dist, w,
+                               f"fit: level {li + 1}/{len(self.layers)}, iteration {it}/{ITERATIONS}")
+            template = base + spread @ D
+            seconds["template"] += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            w, mu, info = self._project(template, w, mu, PULL * PULL_GROWTH ** li)
+            seconds["projection"] += time.perf_counter() - t0
+            info.update(level=li + 1, points=int(len(layer.idx)), smoothing=int(start_rounds))
+            levels.append(info)
+            yield FitState(li + 1, len(self.layers), it, ITERATIONS, rounds[it - 1], info["template_distance"], w,
+                           f"fit: level {li + 1}/{len(self.layers)} projected, residual {info['residual']:.3g}")
+        seconds["total"] = time.perf_counter() - t_start + self.setup_seconds
+        return Fit(w=w, mu=mu, template=template, levels=levels, seconds=seconds)
+
+    def _spread(self, layer, V):
+        """(n,K) weights that carry a layer's displacement to every vertex (exact on the layer).
+
+        A vertex off the layer takes the inverse-square-distance average of its 3 nearest
+        layer vertices, each weighted by how well their normals agree (``(1 + cos) / 2``).
+        """
+        from scipy.spatial import cKDTree
+
+        n, idx = len(V), layer.idx
+        K = len(idx)
+        if K == n:
+            return sp.identity(n, format="csr")
+        off = np.setdiff1d(np.arange(n), idx)
+        Nv = _vertex_normals(V, self.F_s, self.incidence)
+        d, j = cKDTree(V[idx]).query(V[off], k=3)
+        w = (np.einsum("ij,ikj->ik", Nv[off], Nv[idx][j]) / 2 + 0.5) / np.maximum(d ** 2, 1e-300)
+        w = np.maximum(w, 1e-12 * w.max(axis=1, keepdims=True))
+        w /= w.sum(axis=1, keepdims=True)
+        rows = np.r_[np.repeat(off, 3), idx]
+        cols = np.r_[j.ravel(), np.arange(K)]
+        return sp.csr_matrix((np.r_[w.ravel(), np.ones(K)], (rows, cols)), shape=(n, K))
+
+    def _landmark_bumps(self, layer, base):
+        """Gaussian bumps (K,k) centred on the landmarks and the (k,k) system that makes the
+        template's landmarks exact: ``D += G @ solve(Phi, residual)``."""
+        X = base[layer.idx]
+        P = np.einsum("kc,kcj->kj", self.lm_bary, X[layer.lm_pos])
+        k = len(P)
+        if k > 1:
+            sep = np.where(np.eye(k, dtype=bool), np.inf, np.linalg.norm(P[:, None] - P[None], axis=2))
+            sigma = LANDMARK_RADIUS * float(sep.min())
+        else:
+            sigma = LANDMARK_RADIUS * self.radius if self.radius > 0 else float(np.ptp(X, axis=0).max()) / 4
+        G = np.exp(-((X[:, None, :] - P[None]) ** 2).sum(axis=2) / sigma ** 2)
+        Phi = np.einsum("kc,kcj->kj", self.lm_bary, G[layer.lm_pos])
+        return G, np.linalg.inv(Phi + 1e-12 * np.eye(k)), P
+
+    def _template_step(self, layer, base, D, spread, bumps, rounds):
+        """One viscoelastic update of the layer's displacement ``D`` (K,3); returns it and
+        the mean distance from the template to its correspondences."""
+        idx = layer.idx
+        full = base + spread @ D
+        nv = _vertex_normals(full, self.F_s, self.incidence)[idx]
+        if layer.normals_avg is not None:
+            nv = _unit(layer.normals_avg @ nv)
+        v = base[idx] + D
+        y, ny = self._correspondences(v, nv)
+        weight = np.einsum("ij,ij->i", nv, ny) / 2 + 0.5
+        force = _smooth(layer.avg, weight[:, None] * (y - v), rounds)  # viscous
+        D = _smooth(layer.avg, D + force, rounds)  # elastic
+        G, Phi_inv, P = bumps
+        residual = self.lm_target - np.einsum("kc,kcj->kj", self.lm_bary, base[idx][layer.lm_pos] + D[layer.lm_pos])
+        D = D + G @ (Phi_inv @ residual)
+        return D, float(np.linalg.norm(y - v, axis=1).mean())
+
+    def _correspondences(self, v, nv):
+        """Affinity-weighted average (K,3) of the nearest target points in position and
+        normal, and their averaged unit normal (K,3)."""
+        d, j = self.tree6.query(np.column_stack([v, self.normal_scale * nv]), k=CORRESPONDENCE_NEIGHBOURS,
+                                eps=SEARCH_EPS)
+        d, j = np.asarray(d).reshape(len(v), -1), np.asarray(j).reshape(len(v), -1)
+        aff = (np.einsum("ij,ikj->ik", nv, self.N_t[j]) / 2 + 0.5) / np.maximum(d ** 2, 1e-300)
+        aff = np.maximum(aff, 1e-12 * aff.max(axis=1, keepdims=True))
+        aff /= aff.sum(axis=1, keepdims=True)
+        return np.einsum("ik,ikj->ij", aff, self.V_t[j]), _unit(np.einsum("ik,ikj->ij", aff, self.N_t[j]))
+
+    # --- the projection onto landmark-exact disk maps -----------------------------------
+    def _project(self, template, w, mu, pull=PULL):
+        """The fold-free, landmark-exact disk map nearest the template (see the module
+        docstring); returns ``(w, mu, info)``."""
+        face, bary, dist = self.closest.query(template)
+        t = np.einsum("ij,ijk->ik", bary, self.uv_t[self.F_t[face]])
+        limit = max(DATA_DISTANCE * float(np.median(dist)), DATA_FLOOR * self.radius)
+        trusted = (dist <= limit) & ~self.no_surface_t[face] & ~self.fan_v
+        trusted[self.F_s[signed_areas(t, self.F_s) <= 0].ravel()] = False
+        b, bc, ties = self.lm.constraints(self.q)
+        weights = pull * trusted
+        keep = np.zeros(len(self.F_s), bool)  # faces that keep the current coefficient
+        damping, pulled, trial = 0.0, None, mu
+        for attempt in range(1 + REPAIRS + EASES):
+            if pulled is None:
+                pulled = w
+                for _ in range(SLIDE_ROUNDS):
+                    pulled, _ = self.solver.slide_step(self.mu0, b, bc, pulled, self.bnd, ties=ties,
+                                                       pull=(weights, t))
+                # where the pulled map folds its coefficient means nothing
+                keep |= signed_areas(pulled, self.F_s) <= 0
+                nu = _cap(beltrami_coefficient(self.uv_s, self.F_s, pulled), MAX_MU)
+            trial = np.where(keep, mu, nu)
+            w_new, folded = self._rebuild(trial, pulled, b, bc, ties)
+            if w_new is not None:
+                w, mu, damping = w_new, trial, 1.0
+                break
+            grown = _dilate(folded, self.F_s, REPAIR_RINGS)
+            keep |= grown  # first keep the current coefficient around the folds ...
+            if attempt >= REPAIRS:  # ... then also stop pulling there, and pull again
+                weights[self.F_s[_dilate(grown, self.F_s, REPAIR_RINGS)].ravel()] = 0.0
+                pulled = None
+        else:
+            for damp in DAMPING[1:]:
+                w_new, _ = self._rebuild(mu + damp * (trial - mu), w, b, bc, ties)
+                if w_new is not None:
+                    w, mu, damping = w_new, mu + damp * (trial - mu), damp
+                    break
+        x = self._positions(w, face)
+        ok = np.flatnonzero(trusted)
+        info = {"residual": float(np.linalg.norm(x[ok] - template[ok], axis=1).mean()) if len(ok) else 0.0,
+                "template_distance": float(dist.mean()), "trusted": float(trusted.mean()),
+                "mu_mean": float(np.abs(mu).mean()), "mu_max": float(np.abs(mu).max()), "damping": damping}
+        return w, mu, info
+
+    def _rebuild(self, mu, start, b, bc, ties):
+        """The map with coefficient ``mu`` (landmarks exact, boundary sliding) and None, or
+        None and the (m,) mask of the triangles it folds."""
+        w = start
+        for _ in range(SLIDE_ROUNDS):
+            w, _ = self.solver.slide_step(mu, b, bc, w, self.bnd, ties=ties)
+        w = self.lm.pin(w, self.q)
+        w[self.bnd] /= np.linalg.norm(w[self.bnd], axis=1, keepdims=True)
+        folded = signed_areas(w, self.F_s) <= 0
+        exact = np.abs(self.lm.image(w[:, 0] + 1j * w[:, 1]) - (self.q[:, 0] + 1j * self.q[:, 1])).max() <= 1e-9
+        if folded.any() or not exact or not _fold_free(w, self.F_s, self.bnd):
+            return None, folded
+        return w, None
+
+    def _positions(self, w, hint_faces):
+        """The registration at every source vertex: ``w`` located in the target disk."""
+        from .transfer import transfer_positions
+
+        face, bary, _ = self.locator.locate(w, hint=hint_faces[:, None])
+        return transfer_positions(self.V_t, self.F_t, face, bary)
+
+
+def iter_fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0):
+    """Fit the landmark map ``w0`` to the surfaces (docs/math.md section 11).
+
+    A generator: yields a :class:`FitState` after every template iteration and returns the
+    :class:`Fit` (as ``StopIteration.value``); :func:`fit` runs it to the end. Parameters
+    are those of :class:`FitSolver`.
+    """
+    solver = FitSolver(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0)
+    return (yield from solver.iterate())
+
+
+def fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0, callback=None):
+    """Run :func:`iter_fit` to the end; ``callback(state)`` after every iteration.
+
+    Returns
+    -------
+    Fit
+    """
+    return run_generator(iter_fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0), callback)
+
+
+def _dilate(faces, F, rings):
+    """The (m,) face mask grown by ``rings`` rings of faces sharing a vertex."""
+    out = faces.copy()
+    for _ in range(rings):
+        v = np.zeros(int(F.max()) + 1, bool)
+        v[F[out].ravel()] = True
+        out = v[F].any(axis=1)
+    return out
+
+
+def _smooth(avg, X, rounds):
+    for _ in range(rounds):
+        X = avg @ X
+    return X
+
+
+def _unit(N):
+    return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+
+
+def _cap(mu, bound):
+    a = np.abs(mu)
+    return np.where(a > bound, mu * (bound / np.maximum(a, 1e-300)), mu)
+
+
+def _vertex_normals(V, F, incidence=None):
+    """Area-weighted unit vertex normals (n,3)."""
+    if incidence is None:
+        m = len(F)
+        incidence = sp.csr_matrix((np.ones(3 * m), (F.ravel(), np.repeat(np.arange(m), 3))), shape=(len(V), m))
+    return _unit(incidence @ np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]))
+
+
+def _rms_radius(P, V):
+    """RMS distance of the landmarks from their centroid; a tenth of the mesh's diagonal for one."""
+    if len(P) > 1:
+        r = float(np.sqrt(((P - P.mean(axis=0)) ** 2).sum(axis=1).mean()))
+        if r > 0:
+            return r
+    return 0.1 * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+
+
+def _voxel_subsample(X, k):
+    """About ``k`` of the points X (n,3), one per cell of a cubic grid (the one nearest the
+    cell's centre), the cell size found by bisection; sorted indices."""
+    lo = X.min(axis=0)
+    span = float(np.ptp(X, axis=0).max()) or 1.0
+
+    def cells(h):
+        c = np.floor((X - lo) / h).astype(np.int64)
+        return c, (c[:, 0] * 2_000_003 + c[:, 1]) * 2_000_003 + c[:, 2]
+
+    small, large = span * 1e-4, span
+    for _ in range(30):
+        h = np.sqrt(small * large)
+        if len(np.unique(cells(h)[1])) > k:
+            small = h
+        else:
+            large = h
+    c, key = cells(large)
+    off = np.linalg.norm((X - lo) / large - (c + 0.5), axis=1)
+    order = np.lexsort((off, key))
+    first = order[np.r_[True, key[order][1:] != key[order][:-1]]]
+    return np.sort(first)
