@@ -1,4 +1,6 @@
-"""The convex step of the paper's Algorithm 1 (MATH.md sections 6 and 7).
+"""The convex step of Algorithm 1 of "Modeling the Space of Point Landmark Constrained
+Diffeomorphisms": docs/math.md section 6 (the extremal step and its dual) and section 7
+(the harmonic step).
 
 Given constraint rows `A` (J, m) (integrals of the admissible quadratic differentials
 over the triangles) and the current Beltrami coefficient `mu0`, find the coefficient
@@ -20,8 +22,11 @@ import numpy as np
 from .errors import SolveError
 
 
-def _rhs(A, mu0):
-    return np.real(A @ mu0)
+def _constraints(A, mu0):
+    """``A`` (J,m) and ``mu0`` (m,) as complex arrays, and the right-hand sides ``Re A mu0``."""
+    A = np.asarray(A, dtype=np.complex128)
+    mu0 = np.asarray(mu0, dtype=np.complex128)
+    return A, mu0, np.real(A @ mu0)
 
 
 def _newton(fun, x0, tol=1e-24, max_iter=100, value=None):
@@ -88,11 +93,9 @@ def teichmuller_step(A, mu0, method="dual", start=None, weights=None):
         The optimum; with ``"dual"`` exactly of (weighted) Teichmueller form
         `k weights conj(psi)/|psi|` (:func:`teichmuller_dual` also returns the multipliers).
     """
-    A = np.asarray(A, dtype=np.complex128)
-    mu0 = np.asarray(mu0, dtype=np.complex128)
+    A, mu0, beta = _constraints(A, mu0)
     if A.shape[0] == 0:
         return np.zeros_like(mu0)
-    beta = _rhs(A, mu0)
     if method == "dual":
         return teichmuller_dual(A, beta, start, weights)[0]
     c = check_weights(weights, A.shape[1])
@@ -279,7 +282,8 @@ def harmonic_step(A, mu0, weights, bound=0.99, method="dual"):
     """Least `sum_t w_t |mu_t|^2` subject to `Re A mu = Re A mu0` and `|mu_t| <= bound`.
 
     With `w_t = |f_z|_t^2 area_t` from the current map this minimises the harmonic
-    energy `sum_t |f_z|^2 (1 + |mu_t|^2) area_t` (paper, section 4.1).
+    energy `sum_t |f_z|^2 (1 + |mu_t|^2) area_t` (section 4.1 of
+    "Modeling the Space of Point Landmark Constrained Diffeomorphisms").
 
     Parameters
     ----------
@@ -293,12 +297,10 @@ def harmonic_step(A, mu0, weights, bound=0.99, method="dual"):
     -------
     mu : (m,) complex128
     """
-    A = np.asarray(A, dtype=np.complex128)
-    mu0 = np.asarray(mu0, dtype=np.complex128)
+    A, mu0, beta = _constraints(A, mu0)
     w = np.asarray(weights, dtype=np.float64)
     if A.shape[0] == 0:
         return np.zeros_like(mu0)
-    beta = _rhs(A, mu0)
     if method == "dual":
         return _harmonic_dual(A, beta, w, bound)
     if method == "clarabel":

@@ -1,4 +1,4 @@
-"""Linear Beltrami solver (MATH.md section 3; Lui, Lam, Wong and Gu, SIAM J. Imaging
+"""Linear Beltrami solver (docs/math.md section 3; Lui, Lam, Wong and Gu, SIAM J. Imaging
 Sciences 6(4), 2013).
 
 With `mu = rho + i tau` constant per triangle, the Beltrami equation `f_zbar = mu f_z`
@@ -10,47 +10,12 @@ built once and only its values are refilled per solve.
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from .beltrami_coefficient import signed_areas, triangle_coordinates
 from .boundary_loop import boundary_loop
 from .errors import LandmarkError, MeshError, SolveError
-from .nested_dissection import MIN_UNKNOWNS, nested_dissection
-from .validate import coerce_planar_mesh
-
-
-class _Factor:
-    """Sparse LU of the symmetric positive-definite system of :meth:`LinearBeltramiSolver.solve`.
-
-    SciPy ships no sparse Cholesky. SuperLU in symmetric mode without pivoting is
-    Cholesky-like on such a matrix; its own minimum-degree orderings can blow up on disk
-    maps with crowded triangles, so large systems are ordered by geometric nested
-    dissection of their vertices' positions ``xy`` (of the ``n_free`` free vertices).
-    """
-
-    def __init__(self, M, xy, n_free):
-        opts = {"SymmetricMode": True, "DiagPivotThresh": 0.0}
-        if M.shape[0] < MIN_UNKNOWNS:
-            self.perm = None
-            self.lu = spla.splu(M.tocsc(), permc_spec="MMD_AT_PLUS_A", options=opts)
-        else:
-            # The unknowns are [u_free, v_free, t_slide]: the u and v blocks are the same
-            # matrix and meet only through the sliding unknowns. So one dissection of the
-            # free vertices orders both blocks and the sliding unknowns go last; this
-            # halves the ordering work and fills less than dissecting the whole system
-            # (298K faces: ordering 0.7 s against 1.6 s, then 43M entries and 4.5 s to
-            # factor, against 47M and 6.2 s).
-            M = M.tocsr()
-            q = nested_dissection(M[:n_free, :n_free], xy)
-            self.perm = np.concatenate([q, n_free + q, np.arange(2 * n_free, M.shape[0])])
-            self.lu = spla.splu(M[self.perm][:, self.perm].tocsc(), permc_spec="NATURAL", options=opts)
-
-    def solve(self, b):
-        if self.perm is None:
-            return self.lu.solve(b)
-        x = np.empty_like(b)
-        x[self.perm] = self.lu.solve(b[self.perm])
-        return x
+from .spd_factor import SPDFactor, geometric_order
+from .validate import coerce_mesh
 
 
 class LinearBeltramiSolver:
@@ -62,14 +27,19 @@ class LinearBeltramiSolver:
         Planar domain mesh vertices (the source disk).
     F : (m,3) int64
         Faces, positively oriented in `uv`.
+    rtol : float, optional
+        Relative residual of the conjugate-gradient solves preconditioned by a stored
+        factorisation (see :meth:`solve`).
+    max_cg : int, optional
+        Conjugate-gradient steps at most before the system is factored afresh.
 
     Notes
     -----
     Build once, then call :meth:`solve` or :meth:`solve_disk` with a new `mu` each time.
     """
 
-    def __init__(self, uv, F):
-        uv, F = coerce_planar_mesh(uv, F)
+    def __init__(self, uv, F, *, rtol=1e-8, max_cg=25):
+        uv, F = coerce_mesh(uv, F, planar=True)
         self.uv = uv
         self.F = F
         self.n = len(uv)
@@ -92,8 +62,8 @@ class LinearBeltramiSolver:
         self._pre = None
         self._other = {}
         self._area = None
-        self.rtol = 1e-8
-        self.max_cg = 25
+        self.rtol = float(rtol)
+        self.max_cg = int(max_cg)
         self.factorizations = 0
         self.cg_iterations = 0
 
@@ -139,14 +109,17 @@ class LinearBeltramiSolver:
             self._area = sp.bmat([[None, C], [C.T, None]], format="csr")
         return self._area
 
-    def _solve_system(self, M, rhs, key, guess, Pm, c, xy, n_free):
+    def _solve_system(self, M, rhs, key, guess, Pm, c, xy):
         # Refactoring costs far more than a triangular solve, and successive solves of an
         # iteration differ little: so conjugate gradients preconditioned by the last
         # factorisation made for the same constraint pattern, refactoring only when that
-        # preconditioner has gone stale (too many CG steps) or none exists yet.
-        # The last factorisation of each constraint pattern is kept (at most two patterns:
-        # the fit alternates a pulled solve with a plain one on the same mesh).
-        pre = self._pre if (self._pre is not None and self._pre[0] == key) else self._other.get(key)
+        # preconditioner has gone stale (too many CG steps) or none exists yet. The last
+        # factorisation of one other pattern is kept too (the fit alternates a pulled solve
+        # with a plain one on the same mesh).
+        if self._pre is not None and self._pre[0] == key:
+            pre = self._pre
+        else:
+            pre = self._other.get(key)
         if pre is not None:
             x0 = None
             if guess is not None:
@@ -155,16 +128,23 @@ class LinearBeltramiSolver:
             x, its = _pcg(M, rhs, pre[1].solve, x0, rtol=self.rtol, maxiter=self.max_cg)
             self.cg_iterations += its
             if its < self.max_cg:
-                if pre is not self._pre:  # make the pattern just used the current one
-                    self._other = {self._pre[0]: self._pre} if self._pre is not None else {}
-                    self._pre = pre
+                self._make_current(pre)
                 return x
-        lu = _Factor(M, xy, n_free)
+        if pre is not None and pre[1].order is not None:
+            factor = pre[1].refactor(M)  # same pattern: the nested-dissection order is kept
+        else:
+            # The unknowns are [u_free, v_free, t_slide]: the u and v blocks are the same
+            # matrix and meet only through the sliding unknowns.
+            order = geometric_order(M, xy, copies=2)
+            factor = SPDFactor(M, order, what="linear Beltrami system")
         self.factorizations += 1
-        if self._pre is not None and self._pre[0] != key:
+        self._make_current((key, factor))
+        return factor.solve(rhs)
+
+    def _make_current(self, pre):
+        if self._pre is not None and self._pre[0] != pre[0]:
             self._other = {self._pre[0]: self._pre}
-        self._pre = (key, lu)
-        return lu.solve(rhs)
+        self._pre = pre
 
     def solve(self, mu, b, bc, slide=None, slide_points=None, slide_dirs=None, guess=None, ties=None, pull=None):
         """Map with Beltrami coefficient `mu`, Dirichlet vertices and sliding vertices.
@@ -203,44 +183,13 @@ class LinearBeltramiSolver:
         slide = np.zeros(0, np.int64) if slide is None else np.asarray(slide, dtype=np.int64)
         P = np.zeros((0, 2)) if slide_points is None else np.asarray(slide_points, dtype=np.float64)
         D = np.zeros((0, 2)) if slide_dirs is None else np.asarray(slide_dirs, dtype=np.float64)
+        ties = None if ties is None else tuple(np.asarray(t) for t in ties)
         K = self.stiffness(mu)
         n = self.n
-        role = np.zeros(n, dtype=np.int8)  # 0 free, 1 fixed, 2 sliding
-        role[b] = 1
-        if np.any(role[slide] != 0):
-            raise LandmarkError("a vertex is both fixed and sliding")
-        role[slide] = 2
-        if ties is not None:
-            te, to, tcoef, tconst = (np.asarray(t) for t in ties)
-            if np.any(role[te] != 0):
-                raise LandmarkError("a tied vertex is also fixed or sliding")
-            role[te] = 3
-            if np.any(role[to] == 3):
-                raise LandmarkError("a face point's tie leans on another tied vertex")
-        free = np.flatnonzero(role == 0)
-        nf, ns = len(free), len(slide)
-        # w = Pm x + c with x = [u_free, v_free, t_slide]; minimise w^T blkdiag(K,K) w.
-        rows = np.concatenate([free, n + free, slide, n + slide])
-        cols = np.concatenate([np.arange(nf), nf + np.arange(nf), 2 * nf + np.arange(ns), 2 * nf + np.arange(ns)])
-        vals = np.concatenate([np.ones(2 * nf), D[:, 0], D[:, 1]])
-        Pm = sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, 2 * nf + ns))
-        c = np.zeros(2 * n)
-        c[b], c[n + b] = bc[:, 0], bc[:, 1]
-        c[slide], c[n + slide] = P[:, 0], P[:, 1]
-        if ties is not None:
-            # rows of a tied vertex are combinations of its neighbours' rows
-            ri = np.r_[np.arange(2 * n), te, te, n + te, n + te]
-            ci = np.r_[np.arange(2 * n), to[:, 0], to[:, 1], n + to[:, 0], n + to[:, 1]]
-            vi = np.r_[np.ones(2 * n), tcoef[:, 0], tcoef[:, 1], tcoef[:, 0], tcoef[:, 1]]
-            keep = np.ones(len(ri), bool)
-            keep[np.r_[te, n + te]] = False  # the identity rows of tied vertices go
-            T = sp.csr_matrix((vi[keep], (ri[keep], ci[keep])), shape=(2 * n, 2 * n))
-            Pm = (T @ Pm).tocsr()
-            c = T @ c
-            c[te] += tconst[:, 0]
-            c[n + te] += tconst[:, 1]
+        free = self._free_vertices(b, slide, ties)
+        Pm, c = self._reduction(free, b, bc, slide, P, D, ties)
         Q = sp.block_diag((K, K), format="csr")
-        if ns:
+        if len(slide):
             # Minimise the Beltrami energy E_mu(w) - 2 Area(w) rather than E_mu alone:
             # with the boundary free to move, the area term cancels the resistance of
             # E_mu to tangential motion (E_mu - 2 Area = 4 int |f_zbar - mu f_z|^2/(1-|mu|^2)
@@ -256,20 +205,64 @@ class LinearBeltramiSolver:
             pulled = np.r_[pc * pt[:, 0], pc * pt[:, 1]]
         M = (Pm.T @ Q @ Pm).tocsr()
         rhs = Pm.T @ (pulled - Q @ c)
-        key = (b.tobytes(), slide.tobytes(), None if ties is None else np.asarray(ties[0]).tobytes(),
-               pull is not None)
-        x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[free], nf)
+        key = (b.tobytes(), slide.tobytes(), None if ties is None else ties[0].tobytes(), pull is not None)
+        x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[free])
         w = Pm @ x + c
         if not np.all(np.isfinite(w)):
             raise SolveError("linear Beltrami system is singular (too few constraints?)")
         return np.column_stack([w[:n], w[n:]])
+
+    def _free_vertices(self, b, slide, ties):
+        """The vertices neither fixed, sliding nor tied, (f,) int64, in order; checks that
+        no vertex has two roles and that no tie leans on a tied vertex."""
+        role = np.zeros(self.n, dtype=np.int8)  # 0 free, 1 fixed, 2 sliding, 3 tied
+        role[b] = 1
+        if np.any(role[slide] != 0):
+            raise LandmarkError("a vertex is both fixed and sliding")
+        role[slide] = 2
+        if ties is not None:
+            te, to = ties[0], ties[1]
+            if np.any(role[te] != 0):
+                raise LandmarkError("a tied vertex is also fixed or sliding")
+            role[te] = 3
+            if np.any(role[to] == 3):
+                raise LandmarkError("a face point's tie leans on another tied vertex")
+        return np.flatnonzero(role == 0)
+
+    def _reduction(self, free, b, bc, slide, P, D, ties):
+        """The maps meeting the constraints as ``w = Pm x + c``: ``Pm`` (2n, 2f+s) sparse and
+        ``c`` (2n,), with ``w = [u; v]`` and ``x = [u_free, v_free, t_slide]``."""
+        n = self.n
+        nf, ns = len(free), len(slide)
+        rows = np.concatenate([free, n + free, slide, n + slide])
+        cols = np.concatenate([np.arange(nf), nf + np.arange(nf), 2 * nf + np.arange(ns), 2 * nf + np.arange(ns)])
+        vals = np.concatenate([np.ones(2 * nf), D[:, 0], D[:, 1]])
+        Pm = sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, 2 * nf + ns))
+        c = np.zeros(2 * n)
+        c[b], c[n + b] = bc[:, 0], bc[:, 1]
+        c[slide], c[n + slide] = P[:, 0], P[:, 1]
+        if ties is None:
+            return Pm, c
+        # rows of a tied vertex are combinations of its neighbours' rows
+        te, to, tcoef, tconst = ties
+        ri = np.r_[np.arange(2 * n), te, te, n + te, n + te]
+        ci = np.r_[np.arange(2 * n), to[:, 0], to[:, 1], n + to[:, 0], n + to[:, 1]]
+        vi = np.r_[np.ones(2 * n), tcoef[:, 0], tcoef[:, 1], tcoef[:, 0], tcoef[:, 1]]
+        keep = np.ones(len(ri), bool)
+        keep[np.r_[te, n + te]] = False  # the identity rows of tied vertices go
+        T = sp.csr_matrix((vi[keep], (ri[keep], ci[keep])), shape=(2 * n, 2 * n))
+        Pm = (T @ Pm).tocsr()
+        c = T @ c
+        c[te] += tconst[:, 0]
+        c[n + te] += tconst[:, 1]
+        return Pm, c
 
     def solve_disk(self, mu, b, bc, w0, iterations=50, tol=1e-10):
         """Map onto the unit disk whose boundary slides freely along the circle.
 
         Each round constrains every boundary vertex to the tangent line of the circle at
         its current position, solves, and projects the boundary back onto the circle
-        (MATH.md section 4), until the boundary moves less than `tol`.
+        (docs/math.md section 4), until the boundary moves less than `tol`.
 
         Parameters
         ----------

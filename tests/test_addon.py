@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from conftest import REPO, shared_landmarks, shared_mesh
+from helpers import REPO, shared_landmarks, shared_mesh
 
 bpy = pytest.importorskip("bpy")
 
@@ -42,6 +42,7 @@ def addon(tmp_path_factory):
         mesh_data=importlib.import_module(PACKAGE + ".lcd_addon.mesh_data"),
         operators=importlib.import_module(PACKAGE + ".lcd_addon.operators"),
         panels=importlib.import_module(PACKAGE + ".lcd_addon.panels"),
+        properties=importlib.import_module(PACKAGE + ".lcd_addon.properties"),
         register_job=importlib.import_module(PACKAGE + ".lcd_addon.register_job"),
         preferences=prefs.addons[PACKAGE].preferences,
     )
@@ -318,6 +319,27 @@ def test_panel_lists_matched_and_missing_landmarks(fresh):
     assert any(t and t.startswith("Unpaired on source: right_eye") for t in labels)
     # The Register button carries the pickers' objects.
     assert ("set", "source", "A") in log and ("set", "target", "B") in log
+    # ... and every registration option of the scene settings.
+    handed = {name for kind, name, _v in (e for e in log if e[0] == "set")}
+    assert set(fresh.properties.REGISTER_OPTIONS) <= handed
+
+
+def test_operator_and_scene_settings_share_the_options_and_their_defaults(fresh):
+    # Scripts and the README call the operator's properties by these names and rely on
+    # these defaults; the scene settings (the panel) offer the same options.
+    expected = dict(method="TEICHMULLER", free_unmatched=True, landmark_prefix="LM_", uv_map="",
+                    output_uv=True, output_shape_key=True, output_distortion=True)
+    assert tuple(expected) == fresh.properties.REGISTER_OPTIONS
+    op_props = bpy.ops.lcd.register.get_rna_type().properties
+    scene_props = bpy.context.scene.lcd.bl_rna.properties
+    for name, default in expected.items():
+        for props in (op_props, scene_props):
+            prop = props[name]
+            assert prop.default == default, (name, prop.default)
+            assert prop.name == op_props[name].name and prop.description == op_props[name].description
+    assert {p.identifier: p.default for p in op_props if p.identifier in ("source", "target", "activate")} \
+        == {"source": "", "target": "", "activate": True}
+    assert fresh.properties.register_option_defaults() == expected
 
 
 # ---------------------------------------------------------------- mesh data
@@ -397,7 +419,14 @@ def test_register_writes_every_output(fresh):
     assert close.mean() > 0.99 and np.median(np.abs(mu_abs - expect)) < MU_F32
     assert np.allclose(np.hypot(*attribute(src, "lcd_mu").T), mu_abs, rtol=1e-6)
     assert summary.mu_max == pytest.approx(float(mu_abs.max()), rel=1e-5)
-    assert summary.folded_faces == int(folded.sum())
+    # Folded faces (the solver's fold mask, and any collapsed) are red in lcd_mu_color, off
+    # the ramp, and counted in the summary (all faces are triangles here: one face each).
+    col = attribute(src, "lcd_mu_color")
+    red_corner = (col[:, 0] > 0.9) & (col[:, 1] < 0.05) & (col[:, 2] < 0.05)
+    red = np.zeros(len(src.data.polygons), dtype=bool)
+    red[fresh.mesh_data.loop_polygons(src.data)[red_corner]] = True
+    assert red[folded].all()
+    assert summary.folded_faces == int(red.sum())
 
     # Transferred UVs at the landmarks equal the target's UVs there.
     uv_s = fresh.mesh_data.corner_uvs(src.data, "LCD_Transfer")
@@ -469,6 +498,11 @@ def test_register_maps_polygons_and_corners(fresh):
     lp = fresh.mesh_data.loop_polygons(src.data)
     same = np.abs(colors - colors[src.data.polygons[lp[0]].loop_start]).max(1) == 0
     assert same[lp == lp[0]].all()        # one colour per polygon
+    # ... the ramp's colour of the polygon's |mu|, red where the solver found a fold
+    fv = importlib.import_module(PACKAGE + ".lcd_addon.face_values")
+    folded = fv.polygon_any(tris.polygon, R.folded, len(src.data.polygons))
+    want = fv.mu_colors(mu_abs, 0.5, folded)[lp]
+    assert np.abs(colors - want).max() < 1e-5
 
 
 def test_rerun_replaces_only_its_own_layers(fresh):
@@ -758,7 +792,7 @@ def test_batch_register_fits_the_template_to_every_scan(fresh, tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert "no landmark pairs" in summary["nolandmarks"]["error"]
     assert (out / "batch.blend").exists()
-    from solver.read_mesh import read_mesh
+    from solver.io.read_mesh import read_mesh
     for p, V in scans:
         entry = summary[p.stem]
         assert "error" not in entry and entry["mu_max"] < 1

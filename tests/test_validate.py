@@ -4,7 +4,7 @@
 import numpy as np
 import pytest
 
-from conftest import data_id, disk_mesh, shared_mesh_paths
+from helpers import data_id, disk_mesh, shared_mesh_paths
 from solver.errors import MeshError
 from solver.validate import validate_mesh
 
@@ -293,7 +293,7 @@ def test_checks_run_in_order_repeated_vertex_before_zero_area():
 
 @pytest.mark.parametrize("path", shared_mesh_paths("disk"), ids=data_id)
 def test_every_shared_disk_mesh_is_a_valid_disk(path):
-    from solver.read_mesh import read_mesh
+    from solver.io.read_mesh import read_mesh
 
     m = read_mesh(path)
     V, F = validate_mesh(m.V, m.F)
@@ -302,7 +302,7 @@ def test_every_shared_disk_mesh_is_a_valid_disk(path):
 
 @pytest.mark.parametrize("path", shared_mesh_paths("other"), ids=data_id)
 def test_shared_meshes_of_several_pieces_are_refused_as_disks_naming_the_pieces(path):
-    from solver.read_mesh import read_mesh
+    from solver.io.read_mesh import read_mesh
 
     m = read_mesh(path)
     with pytest.raises(MeshError, match=r"mesh has \d+ connected pieces \(sizes \d+"):
@@ -310,7 +310,7 @@ def test_shared_meshes_of_several_pieces_are_refused_as_disks_naming_the_pieces(
 
 
 def test_conte69_single_triangle_vertices_are_accepted(data_dir):
-    from solver.read_mesh import read_mesh
+    from solver.io.read_mesh import read_mesh
 
     m = read_mesh(data_dir / "other" / "conte69_32k_lh_cortex.obj")
     assert np.sum(np.bincount(m.F.ravel()) == 1) == 10
@@ -320,10 +320,11 @@ def test_conte69_single_triangle_vertices_are_accepted(data_dir):
 @pytest.mark.parametrize("uv,F,match", [
     (np.zeros((4, 3)), [[0, 1, 2]], r"uv must be \(n,2\) float, got shape \(4, 3\)"),
     (np.zeros((4, 2)), [[0, 1, 2, 3]], r"F must be \(m,3\) int, got shape \(1, 4\)"),
-    (np.zeros((4, 2)), [[0, 1, 2], [1, 2, 4]], r"face 1 is \(1, 2, 4\)"),
+    (np.zeros((4, 2)), [[0, 1, 2], [1, 2, 4]], r"face 1 \(1, 2, 4\) has vertex index 4 out of range"),
+    (np.array([[0, 0], [1, 0], [0, np.inf]]), [[0, 1, 2]], r"vertex 2 has a non-finite coordinate"),
 ])
 def test_planar_mesh_coercion_names_the_problem(uv, F, match):
-    from solver.validate import coerce_planar_mesh
+    from solver.validate import coerce_mesh
 
     with pytest.raises(MeshError, match=match):
-        coerce_planar_mesh(uv, F)
+        coerce_mesh(uv, F, planar=True)
