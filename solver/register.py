@@ -4,8 +4,9 @@
     registration = phi_T^{-1} o f o M o phi_S
 
 `phi_S`, `phi_T` are disk conformal maps, `M` the disk Moebius map that brings the source
-landmarks closest to the target's, `f` the landmark-matching Teichmueller (or harmonic)
-map between the disks with free boundary. `phi_T^{-1}` is applied by point location in the
+landmarks closest to the target's, `f` the landmark-matching map between the disks with
+free boundary: the Teichmueller map fitted to the surfaces (method 'fit', docs/math.md
+section 11, the default), or the Teichmueller or harmonic map itself. `phi_T^{-1}` is applied by point location in the
 target's disk map, which gives the dense correspondence every transfer reads from.
 """
 
@@ -18,7 +19,8 @@ from .beltrami_coefficient import beltrami_coefficient, signed_areas
 from .boundary_loop import boundary_loop
 from .disk_conformal_map import disk_conformal_map
 from .errors import LandmarkError, MeshError
-from .landmark_map import METHODS, iter_landmark_map
+from .fit import FitSolver
+from .landmark_map import METHODS as LANDMARK_METHODS, iter_landmark_map
 from .landmarks import is_face_point, landmark_positions, match_landmarks, validate_landmarks
 from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
@@ -28,6 +30,10 @@ from .tolerances import LANDMARK_DISK
 from .unmatched import hole_fans, unmatched_faces
 from .validate import validate_mesh
 from . import worker
+
+#: The methods of :func:`register`: 'fit' (the default) is the Teichmueller map fitted to
+#: the surfaces between the landmarks (:mod:`solver.fit`).
+METHODS = ("fit",) + tuple(LANDMARK_METHODS)
 
 #: With ``workers='auto'``, the disk maps run in two processes when both meshes have at
 #: least this many faces. Below, the fork costs about what the second core saves
@@ -45,16 +51,19 @@ UNMATCHED = ("free", "keep")
 #: up better: 0.67 cm from the true partners against 0.78.)
 REVERSE_SHARE = 2.0
 
-# Share of the whole run each stage is expected to take, for Progress.fraction.
+# Share of the whole run each stage is expected to take, for Progress.fraction (the fit's
+# share is taken from the landmark map's when the method is 'fit').
 _WEIGHTS = {
     "validate": 0.02,
     "source_disk": 0.10,
     "target_disk": 0.10,
     "align": 0.01,
     "landmark_map": 0.67,
+    "fit": 0.0,
     "correspondence": 0.06,
     "transfer": 0.04,
 }
+_FIT_SHARE = 0.55
 
 
 class Progress(NamedTuple):
@@ -63,14 +72,15 @@ class Progress(NamedTuple):
     Attributes
     ----------
     stage : str
-        'validate', 'source_disk', 'target_disk', 'align', the method name
-        ('teichmuller' or 'harmonic'), 'correspondence', 'transfer' or 'done'.
+        'validate', 'source_disk', 'target_disk', 'align', the landmark map's method
+        ('teichmuller' or 'harmonic'), 'fit' (method 'fit'), 'correspondence', 'transfer'
+        or 'done'.
     fraction : float
         Estimated share of the whole run done so far, in [0, 1].
     message : str
         One line for a status bar.
     iteration : int or None
-        Iteration of the landmark map solver (its own count), else None.
+        Iteration of the landmark map solver or of the fit (their own counts), else None.
     mu_max : float or None
         Current `max |mu|` of the disk map during the landmark map stage, else None.
     """
@@ -132,7 +142,12 @@ class Registration(NamedTuple):
         ``inverted`` (the map made target onto source and inverted), ``method``,
         ``outside_points`` (source vertices snapped onto the target disk's boundary polygon;
         when inverted, onto that of the target mesh laid in the source's disk), ``seconds`` (per
-        stage, plus ``total`` and ``teichmuller``: the landmark map stage, whichever method).
+        stage, plus ``total`` and ``teichmuller``: the landmark map stage, whichever method),
+        and with method 'fit' ``fit_levels`` (per level of the fit: ``level``, ``points``,
+        ``smoothing`` (its stiffness: averaging rounds), ``residual`` (mean distance from the
+        registration to the fitted template over the vertices it follows, target units),
+        ``template_distance``, ``trusted``, ``mu_mean``, ``mu_max``, ``damping``; see
+        :class:`solver.fit.Fit`).
     """
 
     source_disk: np.ndarray
@@ -148,7 +163,7 @@ class Registration(NamedTuple):
     folded: np.ndarray
 
 
-def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method="teichmuller",
+def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method="fit",
              unmatched="free", workers="auto", callback=None):
     """Register a source surface onto a target surface with matching landmarks.
 
@@ -166,9 +181,12 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         Landmarks by name (a vertex id, or a point inside a face); matched by name.
     uv_t : (m_t,3,2) float64, optional
         Target UVs per face corner, transferred to the source.
-    method : {'teichmuller', 'harmonic'}
-        The disk map between the landmarks: the extremal (least `max |mu|`) or the
-        least-harmonic-energy map.
+    method : {'fit', 'teichmuller', 'harmonic'}
+        The disk map between the landmarks: 'fit' (the default) starts from the extremal
+        map and bends it, within the fold-free landmark-exact maps built by the linear
+        Beltrami solver, until the registration follows a non-rigid template fitted to the
+        target surface (:mod:`solver.fit`, docs/math.md section 11); 'teichmuller' is the
+        extremal map (least `max |mu|`), 'harmonic' the least-harmonic-energy map.
     unmatched : {'free', 'keep'}
         Teichmueller method: what to do with parts of either surface that have no
         counterpart on the other (a neck or ears one face lacks), found by a similarity
@@ -183,7 +201,8 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         lands its 43 unconstrained ibug points 1.17x as far from their partners as the
         closest-point baseline (the plain extremal map 1.82x); the Surrey face onto ICT's,
         inverted, 1.21x (plain 2.31x). 'keep' is the plain extremal map, which 'free' also
-        is where nothing is unmatched. The harmonic method ignores it.
+        is where nothing is unmatched. The fit starts from that map; the harmonic method
+        ignores it.
     workers : {'auto', 1, 2}
         Processes for the two disk conformal maps, which are independent: 2 maps the
         target in a forked worker process while this one maps the source. 'auto' means 2
@@ -210,14 +229,15 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
 
 
 def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
-                  method="teichmuller", unmatched="free", workers="auto"):
+                  method="fit", unmatched="free", workers="auto"):
     """Generator form of :func:`register`.
 
     Yields a :class:`Progress` at the start of every stage and once per landmark map
     iteration; returns the :class:`Registration` (as ``StopIteration.value``).
     Parameters are those of :func:`register`. The stages, in order, are the functions
     below it: the checks, the two disk conformal maps, the unmatched parts, the landmark
-    map between the disks, the dense correspondence, and the transfers with the summary.
+    map between the disks (and with method 'fit' its fit to the surfaces), the dense
+    correspondence, and the transfers with the summary.
     """
     _check_options(method, unmatched, workers)
     clock = _Clock()
@@ -226,11 +246,16 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     clock.lap("validate")
     uv_s, uv_td = yield from _disk_maps(V_s, F_s, V_t, F_t, workers, clock)
     yield Progress("align", _done_before("align"), f"Moebius alignment of {len(names)} landmarks")
-    free = _unmatched_parts(V_s, F_s, V_t, F_t, b_s, b_t, unmatched, method)
+    lm_method = "teichmuller" if method == "fit" else method
+    free = _unmatched_parts(V_s, F_s, V_t, F_t, b_s, b_t, unmatched, lm_method)
     clock.lap("align")
-    disk = yield from _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free)
-    clock.lap(method)
-    clock.seconds["teichmuller"] = clock.seconds[method]
+    disk = yield from _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, lm_method, free, method)
+    clock.lap(lm_method)
+    clock.seconds["teichmuller"] = clock.seconds[lm_method]
+    fitted = None
+    if method == "fit":
+        disk, fitted = yield from _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk)
+        clock.lap("fit")
     yield Progress("correspondence", _done_before("correspondence"),
                    f"locating {len(V_s)} source vertices in the target disk")
     locator, (face, bary, dist) = _correspondence(uv_td, F_t, disk)
@@ -246,6 +271,9 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     clock.seconds["total"] = time.perf_counter() - clock.start
     summary["seconds"] = clock.seconds
     summary["landmark_map_seconds"] = {k: float(v) for k, v in disk.lm.seconds.items()}
+    if fitted is not None:
+        summary["fit_levels"] = fitted.levels
+        summary["fit_seconds"] = {k: float(v) for k, v in fitted.seconds.items()}
     reg = Registration(
         source_disk=disk.source_disk,
         target_disk=np.asarray(uv_td, dtype=np.float64),
@@ -278,10 +306,20 @@ class _Clock:
         self.last = now
 
 
-def _done_before(stage):
+def _weights(method):
+    """``_WEIGHTS`` for ``method``: with 'fit', the fit takes its share from the landmark map's."""
+    if method != "fit":
+        return _WEIGHTS
+    w = dict(_WEIGHTS)
+    w["fit"] = _FIT_SHARE * w["landmark_map"]
+    w["landmark_map"] -= w["fit"]
+    return w
+
+
+def _done_before(stage, method="teichmuller"):
     """The share of the run done when ``stage`` (a key of ``_WEIGHTS``) starts."""
     done = 0.0
-    for key, weight in _WEIGHTS.items():
+    for key, weight in _weights(method).items():
         if key == stage:
             return done
         done += weight
@@ -387,17 +425,19 @@ class _DiskMap(NamedTuple):
     located: Optional[tuple]  # inverted: (face, bary, distance) of every source vertex
 
 
-def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free):
+def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, run_method=None):
     """Stage 'teichmuller' or 'harmonic': the landmark map between the disks, yielding
     Progress; made target onto source and inverted where ``free.weights_t`` says so and
-    the inverse folds nothing, else forward. Returns a :class:`_DiskMap`."""
+    the inverse folds nothing, else forward. Returns a :class:`_DiskMap`. (``run_method``,
+    the registration's method, only sets the progress fractions.)"""
     p = landmark_positions(b_s, uv_s, F_s)
     q = landmark_positions(b_t, uv_td, F_t)
-    done = _done_before("landmark_map")
+    done = _done_before("landmark_map", run_method or method)
+    share = _weights(run_method or method)["landmark_map"]
     yield Progress(method, done, f"{method} map between the disks")
     if free.weights_t is not None:
         M = fit_disk_moebius(q, p)
-        lm = yield from _disk_map_between(_aligned(M, uv_td, F_t), F_t, b_t, p, method, free.weights_t, done)
+        lm = yield from _disk_map_between(_aligned(M, uv_td, F_t), F_t, b_t, p, method, free.weights_t, done, share)
         # Each source vertex lies in one triangle of the target mesh as mapped into the
         # source's disk; the same barycentric weights in the target's disk invert the map.
         located = PointLocator(lm.w, F_t).locate(uv_s)
@@ -409,8 +449,28 @@ def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free):
         yield Progress(method, done, f"{method} map between the disks (forward)")
     M = fit_disk_moebius(p, q)
     uv_s = _aligned(M, uv_s, F_s)
-    lm = yield from _disk_map_between(uv_s, F_s, b_s, q, method, free.weights, done)
+    lm = yield from _disk_map_between(uv_s, F_s, b_s, q, method, free.weights, done, share)
     return _DiskMap(uv_s, np.asarray(lm.w, dtype=np.float64), lm.mu, lm, M, False, None)
+
+
+def _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk):
+    """Stage 'fit': the landmark map ``disk`` fitted to the surfaces (:mod:`solver.fit`),
+    yielding Progress. Returns the :class:`_DiskMap` of the fitted map (still ``inverted``
+    when the start was, but located afresh) and the :class:`solver.fit.Fit`."""
+    done = _done_before("fit", "fit")
+    share = _weights("fit")["fit"]
+    yield Progress("fit", done, f"fitting the map to the surfaces ({len(F_s)} faces)")
+    solver = FitSolver(V_s, F_s, V_t, F_t, disk.source_disk, uv_td, b_s, b_t, disk.disk_map)
+    gen = solver.iterate()
+    while True:
+        try:
+            st = next(gen)
+        except StopIteration as stop:
+            fitted = stop.value
+            break
+        yield Progress("fit", done + share * min(st.iteration / max(st.n_iterations, 1), 0.99), st.message,
+                       st.iteration)
+    return disk._replace(disk_map=fitted.w, disk_mu=fitted.mu, located=None), fitted
 
 
 def _correspondence(uv_td, F_t, disk):
@@ -418,7 +478,7 @@ def _correspondence(uv_td, F_t, disk):
     barycentric coordinates and snap distance of every source vertex. (An inverted map was
     made from the correspondence: the target faces and weights that placed each vertex.)"""
     locator = PointLocator(uv_td, F_t)
-    return locator, (disk.located if disk.inverted else locator.locate(disk.disk_map))
+    return locator, (disk.located if disk.located is not None else locator.locate(disk.disk_map))
 
 
 def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, dist, method):
@@ -453,9 +513,9 @@ def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, 
     }
 
 
-def _disk_map_between(uv, F, b, targets, method, weights, done):
-    """Run the landmark map of ``uv`` (``b`` to ``targets``), yielding Progress; returns it."""
-    w0 = _WEIGHTS["landmark_map"]
+def _disk_map_between(uv, F, b, targets, method, weights, done, w0):
+    """Run the landmark map of ``uv`` (``b`` to ``targets``), yielding Progress over the
+    share ``w0`` of the run; returns it."""
     gen = iter_landmark_map(uv, F, b, targets, method=method, weights=weights)
     frac_max = 0.0
     while True:
