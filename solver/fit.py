@@ -73,7 +73,7 @@ from .run_generator import run_generator
 from .unmatched import hole_fans, similarity
 
 #: Share of the source vertices in each template layer (at most ``MAX_LAYER_POINTS``).
-LAYERS = (0.5, 0.75, 1.0)
+LAYERS = (0.3, 0.6, 1.0)
 #: Template layers use at most this many vertices; the rest follow by interpolation.
 MAX_LAYER_POINTS = 12000
 #: Template iterations over all layers, and the averaging rounds of the first (decreasing
@@ -112,7 +112,7 @@ REPAIRS = 1
 EASES = 2
 REPAIR_RINGS = 2
 #: Tangent-line rounds of each sliding-boundary solve.
-SLIDE_ROUNDS = 3
+SLIDE_ROUNDS = 2
 
 
 class FitState(NamedTuple):
