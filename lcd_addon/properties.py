@@ -15,6 +15,8 @@ from bpy.props import (BoolProperty, EnumProperty, FloatProperty, IntProperty, P
 from .landmarks import DEFAULT_PREFIX
 
 METHODS = (
+    ("FIT", "Fit", "The Teichmüller map bent until the source follows the target surface between "
+     "the landmarks (lips, nostrils, jaw): still one-to-one and landmark-exact"),
     ("TEICHMULLER", "Teichmüller", "Extremal map: the smallest, most uniform angle distortion "
      "that matches the landmarks"),
     ("HARMONIC", "Harmonic", "Landmark-constrained harmonic map: least stretching energy, distortion gathered at the landmarks"),
@@ -34,7 +36,7 @@ class RegisterOptions:
     Scripts and the README call the operator's properties by these names.
     """
 
-    method: EnumProperty(name="Method", items=METHODS, default="TEICHMULLER")
+    method: EnumProperty(name="Method", items=METHODS, default="FIT")
     free_unmatched: BoolProperty(
         name="Free unmatched parts", default=True,
         description="Parts of either mesh with no counterpart on the other (a neck, ears) take "

@@ -53,7 +53,7 @@ def _scaled(gen, lo, hi):
 class _TransferJob:
     """Inputs of the registration, the registration (cached or stepped), the transfer."""
 
-    def __init__(self, context, *, source="", target="", method="TEICHMULLER",
+    def __init__(self, context, *, source="", target="", method="FIT",
                  free_unmatched=True, landmark_prefix="LM_", uv_map=""):
         self.t_start = time.perf_counter()
         self.uv_map = uv_map          # the target's UV map for its texture ('' = its own choice)

@@ -74,7 +74,7 @@ def main(argv=None):
     ap.add_argument("--template-object", help="or: name of the template object in the open .blend")
     ap.add_argument("--scans", nargs="+", required=True, help="scan OBJ files")
     ap.add_argument("--out", required=True, help="output folder")
-    ap.add_argument("--method", default="TEICHMULLER", choices=["TEICHMULLER", "HARMONIC"])
+    ap.add_argument("--method", default="TEICHMULLER", choices=["FIT", "TEICHMULLER", "HARMONIC"])
     ap.add_argument("--prefix", default="LM_", help="landmark vertex-group prefix")
     args = ap.parse_args(_argv() if argv is None else argv)
     if bool(args.template) == bool(args.template_object):

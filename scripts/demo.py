@@ -337,7 +337,7 @@ def write_registration(out, reg, folded):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
-    ap.add_argument("--method", default="teichmuller", choices=["teichmuller", "harmonic"])
+    ap.add_argument("--method", default="teichmuller", choices=["fit", "teichmuller", "harmonic"])
     ap.add_argument("--docs", default=None,
                     help="also copy mu.png and checkerboard.png here (make demo: docs/images)")
     args = ap.parse_args(argv)

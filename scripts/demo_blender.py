@@ -310,7 +310,7 @@ def main(argv=None):
     ap.add_argument("--docs", default=None,
                     help="also write the render here as demo_render.jpg, small enough to embed "
                          "(make demo: docs/images)")
-    ap.add_argument("--method", default="TEICHMULLER", choices=["TEICHMULLER", "HARMONIC"])
+    ap.add_argument("--method", default="TEICHMULLER", choices=["FIT", "TEICHMULLER", "HARMONIC"])
     args = ap.parse_args(argv)
     demo = Path(args.demo).resolve()
     need = ["source_face.obj", "target_face.obj", "source_face.landmarks.json",

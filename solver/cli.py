@@ -63,8 +63,9 @@ def build_parser():
                    help='source landmarks: {"name": vertex_id} or {"name": {"face": f, "bary": [a, b, c]}}')
     r.add_argument("--target-landmarks", required=True, metavar="B.json",
                    help="target landmarks, same names as the source's")
-    r.add_argument("--method", choices=("teichmuller", "harmonic"), default="teichmuller",
-                   help="map between the disks (default: teichmuller)")
+    r.add_argument("--method", choices=("fit", "teichmuller", "harmonic"), default="fit",
+                   help="map between the disks: fit (default: the Teichmueller map fitted to the "
+                   "surfaces between the landmarks), teichmuller (the extremal map) or harmonic")
     r.add_argument("--out", required=True, metavar="RESULT.npz", help="output .npz")
     r.add_argument("--summary", metavar="SUMMARY.json",
                    help="also write the summary (landmark_error, flipped_faces, mu_max, mu_mean, "
@@ -274,7 +275,8 @@ def _cmd_register(args):
         outputs[args.summary] = text.encode()
     write_outputs(outputs)
     if not reg.summary.get("converged", True):
-        _info(args, f"warning: the {args.method} map stopped after {reg.summary['iterations']} rounds "
+        which = "teichmuller map (the fit's start)" if args.method == "fit" else f"{args.method} map"
+        _info(args, f"warning: the {which} stopped after {reg.summary['iterations']} rounds "
                     "without meeting its stopping test (a further step would fold the map or the "
                     "rounds ran out); the result is fold-free and landmark-exact but not optimal")
     _info(args, "wrote " + ", ".join(str(k) for k in outputs))

@@ -327,7 +327,7 @@ def test_panel_lists_matched_and_missing_landmarks(fresh):
 def test_operator_and_scene_settings_share_the_options_and_their_defaults(fresh):
     # Scripts and the README call the operator's properties by these names and rely on
     # these defaults; the scene settings (the panel) offer the same options.
-    expected = dict(method="TEICHMULLER", free_unmatched=True, landmark_prefix="LM_", uv_map="",
+    expected = dict(method="FIT", free_unmatched=True, landmark_prefix="LM_", uv_map="",
                     output_uv=True, output_shape_key=True, output_distortion=True)
     assert tuple(expected) == fresh.properties.REGISTER_OPTIONS
     op_props = bpy.ops.lcd.register.get_rna_type().properties
