@@ -70,11 +70,13 @@ from .landmarks import landmark_positions
 from .linear_beltrami_solver import LinearBeltramiSolver
 from .locate_points import PointLocator
 from .run_generator import run_generator
+from .tolerances import LANDMARK_DISK
 from .unmatched import hole_fans, similarity
 
-#: Share of the source vertices in each template layer (at most ``MAX_LAYER_POINTS``).
+#: Share of the source vertices in each template layer; of ``MAX_LAYER_POINTS`` when the
+#: source has more (the rest then follow the finest layer by interpolation, and the
+#: smoothing, counted in neighbour rounds, keeps its extent on the surface).
 LAYERS = (0.3, 0.6, 1.0)
-#: Template layers use at most this many vertices; the rest follow by interpolation.
 MAX_LAYER_POINTS = 12000
 #: Template iterations over all layers, and the averaging rounds of the first (decreasing
 #: geometrically to 1 at the last).
@@ -266,7 +268,7 @@ class FitSolver:
         from scipy.spatial import cKDTree
 
         n = len(self.X)
-        k = min(int(round(share * n)), MAX_LAYER_POINTS)
+        k = int(round(share * min(n, MAX_LAYER_POINTS)))
         idx = np.arange(n) if k >= n else _voxel_subsample(self.X, k)
         idx = np.union1d(idx, self.lm_corners.ravel())
         K = len(idx)
@@ -440,7 +442,7 @@ class FitSolver:
         w = self.lm.pin(w, self.q)
         w[self.bnd] /= np.linalg.norm(w[self.bnd], axis=1, keepdims=True)
         folded = signed_areas(w, self.F_s) <= 0
-        exact = np.abs(self.lm.image(w[:, 0] + 1j * w[:, 1]) - (self.q[:, 0] + 1j * self.q[:, 1])).max() <= 1e-9
+        exact = np.abs(self.lm.image(w[:, 0] + 1j * w[:, 1]) - (self.q[:, 0] + 1j * self.q[:, 1])).max() <= LANDMARK_DISK
         if folded.any() or not exact or not _fold_free(w, self.F_s, self.bnd):
             return None, folded
         return w, None

@@ -32,3 +32,11 @@ CONSTANT_SPREAD = 0.05
 EXTREMAL_MEDIAN = 0.02
 #: Two exact convex solvers (interior point vs dual Newton) agree on mu to this.
 CONVEX_AGREE = 1e-5
+
+# --- the fit method ---
+#: A known smooth deformation of a bumpy disk: the fit's mean error, in mean edge lengths,
+#: is at most this (measured 0.19 at 1.5K faces) ...
+FIT_RECOVERY = 0.35
+#: ... and at most this share of the Teichmueller map's (measured 0.30; the Teichmueller
+#: map is 0.65 edge lengths off).
+FIT_GAIN = 0.5

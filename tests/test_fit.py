@@ -1,0 +1,176 @@
+"""The fit method (solver.fit; docs/math.md section 11), on generated meshes.
+
+A bumpy disk and the same disk with its bumps moved by a known smooth map (vertex i is
+vertex i): the fit finds that correspondence where the Teichmueller map, which sees only
+the landmarks and the conformal structure, does not; every map it passes through is
+fold-free and landmark-exact; its data term falls level by level. Also the closest points
+the fit reads and the pulled linear Beltrami solve it projects with.
+"""
+
+from functools import lru_cache
+
+import numpy as np
+import pytest
+
+from disk_meshes import planar_disk
+from tolerances import FIT_GAIN, FIT_RECOVERY, LANDMARK_REL
+
+from solver.beltrami_coefficient import signed_areas
+from solver.boundary_loop import boundary_loop
+from solver.closest_points import ClosestPoints, closest_point_barycentric
+from solver.fit import MAX_MU, FitSolver
+from solver.linear_beltrami_solver import LinearBeltramiSolver
+from solver.register import register
+from solver.tolerances import LANDMARK_DISK
+
+_BUMPS = ((0.3, 0.2, 0.25), (-0.35, 0.1, 0.2), (0.0, -0.4, 0.22), (0.1, 0.45, 0.18))
+_LANDMARKS = ((0.3, 0.2), (-0.35, 0.1), (0.0, -0.4), (0.1, 0.45), (-0.5, -0.4), (0.55, -0.3))
+
+
+def _height(x, y):
+    return sum(0.25 * np.exp(-((x - a) ** 2 + (y - b) ** 2) / s ** 2) for a, b, s in _BUMPS)
+
+
+@lru_cache(maxsize=None)
+def bumpy_pair(faces=1500, amp=0.15):
+    """(V_s, V_t, F, landmarks): a bumpy disk and the same surface with every vertex (and
+    so every bump) carried by the smooth map ``(x, y) + amp (sin(pi y), 0.8 sin(pi x)) (1 - r^2)``
+    of the disk onto itself; vertex i of the target is the true partner of vertex i."""
+    uv, F = planar_disk(faces, seed=1)
+    x, y = uv[:, 0], uv[:, 1]
+    damp = 1 - x * x - y * y
+    V_s = np.column_stack([x, y, _height(x, y)])
+    V_t = np.column_stack([x + amp * np.sin(np.pi * y) * damp, y + 0.8 * amp * np.sin(np.pi * x) * damp, _height(x, y)])
+    landmarks = {f"l{k}": int(np.argmin(np.linalg.norm(uv - p, axis=1))) for k, p in enumerate(_LANDMARKS)}
+    return V_s, V_t, F, landmarks
+
+
+@lru_cache(maxsize=None)
+def _registration(method):
+    V_s, V_t, F, L = bumpy_pair()
+    return register(V_s, F, V_t, F, L, L, method=method)
+
+
+def _mean_edge(V, F):
+    return float(np.linalg.norm(V[F[:, 0]] - V[F[:, 1]], axis=1).mean())
+
+
+def test_fit_recovers_a_known_smooth_deformation_the_teichmueller_map_misses():
+    V_s, V_t, F, L = bumpy_pair()
+    h = _mean_edge(V_s, F)
+    err = {m: float(np.linalg.norm(_registration(m).positions - V_t, axis=1).mean()) / h
+           for m in ("fit", "teichmuller")}
+    assert err["fit"] <= FIT_RECOVERY, err
+    assert err["fit"] <= FIT_GAIN * err["teichmuller"], err
+    s = _registration("fit").summary
+    assert s["method"] == "fit" and s["flipped_faces"] == 0
+    assert s["landmark_error_relative"] <= LANDMARK_REL
+    assert s["surface_folds"] <= _registration("teichmuller").summary["surface_folds"]
+
+
+def test_summary_reports_every_level_of_the_fit():
+    s = _registration("fit").summary
+    levels = s["fit_levels"]
+    assert [lv["level"] for lv in levels] == list(range(1, len(levels) + 1)) and len(levels) >= 2
+    for lv in levels:
+        assert {"points", "smoothing", "residual", "template_distance", "trusted", "mu_mean", "mu_max",
+                "damping"} <= set(lv)
+        assert 0 < lv["mu_mean"] <= lv["mu_max"] <= MAX_MU + 1e-12 and 0 < lv["trusted"] <= 1
+    assert [lv["smoothing"] for lv in levels] == sorted((lv["smoothing"] for lv in levels), reverse=True)
+    assert "fit" in s["seconds"] and s["seconds"]["teichmuller"] > 0
+
+
+def test_the_data_term_falls_level_by_level():
+    levels = _registration("fit").summary["fit_levels"]
+    dist = [lv["template_distance"] for lv in levels]
+    res = [lv["residual"] for lv in levels]
+    assert all(b < a for a, b in zip(dist, dist[1:])), dist  # the template reaches the target
+    assert all(b < a for a, b in zip(res, res[1:])), res  # and the map follows the template
+
+
+def test_every_map_of_the_fit_is_fold_free_and_landmark_exact():
+    V_s, V_t, F, L = bumpy_pair(faces=800)
+    teich = register(V_s, F, V_t, F, L, L, method="teichmuller")
+    b = [L[k] for k in teich.landmark_names]
+    solver = FitSolver(V_s, F, V_t, F, teich.source_disk, teich.target_disk, b, b, teich.disk_map)
+    q = teich.target_disk[b]
+    bnd = boundary_loop(F)
+    gen, states = solver.iterate(), 0
+    while True:
+        try:
+            st = next(gen)
+        except StopIteration as stop:
+            result = stop.value
+            break
+        states += 1
+        assert np.all(signed_areas(st.w, F) > 0)
+        assert np.abs(np.linalg.norm(st.w[bnd], axis=1) - 1).max() < 1e-12
+        assert np.abs(st.w[b] - q).max() <= LANDMARK_DISK
+    assert states >= len(solver.layers) and np.all(signed_areas(result.w, F) > 0)
+    assert np.abs(result.mu).max() <= MAX_MU + 1e-12
+    assert not np.array_equal(result.w, teich.disk_map)  # it did move
+
+
+def test_fit_of_a_surface_onto_itself_stays_the_identity():
+    V_s, _, F, L = bumpy_pair()
+    reg = register(V_s, F, V_s, F, L, L, method="fit")
+    err = np.linalg.norm(reg.positions - V_s, axis=1)
+    assert err.mean() <= 0.05 * _mean_edge(V_s, F) and reg.summary["flipped_faces"] == 0
+
+
+# --- what the fit reads -----------------------------------------------------------------
+
+
+def test_closest_point_barycentric_matches_a_dense_search():
+    rng = np.random.default_rng(3)
+    A, B, C = (rng.normal(size=(400, 3)) for _ in range(3))
+    P = rng.normal(size=(400, 3)) * 2
+    bary = closest_point_barycentric(P, A, B, C)
+    assert np.all(bary >= 0) and np.allclose(bary.sum(axis=1), 1)
+    best = np.linalg.norm(np.einsum("ij,ijk->ik", bary, np.stack([A, B, C], axis=1)) - P, axis=1)
+    s = np.linspace(0, 1, 61)
+    u, v = np.meshgrid(s, s)
+    keep = (u + v) <= 1
+    u, v = u[keep], v[keep]
+    grid = A[:, None] + u[None, :, None] * (B - A)[:, None] + v[None, :, None] * (C - A)[:, None]
+    dense = np.linalg.norm(grid - P[:, None], axis=2).min(axis=1)
+    assert np.all(best <= dense + 1e-12)
+    assert np.all(dense - best <= 0.03 * np.linalg.norm(B - A, axis=1).max())
+
+
+def test_closest_points_on_a_mesh_match_brute_force_near_it():
+    V_s, _, F, _ = bumpy_pair()
+    rng = np.random.default_rng(4)
+    h = _mean_edge(V_s, F)
+    Q = V_s[rng.integers(0, len(V_s), 300)] + rng.normal(0, 0.5 * h, (300, 3))
+    face, bary, dist = ClosestPoints(V_s, F).query(Q)
+    T = V_s[F]
+    allb = closest_point_barycentric(np.repeat(Q, len(F), axis=0), np.tile(T[:, 0], (len(Q), 1)),
+                                     np.tile(T[:, 1], (len(Q), 1)), np.tile(T[:, 2], (len(Q), 1)))
+    alld = np.linalg.norm(np.einsum("ij,ijk->ik", allb, np.tile(T, (len(Q), 1, 1))) - np.repeat(Q, len(F), axis=0),
+                          axis=1).reshape(len(Q), len(F))
+    assert np.allclose(dist, alld.min(axis=1), atol=1e-12)
+    assert np.allclose(np.linalg.norm(np.einsum("ij,ijk->ik", bary, T[face]) - Q, axis=1), dist)
+
+
+def test_pulled_beltrami_solve_between_the_map_and_its_targets():
+    uv, F = planar_disk(1500, seed=2)
+    S = LinearBeltramiSolver(uv, F)
+    b = np.array([int(np.argmin(np.linalg.norm(uv - p, axis=1))) for p in ((0.3, 0.1), (-0.2, -0.3), (0.0, 0.4))])
+    bnd = boundary_loop(F)
+    mu = np.zeros(len(F), complex)
+    plain, _ = S.slide_step(mu, b, uv[b], uv.copy(), bnd)
+    # no weight: the plain map; targets on the map itself: the same map
+    zero, _ = S.slide_step(mu, b, uv[b], uv.copy(), bnd, pull=(np.zeros(len(uv)), uv + 0.1))
+    same, _ = S.slide_step(mu, b, uv[b], uv.copy(), bnd, pull=(np.ones(len(uv)), plain))
+    assert np.abs(zero - plain).max() < 1e-6 and np.abs(same - plain).max() < 1e-6
+    # heavy weights: the map follows its targets (a smooth fold-free map with the same landmarks)
+    z = uv[:, 0] + 1j * uv[:, 1]
+    t = z + 0.05 * (1 - np.abs(z) ** 2) * np.sin(3 * z.real)
+    t = np.column_stack([t.real, t.imag])
+    t[b] = uv[b]
+    follow, _ = S.slide_step(mu, b, uv[b], uv.copy(), bnd, pull=(np.full(len(uv), 1e4), t))
+    inside = np.setdiff1d(np.arange(len(uv)), bnd)
+    assert np.abs(follow[inside] - t[inside]).max() < 1e-2 < np.abs(plain[inside] - t[inside]).max()
+    with pytest.raises(ValueError, match="pull must be"):
+        S.solve(mu, b, uv[b], pull=(-np.ones(len(uv)), t))
