@@ -78,6 +78,7 @@ from .unmatched import hole_fans, similarity
 #: smoothing, counted in neighbour rounds, keeps its extent on the surface).
 LAYERS = (0.3, 0.6, 1.0)
 MAX_LAYER_POINTS = 12000
+SMOOTH_NORMALS = True
 #: Template iterations over all layers, and the averaging rounds of the first (decreasing
 #: geometrically to 1 at the last).
 ITERATIONS = 60
@@ -276,7 +277,7 @@ class FitSolver:
         rows = np.repeat(np.arange(K), nb.shape[1])
         avg = sp.csr_matrix((np.full(nb.size, 1.0 / nb.shape[1]), (rows, nb.ravel())), shape=(K, K))
         normals_avg = None
-        if K < n:  # a coarse layer sees the surface at its own scale: normals over 6 neighbours
+        if K < n and SMOOTH_NORMALS:  # a coarse layer sees the surface at its own scale: normals over 6 neighbours
             nb6 = nb[:, :min(6, nb.shape[1])]
             normals_avg = sp.csr_matrix((np.ones(nb6.size), (np.repeat(np.arange(K), nb6.shape[1]), nb6.ravel())),
                                         shape=(K, K))

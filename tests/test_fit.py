@@ -174,3 +174,16 @@ def test_pulled_beltrami_solve_between_the_map_and_its_targets():
     assert np.abs(follow[inside] - t[inside]).max() < 1e-2 < np.abs(plain[inside] - t[inside]).max()
     with pytest.raises(ValueError, match="pull must be"):
         S.solve(mu, b, uv[b], pull=(-np.ones(len(uv)), t))
+
+
+def test_register_reports_the_fit_as_its_own_stage():
+    V_s, V_t, F, L = bumpy_pair(faces=800)
+    states = []
+    register(V_s, F, V_t, F, L, L, callback=states.append)  # 'fit' is the default
+    stages = [p.stage for p in states]
+    order = [st for i, st in enumerate(stages) if i == 0 or stages[i - 1] != st]
+    assert order == ["validate", "source_disk", "target_disk", "align", "teichmuller", "fit", "correspondence",
+                     "transfer", "done"]
+    fr = [p.fraction for p in states]
+    assert all(0 <= f <= 1 for f in fr) and all(b >= a for a, b in zip(fr, fr[1:]))
+    assert any(p.iteration for p in states if p.stage == "fit")

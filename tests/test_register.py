@@ -172,14 +172,22 @@ def test_register_demo_faces_properties(method):
     assert any(p.iteration is not None and p.mu_max is not None for p in states if p.stage == method)
 
 
-def test_register_a_mesh_to_itself_is_the_identity():
+#: The fit of a mesh onto itself drifts this far at most (fraction of the diagonal): its
+#: coarse template layers search correspondences with normals averaged at their own
+#: scale, which pulls a vertex a little off itself (measured 2.7e-4 on the demo face).
+FIT_IDENTITY_REL = 5e-4
+
+
+@pytest.mark.parametrize("method", ["teichmuller", "fit"])
+def test_register_a_mesh_to_itself_is_the_identity(method):
     from solver.register import register
 
     V, F, uv, L = demo_face("source", resolution=0.06)
-    reg = register(V, F, V, F, L, L, uv_t=uv)
-    assert np.abs(reg.positions - V).max() <= 1e-6 * _diag(V)
-    assert np.abs(reg.mu).max() < 1e-3
-    assert np.abs(reg.uv - uv).max() < 1e-6
+    reg = register(V, F, V, F, L, L, uv_t=uv, method=method)
+    tol = 1e-6 if method == "teichmuller" else FIT_IDENTITY_REL
+    assert np.abs(reg.positions - V).max() <= tol * _diag(V)
+    assert np.abs(reg.mu).max() < (1e-3 if method == "teichmuller" else 0.05)
+    assert np.abs(reg.uv - uv).max() < tol * 10
     assert reg.summary["flipped_faces"] == 0
     assert reg.summary["surface_folds"] == 0
     assert reg.folded.shape == (len(F),) and reg.folded.dtype == bool and not reg.folded.any()
@@ -323,7 +331,7 @@ def test_registration_and_its_reverse_have_the_same_dilatation():
     La, Lb = shared_landmarks("ict/ict_neutral_face.obj"), shared_landmarks("sfm/sfm_mean.obj")
     medians = []
     for (s, Ls, t, Lt) in ((a, La, b, Lb), (b, Lb, a, La)):
-        reg = register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched="keep")
+        reg = register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched="keep", method="teichmuller")
         mu = np.abs(beltrami_coefficient(reg.source_disk, s.F, reg.disk_map))
         medians.append(float(np.median(mu)))
     assert medians[0] > 0.1  # a far from conformal pair, so the check means something
@@ -349,7 +357,7 @@ def test_unmatched_parts_take_the_distortion_and_the_face_lines_up_better():
     baseline = float(np.linalg.norm(base - t.V[pt], axis=1).mean() / eye)
     errors = {}
     for mode in ("keep", "free"):
-        reg = register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched=mode)
+        reg = register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched=mode, method="teichmuller")
         assert reg.summary["flipped_faces"] == 0
         assert reg.summary["landmark_error_relative"] <= LANDMARK_REL
         errors[mode] = float(np.linalg.norm(reg.positions[ps] - t.V[pt], axis=1).mean() / eye)
@@ -359,7 +367,7 @@ def test_unmatched_parts_take_the_distortion_and_the_face_lines_up_better():
     assert errors["free"] < 0.85 * errors["keep"], errors
     assert errors["free"] <= 1.25 * baseline, (errors, baseline)  # the bar, in this mode
     # a mesh onto itself has nothing unmatched
-    reg = register(t.V, t.F, t.V, t.F, Lt, Lt, unmatched="free")
+    reg = register(t.V, t.F, t.V, t.F, Lt, Lt, unmatched="free", method="teichmuller")
     assert reg.summary["unmatched_faces"] == 0
 
 
@@ -379,7 +387,7 @@ def test_free_mode_slides_folds_away_instead_of_damping():
 
     s, t = shared_mesh("ict/ict_neutral_face.obj"), shared_mesh("ict/ict_random00_seed2024_smile.obj")
     L = shared_landmarks("ict/ict_neutral_face.obj")
-    reg = register(s.V, s.F, t.V, t.F, L, L, unmatched="free")
+    reg = register(s.V, s.F, t.V, t.F, L, L, unmatched="free", method="teichmuller")
     b = [L[n] for n in reg.landmark_names]
     far = unmatched_faces(s.V, s.F, t.V, t.F, s.V[b], t.V[b])
     assert far.sum() == reg.summary["unmatched_faces"] > 0
@@ -417,18 +425,18 @@ def test_bare_face_onto_one_with_a_neck_is_mapped_back_and_inverted(monkeypatch)
 
     s, t = shared_mesh("sfm/sfm_mean.obj"), shared_mesh("ict/ict_neutral_face.obj")
     Ls, Lt = shared_landmarks("sfm/sfm_mean.obj"), shared_landmarks("ict/ict_neutral_face.obj")
-    reg = reg_mod.register(s.V, s.F, t.V, t.F, Ls, Lt)
+    reg = reg_mod.register(s.V, s.F, t.V, t.F, Ls, Lt, method="teichmuller")
     sm = reg.summary
     assert sm["inverted"] and sm["unmatched_faces"] == 0 and sm["unmatched_target_faces"] > 0.1 * len(t.F)
     assert sm["flipped_faces"] == 0 and sm["landmark_error_relative"] <= LANDMARK_REL and sm["converged"]
     ours, baseline = _ibug_error(reg, s, t, "sfm", "ict", Ls, Lt)
-    plain = reg_mod.register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched="keep")
+    plain = reg_mod.register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched="keep", method="teichmuller")
     assert not plain.summary["inverted"]
     assert ours <= 1.25 * baseline and ours < 0.7 * _ibug_error(plain, s, t, "sfm", "ict", Ls, Lt)[0]
     # had the inverse folded a source triangle, the forward map is made instead, freeing
     # nothing: the plain extremal map
     monkeypatch.setattr(reg_mod, "_inverse_ok", lambda *a: False)
-    back = reg_mod.register(s.V, s.F, t.V, t.F, Ls, Lt)
+    back = reg_mod.register(s.V, s.F, t.V, t.F, Ls, Lt, method="teichmuller")
     assert not back.summary["inverted"] and back.summary["unmatched_target_faces"] == 0
     assert np.allclose(back.disk_map, plain.disk_map, atol=1e-9)
 
