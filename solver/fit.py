@@ -87,7 +87,9 @@ SMOOTHING_START = 60
 NEIGHBOURS = 10
 CORRESPONDENCE_NEIGHBOURS = 3
 #: Relative slack of the nearest-neighbour search (an approximate search is faster).
-SEARCH_EPS = 0.0
+SEARCH_EPS = 0.2
+#: Nearest target vertices whose faces the projection searches for closest points.
+CLOSEST_K = 1
 #: Normals enter the correspondence search scaled by this fraction of the RMS radius of the
 #: target's landmarks (a unit normal is then worth that length).
 NORMAL_SCALE = 0.3
@@ -245,7 +247,7 @@ class FitSolver:
         self.N_t = _vertex_normals(self.V_t, self.F_t)
         self.normal_scale = NORMAL_SCALE * self.radius
         self.tree6 = cKDTree(np.column_stack([self.V_t, self.normal_scale * self.N_t]))
-        self.closest = ClosestPoints(self.V_t, self.F_t)
+        self.closest = ClosestPoints(self.V_t, self.F_t, k=CLOSEST_K)
         # target faces that are no surface to land on: hole fans and faces at the boundary
         on_bnd = np.zeros(len(self.V_t), bool)
         on_bnd[boundary_loop(self.F_t)] = True
