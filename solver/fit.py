@@ -107,15 +107,22 @@ PULL = 1.0
 PULL_GROWTH = 1.0
 #: Bound on |mu| of the fitted maps.
 MAX_MU = 0.95
-#: Damping of a rebuilt coefficient that folds the map, tried in turn.
-DAMPING = (1.0, 0.5, 0.25, 0.125, 0.0625)
-#: A rebuilt map that folds is retried keeping the current coefficient on its folds grown
-#: by ``REPAIR_RINGS`` rings of faces (``REPAIRS`` times), then also without pulling there
-#: (``EASES`` times: where the map cannot follow the template), before its coefficient is
-#: damped towards the current one.
-REPAIRS = 1
+#: The faces of the pulled map that fold or exceed ``MAX_MU`` are re-solved on patches
+#: grown by these many rings of faces in turn (the rest of the map held); a coefficient
+#: re-solved on a patch may exceed the bound by ``MU_SLACK`` (the discrete solve follows
+#: its coefficient only that closely). Where that fails the pull is dropped around the
+#: trouble (``REPAIR_RINGS``) and the map pulled again, ``EASES`` times; after that the
+#: level keeps the previous map.
+UNTANGLE_RINGS = (2, 4, 8)
+MU_SLACK = 0.02
 EASES = 2
 REPAIR_RINGS = 2
+#: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation:
+#: the fit's systems change more between solves than the landmark map's (new weights, a new
+#: coefficient), so the last factorisation is kept as a preconditioner for longer (74K
+#: faces: a factorisation costs about 50 preconditioned steps).
+CG_RTOL = 1e-6
+MAX_CG = 60
 #: Tangent-line rounds of each sliding-boundary solve.
 SLIDE_ROUNDS = 2
 
@@ -167,7 +174,9 @@ class Fit:
         rounds at its start), ``residual`` (mean distance from the registration to the
         template over the trusted vertices, target units), ``template_distance`` (mean
         distance from the template to the target), ``trusted`` (share of vertices pulled),
-        ``mu_mean``, ``mu_max``, ``damping``.
+        ``mu_mean``, ``mu_max`` (of the level's map), ``accepted`` (False: no fold-free
+        landmark-exact map near the template with no more surface folds than the start was
+        found, and the level kept the previous map), ``surface_folds``.
     seconds : dict
         'setup', 'template', 'projection', 'total'.
     """
@@ -235,9 +244,9 @@ class FitSolver:
         self._setup_target()
         self._setup_source()
         self.layers = [self._layer(share) for share in LAYERS]
-        self.solver = LinearBeltramiSolver(self.uv_s, self.F_s)
-        self.solver.rtol = 1e-6
+        self.solver = LinearBeltramiSolver(self.uv_s, self.F_s, rtol=CG_RTOL, max_cg=MAX_CG)
         self.locator = PointLocator(self.uv_t, self.F_t)
+        self.start_folds = int(self.surface_folds(self.w0).sum())
         self.mu0 = beltrami_coefficient(self.uv_s, self.F_s, self.w0)
         self.setup_seconds = time.perf_counter() - t0
 
@@ -394,7 +403,7 @@ class FitSolver:
     # --- the projection onto landmark-exact disk maps -----------------------------------
     def _project(self, template, w, mu, pull=PULL):
         """The fold-free, landmark-exact disk map nearest the template (see the module
-        docstring); returns ``(w, mu, info)``."""
+        docstring); returns ``(w, mu, info)`` (``w, mu`` unchanged if none was found)."""
         face, bary, dist = self.closest.query(template)
         t = np.einsum("ij,ijk->ik", bary, self.uv_t[self.F_t[face]])
         limit = max(DATA_DISTANCE * float(np.median(dist)), DATA_FLOOR * self.radius)
@@ -402,60 +411,95 @@ class FitSolver:
         trusted[self.F_s[signed_areas(t, self.F_s) <= 0].ravel()] = False
         b, bc, ties = self.lm.constraints(self.q)
         weights = pull * trusted
-        keep = np.zeros(len(self.F_s), bool)  # faces that keep the current coefficient
-        damping, pulled, trial = 0.0, None, mu
-        for attempt in range(1 + REPAIRS + EASES):
-            if pulled is None:
-                pulled = w
-                for _ in range(SLIDE_ROUNDS):
-                    pulled, _ = self.solver.slide_step(self.mu0, b, bc, pulled, self.bnd, ties=ties,
-                                                       pull=(weights, t))
-                # where the pulled map folds its coefficient means nothing
-                keep |= signed_areas(pulled, self.F_s) <= 0
-                nu = _cap(beltrami_coefficient(self.uv_s, self.F_s, pulled), MAX_MU)
-            trial = np.where(keep, mu, nu)
-            w_new, folded = self._rebuild(trial, pulled, b, bc, ties)
-            if w_new is not None:
-                w, mu, damping = w_new, trial, 1.0
-                break
-            grown = _dilate(folded, self.F_s, REPAIR_RINGS)
-            keep |= grown  # first keep the current coefficient around the folds ...
-            if attempt >= REPAIRS:  # ... then also stop pulling there, and pull again
-                weights[self.F_s[_dilate(grown, self.F_s, REPAIR_RINGS)].ravel()] = 0.0
-                pulled = None
-        else:
-            for damp in DAMPING[1:]:
-                w_new, _ = self._rebuild(mu + damp * (trial - mu), w, b, bc, ties)
-                if w_new is not None:
-                    w, mu, damping = w_new, mu + damp * (trial - mu), damp
+        moved = False
+        for _ in range(1 + EASES):
+            pulled = w
+            for _ in range(SLIDE_ROUNDS):
+                pulled, _ = self.solver.slide_step(self.mu0, b, bc, pulled, self.bnd, ties=ties, pull=(weights, t))
+            pulled = self.lm.pin(pulled, self.q)
+            fixed, trouble = self._untangle(pulled, mu)
+            if fixed is not None:
+                folds = self.surface_folds(fixed, face)
+                if folds.sum() <= self.start_folds:
+                    w, moved = fixed, True
                     break
-        x = self._positions(w, face)
+                trouble = folds  # the map folds over on the target surface there
+            # where the map cannot follow the template: no pull there, and pull again
+            weights[self.F_s[_dilate(trouble, self.F_s, 2 * REPAIR_RINGS)].ravel()] = 0.0
+        mu = beltrami_coefficient(self.uv_s, self.F_s, w)
+        x = self._positions(w, face)[0]
         ok = np.flatnonzero(trusted)
         info = {"residual": float(np.linalg.norm(x[ok] - template[ok], axis=1).mean()) if len(ok) else 0.0,
                 "template_distance": float(dist.mean()), "trusted": float(trusted.mean()),
-                "mu_mean": float(np.abs(mu).mean()), "mu_max": float(np.abs(mu).max()), "damping": damping}
+                "mu_mean": float(np.abs(mu).mean()), "mu_max": float(np.abs(mu).max()), "accepted": moved,
+                "surface_folds": int(self.surface_folds(w, face).sum())}
         return w, mu, info
 
-    def _rebuild(self, mu, start, b, bc, ties):
-        """The map with coefficient ``mu`` (landmarks exact, boundary sliding) and None, or
-        None and the (m,) mask of the triangles it folds."""
-        w = start
-        for _ in range(SLIDE_ROUNDS):
-            w, _ = self.solver.slide_step(mu, b, bc, w, self.bnd, ties=ties)
-        w = self.lm.pin(w, self.q)
-        w[self.bnd] /= np.linalg.norm(w[self.bnd], axis=1, keepdims=True)
+    def _untangle(self, w, mu_prev):
+        """``w`` with the faces that fold or exceed ``MAX_MU`` (and rings of faces around
+        them) re-solved by the linear Beltrami solver for the capped coefficient (the
+        current one where ``w`` folds), the rest held. Returns the fold-free map and None,
+        or None and the faces still in trouble."""
+        nu = beltrami_coefficient(self.uv_s, self.F_s, w)
         folded = signed_areas(w, self.F_s) <= 0
+        bad = folded | (np.abs(nu) > MAX_MU)
+        trial = np.where(folded, mu_prev, _cap(nu, MAX_MU))
+        seen = bad.copy()
+        for rings in UNTANGLE_RINGS:
+            if not bad.any():
+                break
+            w = self._patch_solve(w, trial, _dilate(seen, self.F_s, rings))
+            folded = signed_areas(w, self.F_s) <= 0
+            nu = beltrami_coefficient(self.uv_s, self.F_s, w)
+            bad = folded | (np.abs(nu) > MAX_MU + MU_SLACK)
+            # faces still in trouble ask for less: the current coefficient where they fold,
+            # a tenth less distortion where they exceed the bound
+            trial = np.where(folded, mu_prev, np.where(bad, 0.9 * _cap(trial, MAX_MU), trial))
+            seen |= bad
         exact = np.abs(self.lm.image(w[:, 0] + 1j * w[:, 1]) - (self.q[:, 0] + 1j * self.q[:, 1])).max() <= LANDMARK_DISK
-        if folded.any() or not exact or not _fold_free(w, self.F_s, self.bnd):
-            return None, folded
+        if bad.any() or not exact or not _fold_free(w, self.F_s, self.bnd):
+            return None, bad
         return w, None
 
+    def _patch_solve(self, w, mu, patch):
+        """``w`` re-solved on the faces ``patch`` for the coefficient ``mu``: the linear
+        Beltrami system on the patch's inner vertices, the others (the patch's rim, the
+        circle, the landmarks' corners) held where ``w`` has them."""
+        from scipy.sparse.linalg import splu
+
+        inner = np.zeros(len(w), bool)
+        inner[self.F_s[patch].ravel()] = True
+        inner[self.F_s[~patch].ravel()] = False
+        inner[self.bnd] = False
+        inner[self.lm_corners.ravel()] = False
+        free = np.flatnonzero(inner)
+        if not len(free):
+            return w
+        K = self.solver.stiffness(mu)
+        Kf = K[free]
+        held = w.copy()
+        held[free] = 0.0
+        rhs = -(Kf @ held)
+        lu = splu(Kf[:, free].tocsc())
+        out = w.copy()
+        out[free] = np.column_stack([lu.solve(rhs[:, 0]), lu.solve(rhs[:, 1])])
+        return out
+
     def _positions(self, w, hint_faces):
-        """The registration at every source vertex: ``w`` located in the target disk."""
+        """The registration at every source vertex (``w`` located in the target disk), and
+        the target face each lands in."""
         from .transfer import transfer_positions
 
-        face, bary, _ = self.locator.locate(w, hint=hint_faces[:, None])
-        return transfer_positions(self.V_t, self.F_t, face, bary)
+        face, bary, _ = self.locator.locate(w, hint=None if hint_faces is None else hint_faces[:, None])
+        return transfer_positions(self.V_t, self.F_t, face, bary), face
+
+    def surface_folds(self, w, hint_faces=None):
+        """(m,) bool: source faces the registration through ``w`` folds over on the target
+        surface (as :func:`solver.register.register` counts them, ``summary['surface_folds']``)."""
+        from .register import _surface_folds  # register imports this module
+
+        x, face = self._positions(w, hint_faces)
+        return _surface_folds(self.F_s, self.V_t, self.F_t, x, w, face, self.locator)
 
 
 def iter_fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0):

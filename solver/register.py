@@ -146,7 +146,7 @@ class Registration(NamedTuple):
         and with method 'fit' ``fit_levels`` (per level of the fit: ``level``, ``points``,
         ``smoothing`` (its stiffness: averaging rounds), ``residual`` (mean distance from the
         registration to the fitted template over the vertices it follows, target units),
-        ``template_distance``, ``trusted``, ``mu_mean``, ``mu_max``, ``damping``; see
+        ``template_distance``, ``trusted``, ``mu_mean``, ``mu_max``, ``accepted``; see
         :class:`solver.fit.Fit`).
     """
 
