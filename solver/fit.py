@@ -246,7 +246,7 @@ class FitSolver:
         self.layers = [self._layer(share) for share in LAYERS]
         self.solver = LinearBeltramiSolver(self.uv_s, self.F_s, rtol=CG_RTOL, max_cg=MAX_CG)
         self.locator = PointLocator(self.uv_t, self.F_t)
-        self.start_folds = int(self.surface_folds(self.w0).sum())
+        self.start_folds = int(self._surface_folds(self.w0)[0].sum())
         self.mu0 = beltrami_coefficient(self.uv_s, self.F_s, self.w0)
         self.setup_seconds = time.perf_counter() - t0
 
@@ -411,7 +411,7 @@ class FitSolver:
         trusted[self.F_s[signed_areas(t, self.F_s) <= 0].ravel()] = False
         b, bc, ties = self.lm.constraints(self.q)
         weights = pull * trusted
-        moved = False
+        moved, seen = False, None
         for _ in range(1 + EASES):
             pulled = w
             for _ in range(SLIDE_ROUNDS):
@@ -419,20 +419,20 @@ class FitSolver:
             pulled = self.lm.pin(pulled, self.q)
             fixed, trouble = self._untangle(pulled, mu)
             if fixed is not None:
-                folds = self.surface_folds(fixed, face)
+                folds, x_face = self._surface_folds(fixed, face)
                 if folds.sum() <= self.start_folds:
-                    w, moved = fixed, True
+                    w, moved, seen = fixed, True, (folds, x_face)
                     break
                 trouble = folds  # the map folds over on the target surface there
             # where the map cannot follow the template: no pull there, and pull again
             weights[self.F_s[_dilate(trouble, self.F_s, 2 * REPAIR_RINGS)].ravel()] = 0.0
         mu = beltrami_coefficient(self.uv_s, self.F_s, w)
-        x = self._positions(w, face)[0]
+        folds, (x, _) = seen if seen is not None else self._surface_folds(w, face)
         ok = np.flatnonzero(trusted)
         info = {"residual": float(np.linalg.norm(x[ok] - template[ok], axis=1).mean()) if len(ok) else 0.0,
                 "template_distance": float(dist.mean()), "trusted": float(trusted.mean()),
                 "mu_mean": float(np.abs(mu).mean()), "mu_max": float(np.abs(mu).max()), "accepted": moved,
-                "surface_folds": int(self.surface_folds(w, face).sum())}
+                "surface_folds": int(folds.sum())}
         return w, mu, info
 
     def _untangle(self, w, mu_prev):
@@ -493,13 +493,14 @@ class FitSolver:
         face, bary, _ = self.locator.locate(w, hint=None if hint_faces is None else hint_faces[:, None])
         return transfer_positions(self.V_t, self.F_t, face, bary), face
 
-    def surface_folds(self, w, hint_faces=None):
+    def _surface_folds(self, w, hint_faces=None):
         """(m,) bool: source faces the registration through ``w`` folds over on the target
-        surface (as :func:`solver.register.register` counts them, ``summary['surface_folds']``)."""
+        surface (as :func:`solver.register.register` counts them, ``summary['surface_folds']``),
+        and ``(positions, target faces)`` of the registration."""
         from .register import _surface_folds  # register imports this module
 
         x, face = self._positions(w, hint_faces)
-        return _surface_folds(self.F_s, self.V_t, self.F_t, x, w, face, self.locator)
+        return _surface_folds(self.F_s, self.V_t, self.F_t, x, w, face, self.locator), (x, face)
 
 
 def iter_fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0):
