@@ -55,6 +55,7 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   fit where |mu| is large (sfm_ict 0.043 -> 0.064-0.085); capping alone costs little.
 """
 
+import os
 import time
 from dataclasses import dataclass, field
 from typing import NamedTuple, Optional
@@ -78,6 +79,7 @@ from .unmatched import hole_fans, similarity
 #: smoothing, counted in neighbour rounds, keeps its extent on the surface).
 LAYERS = (0.3, 0.6, 1.0)
 MAX_LAYER_POINTS = 12000
+CARRY_ROUNDS = 10
 SMOOTH_NORMALS = True
 #: Template iterations over all layers, and the averaging rounds of the first (decreasing
 #: geometrically to 1 at the last).
@@ -111,12 +113,16 @@ MAX_MU = 0.95
 #: grown by these many rings of faces in turn (the rest of the map held); a coefficient
 #: re-solved on a patch may exceed the bound by ``MU_SLACK`` (the discrete solve follows
 #: its coefficient only that closely). Where that fails the pull is dropped around the
-#: trouble (``REPAIR_RINGS``) and the map pulled again, ``EASES`` times; after that the
-#: level keeps the previous map.
-UNTANGLE_RINGS = (2, 4, 8)
+#: trouble (``REPAIR_RINGS``) and the map pulled again, ``EASES`` times; after the blends
+#: below the level keeps the previous map.
+UNTANGLE_RINGS = (2, 4, 8, 16)
+FILL_FANS = True
 MU_SLACK = 0.02
 EASES = 2
 REPAIR_RINGS = 2
+#: ... and then the maps part of the way (these shares) from the current map to the
+#: pulled one are tried.
+BLENDS = (0.5, 0.25)
 #: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation:
 #: the fit's systems change more between solves than the landmark map's (new weights, a new
 #: coefficient), so the last factorisation is kept as a preconditioner for longer (74K
@@ -246,6 +252,7 @@ class FitSolver:
         self.layers = [self._layer(share) for share in LAYERS]
         self.solver = LinearBeltramiSolver(self.uv_s, self.F_s, rtol=CG_RTOL, max_cg=MAX_CG)
         self.locator = PointLocator(self.uv_t, self.F_t)
+        self._ring = None
         self.start_folds = int(self._surface_folds(self.w0)[0].sum())
         self.mu0 = beltrami_coefficient(self.uv_s, self.F_s, self.w0)
         self.setup_seconds = time.perf_counter() - t0
@@ -265,7 +272,8 @@ class FitSolver:
     def _setup_source(self):
         n, m = len(self.V_s), len(self.F_s)
         self.fan_v = np.zeros(n, bool)
-        self.fan_v[self.F_s[hole_fans(self.V_s, self.F_s)].ravel()] = True
+        self.fans = hole_fans(self.V_s, self.F_s)
+        self.fan_v[self.F_s[self.fans].ravel()] = True
         self.incidence = sp.csr_matrix((np.ones(3 * m), (self.F_s.ravel(), np.repeat(np.arange(m), 3))),
                                        shape=(n, m))
         corners, bary = [], []
@@ -322,7 +330,7 @@ class FitSolver:
                 it += 1
                 yield FitState(li + 1, len(self.layers), it, ITERATIONS, rounds[it - 1], dist, w,
                                f"fit: level {li + 1}/{len(self.layers)}, iteration {it}/{ITERATIONS}")
-            template = base + spread @ D
+            template = base + self._carry(spread @ D, layer)
             seconds["template"] += time.perf_counter() - t0
             t0 = time.perf_counter()
             w, mu, info = self._project(template, w, mu, PULL * PULL_GROWTH ** li)
@@ -355,6 +363,25 @@ class FitSolver:
         rows = np.r_[np.repeat(off, 3), idx]
         cols = np.r_[j.ravel(), np.arange(K)]
         return sp.csr_matrix((np.r_[w.ravel(), np.ones(K)], (rows, cols)), shape=(n, K))
+
+    def _carry(self, D, layer):
+        """The layer's displacement carried to every vertex (n,3): on a layer of fewer
+        vertices than the mesh, the interpolated field smoothed by ``CARRY_ROUNDS`` rounds
+        of one-ring averaging (inverse-distance weights alone leave it piecewise flat, and
+        the closest points of such a template fold), the layer's own vertices kept."""
+        if len(layer.idx) == len(D) or CARRY_ROUNDS == 0:
+            return D
+        if self._ring is None:
+            n = len(D)
+            E = np.concatenate([self.F_s[:, [0, 1]], self.F_s[:, [1, 2]], self.F_s[:, [2, 0]]])
+            A = sp.csr_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n))
+            A = (A > 0).astype(np.float64) + sp.identity(n, format="csr")
+            self._ring = (sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A).tocsr()
+        keep = D[layer.idx].copy()
+        for _ in range(CARRY_ROUNDS):
+            D = self._ring @ D
+            D[layer.idx] = keep
+        return D
 
     def _landmark_bumps(self, layer, base):
         """Gaussian bumps (K,k) centred on the landmarks and the (k,k) system that makes the
@@ -412,20 +439,25 @@ class FitSolver:
         b, bc, ties = self.lm.constraints(self.q)
         weights = pull * trusted
         moved, seen = False, None
-        for _ in range(1 + EASES):
-            pulled = w
-            for _ in range(SLIDE_ROUNDS):
-                pulled, _ = self.solver.slide_step(self.mu0, b, bc, pulled, self.bnd, ties=ties, pull=(weights, t))
-            pulled = self.lm.pin(pulled, self.q)
-            fixed, trouble = self._untangle(pulled, mu)
+        for attempt in range(1 + EASES + len(BLENDS)):
+            if attempt <= EASES:
+                pulled = w
+                for _ in range(SLIDE_ROUNDS):
+                    pulled, _ = self.solver.slide_step(self.mu0, b, bc, pulled, self.bnd, ties=ties,
+                                                       pull=(weights, t))
+                pulled = self.lm.pin(pulled, self.q)
+                candidate = pulled
+            else:  # part of the way from the current map to the last pulled one
+                candidate = w + BLENDS[attempt - EASES - 1] * (pulled - w)
+            fixed, trouble = self._untangle(candidate, mu)
             if fixed is not None:
                 folds, x_face = self._surface_folds(fixed, face)
                 if folds.sum() <= self.start_folds:
                     w, moved, seen = fixed, True, (folds, x_face)
                     break
                 trouble = folds  # the map folds over on the target surface there
-            # where the map cannot follow the template: no pull there, and pull again
-            weights[self.F_s[_dilate(trouble, self.F_s, 2 * REPAIR_RINGS)].ravel()] = 0.0
+            if attempt < EASES:  # where the map cannot follow the template: no pull there
+                weights[self.F_s[_dilate(trouble, self.F_s, 2 * REPAIR_RINGS)].ravel()] = 0.0
         mu = beltrami_coefficient(self.uv_s, self.F_s, w)
         folds, (x, _) = seen if seen is not None else self._surface_folds(w, face)
         ok = np.flatnonzero(trusted)
@@ -444,6 +476,14 @@ class FitSolver:
         folded = signed_areas(w, self.F_s) <= 0
         bad = folded | (np.abs(nu) > MAX_MU)
         trial = np.where(folded, mu_prev, _cap(nu, MAX_MU))
+        if FILL_FANS and self.fans.any():
+            # the fans closing holes are no surface: filled conformally from their rims
+            trial = np.where(self.fans, 0, trial)
+            w = self._patch_solve(w, trial, self.fans)
+            folded = signed_areas(w, self.F_s) <= 0
+            nu = beltrami_coefficient(self.uv_s, self.F_s, w)
+            bad = folded | (np.abs(nu) > MAX_MU)
+            trial = np.where(folded & ~self.fans, mu_prev, np.where(self.fans, 0, _cap(nu, MAX_MU)))
         seen = bad.copy()
         for rings in UNTANGLE_RINGS:
             if not bad.any():
@@ -458,6 +498,9 @@ class FitSolver:
             seen |= bad
         exact = np.abs(self.lm.image(w[:, 0] + 1j * w[:, 1]) - (self.q[:, 0] + 1j * self.q[:, 1])).max() <= LANDMARK_DISK
         if bad.any() or not exact or not _fold_free(w, self.F_s, self.bnd):
+            if os.environ.get("FITDBG"):
+                print("untangle fails:", int(bad.sum()), "bad,", int((signed_areas(w, self.F_s) <= 0).sum()), "folded, max |mu|",
+                      float(np.abs(beltrami_coefficient(self.uv_s, self.F_s, w)).max()))
             return None, bad
         return w, None
 
