@@ -123,12 +123,11 @@ REPAIR_RINGS = 2
 #: ... and then the maps part of the way (these shares) from the current map to the
 #: pulled one are tried.
 BLENDS = (0.5, 0.25)
-#: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation:
-#: the fit's systems change more between solves than the landmark map's (new weights, a new
-#: coefficient), so the last factorisation is kept as a preconditioner for longer (74K
-#: faces: a factorisation costs about 50 preconditioned steps).
+#: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation
+#: (74K faces: 25 steps, 3 factorisations and 133 steps in all, 7.0 s; 60 steps, 1 and 377,
+#: 8.3 s).
 CG_RTOL = 1e-6
-MAX_CG = 60
+MAX_CG = 25
 #: Tangent-line rounds of each sliding-boundary solve.
 SLIDE_ROUNDS = 2
 
@@ -441,8 +440,8 @@ class FitSolver:
         moved, seen = False, None
         for attempt in range(1 + EASES + len(BLENDS)):
             if attempt <= EASES:
-                pulled = w
-                for _ in range(SLIDE_ROUNDS):
+                pulled = w if attempt == 0 else pulled  # a re-pull starts from the last pull
+                for _ in range(SLIDE_ROUNDS if attempt == 0 else 1):
                     pulled, _ = self.solver.slide_step(self.mu0, b, bc, pulled, self.bnd, ties=ties,
                                                        pull=(weights, t))
                 pulled = self.lm.pin(pulled, self.q)
@@ -518,7 +517,7 @@ class FitSolver:
         free = np.flatnonzero(inner)
         if not len(free):
             return w
-        K = self.solver.stiffness(mu)
+        K = self.solver.stiffness(mu, faces=np.flatnonzero(patch))
         Kf = K[free]
         held = w.copy()
         held[free] = 0.0

@@ -67,13 +67,16 @@ class LinearBeltramiSolver:
         self.factorizations = 0
         self.cg_iterations = 0
 
-    def stiffness(self, mu):
+    def stiffness(self, mu, faces=None):
         """The stiffness matrix `K(mu)` (n,n), symmetric positive semi-definite.
 
         Parameters
         ----------
         mu : (m,) complex128
             Beltrami coefficient per face, `|mu| < 1`.
+        faces : (k,) int64, optional
+            Assemble only these faces (the rows of vertices whose every face is among them
+            are those of the whole matrix).
 
         Returns
         -------
@@ -82,20 +85,32 @@ class LinearBeltramiSolver:
         mu = np.asarray(mu, dtype=np.complex128)
         if mu.shape != (len(self.F),):
             raise ValueError(f"mu must be ({len(self.F)},) complex, got shape {mu.shape}")
-        r, t = mu.real, mu.imag
+        if faces is None:
+            vals = self._element_matrices(mu, slice(None))
+            data = np.bincount(self._slot, weights=vals.ravel(), minlength=self._nnz)
+            return sp.csr_matrix((data, self._indices, self._indptr), shape=(self.n, self.n))
+        faces = np.asarray(faces, dtype=np.int64)
+        vals = self._element_matrices(mu, faces)
+        Ff = self.F[faces]
+        rows = np.repeat(Ff, 3, axis=1).ravel()
+        cols = np.tile(Ff, (1, 3)).ravel()
+        return sp.csr_matrix((vals.ravel(), (rows, cols)), shape=(self.n, self.n))
+
+    def _element_matrices(self, mu, idx):
+        """(k,3,3) P1 stiffness of the faces ``idx`` for the coefficient ``mu`` (docs/math.md section 3)."""
+        r, t = mu.real[idx], mu.imag[idx]
         s = 1.0 - r * r - t * t
         if np.any(s <= 0):
-            f = int(np.argmax(s <= 0))
+            f = int(np.arange(len(mu))[idx][np.argmax(s <= 0)])
             raise SolveError(f"|mu| >= 1 on face {f} (|mu| = {abs(mu[f]):.4g}): not a diffeomorphism")
-        a11 = ((r - 1) ** 2 + t * t) / s * self.area
-        a12 = -2 * t / s * self.area
-        a22 = ((1 + r) ** 2 + t * t) / s * self.area
-        gx, gy = self._gx, self._gy
-        vals = (a11[:, None, None] * gx[:, :, None] * gx[:, None, :]
+        area = self.area[idx]
+        a11 = ((r - 1) ** 2 + t * t) / s * area
+        a12 = -2 * t / s * area
+        a22 = ((1 + r) ** 2 + t * t) / s * area
+        gx, gy = self._gx[idx], self._gy[idx]
+        return (a11[:, None, None] * gx[:, :, None] * gx[:, None, :]
                 + a12[:, None, None] * (gx[:, :, None] * gy[:, None, :] + gy[:, :, None] * gx[:, None, :])
                 + a22[:, None, None] * gy[:, :, None] * gy[:, None, :])
-        data = np.bincount(self._slot, weights=vals.ravel(), minlength=self._nnz)
-        return sp.csr_matrix((data, self._indices, self._indptr), shape=(self.n, self.n))
 
     def _area_form(self):
         # Twice the signed image area as a quadratic form in [u; v]: area = 1/2 sum over
