@@ -27,7 +27,8 @@ from .landmark_map import LandmarkMap, LandmarkMapSolver, LandmarkMapState, iter
 from .linear_beltrami_solver import LinearBeltramiSolver, linear_beltrami_solve
 from .quadratic_differentials import quadratic_differential_rows
 
-# 7. registration and the dense correspondence
+# 7. registration and the dense correspondence, the fit to the surfaces
+from .fit import Fit, FitSolver, FitState, fit, iter_fit
 from .locate_points import PointLocator, locate_points
 from .register import Progress, Registration, iter_register, register
 
@@ -50,8 +51,9 @@ __all__ = [
     "LandmarkMap", "LandmarkMapSolver", "LandmarkMapState", "LinearBeltramiSolver", "beltrami_coefficient",
     "harmonic_step", "iter_landmark_map", "landmark_map", "linear_beltrami_solve",
     "quadratic_differential_rows", "teichmuller_step",
-    # 7. registration and the dense correspondence
-    "PointLocator", "Progress", "Registration", "iter_register", "locate_points", "register",
+    # 7. registration and the dense correspondence, the fit to the surfaces
+    "Fit", "FitSolver", "FitState", "PointLocator", "Progress", "Registration", "fit", "iter_fit", "iter_register",
+    "locate_points", "register",
     # 8. transfer
     "BakeResult", "bake_texture", "iter_bake_texture", "transfer_corner_uvs", "transfer_offsets",
     "transfer_positions", "transfer_shape_keys",
