@@ -19,15 +19,19 @@ keeps the map itself in the space the paper models:
    bumps centred on the landmarks) puts the template's landmarks exactly on the target's.
 2. **Projection** (after each layer): each template vertex's closest target point gives
    a target-disk position `t_i`; the disk map follows them by the linear Beltrami solve
-   with a pull `sum c_i |f_i - t_i|^2` (:meth:`LinearBeltramiSolver.solve`, landmarks
-   exact, boundary sliding on the circle), where the confidence `c_i` is 0 for parts with
-   no counterpart: template vertices far from the target (``DATA_DISTANCE``), those whose
-   closest point is on the target's boundary or in its hole fans, the source's own hole
-   fans, and the corners of triangles the `t_i` fold. The Beltrami coefficient of that map,
-   capped at ``MAX_MU``, is rebuilt by the linear Beltrami solver (Lam and Lui, SIAM J.
-   Imaging Sci. 7(4), 2014); if the rebuilt map folds, the coefficient is damped towards
-   the last fold-free one. So every map the fit reports is fold-free in the disk,
-   landmark-exact, and built from a Beltrami coefficient with `|mu| <= MAX_MU`.
+   of the Teichmueller coefficient with a pull `sum c_i |f_i - t_i|^2`
+   (:meth:`LinearBeltramiSolver.solve`, landmarks exact, boundary sliding on the circle),
+   where the confidence `c_i` is 0 for parts with no counterpart: template vertices far
+   from the target (``DATA_DISTANCE``), those whose closest point is on the target's
+   boundary or in its hole fans, the source's own hole fans, and the corners of triangles
+   the `t_i` fold. Where that map folds or its coefficient exceeds ``MAX_MU``, patches
+   around those faces are solved again by the linear Beltrami system for the capped
+   coefficient (the hole fans filled conformally), the rest held (the idea of Lam and Lui's
+   quasi-conformal hybrid registration, SIAM J. Imaging Sci. 7(4), 2014: move the
+   coefficient, rebuild the map). A level's map is kept only if it is fold-free,
+   landmark-exact, within ``MAX_MU + MU_SLACK`` and folds over on the target surface no
+   more often than the start; a fold-free PL map is the linear Beltrami solution for its
+   own coefficient (docs/math.md section 11), so every kept map is in the paper's space.
 
 Tried and measured on benchmarks/pairs.py (error in target outer-eye distances, mean over
 the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; Teichmueller
@@ -52,10 +56,17 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   inlier weights: no gain; zero force at the source's unmatched parts and the target's
   boundary: worse on the homologous pairs (ict_smile 0.033 -> 0.040).
 - The projection: smoothing mu (Laplacian, weight 0.5) moves the rebuilt map far from the
-  fit where |mu| is large (sfm_ict 0.043 -> 0.064-0.085); capping alone costs little.
+  fit where |mu| is large (sfm_ict 0.043 -> 0.064-0.085); capping alone costs little. The
+  current coefficient as the pull's regulariser (instead of the Teichmueller one) drifts
+  level by level (sfm_ict 0.044 -> 0.058). A global rebuild from the capped coefficient,
+  damped towards the current one where it folds: the same errors, 3-5x the time (74K faces,
+  15 s of projection), and at 74K more surface folds than the start.
+- Chosen (this module): 0.029 / 0.042 / 0.018 / 0.012 / 0.044, surface folds 14 / 16 / 3 /
+  1 / 19 (Teichmueller 15 / 16 / 9 / 3 / 21). On ict_sfm no level is kept: each folds over
+  on the target more often than the Teichmueller map (25 against 16, about half of them in
+  the hole fans); without that rule it reaches 0.030.
 """
 
-import os
 import time
 from dataclasses import dataclass, field
 from typing import NamedTuple, Optional
@@ -79,7 +90,12 @@ from .unmatched import hole_fans, similarity
 #: smoothing, counted in neighbour rounds, keeps its extent on the surface).
 LAYERS = (0.3, 0.6, 1.0)
 MAX_LAYER_POINTS = 12000
+#: A coarse layer's displacement carried to the other vertices is smoothed by this many
+#: rounds of one-ring averaging (inverse-distance weights alone leave it piecewise flat).
 CARRY_ROUNDS = 10
+#: A coarse layer searches its correspondences with normals averaged over 6 neighbours
+#: (measured: without, ict_smile 0.029 -> 0.030, ict_sfm 0.031 -> 0.035; the identity
+#: then drifts by 2.7e-4 of the diagonal, see tests/test_register.py).
 SMOOTH_NORMALS = True
 #: Template iterations over all layers, and the averaging rounds of the first (decreasing
 #: geometrically to 1 at the last).
@@ -105,8 +121,6 @@ DATA_FLOOR = 0.01
 #: Weight of the pull towards the template's disk positions, per vertex, against the
 #: Beltrami energy (resolution independent: both are O(1) per vertex).
 PULL = 1.0
-#: ... times this per level (the regularisation decreases).
-PULL_GROWTH = 1.0
 #: Bound on |mu| of the fitted maps.
 MAX_MU = 0.95
 #: The faces of the pulled map that fold or exceed ``MAX_MU`` are re-solved on patches
@@ -116,7 +130,6 @@ MAX_MU = 0.95
 #: trouble (``REPAIR_RINGS``) and the map pulled again, ``EASES`` times; after the blends
 #: below the level keeps the previous map.
 UNTANGLE_RINGS = (2, 4, 8, 16)
-FILL_FANS = True
 MU_SLACK = 0.02
 EASES = 2
 REPAIR_RINGS = 2
@@ -332,7 +345,7 @@ class FitSolver:
             template = base + self._carry(spread @ D, layer)
             seconds["template"] += time.perf_counter() - t0
             t0 = time.perf_counter()
-            w, mu, info = self._project(template, w, mu, PULL * PULL_GROWTH ** li)
+            w, mu, info = self._project(template, w, mu)
             seconds["projection"] += time.perf_counter() - t0
             info.update(level=li + 1, points=int(len(layer.idx)), smoothing=int(start_rounds))
             levels.append(info)
@@ -475,7 +488,7 @@ class FitSolver:
         folded = signed_areas(w, self.F_s) <= 0
         bad = folded | (np.abs(nu) > MAX_MU)
         trial = np.where(folded, mu_prev, _cap(nu, MAX_MU))
-        if FILL_FANS and self.fans.any():
+        if self.fans.any():
             # the fans closing holes are no surface: filled conformally from their rims
             trial = np.where(self.fans, 0, trial)
             w = self._patch_solve(w, trial, self.fans)
@@ -497,9 +510,6 @@ class FitSolver:
             seen |= bad
         exact = np.abs(self.lm.image(w[:, 0] + 1j * w[:, 1]) - (self.q[:, 0] + 1j * self.q[:, 1])).max() <= LANDMARK_DISK
         if bad.any() or not exact or not _fold_free(w, self.F_s, self.bnd):
-            if os.environ.get("FITDBG"):
-                print("untangle fails:", int(bad.sum()), "bad,", int((signed_areas(w, self.F_s) <= 0).sum()), "folded, max |mu|",
-                      float(np.abs(beltrami_coefficient(self.uv_s, self.F_s, w)).max()))
             return None, bad
         return w, None
 
