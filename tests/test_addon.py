@@ -403,7 +403,7 @@ def test_register_writes_every_output(fresh):
     assert fresh.panels.LCD_PT_result.poll(bpy.context)
     fresh.panels.LCD_PT_result.draw(SimpleNamespace(layout=_Layout(log)), bpy.context)
     labels = [kw.get("text") for name, _a, kw in log if name == "label"]
-    assert "Src -> Tgt (Teichmuller)" in labels
+    assert "Src -> Tgt (Fit)" in labels
     assert any(t.startswith("Landmarks: 7, error") for t in labels)
     assert f"|mu| max {summary.mu_max:.3f}, mean {summary.mu_mean:.3f}" in labels
 
@@ -475,13 +475,16 @@ def test_register_maps_polygons_and_corners(fresh):
     bpy.ops.object.mode_set(mode="OBJECT")
     n_quads = sum(p.loop_total == 4 for p in src.data.polygons)
     assert n_quads > 100
-    assert bpy.ops.lcd.register(source="Src", target="Tgt") == {"FINISHED"}
+    # (the Teichmueller method: the fit's discrete choices follow the float32 rounding of
+    # Blender's coordinates, so its mu would agree to about 1e-2 only)
+    assert bpy.ops.lcd.register(source="Src", target="Tgt", method="TEICHMULLER") == {"FINISHED"}
 
     # The solver on the same triangles (Blender's loop triangles) gives mu per triangle;
     # each polygon carries its worst triangle's.
     from bl_ext.lcd_pytest.lcd.solver.register import register
     tris = fresh.mesh_data.loop_triangles(src.data)
-    R = register(co(src), tris.F, co(tgt), fresh.mesh_data.loop_triangles(tgt.data).F, lm, lm)
+    R = register(co(src), tris.F, co(tgt), fresh.mesh_data.loop_triangles(tgt.data).F, lm, lm,
+                 method="teichmuller")
     worst = np.zeros(len(src.data.polygons))
     np.maximum.at(worst, tris.polygon, np.abs(R.mu))
     mu_abs = attribute(src, "lcd_mu_abs")
@@ -751,7 +754,7 @@ def test_modal_run_finishes_like_execute(fresh):
     stages = {t.split()[1] for t in ctx.workspace.texts if t}
     assert "teichmuller" in stages and len(stages) >= 3      # the status bar follows the stages
     modal_key = shape_key_co(src, "LCD_Target")
-    assert bpy.ops.lcd.register(source="Src", target="Tgt") == {"FINISHED"}
+    assert bpy.ops.lcd.register(source="Src", target="Tgt", method="TEICHMULLER") == {"FINISHED"}
     assert np.abs(shape_key_co(src, "LCD_Target") - modal_key).max() < 1e-6
 
 
