@@ -33,7 +33,7 @@ def mesh_lines(obj, prefix=landmarks.DEFAULT_PREFIX):
 
 
 def _describe(obj, prefix):
-    from ..solver.pieces import what_it_is
+    from ..solver import what_it_is
 
     me = obj.data
     V = mesh_data.vertex_positions(me)

@@ -13,6 +13,7 @@ from .io import Mesh, read_mesh, write_obj
 from .landmarks import (FacePoint, landmark_from_weights, landmark_positions, match_landmarks, read_landmarks,
                         validate_landmarks)
 from .validate import validate_mesh
+from .pieces import mesh_pieces, what_it_is
 
 # 2. disk conformal map
 from .disk_conformal_map import disk_conformal_map
@@ -27,7 +28,8 @@ from .landmark_map import LandmarkMap, LandmarkMapSolver, LandmarkMapState, iter
 from .linear_beltrami_solver import LinearBeltramiSolver, linear_beltrami_solve
 from .quadratic_differentials import quadratic_differential_rows
 
-# 7. registration and the dense correspondence
+# 7. registration and the dense correspondence, the fit to the surfaces
+from .fit import Fit, FitSolver, FitState, fit, iter_fit
 from .locate_points import PointLocator, locate_points
 from .register import Progress, Registration, iter_register, register
 
@@ -41,7 +43,8 @@ __all__ = [
     "LCDError", "LandmarkError", "MeshError", "SolveError",
     # 1. mesh and landmark input, checks
     "FacePoint", "Mesh", "boundary_loop", "landmark_from_weights", "landmark_positions", "match_landmarks",
-    "read_landmarks", "read_mesh", "validate_landmarks", "validate_mesh", "write_obj",
+    "mesh_pieces", "read_landmarks", "read_mesh", "validate_landmarks", "validate_mesh", "what_it_is",
+    "write_obj",
     # 2. disk conformal map
     "disk_conformal_map",
     # 3. alignment
@@ -50,8 +53,9 @@ __all__ = [
     "LandmarkMap", "LandmarkMapSolver", "LandmarkMapState", "LinearBeltramiSolver", "beltrami_coefficient",
     "harmonic_step", "iter_landmark_map", "landmark_map", "linear_beltrami_solve",
     "quadratic_differential_rows", "teichmuller_step",
-    # 7. registration and the dense correspondence
-    "PointLocator", "Progress", "Registration", "iter_register", "locate_points", "register",
+    # 7. registration and the dense correspondence, the fit to the surfaces
+    "Fit", "FitSolver", "FitState", "PointLocator", "Progress", "Registration", "fit", "iter_fit", "iter_register",
+    "locate_points", "register",
     # 8. transfer
     "BakeResult", "bake_texture", "iter_bake_texture", "transfer_corner_uvs", "transfer_offsets",
     "transfer_positions", "transfer_shape_keys",
