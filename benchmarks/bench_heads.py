@@ -2,7 +2,7 @@
 smiling, onto the SFM face and back, onto MediaPipe's face with its iris pieces, and a
 closed head (its skin with the neck capped) onto the full head.
 
-    python benchmarks/bench_heads.py [--repeat 3] [--no-cli]
+    python benchmarks/bench_heads.py [--repeat 3] [--no-cli] [--methods teichmuller fit]
 
 For every pair: seconds (median of ``--repeat`` in-process runs in one process, wall and
 CPU: on a shared machine the CPU time is what an idle one takes), the share of the run
@@ -35,6 +35,7 @@ from register_baseline import closest_point_baseline  # noqa: E402
 
 from solver import read_landmarks, read_mesh, register  # noqa: E402
 from solver.boundary_loop import boundary_loops  # noqa: E402
+from solver import pieces  # noqa: E402
 from solver.pieces import fill_opening, mesh_pieces  # noqa: E402
 
 HEAD, SMILE = "heads/ict_head_neutral.obj", "heads/ict_head_neutral_smile.obj"
@@ -60,13 +61,15 @@ def closed_head():
     return V, F, None, lm
 
 
-def timed(src, tgt, repeat):
+def timed(src, tgt, repeat, method):
     """Median seconds per stage over ``repeat`` runs (and ``cpu``: the process's CPU time,
     what an idle machine's wall clock would be for the serial part), the last registration."""
     runs, reg = [], None
     for _ in range(repeat):
+        pieces._MADE.clear()          # a cold run: no disk kept from the last one
         c0 = time.process_time()
-        reg = register(src[0], src[1], tgt[0], tgt[1], src[3], tgt[3], uv_t=tgt[2], uv_s=src[2], workers=1)
+        reg = register(src[0], src[1], tgt[0], tgt[1], src[3], tgt[3], uv_t=tgt[2], uv_s=src[2], workers=1,
+                       method=method)
         runs.append(dict(reg.summary["seconds"], cpu=time.process_time() - c0))
     med = {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
     return med, reg
@@ -124,7 +127,7 @@ def report(name, sec, reg, extra):
     pieces = sec["topology"] + sec["carry"]
     print(f"{name}: {sec['total']:.2f} s wall, {sec['cpu']:.2f} s CPU (openings and pieces {sec['topology']:.2f} + {sec['carry']:.2f} s = "
           f"{100 * pieces / sec['total']:.0f}%, focus {sec['focus']:.2f} s = {100 * sec['focus'] / sec['total']:.0f}%, "
-          f"landmark map {sec['teichmuller']:.2f} s), {s['iterations']} iterations, focus '{s['focus']['rule']}', "
+          f"landmark map {sec['teichmuller']:.2f} s, fit {sec.get('fit', 0.0):.2f} s), {s['iterations']} iterations, focus '{s['focus']['rule']}', "
           f"registered {s['registered_faces']} of {len(reg.registered)} triangles, "
           f"surface folds {s['surface_folds']}, flipped {s['flipped_faces']}, "
           f"landmark error {s['landmark_error']:.1e}, inverted {s['inverted']}")
@@ -132,12 +135,12 @@ def report(name, sec, reg, extra):
         print(line)
 
 
-def cli_seconds(repeat):
+def cli_seconds(repeat, method):
     with tempfile.TemporaryDirectory() as tmp:
         args = [sys.executable, "-m", "solver", "register", str(DATA / HEAD), str(DATA / SMILE),
                 "--source-landmarks", str(DATA / (HEAD[:-4] + ".landmarks.json")),
                 "--target-landmarks", str(DATA / (SMILE[:-4] + ".landmarks.json")),
-                "--out", str(Path(tmp) / "r.npz"), "--quiet"]
+                "--out", str(Path(tmp) / "r.npz"), "--quiet", "--method", method]
         out, cpu = [], []
         for _ in range(repeat):
             t, c = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -152,23 +155,26 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-cli", action="store_true")
+    ap.add_argument("--methods", nargs="+", default=["teichmuller", "fit"])
     a = ap.parse_args(argv)
     head, smile, sfm, mp = load(HEAD), load(SMILE), load(SFM), load(MEDIAPIPE)
-    sec, reg = timed(head, smile, a.repeat)
-    report("ICT head -> ICT head smiling", sec, reg, per_piece(head, smile, reg))
-    for name, src, tgt, kinds in (("ICT head -> SFM face", head, sfm, ("ict", "sfm")),
-                                  ("SFM face -> ICT head", sfm, head, ("sfm", "ict"))):
-        sec, reg = timed(src, tgt, a.repeat)
-        report(name, sec, reg, ["  " + ibug_ratio(src, tgt, reg, kinds)])
-    sec, reg = timed(head, mp, a.repeat)
-    report("ICT head -> MediaPipe face with iris", sec, reg, ["  " + chin_ratio(head, mp, reg)])
     closed = closed_head()
-    sec, reg = timed(closed, head, a.repeat)
-    report(f"closed ICT skin ({len(closed[1])} triangles) -> ICT head", sec, reg, [])
-    if not a.no_cli:
-        med, runs, cpu = cli_seconds(a.repeat)
-        print(f"command line, ICT head -> ICT head smiling, start to exit: median {med:.2f} s "
-              f"({', '.join(f'{x:.2f}' for x in runs)}), CPU {cpu:.2f} s over all its processes")
+    for method in a.methods:
+        print(f"--- method {method}")
+        sec, reg = timed(head, smile, a.repeat, method)
+        report("ICT head -> ICT head smiling", sec, reg, per_piece(head, smile, reg))
+        for name, src, tgt, kinds in (("ICT head -> SFM face", head, sfm, ("ict", "sfm")),
+                                      ("SFM face -> ICT head", sfm, head, ("sfm", "ict"))):
+            sec, reg = timed(src, tgt, a.repeat, method)
+            report(name, sec, reg, ["  " + ibug_ratio(src, tgt, reg, kinds)])
+        sec, reg = timed(head, mp, a.repeat, method)
+        report("ICT head -> MediaPipe face with iris", sec, reg, ["  " + chin_ratio(head, mp, reg)])
+        sec, reg = timed(closed, head, a.repeat, method)
+        report(f"closed ICT skin ({len(closed[1])} triangles) -> ICT head", sec, reg, [])
+        if not a.no_cli:
+            med, runs, cpu = cli_seconds(a.repeat, method)
+            print(f"command line, ICT head -> ICT head smiling, start to exit: median {med:.2f} s "
+                  f"({', '.join(f'{x:.2f}' for x in runs)}), CPU {cpu:.2f} s over all its processes")
 
 
 if __name__ == "__main__":

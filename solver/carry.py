@@ -116,18 +116,20 @@ def piece_carry(V, X, pieces, V_reg, X_reg):
     from scipy.spatial import cKDTree
 
     X = np.array(X, dtype=np.float64)
-    tree = cKDTree(V_reg)
+    tree = cKDTree(V_reg, balanced_tree=False, compact_nodes=False)
+    k = min(16, len(V_reg))
     for ids in pieces:
         P = V[ids]
         c = P.mean(axis=0)
         radius = float(np.linalg.norm(P - c, axis=1).max())
         gap = float(tree.query(P)[0].min())
         sigma = max(gap + radius, 1e-12)
-        near = np.asarray(tree.query_ball_point(c, NEAR * sigma + radius), dtype=np.int64)
+        d = np.maximum(np.linalg.norm(V_reg - c, axis=1) - radius, 0.0)
+        near = np.flatnonzero(d <= NEAR * sigma)
         if len(near) < 4:
-            near = tree.query(c, k=min(16, len(V_reg)))[1]
-        d = np.maximum(np.linalg.norm(V_reg[near] - c, axis=1) - radius, 0.0)
-        s, R, t = weighted_similarity(V_reg[near], X_reg[near], np.exp(-(d / sigma) ** 2) + 1e-12)
+            near = np.asarray(tree.query(c, k=k)[1]).ravel()
+        w = np.exp(-(d[near] / sigma) ** 2) + 1e-12
+        s, R, t = weighted_similarity(V_reg[near], X_reg[near], w)
         X[ids] = s * P @ R.T + t
     return X
 

@@ -131,9 +131,9 @@ def shape_key_co(obj, name):
 
 def attribute(obj, name):
     a = obj.data.attributes[name]
-    width = {"FLOAT": 1, "FLOAT2": 2, "FLOAT_COLOR": 4}[a.data_type]
-    key = {"FLOAT": "value", "FLOAT2": "vector", "FLOAT_COLOR": "color"}[a.data_type]
-    out = np.empty(len(a.data) * width, np.float32)
+    width = {"FLOAT": 1, "FLOAT2": 2, "FLOAT_COLOR": 4, "BOOLEAN": 1}[a.data_type]
+    key = {"FLOAT": "value", "FLOAT2": "vector", "FLOAT_COLOR": "color", "BOOLEAN": "value"}[a.data_type]
+    out = np.empty(len(a.data) * width, bool if a.data_type == "BOOLEAN" else np.float32)
     a.data.foreach_get(key, out)
     return out.reshape(len(a.data), width).squeeze()
 
@@ -816,3 +816,45 @@ def test_invoke_in_background_runs_to_the_end_and_prints_progress(fresh, capfd):
     assert "teichmuller" in stages and len(stages) >= 3
     pct = [int(l.split()[2].rstrip("%")) for l in lines]
     assert pct == sorted(pct)
+
+
+def test_pieces_and_openings_are_shown_before_and_registered_with_every_output(fresh):
+    """A source with an eye opening and an eyeball piece (MediaPipe's face, faces around the
+    right eye removed, a small sphere behind it): the panel's lines tell what it is before the
+    run; the run writes every output on the whole object, lcd_registered false and lcd_mu_abs
+    -1 on the eyeball, its own UVs kept in LCD_Transfer."""
+    from helpers import sphere_mesh
+
+    mesh_info = importlib.import_module(PACKAGE + ".lcd_addon.mesh_info")
+    m = shared_mesh("mediapipe/canonical_face_model.obj")
+    lm = shared_landmarks("mediapipe/canonical_face_model.obj")
+    eye = (m.V[lm["right_eye_outer"]] + m.V[lm["right_eye_inner"]]) / 2
+    hole = np.linalg.norm(m.V[m.F].mean(axis=1) - eye, axis=1) < 0.5
+    Ve, Fe = sphere_mesh(1, 0.4, eye - [0, 0, 0.6])
+    V = np.vstack([m.V, Ve])
+    F = np.vstack([m.F[~hole], Fe + len(m.V)])
+    uv = np.concatenate([m.uv[~hole], np.full((len(Fe), 3, 2), 0.5)])
+    src = make_object("Src", V, F, uv=uv)
+    tgt = make_object("Tgt", m.V * [1.1, 0.95, 1.0], m.F, uv=m.uv)
+    add_landmarks(fresh, src, lm)
+    add_landmarks(fresh, tgt, lm)
+    lines = mesh_info.mesh_lines(src)
+    assert lines[0].startswith("2 pieces: piece 0 (with the landmarks") and "1 carried (32)" in lines[0]
+    assert lines[1].startswith("outer loop (the circle)") and lines[2].startswith("1 opening(s) filled")
+    assert bpy.ops.lcd.register(source="Src", target="Tgt", method="TEICHMULLER") == {"FINISHED"}
+    reg = attribute(src, "lcd_registered").astype(bool)
+    mu_abs = attribute(src, "lcd_mu_abs")
+    n_face = int((~hole).sum())
+    assert reg[:n_face].all() and not reg[n_face:].any()
+    assert np.all(mu_abs[n_face:] == -1.0) and np.all((mu_abs[:n_face] >= 0) & (mu_abs[:n_face] < 1))
+    K = shape_key_co(src, "LCD_Target")
+    assert K.shape == (len(V), 3) and np.isfinite(K).all()
+    me = src.data
+    t = np.empty(len(me.loops) * 2, np.float32)
+    me.uv_layers["LCD_Transfer"].uv.foreach_get("vector", t)
+    t = t.reshape(-1, 2)
+    assert np.allclose(t[3 * n_face:], 0.5)                      # the eyeball keeps its UVs
+    s = bpy.context.scene.lcd.summary
+    assert s.registered_faces == n_face and s.triangles == len(F)
+    assert "1 opening(s) filled" in s.done_source and "1 pieces carried" in s.done_source
+    assert "1 (32)" in s.done_source

@@ -163,6 +163,32 @@ def test_an_opening_is_filled_and_every_vertex_written(case):
     assert "opening(s) filled" in p.stderr
 
 
+def test_a_second_piece_is_carried_and_every_vertex_written(case):
+    """A source of two pieces: the disk and a small sphere above it (carried); landmarks on
+    both pieces are refused in one line naming the pieces."""
+    from helpers import sphere_mesh
+
+    Ve, Fe = sphere_mesh(1, 0.1, (0.2, 0.1, 0.3))
+    V, F = np.vstack([case.V, Ve]), np.vstack([case.F, Fe + len(case.V)])
+    src = write_obj(case.tmp / "two.obj", V, F)
+    p = case.register(src, None, None, None, "--outer-boundary", str(1 + 3 * 5 * 4))
+    assert p.returncode == 0, p.stderr
+    z = np.load(case.out)
+    assert z["positions"].shape == (len(V), 3) and np.isfinite(z["positions"]).all()
+    assert z["registered"].tolist() == [True] * len(case.F) + [False] * len(Fe)
+    assert np.isnan(z["mu"][len(case.F):]).all() and np.isnan(z["disk_map"][len(case.V):]).all()
+    assert z["target_face"].max() < len(case.F) and "1 other piece(s) carried (32 faces)" in p.stderr
+    case.out.unlink()
+    bad = case.tmp / "both.json"
+    bad.write_text(json.dumps({**GOOD_LM, "d": len(case.V) + 2}))
+    assert_bad(case.register(src, None, bad), case.out, str(bad), "2 pieces", "piece 1 (32 faces): landmark 'd'")
+
+
+def test_outer_boundary_must_be_on_a_loop(case):
+    p = case.register(None, None, None, None, "--outer-boundary", "0")
+    assert_bad(p, case.out, str(case.src), "vertex 0, which is on none of its boundary loops")
+
+
 def test_non_manifold_edge(case):
     from test_validate import interior_edge
 
