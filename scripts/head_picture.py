@@ -96,11 +96,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=str(REPO / "out" / "heads"))
     ap.add_argument("--docs", help="also copy head_mu.png into this folder")
+    ap.add_argument("--method", default="fit", choices=("fit", "teichmuller", "harmonic"))
     a = ap.parse_args(argv)
     (h, lm), (smile, lm_s), (sfm, lm_f) = (load("heads/ict_head_neutral.obj"),
                                            load("heads/ict_head_neutral_smile.obj"), load("sfm/sfm_mean.obj"))
-    r1 = register(h.V, h.F, smile.V, smile.F, lm, lm_s, uv_t=smile.uv, uv_s=h.uv)
-    r2 = register(h.V, h.F, sfm.V, sfm.F, lm, lm_f)
+    r1 = register(h.V, h.F, smile.V, smile.F, lm, lm_s, uv_t=smile.uv, uv_s=h.uv, method=a.method)
+    r2 = register(h.V, h.F, sfm.V, sfm.F, lm, lm_f, method=a.method)
     fp, _, _ = mesh_pieces(h.F, len(h.V))
     cap = float(np.ceil(np.quantile(np.abs(r1.mu[r1.registered]), 0.99) / 0.05) * 0.05)
     fig, axs = plt.subplots(1, 4, figsize=(16, 5.6))
@@ -115,7 +116,7 @@ def main(argv=None):
     axs[2].legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, -0.16), fontsize=9, frameon=False)
     cb = fig.colorbar(plt.cm.ScalarMappable(norm=Normalize(0, cap), cmap=CMAP), ax=axs[:2], fraction=0.03,
                       pad=0.01, extend="max")
-    cb.set_label("|mu| of the registered faces (0: angles kept)")
+    cb.set_label(f"|mu| of the registered faces (0: angles kept), method {a.method}")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     fig.savefig(out / "head_mu.png", dpi=70, facecolor="white")

@@ -202,19 +202,20 @@ def closest_points(V, F, Q, k=1):
     Q = np.asarray(Q, dtype=np.float64)
     if len(Q) == 0:
         return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
-    T = V[F]
     used = np.unique(F)
     k = min(k, len(used))
     _, nv = cKDTree(V[used], balanced_tree=False, compact_nodes=False).query(Q, k=k)
     nv = used[np.asarray(nv).reshape(len(Q), k)]
     cand = np.concatenate([_faces_at(F, len(V), nv[:, i], 8) for i in range(k)], axis=1)
-    rows = np.repeat(np.arange(len(Q)), cand.shape[1])
+    width = cand.shape[1]
     f = cand.ravel()
-    bary = _closest_point_bary(Q[rows], T[f, 0], T[f, 1], T[f, 2])
-    P = np.einsum("ij,ijk->ik", bary, T[f])
-    d2 = ((P - Q[rows]) ** 2).sum(axis=1).reshape(len(Q), -1)
+    A, B, C = V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]
+    q = np.repeat(Q, width, axis=0)
+    bary = _closest_point_bary(q, A, B, C)
+    P = bary[:, :1] * A + bary[:, 1:2] * B + bary[:, 2:] * C
+    d2 = ((P - q) ** 2).sum(axis=1).reshape(len(Q), width)
     best = np.argmin(d2, axis=1)
-    pick = np.arange(len(Q)) * cand.shape[1] + best
+    pick = np.arange(len(Q)) * width + best
     return f[pick], bary[pick], np.sqrt(d2[np.arange(len(Q)), best])
 
 

@@ -9,9 +9,10 @@ were added by fills. Here the disk results become whole-mesh outputs:
   one that lands in a fill of the target keeps its position on the fill and reads its
   target face and barycentric coordinates (so its UV) at the closest point of the target's
   registered faces;
-- every other vertex is carried (:mod:`solver.carry`) and reads its target face at the
-  closest point of the target (of its registered faces for what was cut from the source's
-  registered piece, of all its faces for the other pieces);
+- every other vertex is carried (:mod:`solver.carry`); what was cut from the source's
+  registered piece reads its target face at the closest point of the target's registered
+  faces, a vertex of another piece at its counterpart on a target piece of the same mesh,
+  or where the registered vertex nearest to its carried position lands;
 - faces of the source's other pieces keep their own UVs when the source's are given;
 - ``mu`` and the disk maps are NaN off the registered part (``registered`` says where).
 """
@@ -19,6 +20,7 @@ were added by fills. Here the disk results become whole-mesh outputs:
 from typing import NamedTuple
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .carry import closest_points, harmonic_carry, piece_carry, template_pieces, weighted_similarity
 from .pieces import mesh_pieces
@@ -174,7 +176,7 @@ def _target_points(src, tgt, V_t, F_t, X, rows, reg_v, disk, known, reached, pai
         tbary[ids_s, c % 3] = 1.0
         done[ids_s] = True
     far = np.flatnonzero(~reached & ~done)
-    if len(far):
-        f, b, _ = closest_points(V_t, F_t, X[far])
-        tface[far], tbary[far] = f, b
+    if len(far):   # other pieces: where the registered vertex nearest to them lands
+        j = cKDTree(X[reg_v], balanced_tree=False, compact_nodes=False).query(X[far])[1]
+        tface[far], tbary[far] = tface[reg_v[j]], tbary[reg_v[j]]
     return tface, tbary, int(np.count_nonzero(~ok))
