@@ -25,6 +25,7 @@ from .moebius import fit_disk_moebius
 from .run_generator import run_generator
 from .transfer import transfer_corner_uvs, transfer_positions
 from .tolerances import LANDMARK_DISK
+from .unfold import relax_folds
 from .unmatched import hole_fans, unmatched_faces
 from .validate import validate_mesh
 from . import worker
@@ -52,7 +53,8 @@ _WEIGHTS = {
     "target_disk": 0.10,
     "align": 0.01,
     "landmark_map": 0.67,
-    "correspondence": 0.06,
+    "correspondence": 0.05,
+    "unfold": 0.01,
     "transfer": 0.04,
 }
 
@@ -64,7 +66,7 @@ class Progress(NamedTuple):
     ----------
     stage : str
         'validate', 'source_disk', 'target_disk', 'align', the method name
-        ('teichmuller' or 'harmonic'), 'correspondence', 'transfer' or 'done'.
+        ('teichmuller' or 'harmonic'), 'correspondence', 'unfold', 'transfer' or 'done'.
     fraction : float
         Estimated share of the whole run done so far, in [0, 1].
     message : str
@@ -125,8 +127,11 @@ class Registration(NamedTuple):
         over the target's bounding box diagonal), ``landmark_error_disk`` (in the target
         disk), ``flipped_faces`` (source faces whose disk map has non-positive signed area),
         ``surface_folds`` (morphed faces facing away from the target surface
-        where they land; `mu` cannot show these, see above), ``mu_max``, ``mu_mean`` (of
-        ``mu``), ``disk_mu_max``, ``disk_mu_mean`` (of `f`), ``iterations``, ``converged``
+        where they land; `mu` cannot show these, see above), ``unfold`` (``folds_before``: the
+        surface folds before the last stage, :func:`solver.unfold.relax_folds`, laid them
+        along the target; ``vertices_moved``), ``mu_max``, ``mu_mean`` (of ``|mu|``, weighted
+        by the source faces' areas), ``disk_mu_max``, ``disk_mu_mean`` (of `f`, the same
+        way), ``iterations``, ``converged``
         (the landmark map met its stopping test; see :class:`solver.landmark_map.LandmarkMap`),
         ``unmatched_faces`` (freed with ``unmatched='free'``), ``unmatched_target_faces`` and
         ``inverted`` (the map made target onto source and inverted), ``method``,
@@ -217,7 +222,8 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     iteration; returns the :class:`Registration` (as ``StopIteration.value``).
     Parameters are those of :func:`register`. The stages, in order, are the functions
     below it: the checks, the two disk conformal maps, the unmatched parts, the landmark
-    map between the disks, the dense correspondence, and the transfers with the summary.
+    map between the disks, the dense correspondence, the unfold stage (every method ends
+    with it: :mod:`solver.unfold`), and the transfers with the summary.
     """
     _check_options(method, unmatched, workers)
     clock = _Clock()
@@ -235,13 +241,15 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
                    f"locating {len(V_s)} source vertices in the target disk")
     locator, (face, bary, dist) = _correspondence(uv_td, F_t, disk)
     clock.lap("correspondence")
+    yield Progress("unfold", _done_before("unfold"), "laying folded triangles along the target")
+    relaxed = relax_folds(V_s, F_s, V_t, F_t, uv_td, disk.disk_map, face, bary, _fixed(F_s, b_s), locator)
+    disk, face, bary, positions, folded = _after_unfold(disk, F_s, relaxed)
+    clock.lap("unfold")
     yield Progress("transfer", _done_before("transfer"), "morph, UVs and distortion")
-    positions = transfer_positions(V_t, F_t, face, bary)
     uv = None if uv_t is None else transfer_corner_uvs(uv_t, F_s, face, bary)
     mu = beltrami_coefficient(V_s, F_s, positions)
-    folded = _surface_folds(F_s, V_t, F_t, positions, disk.disk_map, face, locator)
     summary = _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, dist,
-                       method)
+                       method, relaxed)
     clock.lap("transfer")
     clock.seconds["total"] = time.perf_counter() - clock.start
     summary["seconds"] = clock.seconds
@@ -421,7 +429,8 @@ def _correspondence(uv_td, F_t, disk):
     return locator, (disk.located if disk.inverted else locator.locate(disk.disk_map))
 
 
-def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, dist, method):
+def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, dist, method,
+             relaxed):
     """Stage 'transfer': the summary of :class:`Registration` (but for the seconds)."""
     # The registration at each landmark: f at the source landmark, then phi_T^{-1}.
     f_p = landmark_positions(b_s, disk.disk_map, F_s)
@@ -439,16 +448,17 @@ def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, 
         "landmark_errors": {nm: float(e) for nm, e in zip(names, err)},
         "flipped_faces": int(np.count_nonzero(signed_areas(disk.disk_map, F_s) <= 0)),
         "surface_folds": int(np.count_nonzero(folded)),
+        "unfold": {"folds_before": relaxed.folds_before, "vertices_moved": int(np.count_nonzero(relaxed.moved))},
         "mu_max": float(np.abs(mu).max()),
-        "mu_mean": float(np.abs(mu).mean()),
+        "mu_mean": area_weighted_mean(np.abs(mu), V_s, F_s),
         "disk_mu_max": float(np.abs(disk.disk_mu).max()),
-        "disk_mu_mean": float(np.abs(disk.disk_mu).mean()),
+        "disk_mu_mean": area_weighted_mean(np.abs(disk.disk_mu), V_s, F_s),
         "iterations": int(disk.lm.iterations),
         "converged": bool(disk.lm.converged),
         "unmatched_faces": free.n,
         "unmatched_target_faces": free.n_t if disk.inverted else 0,
         "inverted": disk.inverted,
-        "outside_points": int(np.count_nonzero(dist > 0)),
+        "outside_points": int(np.count_nonzero((dist > 0) & ~relaxed.moved)),
         "moebius": {"a": [float(np.real(disk.M.a)), float(np.imag(disk.M.a))], "theta": float(disk.M.theta)},
     }
 
@@ -507,28 +517,36 @@ def _disk_map_job(V, F):
     return disk_conformal_map(V, F)
 
 
-def _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):
-    """Source faces whose morphed triangle faces away from the target surface: (m_s,) bool.
+def area_weighted_mean(x, V, F):
+    """The mean of a per-face quantity ``x`` (m,) over the surface ``V, F``: weighted by
+    the faces' areas (the summary's ``mu_mean``; a mesh's small faces do not count more)."""
+    T = V[F]
+    area = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    total = float(area.sum())
+    return float(np.dot(area, x) / total) if total > 0 else float(np.mean(x))
 
-    A morphed triangle (straight between its corners' images) is compared with the target
-    surface where it lands: where the normals of the target faces its three corners land in
-    all agree with its own (positive dot products), it is not folded; otherwise it is judged
-    against the target face that contains the image of its centroid. (Interpolated vertex
-    normals, or the corners' faces alone, would flag the identity map itself where the
-    target creases sharply, e.g. at the eyelids.)
-    """
-    n_t = np.cross(V_t[F_t[:, 1]] - V_t[F_t[:, 0]], V_t[F_t[:, 2]] - V_t[F_t[:, 0]])
-    P = positions[F_s]
-    n_s = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    corner_faces = face[F_s]
-    dots = np.einsum("ijk,ik->ij", n_t[corner_faces], n_s)
-    folded = np.zeros(len(F_s), dtype=bool)
-    unsure = np.flatnonzero(np.any(dots < 0, axis=1))
-    if len(unsure):
-        c = disk_map[F_s[unsure]].mean(axis=1)
-        tf, _, _ = locator.locate(c, hint=corner_faces[unsure])
-        folded[unsure] = np.einsum("ij,ij->i", n_t[tf], n_s[unsure]) < 0
-    return folded
+
+def _fixed(F_s, b_s):
+    """(n_s,) bool: the source vertices the unfold stage must not move: the boundary, the
+    landmark vertices and the corners of every face holding a landmark."""
+    fixed = np.zeros(int(F_s.max()) + 1, dtype=bool)
+    fixed[boundary_loop(F_s)] = True
+    for lm in b_s:
+        if is_face_point(lm):
+            fixed[F_s[int(lm.face if hasattr(lm, "face") else lm[0])]] = True
+        else:
+            fixed[int(lm)] = True
+    return fixed
+
+
+def _after_unfold(disk, F_s, relaxed):
+    """The disk map and correspondence after :func:`solver.unfold.relax_folds`: ``disk``
+    (its map and Beltrami coefficient updated where vertices moved), face, bary, positions
+    and the fold mask."""
+    if relaxed.moved.any():
+        disk = disk._replace(disk_map=relaxed.disk_map,
+                             disk_mu=beltrami_coefficient(disk.source_disk, F_s, relaxed.disk_map))
+    return disk, relaxed.face, relaxed.bary, relaxed.positions, relaxed.folded
 
 
 def _validated(V, F, which):

@@ -160,12 +160,14 @@ def test_register_demo_faces_properties(method):
 
     assert np.allclose(reg.mu, beltrami_coefficient(V_s, F_s, reg.positions))
     assert abs(s["mu_max"] - np.abs(reg.mu).max()) < FLOAT
-    assert abs(s["mu_mean"] - np.abs(reg.mu).mean()) < FLOAT
+    area = np.linalg.norm(np.cross(V_s[F_s[:, 1]] - V_s[F_s[:, 0]], V_s[F_s[:, 2]] - V_s[F_s[:, 0]]), axis=1)
+    assert abs(s["mu_mean"] - np.sum(area * np.abs(reg.mu)) / area.sum()) < FLOAT  # area-weighted
     assert np.abs(reg.mu).max() < 1
     assert int(reg.folded.sum()) == s["surface_folds"]
     # Progress: every stage reported in order, fractions non-decreasing in [0, 1].
     stages = [p.stage for p in states]
-    order = ["validate", "source_disk", "target_disk", "align", method, "correspondence", "transfer", "done"]
+    order = ["validate", "source_disk", "target_disk", "align", method, "correspondence", "unfold", "transfer",
+             "done"]
     assert [st for i, st in enumerate(stages) if i == 0 or stages[i - 1] != st] == order
     fr = [p.fraction for p in states]
     assert all(0 <= f <= 1 for f in fr) and all(b >= a for a, b in zip(fr, fr[1:]))
@@ -191,7 +193,7 @@ def test_surface_folds_mark_exactly_the_faces_folded_over():
     from solver.locate_points import PointLocator
     from scipy.spatial import Delaunay
 
-    from solver.register import _surface_folds
+    from solver.unfold import surface_folds
 
     t = np.linspace(-1, 1, 9)
     X, Y = np.meshgrid(t, t)
@@ -205,7 +207,7 @@ def test_surface_folds_mark_exactly_the_faces_folded_over():
     disk_map = positions[:, :2]
     locator = PointLocator(V_t[:, :2], F)
     face = locator.locate(disk_map)[0]
-    folded = _surface_folds(F, V_t, F, positions, disk_map, face, locator)
+    folded = surface_folds(F, V_t, F, positions, disk_map, face, locator)
     P = positions[F]
     turned = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])[:, 2] < 0
     assert folded.dtype == bool and folded.shape == (len(F),)
@@ -387,7 +389,9 @@ def test_free_mode_slides_folds_away_instead_of_damping():
     lm = landmark_map(reg.source_disk, s.F, b, landmark_positions(b, reg.target_disk, t.F), weights=weights)
     assert lm.converged and lm.iterations <= 8
     assert all(h["damping"] == 1.0 for h in lm.history), [h["damping"] for h in lm.history]
-    assert np.allclose(lm.w, reg.disk_map, atol=1e-6)  # what register returned
+    # what register returned, but for the few vertices its unfold stage moved
+    off = np.linalg.norm(lm.w - reg.disk_map, axis=1) > 1e-6
+    assert off.sum() <= reg.summary["unfold"]["vertices_moved"] < 0.01 * len(off)
 
 
 def _ibug_error(reg, s, t, sa, sb, Ls, Lt):

@@ -1,0 +1,328 @@
+"""Surface folds of a registration, and the last stage that removes them (docs/math.md
+section 10).
+
+The morph lays every source triangle straight between the images of its corners, which lie
+on the target surface. Where the target creases sharply (eyelids, lips, nostrils), a
+triangle whose corners land on both sides of the crease is a chord across it and can face
+away from the surface there: a *surface fold*, a visible defect of the shape key that the
+Beltrami coefficient, measured on the triangle laid flat, cannot show.
+:func:`surface_folds` finds them; :func:`relax_folds` moves the few free vertices of the
+folded triangles along the target surface (in the target's disk, so every vertex stays on
+the surface and the disk map stays one-to-one) until none is left, keeping the landmarks
+where they are. Every registration method ends with it.
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .boundary_loop import boundary_loop
+from .tolerances import INSIDE
+from .beltrami_coefficient import affine_coefficients, beltrami_coefficient, signed_areas, triangle_coordinates
+
+#: Rounds of moves over the vertices of the folded faces (each round visits each once).
+RELAX_ROUNDS = 12
+#: Passes of rounds: (rings of neighbours around the folded faces' corners also moved,
+#: whether a move may raise the map's largest |mu|). The last pass trades distortion for
+#: the folds that are left.
+PASSES = ((0, True), (1, True), (2, False))
+#: A moved vertex keeps every disk triangle around it at least this share of the area it had.
+MIN_AREA_SHARE = 0.05
+#: Steps towards (positive) and away from (negative) each neighbour tried for a vertex, as
+#: shares of the distance to that neighbour in the disk.
+STEPS = (0.1, 0.25, 0.4, 0.55, -0.15, -0.3)
+#: The target vertices nearest to a vertex's image are tried too (where a crease runs).
+NEAR_TARGET_VERTICES = 24
+#: Candidate faces the point locator tries for a point its grid leaves (hole fans).
+NEAR_FACES = 96
+
+
+def face_normals(V, F):
+    """(m,3) unnormalised normals of the triangles ``V[F]``."""
+    T = np.asarray(V, dtype=np.float64)[F]
+    return np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+
+
+def surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):
+    """Source faces whose morphed triangle faces away from the target surface: (m_s,) bool.
+
+    A morphed triangle (straight between its corners' images) is compared with the target
+    surface where it lands: where the normals of the target faces its three corners land in
+    all agree with its own (positive dot products), it is not folded; otherwise it is judged
+    against the target face that contains the image of its centroid. (Interpolated vertex
+    normals, or the corners' faces alone, would flag the identity map itself where the
+    target creases sharply, e.g. at the eyelids.)
+
+    Parameters
+    ----------
+    F_s : (m_s,3) int64
+        Source faces (or a subset of them).
+    V_t : (n_t,3) float64, F_t : (m_t,3) int64
+        The target.
+    positions : (n_s,3) float64
+        The morph.
+    disk_map : (n_s,2) float64
+        Where each source vertex lands in the target's disk.
+    face : (n_s,) int64
+        The target face each source vertex lands in.
+    locator : PointLocator
+        Of the target's disk map.
+
+    Returns
+    -------
+    (m_s,) bool
+    """
+    return _cosines(F_s, face_normals(V_t, F_t), positions, disk_map, face, locator) < 0
+
+
+def _cosines(F_s, n_t, positions, disk_map, face, locator):
+    """Per source face, the cosine between its morphed normal and the target's: 1 (well
+    within) where all three corners' target faces agree with it, else the cosine with the
+    target face under the image of its centroid (negative: folded)."""
+    P = positions[F_s]
+    n_s = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    corner_faces = face[F_s]
+    dots = np.einsum("ijk,ik->ij", n_t[corner_faces], n_s)
+    cos = np.ones(len(F_s))
+    unsure = np.flatnonzero(np.any(dots < 0, axis=1))
+    if len(unsure):
+        c = disk_map[F_s[unsure]].mean(axis=1)
+        tf, _, _ = locator.locate(c, hint=corner_faces[unsure])
+        a, b = n_t[tf], n_s[unsure]
+        norm = np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
+        cos[unsure] = np.einsum("ij,ij->i", a, b) / np.where(norm > 0, norm, 1.0)
+    return cos
+
+
+class Relaxed(NamedTuple):
+    """What :func:`relax_folds` gives back."""
+
+    disk_map: np.ndarray  # (n_s,2)
+    face: np.ndarray  # (n_s,)
+    bary: np.ndarray  # (n_s,3)
+    positions: np.ndarray  # (n_s,3)
+    folded: np.ndarray  # (m_s,) bool
+    folds_before: int
+    moved: np.ndarray  # (n_s,) bool: the vertices moved
+
+
+def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator):
+    """Move the free corners of folded faces along the target surface until none folds.
+
+    Each round visits the free corners of the folded faces; for each it tries points of the
+    target's disk around its image (steps towards and away from each neighbour, and the
+    target vertices within reach) that keep every source triangle around it positively
+    oriented in the disk, with at least ``MIN_AREA_SHARE`` of its area, and takes the one
+    that folds the fewest faces around it, then the one with the least angle distortion
+    ``max |mu|`` there (ties keep the vertex where it is). The correspondence stays one to
+    one and on the surface; fixed vertices (landmarks, the corners of a face holding a
+    landmark, the boundary) never move.
+
+    Parameters
+    ----------
+    V_s : (n_s,3) float64, F_s : (m_s,3) int64
+        The source.
+    V_t : (n_t,3) float64, F_t : (m_t,3) int64
+        The target.
+    uv_t : (n_t,2) float64
+        The target's disk map.
+    disk_map : (n_s,2) float64
+        Where each source vertex lands in the target's disk.
+    face : (n_s,) int64, bary : (n_s,3) float64
+        Its target face and barycentric coordinates there.
+    fixed : (n_s,) bool
+        Vertices that must not move.
+    locator : PointLocator
+        Of ``uv_t``, ``F_t``.
+
+    Returns
+    -------
+    Relaxed
+    """
+    n_t = face_normals(V_t, F_t)
+    W = np.array(disk_map, dtype=np.float64)
+    face, bary = np.array(face), np.array(bary)
+    P = np.einsum("ij,ijk->ik", bary, V_t[F_t[face]])
+    folded = _cosines(F_s, n_t, P, W, face, locator) < 0
+    before = int(np.count_nonzero(folded))
+    if not before:
+        return Relaxed(W, face, bary, P, folded, 0, np.zeros(len(V_s), dtype=bool))
+    ctx = _Context(V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P)
+    moved = np.zeros(len(V_s), dtype=bool)
+    for grow, capped in PASSES:
+        for _ in range(RELAX_ROUNDS):
+            todo = np.zeros(len(V_s), dtype=bool)
+            todo[F_s[folded]] = True
+            for _ in range(grow):
+                todo[F_s[todo[F_s].any(axis=1)]] = True
+            changed = False
+            for v in np.flatnonzero(todo & ~fixed).tolist():
+                if ctx.improve(v, capped):
+                    moved[v] = True
+                    changed = True
+            folded = _cosines(F_s, n_t, ctx.P, ctx.W, ctx.face, locator) < 0
+            if not folded.any() or not changed:
+                break
+        if not folded.any():
+            break
+    return Relaxed(ctx.W, ctx.face, ctx.bary, ctx.P, folded, before, moved)
+
+
+class _Context:
+    """The state :func:`relax_folds` moves vertices in, with the source's vertex-face rings."""
+
+    def __init__(self, V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P):
+        self.V_s, self.F_s, self.V_t, self.F_t, self.uv_t = V_s, F_s, V_t, F_t, uv_t
+        self.n_t, self.locator = n_t, locator
+        self.W, self.face, self.bary, self.P = W, face, bary, P
+        order = np.argsort(F_s.ravel(), kind="stable")
+        self._ring_faces = order // 3
+        self._ring_start = np.searchsorted(F_s.ravel()[order], np.arange(len(V_s) + 1))
+        self.area0 = signed_areas(W, F_s)
+        self.mu_cap = float(np.abs(beltrami_coefficient(V_s, F_s, P)).max())
+        T = uv_t[F_t]
+        self._box_lo, self._box_hi = T.min(axis=1), T.max(axis=1)
+        e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
+        det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(det != 0, 1.0 / det, 0.0)
+        self._affine = np.stack([T[:, 0, 0], T[:, 0, 1], e2[:, 1] * inv, -e2[:, 0] * inv,
+                                 -e1[:, 1] * inv, e1[:, 0] * inv], axis=1)
+        order_t = np.argsort(F_t.ravel(), kind="stable")
+        self._t_faces = order_t // 3
+        self._t_start = np.searchsorted(F_t.ravel()[order_t], np.arange(len(V_t) + 1))
+        self._tree = None
+        # radius of the disk inside the target's boundary polygon (its vertices on the circle)
+        loop = boundary_loop(F_t)
+        ang = np.angle(uv_t[loop, 0] + 1j * uv_t[loop, 1])
+        step = np.abs(np.angle(np.exp(1j * (np.roll(ang, -1) - ang))))
+        self.r_in = float(np.cos(step.max() / 2) * np.linalg.norm(uv_t[loop], axis=1).min())
+
+    def locate(self, Q, near):
+        """:meth:`PointLocator.locate` for a few points near the target faces ``near``:
+        tried first in the faces sharing a vertex with those (the locator's grid leaves
+        long fan faces to slower searches), then in the faces whose box holds the point,
+        then by the locator."""
+        face = np.full(len(Q), -1, dtype=np.int64)
+        bary = np.zeros((len(Q), 3))
+        near = np.unique(near)
+        self._try(Q, np.arange(len(Q)), np.broadcast_to(near, (len(Q), len(near))), face, bary)
+        dist = np.zeros(len(Q))
+        rest = np.flatnonzero(face < 0)
+        if len(rest):
+            # (k: enough nearest centroids to reach the faces of a long fan)
+            face[rest], bary[rest], dist[rest] = self.locator.locate(Q[rest], k=NEAR_FACES)
+        bary = np.clip(bary, 0.0, None)
+        return face, bary / bary.sum(axis=1, keepdims=True), dist
+
+    def _try(self, Q, ids, cand, face, bary):
+        """Place points ``Q[ids]`` in candidate faces: (len(ids),h) array, or (rows, faces)
+        pairs (rows index ``ids``); the first face holding a point wins."""
+        if isinstance(cand, tuple):
+            qi, fi = cand
+        else:
+            qi = np.repeat(np.arange(len(ids)), cand.shape[1])
+            fi = np.ascontiguousarray(cand).ravel()
+        if not len(qi):
+            return
+        M = self._affine[fi]  # (k,6): corner 0 and the inverse edge matrix
+        dx, dy = Q[ids[qi], 0] - M[:, 0], Q[ids[qi], 1] - M[:, 1]
+        b1 = M[:, 2] * dx + M[:, 3] * dy
+        b2 = M[:, 4] * dx + M[:, 5] * dy
+        B = np.stack([1 - b1 - b2, b1, b2], axis=1)
+        hit = np.flatnonzero(np.all(B >= -INSIDE, axis=1))
+        hit = hit[::-1]  # the first of several faces wins (written last)
+        face[ids[qi[hit]]] = fi[hit]
+        bary[ids[qi[hit]]] = B[hit]
+
+    def ring(self, v):
+        return self._ring_faces[self._ring_start[v]:self._ring_start[v + 1]]
+
+    def candidates(self, v, faces):
+        nbrs = np.unique(self.F_s[faces])
+        nbrs = nbrs[nbrs != v]
+        w = self.W[v]
+        d = self.W[nbrs] - w
+        steps = np.asarray(STEPS)
+        C = [w + steps[:, None, None] * d[None]]
+        reach = float(np.linalg.norm(d, axis=1).max())
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(self.uv_t)
+        dist, near = self._tree.query(w, k=NEAR_TARGET_VERTICES, distance_upper_bound=0.6 * reach)
+        C.append(self.uv_t[near[np.isfinite(dist)]][None])
+        return np.concatenate([c.reshape(-1, 2) for c in C])
+
+    def improve(self, v, capped=True):
+        """Move vertex ``v`` to its best candidate; True when it moved."""
+        faces = self.ring(v)
+        C = self.candidates(v, faces)
+        # inside the disk polygon for sure (no boundary snapping), and one-to-one
+        C = C[(np.einsum("ij,ij->i", C, C) < self.r_in ** 2) & self._keeps_orientation(v, faces, C)]
+        if not len(C):
+            return False
+        Fr = self.F_s[faces]
+        cf, cb, dist = self.locate(C, self.face[Fr].ravel())
+        inside = dist == 0
+        C = np.vstack([self.W[v][None], C[inside]])
+        cf = np.r_[self.face[v], cf[inside]]
+        cb = np.vstack([self.bary[v][None], cb[inside]])
+        folds, mu = self._scores(v, Fr, C, cf, cb)
+        # never above the map's own largest distortion (or the ring's, if above it already)
+        if capped:
+            folds = np.where(mu <= max(self.mu_cap, mu[0]), folds, len(Fr) + 1)
+        # fewest folds, then least distortion; the current position (row 0) wins ties
+        best = int(np.lexsort((np.arange(len(C)), np.round(mu, 6), folds))[0])
+        if best == 0:
+            return False
+        self.W[v], self.face[v], self.bary[v] = C[best], cf[best], cb[best]
+        self.P[v] = cb[best] @ self.V_t[self.F_t[cf[best]]]
+        return True
+
+    def _scores(self, v, Fr, C, cf, cb):
+        """Folded faces of the ring ``Fr`` (k,3) and their ``max |mu|`` with ``v`` at each
+        candidate ``C`` (c,2) (target face ``cf``, bary ``cb``): two (c,) arrays."""
+        c, k = len(C), len(Fr)
+        at_v = (Fr == v)[None, :, :, None]  # (1,k,3,1)
+        Pc = np.einsum("ij,ijk->ik", cb, self.V_t[self.F_t[cf]])
+        P = np.where(at_v, Pc[:, None, None, :], self.P[Fr][None])  # (c,k,3,3)
+        Wc = np.where(at_v, C[:, None, None, :], self.W[Fr][None])  # (c,k,3,2)
+        faces = np.where(at_v[..., 0], cf[:, None, None], self.face[Fr][None])  # (c,k,3)
+        n_s = np.cross(P[:, :, 1] - P[:, :, 0], P[:, :, 2] - P[:, :, 0])  # (c,k,3)
+        dots = np.einsum("cktj,ckj->ckt", self.n_t[faces], n_s)
+        folded = np.zeros((c, k), dtype=bool)
+        unsure = np.any(dots < 0, axis=2)
+        if unsure.any():
+            ci, ki = np.nonzero(unsure)
+            cen = Wc[ci, ki].mean(axis=1)
+            # (a centroid beyond the polygon is judged at the polygon's edge: no boundary snap)
+            r = np.linalg.norm(cen, axis=1, keepdims=True)
+            cen *= np.minimum(1.0, self.r_in * (1 - 1e-9) / np.maximum(r, 1e-300))
+            tf, _, _ = self.locate(cen, faces[ci, ki].ravel())
+            folded[ci, ki] = np.einsum("ij,ij->i", self.n_t[tf], n_s[ci, ki]) < 0
+        Z = triangle_coordinates(self.V_s, Fr)
+        Wz = triangle_coordinates(P.reshape(-1, 3), np.arange(3 * c * k).reshape(-1, 3))
+        a, b = affine_coefficients(np.tile(Z, (c, 1)), Wz)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mu = np.abs(b / a)
+        mu = np.where(np.isfinite(mu), mu, 1.0).reshape(c, k)
+        return folded.sum(axis=1), mu.max(axis=1)
+
+    def _keeps_orientation(self, v, faces, C):
+        """(c,) bool: candidates keeping every face of the ring oriented, with area."""
+        T = self.W[self.F_s[faces]]  # (k,3,2)
+        corner = self.F_s[faces] == v  # (k,3)
+        ok = np.ones(len(C), dtype=bool)
+        a0 = self.area0[faces]
+        for j in range(3):
+            rows = corner[:, j]
+            if not rows.any():
+                continue
+            A = T[rows]
+            p, q = A[:, (j + 1) % 3], A[:, (j + 2) % 3]  # the other two corners, in order
+            # signed area of (c, p, q) for every candidate c
+            area = 0.5 * ((p[None, :, 0] - C[:, None, 0]) * (q[None, :, 1] - C[:, None, 1])
+                          - (p[None, :, 1] - C[:, None, 1]) * (q[None, :, 0] - C[:, None, 0]))
+            ok &= np.all(area > MIN_AREA_SHARE * a0[rows][None], axis=1)
+        return ok
