@@ -12,13 +12,17 @@ import json
 import math
 import numbers
 import os
+import signal
 import sys
+import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from .errors import LCDError, MeshError
+from .io.output_paths import check_outputs
 from .io.write_outputs import write_outputs
 
 PREFIX = "lcd"
@@ -66,6 +70,9 @@ def build_parser():
     r.add_argument("--method", choices=("teichmuller", "harmonic"), default="teichmuller",
                    help="map between the disks (default: teichmuller)")
     r.add_argument("--out", required=True, metavar="RESULT.npz", help="output .npz")
+    r.add_argument("--out-mesh", metavar="MORPHED.obj",
+                   help="also write the source morphed onto the target as an OBJ mesh (the "
+                   "source's triangles and, when the target has UVs, the target's UVs carried across)")
     r.add_argument("--summary", metavar="SUMMARY.json",
                    help="also write the summary (landmark_error, flipped_faces, mu_max, mu_mean, "
                    "iterations, seconds)")
@@ -119,10 +126,21 @@ def _add_bake_parser(sub):
 
 
 def main(argv=None):
-    """Run the command line; returns the exit status."""
+    """Run the command line; returns the exit status.
+
+    SIGTERM and SIGHUP are handled as Ctrl-C is: the run stops, temporary files and
+    worker processes are removed, and the status is 128 + the signal's number.
+    """
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        with _signals_as_interrupts():
+            return args.func(args)
+    except KeyboardInterrupt as e:
+        e = e if isinstance(e, Interrupted) else Interrupted(signal.SIGINT)
+        wrote = getattr(args, "wrote", None)
+        _error(f"interrupted ({e.name}); " + ("the outputs had been written: " + ", ".join(wrote)
+                                             if wrote else "nothing written"))
+        return 128 + e.signum
     except LCDError as e:
         _error(str(e))
         return 2
@@ -130,9 +148,6 @@ def main(argv=None):
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
         _error(f"{where}{e.strerror or e}")
         return 2
-    except KeyboardInterrupt:
-        _error("interrupted; nothing written")
-        return 130
     except Exception as e:  # an internal bug: one line, traceback on request
         if os.environ.get("LCD_DEBUG") == "1":
             import traceback
@@ -142,6 +157,39 @@ def main(argv=None):
         print(f"{PREFIX}: internal error: {line} (set LCD_DEBUG=1 for the traceback)",
               file=sys.stderr, flush=True)
         return 1
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C, SIGTERM or SIGHUP during a command."""
+
+    def __init__(self, signum=None):
+        super().__init__()
+        self.signum = int(signum or signal.SIGINT)
+        self.name = signal.Signals(self.signum).name
+
+
+@contextmanager
+def _signals_as_interrupts():
+    """SIGINT, SIGTERM and SIGHUP raise :class:`Interrupted` in the block (main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, _frame):
+        raise Interrupted(signum)
+
+    names = [n for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n)]
+    old = {n: signal.signal(getattr(signal, n), handler) for n in names}
+    try:
+        yield
+    finally:
+        for n, h in old.items():
+            signal.signal(getattr(signal, n), h)
+
+
+def _write(args, outputs):
+    """write_outputs, then note on ``args`` that they are written (for an interrupt's message)."""
+    write_outputs(outputs, written=lambda: setattr(args, "wrote", [str(k) for k in outputs]))
 
 
 def _error(message):
@@ -192,26 +240,14 @@ def _load_meshes(source, target, workers):
     return src, (_load_mesh(target) if job is None else worker.finish(job))
 
 
-def _check_output(path, option):
-    """Fail early (status 2) when an output cannot be written where asked."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise LCDError(f"{path}: folder {folder} does not exist (for {option})")
-    if path.is_dir():
-        raise LCDError(f"{path}: is a folder (for {option})")
-    if not os.access(folder, os.W_OK):
-        raise LCDError(f"{path}: folder {folder} is not writable (for {option})")
-
-
 def _cmd_disk(args):
-    _check_output(args.out, "--out")
+    check_outputs([(args.out, "--out", (".npz",))], [args.mesh])
     t0 = time.perf_counter()
     _mesh, V, F = _load_mesh(args.mesh)
     from .disk_conformal_map import disk_conformal_map
 
     uv = np.asarray(disk_conformal_map(V, F), dtype=np.float64)
-    write_outputs({args.out: _npz_bytes({"uv": uv})})
+    _write(args, {args.out: _npz_bytes({"uv": uv})})
     _info(args, f"wrote {args.out} ({len(V)} vertices, {len(F)} faces, "
                 f"{time.perf_counter() - t0:.2f} s)")
     return 0
@@ -220,11 +256,10 @@ def _cmd_disk(args):
 def _cmd_register(args):
     from .landmarks import match_landmarks, read_landmarks, validate_landmarks
 
-    _check_output(args.out, "--out")
-    if args.summary:
-        _check_output(args.summary, "--summary")
-        if Path(args.summary).resolve() == Path(args.out).resolve():
-            raise LCDError(f"{args.out}: --out and --summary name the same file")
+    outs = [(args.out, "--out", (".npz",)), (args.summary, "--summary", (".json",)),
+            (args.out_mesh, "--out-mesh", (".obj",))]
+    check_outputs([o for o in outs if o[0]],
+                  [args.source, args.target, args.source_landmarks, args.target_landmarks])
 
     (src_mesh, V_s, F_s), (tgt_mesh, V_t, F_t) = _load_meshes(args.source, args.target, args.workers)
     lm_s = read_landmarks(args.source_landmarks)
@@ -266,13 +301,17 @@ def _cmd_register(args):
     if tgt_mesh.uv is not None and reg.uv is not None:
         arrays["uv"] = np.asarray(reg.uv, dtype=np.float64)
     outputs = {args.out: _npz_bytes(arrays)}
+    if args.out_mesh:
+        from .io.write_obj import obj_bytes
+
+        outputs[args.out_mesh] = obj_bytes(reg.positions, F_s, reg.uv if tgt_mesh.uv is not None else None)
     if args.summary:
         summary = dict(reg.summary)
         summary.setdefault("method", args.method)
         summary.setdefault("landmark_names", list(reg.landmark_names))
         text = json.dumps(json_safe(summary), indent=1, allow_nan=False) + "\n"
         outputs[args.summary] = text.encode()
-    write_outputs(outputs)
+    _write(args, outputs)
     if not reg.summary.get("converged", True):
         _info(args, f"warning: the {args.method} map stopped after {reg.summary['iterations']} rounds "
                     "without meeting its stopping test (a further step would fold the map or the "
@@ -288,10 +327,7 @@ def _cmd_bake(args):
         raise LCDError("--target-shapes and --out-shapes go together")
     if args.image is None and args.target_shapes is None:
         raise LCDError("nothing to do: give --image and --out, or --target-shapes and --out-shapes")
-    if args.out:
-        _check_output(args.out, "--out")
-    if args.out_shapes and Path(args.out_shapes).exists() and not Path(args.out_shapes).is_dir():
-        raise LCDError(f"{args.out_shapes}: not a folder (for --out-shapes)")
+    _check_bake_outputs(args)
     (src_mesh, V_s, F_s), (tgt_mesh, V_t, F_t) = _load_meshes(args.source, args.target, "auto")
     reg = _read_registration(args.result, len(V_s), len(V_t), len(F_t))
     keys = _read_shapes(args.target_shapes, V_t, F_t) if args.target_shapes else None
@@ -305,7 +341,7 @@ def _cmd_bake(args):
         made = Path(args.out_shapes)
         made.mkdir(parents=True)
     try:
-        write_outputs(outputs)
+        _write(args, outputs)
     except BaseException:
         if made is not None and not any(made.iterdir()):
             made.rmdir()
@@ -313,6 +349,30 @@ def _cmd_bake(args):
     _info(args, "wrote " + (", ".join(str(k) for k in outputs) if len(outputs) <= 4 else
                             f"{len(outputs)} files"))
     return 0
+
+
+def _check_bake_outputs(args):
+    """check_outputs for ``bake``: --out, and every DIR/<name>.obj of --out-shapes."""
+    inputs = [args.source, args.target, args.result, args.image, args.source_uv,
+              *(args.target_shapes or ())]
+    outs = [(args.out, "--out", (".png",))] if args.out else []
+    if args.out_shapes:
+        folder = Path(args.out_shapes)
+        if folder.exists() and not folder.is_dir():
+            raise LCDError(f"{folder}: not a folder (for --out-shapes)")
+        if folder.is_dir():
+            outs += [(folder / f"{Path(p).stem}.obj", "--out-shapes", (".obj",)) for p in args.target_shapes]
+        elif not os.access(_existing_parent(folder), os.W_OK | os.X_OK):
+            raise LCDError(f"{folder}: cannot be created, {_existing_parent(folder)} is not writable "
+                           "(for --out-shapes)")
+    check_outputs(outs, inputs)
+
+
+def _existing_parent(path):
+    path = Path(os.path.abspath(path))
+    while not path.exists():
+        path = path.parent
+    return path
 
 
 _REGISTRATION_ARRAYS = ("disk_map", "target_disk", "target_face", "target_bary")

@@ -4,10 +4,19 @@ The registration's two disk maps, and the command line's two mesh reads, are ind
 and each takes seconds on large meshes; on a machine with two cores one of them runs in a
 worker process while the caller does the other. Processes, not threads: Blender's Python
 must not run solver threads, and the work holds the interpreter lock.
+
+A worker never outlives its caller: :func:`close` (an error, an interrupt, a result no
+longer wanted) ends it at once, and on Linux the kernel ends it when the caller dies
+without closing it (killed with SIGKILL). Ctrl-C is the caller's to handle: the worker
+ignores SIGINT, and the caller's clean-up ends it.
 """
 
 import os
+import signal
 import sys
+
+#: Seconds a worker is given to exit after SIGTERM before it is killed.
+TERMINATE_WAIT = 2.0
 
 
 def can_fork():
@@ -19,44 +28,97 @@ def can_fork():
             and "bpy" not in sys.modules and threading.active_count() == 1)
 
 
+class Job:
+    """A call running in a worker process (:func:`start`)."""
+
+    def __init__(self, process, conn, fn, args):
+        self.process, self.conn, self.fn, self.args = process, conn, fn, args
+
+    def done(self):
+        """Whether the worker has ended (finished, failed or been closed)."""
+        return not self.process.is_alive()
+
+
 def start(fn, *args):
-    """Start ``fn(*args)`` in a worker process; returns a job for :func:`finish`, or None
-    when no process can be started (``finish`` then calls ``fn`` here).
+    """Start ``fn(*args)`` in a worker process; returns a :class:`Job` for :func:`finish`,
+    or None when no process can be started (``finish`` then calls ``fn`` here).
 
     ``fn`` must be a module-level function. Linux forks (cheap, and the worker sees the
     caller's modules as they are); elsewhere a fresh interpreter is started, which costs
     about half a second.
     """
-    import concurrent.futures
     import multiprocessing
 
-    method = "fork" if sys.platform.startswith("linux") else "spawn"
+    ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
     try:
-        pool = concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context(method))
-    except (OSError, RuntimeError, ValueError):
-        return None
-    try:
-        return pool, pool.submit(fn, *args), fn, args
+        parent, child = ctx.Pipe(duplex=False)
+        process = ctx.Process(target=_run, args=(child, fn, args, os.getpid()), daemon=True)
+        process.start()
     except (OSError, RuntimeError, ValueError):  # no process to be had
-        pool.shutdown(wait=False, cancel_futures=True)
         return None
+    child.close()
+    return Job(process, parent, fn, args)
 
 
 def finish(job):
     """The result of a :func:`start` job (its exception, if it raised one); computed here
-    when the worker died. Closes the worker."""
-    from concurrent.futures.process import BrokenProcessPool
-
-    pool, future, fn, args = job
+    when the worker died. Ends the worker."""
+    if job is None:
+        raise ValueError("no job")
     try:
-        return future.result()
-    except BrokenProcessPool:
-        return fn(*args)
+        try:
+            kind, value = job.conn.recv()
+        except (EOFError, OSError):  # the worker died without an answer
+            return job.fn(*job.args)
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        close(job)
+    if kind == "error":
+        raise value
+    return value
 
 
 def close(job):
-    """Close a :func:`start` job whose result is no longer wanted (waits for a running call)."""
-    if job is not None:
-        job[0].shutdown(wait=True, cancel_futures=True)
+    """End a :func:`start` job at once (its result, if any, is dropped); None is ignored."""
+    if job is None:
+        return
+    p = job.process
+    if p.is_alive():
+        p.terminate()
+        p.join(TERMINATE_WAIT)
+        if p.is_alive():
+            p.kill()
+    p.join()
+    job.conn.close()
+
+
+def _run(conn, fn, args, parent):
+    """The worker's body: ``fn(*args)`` and its result or exception sent back."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the caller handles Ctrl-C and closes us
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the caller's handler (forked)
+    _die_with_parent(parent)
+    try:
+        out = ("value", fn(*args))
+    except BaseException as e:  # sent back to be raised there
+        out = ("error", e)
+    try:
+        conn.send(out)
+    except Exception as e:  # an unpicklable result or exception
+        conn.send(("error", RuntimeError(f"worker result could not be sent back: {e!r}")))
+    conn.close()
+
+
+def _die_with_parent(parent):
+    """On Linux, have the kernel end this process when its parent dies (prctl
+    PR_SET_PDEATHSIG), so no worker outlives a caller killed without clean-up."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        PR_SET_PDEATHSIG = 1
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the parent died before the call
+        os._exit(1)

@@ -46,4 +46,4 @@ def test_close_tolerates_no_job_and_ends_a_running_one():
     worker.close(None)
     job = worker.start(_pid_and_square, 2)
     worker.close(job)
-    assert job[1].done()
+    assert job.done()
