@@ -62,7 +62,10 @@ def _parse_value(label, value, where):
         raise LandmarkError(f"{where}landmark {label} is {json.dumps(value)}, expected a vertex id (non-negative integer)")
     if isinstance(value, numbers.Integral):
         if value < 0:
-            raise LandmarkError(f"{where}landmark {label} is vertex {value}; vertex ids are 0-based and non-negative")
+            raise LandmarkError(f"{where}landmark {label} is vertex {_short(value)}; vertex ids are 0-based and "
+                                "non-negative")
+        if value >= 2 ** 62:
+            raise LandmarkError(f"{where}landmark {label} is vertex {_short(value)}, far beyond any mesh")
         return int(value)
     if isinstance(value, numbers.Real):
         if math.isfinite(value) and float(value).is_integer():
@@ -83,13 +86,20 @@ def _parse_value(label, value, where):
     )
 
 
+def _short(n):
+    """An integer for a message: itself, or its first digits and length when it is long."""
+    t = str(int(n))
+    return t if len(t) <= 20 else f"{t[:8]}... ({len(t.lstrip('-'))} digits)"
+
+
 def _parse_face_point(label, face, bary, where):
     if isinstance(face, bool) or not isinstance(face, numbers.Integral):
         if not (isinstance(face, numbers.Real) and math.isfinite(face) and float(face).is_integer()):
             raise LandmarkError(f"{where}landmark {label} has face {face!r}, expected a face index (non-negative integer)")
     face = int(face)
-    if face < 0:
-        raise LandmarkError(f"{where}landmark {label} is on face {face}; face indices are 0-based and non-negative")
+    if face < 0 or face >= 2 ** 62:
+        raise LandmarkError(f"{where}landmark {label} is on face {_short(face)}; face indices are 0-based, "
+                            "non-negative and within the mesh")
     try:
         b = np.asarray(bary, dtype=np.float64)
     except (TypeError, ValueError):
@@ -152,6 +162,12 @@ def read_landmarks(path):
         data = json.loads(text, object_pairs_hook=pairs)
     except json.JSONDecodeError as e:
         raise LandmarkError(f"{path}: malformed JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
+    except RecursionError:
+        raise LandmarkError(f"{path}: JSON nested too deeply to read; a landmark file is one object "
+                            '{"name": vertex_id, ...}') from None
+    except ValueError as e:  # an integer of thousands of digits (Python's conversion limit)
+        raise LandmarkError(f"{path}: a number in the file is too long to read ({e}); vertex ids "
+                            "are small non-negative integers") from None
     if not isinstance(data, dict):
         raise LandmarkError(
             f"{path}: expected a JSON object {{\"name\": vertex_id, ...}}, got {type(data).__name__}"

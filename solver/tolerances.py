@@ -32,3 +32,7 @@ LANDMARK_DISK = 1e-9
 #: Point location: barycentric slack accepted as "inside" (points on an edge or at a vertex
 #: land in either neighbour; the clamped coordinates then agree to rounding).
 INSIDE = 1e-10
+#: Coordinates up to this magnitude (and meshes at least ``MIN_EXTENT`` across) keep the
+#: squared areas the checks compute (coordinates to the fourth power) inside float64.
+MAX_COORDINATE = 1e50
+MIN_EXTENT = 1e-50

@@ -10,7 +10,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from .errors import MeshError
-from .tolerances import ZERO_AREA_REL
+from .tolerances import MAX_COORDINATE, MIN_EXTENT, ZERO_AREA_REL
 
 
 
@@ -213,7 +213,7 @@ def coerce_mesh(V, F, *, planar=False):
     V : (n,3) or (n,2) array_like of float
         Vertex positions; (n,2) input is padded with z = 0 unless ``planar``.
     F : (m,3) array_like of int
-        Triangles (integer-valued floats are accepted).
+        Triangles (integer-valued floats are accepted, booleans are not).
     planar : bool
         A planar mesh (a disk map ``uv``): V must be (n,2) and stays so.
 
@@ -226,8 +226,10 @@ def coerce_mesh(V, F, *, planar=False):
     Raises
     ------
     MeshError
-        On the first problem, in this order: array shapes and types, fewer than 3
-        vertices, no faces, non-finite coordinates, indices out of range.
+        On the first problem, in this order: array shapes and types (boolean arrays and
+        non-integral face indices refused), fewer than 3 vertices, no faces, non-finite
+        coordinates, coordinates too large or a mesh too small for float64 areas,
+        indices out of range.
     """
     name, shape = ("uv", "(n,2)") if planar else ("V", "(n,3)")
     try:
@@ -236,7 +238,7 @@ def coerce_mesh(V, F, *, planar=False):
         raise MeshError(f"{name} must be an {shape} array of float, got {type(V).__name__} ({e})") from None
     if V.ndim != 2 or V.shape[1] not in ((2,) if planar else (2, 3)):
         raise MeshError(f"{name} must be {shape} float, got shape {V.shape}")
-    if V.dtype.kind not in "fiub":
+    if V.dtype.kind not in "fiu":
         raise MeshError(f"{name} must be {shape} float, got dtype {V.dtype}")
     if len(V) < 3:
         raise MeshError(f"mesh needs at least 3 vertices, got {len(V)}")
@@ -253,6 +255,7 @@ def coerce_mesh(V, F, *, planar=False):
             f"vertex {i} has a non-finite coordinate {tuple(V[i].tolist())} "
             f"({len(bad)} such vertices)"
         )
+    _check_scale(V)
     if F.min() < 0 or F.max() >= n:
         bad = np.flatnonzero(((F < 0) | (F >= n)).any(axis=1))
         f = int(bad[0])
@@ -276,10 +279,31 @@ def _coerce_faces(F):
     if F.dtype.kind == "f":
         if not np.all(np.isfinite(F)) or np.any(F != np.round(F)):
             bad = np.flatnonzero(~(np.isfinite(F) & (F == np.round(F))).all(axis=1))
-            raise MeshError(f"F must be (m,3) int, face {int(bad[0])} is {tuple(F[bad[0]].tolist())}")
-    elif F.dtype.kind not in "iub":
+            raise MeshError(f"F must be (m,3) int, face {int(bad[0])} is {tuple(F[bad[0]].tolist())}"
+                            " (vertex indices are whole numbers)")
+        if np.abs(F).max() >= 2.0 ** 62:  # would not survive the cast to int64
+            f = int(np.flatnonzero((np.abs(F) >= 2.0 ** 62).any(axis=1))[0])
+            raise MeshError(f"face {f} {tuple(F[f].tolist())} has a vertex index out of range")
+    elif F.dtype.kind not in "iu":
         raise MeshError(f"F must be (m,3) int, got dtype {F.dtype}")
+    elif F.dtype.kind == "u" and F.max() >= 2 ** 62:
+        f = int(np.flatnonzero((F >= 2 ** 62).any(axis=1))[0])
+        raise MeshError(f"face {f} {tuple(F[f].tolist())} has a vertex index out of range")
     return np.ascontiguousarray(F.astype(np.int64))
+
+
+def _check_scale(V):
+    """Coordinates whose lengths, areas and their squares fit in float64 (one clear line,
+    instead of overflow warnings and a "zero area" that is not)."""
+    big = float(np.abs(V).max())
+    if big > MAX_COORDINATE:
+        i = int(np.argmax(np.abs(V).max(axis=1)))
+        raise MeshError(f"vertex {i} has coordinate {big:.3g}: too large to compute lengths and areas "
+                        f"in float64 (at most {MAX_COORDINATE:.0e}); scale the mesh down")
+    size = float(np.max(V.max(axis=0) - V.min(axis=0)))
+    if 0 < size < MIN_EXTENT:
+        raise MeshError(f"the mesh is {size:.3g} across: too small to compute areas in float64 (at "
+                        f"least {MIN_EXTENT:.0e}); scale the mesh up")
 
 
 def require_referenced(F, n):

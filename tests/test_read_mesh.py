@@ -292,7 +292,7 @@ def test_obj_without_vertices(tmp_path):
 def test_obj_face_index_beyond_the_file(tmp_path):
     p = tmp_path / "oob.obj"
     p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 3 9\n")
-    expect(p, "polygon 1", "vertex 8", "out of range", "3 vertices")
+    expect(p, "line 5", "vertex 9", "out of range", "3 'v' lines")
 
 
 def test_obj_index_zero(tmp_path):
@@ -310,7 +310,7 @@ def test_obj_texture_index_beyond_the_file(tmp_path):
 def test_obj_face_with_two_vertices(tmp_path):
     p = tmp_path / "two.obj"
     p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2\n")
-    expect(p, "polygon 1", "2 vertices")
+    expect(p, "line 5", "three vertices", "has 2")
 
 
 def test_obj_unparseable_face_line(tmp_path):
