@@ -254,6 +254,7 @@ def _cmd_disk(args):
 
 
 def _cmd_register(args):
+    from .landmark_checks import check_landmark_pairs
     from .landmarks import match_landmarks, read_landmarks, validate_landmarks
 
     outs = [(args.out, "--out", (".npz",)), (args.summary, "--summary", (".json",)),
@@ -264,9 +265,12 @@ def _cmd_register(args):
     (src_mesh, V_s, F_s), (tgt_mesh, V_t, F_t) = _load_meshes(args.source, args.target, args.workers)
     lm_s = read_landmarks(args.source_landmarks)
     lm_t = read_landmarks(args.target_landmarks)
-    match_landmarks(lm_s, lm_t, f"source ({args.source_landmarks})", f"target ({args.target_landmarks})")
+    labels = (f"source ({args.source_landmarks})", f"target ({args.target_landmarks})")
+    names = match_landmarks(lm_s, lm_t, *labels)
     lm_s = validate_landmarks(lm_s, V_s, F_s, source=f"{args.source_landmarks} on {args.source}")
     lm_t = validate_landmarks(lm_t, V_t, F_t, source=f"{args.target_landmarks} on {args.target}")
+    check_landmark_pairs(names, [lm_s[k] for k in names], [lm_t[k] for k in names], V_s, F_s, V_t, F_t,
+                         labels)  # (register checks again, naming no files)
 
     from .register import register
 

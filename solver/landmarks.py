@@ -257,7 +257,10 @@ def _on_mesh(items, n, F, where, E=None):
             lm, key = _face_point_on_mesh(label, lm, F, bnd_edges, where)
         if not isinstance(lm, FacePoint):
             if lm >= n:
-                raise LandmarkError(f"{where}landmark {label} is vertex {lm} but the mesh has {n} vertices")
+                hint = (" (vertex ids are 0-based, the last is n - 1: were the ids written from 1?)"
+                        if lm == n else "")
+                raise LandmarkError(f"{where}landmark {label} is vertex {_short(lm)} but the mesh has {n} "
+                                    f"vertices{hint}")
             if on_bnd[lm]:
                 raise LandmarkError(
                     f"{where}landmark {label} is vertex {lm}, which is on the mesh boundary; "

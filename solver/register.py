@@ -17,7 +17,8 @@ import numpy as np
 from .beltrami_coefficient import beltrami_coefficient, signed_areas
 from .boundary_loop import boundary_loop
 from .disk_conformal_map import disk_conformal_map
-from .errors import LandmarkError, MeshError
+from .errors import LandmarkError, MeshError, SolveError
+from .landmark_checks import check_landmark_pairs, explain_fold
 from .landmark_map import METHODS, iter_landmark_map
 from .landmarks import is_face_point, landmark_positions, match_landmarks, validate_landmarks
 from .locate_points import PointLocator
@@ -234,7 +235,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     yield Progress("align", _done_before("align"), f"Moebius alignment of {len(names)} landmarks")
     free = _unmatched_parts(V_s, F_s, V_t, F_t, b_s, b_t, unmatched, method)
     clock.lap("align")
-    disk = yield from _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free)
+    disk = yield from _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, names)
     clock.lap(method)
     clock.seconds["teichmuller"] = clock.seconds[method]
     yield Progress("correspondence", _done_before("correspondence"),
@@ -326,6 +327,7 @@ def _validated_input(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t):
             raise MeshError(f"target UVs of face {bad} are not finite: {uv_t[bad].tolist()}")
     b_s = [landmarks_s[nm] for nm in names]
     b_t = [landmarks_t[nm] for nm in names]
+    check_landmark_pairs(names, b_s, b_t, V_s, F_s, V_t, F_t)  # the mistakes users make
     return V_s, F_s, V_t, F_t, names, b_s, b_t, uv_t
 
 
@@ -395,7 +397,7 @@ class _DiskMap(NamedTuple):
     located: Optional[tuple]  # inverted: (face, bary, distance) of every source vertex
 
 
-def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free):
+def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, names):
     """Stage 'teichmuller' or 'harmonic': the landmark map between the disks, yielding
     Progress; made target onto source and inverted where ``free.weights_t`` says so and
     the inverse folds nothing, else forward. Returns a :class:`_DiskMap`."""
@@ -405,7 +407,8 @@ def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free):
     yield Progress(method, done, f"{method} map between the disks")
     if free.weights_t is not None:
         M = fit_disk_moebius(q, p)
-        lm = yield from _disk_map_between(_aligned(M, uv_td, F_t), F_t, b_t, p, method, free.weights_t, done)
+        lm = yield from _disk_map_between(_aligned(M, uv_td, F_t), F_t, b_t, p, method, free.weights_t, done,
+                                          names)
         # Each source vertex lies in one triangle of the target mesh as mapped into the
         # source's disk; the same barycentric weights in the target's disk invert the map.
         located = PointLocator(lm.w, F_t).locate(uv_s)
@@ -417,7 +420,7 @@ def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free):
         yield Progress(method, done, f"{method} map between the disks (forward)")
     M = fit_disk_moebius(p, q)
     uv_s = _aligned(M, uv_s, F_s)
-    lm = yield from _disk_map_between(uv_s, F_s, b_s, q, method, free.weights, done)
+    lm = yield from _disk_map_between(uv_s, F_s, b_s, q, method, free.weights, done, names)
     return _DiskMap(uv_s, np.asarray(lm.w, dtype=np.float64), lm.mu, lm, M, False, None)
 
 
@@ -463,7 +466,7 @@ def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, 
     }
 
 
-def _disk_map_between(uv, F, b, targets, method, weights, done):
+def _disk_map_between(uv, F, b, targets, method, weights, done, names):
     """Run the landmark map of ``uv`` (``b`` to ``targets``), yielding Progress; returns it."""
     w0 = _WEIGHTS["landmark_map"]
     gen = iter_landmark_map(uv, F, b, targets, method=method, weights=weights)
@@ -473,6 +476,9 @@ def _disk_map_between(uv, F, b, targets, method, weights, done):
             st = next(gen)
         except StopIteration as stop:
             return stop.value
+        except SolveError as e:  # say which landmarks could not be placed, and what to do
+            p = landmark_positions(b, uv, F) @ np.array([1, 1j])
+            raise SolveError(f"{e}: {explain_fold(names, p, np.asarray(targets) @ np.array([1, 1j]))}") from None
         n_st = max(st.n_stages, 1)
         stage_no = min(max(st.stage, 1), n_st)  # 1-based
         it = st.iteration

@@ -36,3 +36,21 @@ INSIDE = 1e-10
 #: squared areas the checks compute (coordinates to the fourth power) inside float64.
 MAX_COORDINATE = 1e50
 MIN_EXTENT = 1e-50
+#: Landmark sets (solver.landmark_checks): a similarity fit leaves the shared pairs' sets
+#: 0.04-0.12 of their spread apart; above this misfit the checks look for a mistake ...
+LANDMARK_MISFIT = 0.15
+#: ... and one is named when undoing it fits this many times better: a mirror image,
+LANDMARK_FIT_GAIN = 2.0
+#: every id minus one (shifting correct ids by one never fitted better than 0.68 times as
+#: well on the benchmark pairs, 7 or 50 landmarks; ids one too large on ICT's smile 1.46),
+LANDMARK_ONE_BASED_GAIN = 1.3
+#: or swapping two landmarks back this many times better (one swapped pair on the shared
+#: pairs: 0.33-0.88 -> 0.04-0.12).
+LANDMARK_SWAP_GAIN = 2.5
+#: Two landmarks closer than this share of their set's spread on one side ...
+LANDMARK_NEAR = 1e-3
+#: ... and this many times farther apart (relatively) on the other are a mistake.
+LANDMARK_NEAR_RATIO = 10.0
+#: A landmark inside a face of shape quality (4 sqrt(3) area / sum of squared edges, 1 for
+#: an equilateral triangle) below this is inside a sliver.
+LANDMARK_SLIVER = 1e-3

@@ -130,7 +130,7 @@ def test_face_index_out_of_range(case):
     write_obj(bad, case.V, case.F)
     with open(bad, "a") as f:
         f.write("f 1 2 999\n")
-    assert_bad(case.register(bad), case.out, str(bad), "vertex 998", "out of range")
+    assert_bad(case.register(bad), case.out, str(bad), "line 242", "vertex 999", "out of range")
 
 
 def test_closed_mesh(case):

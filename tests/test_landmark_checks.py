@@ -1,0 +1,140 @@
+"""The mistakes users make with landmarks (solver.landmark_checks): each named, with what to
+do, at the validate stage, before any disk map, instead of a staged landmark map giving up
+after 12-16 s; and sets without a mistake (the seven landmarks and the 50 shared ibug
+points on every benchmark pair) pass."""
+
+import importlib
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from helpers import REPO, DATA, disk_mesh, require_data, write_obj
+
+from solver import FacePoint, iter_register
+from solver.errors import LandmarkError, SolveError
+
+sys.path.insert(0, str(REPO / "benchmarks"))
+import pairs  # noqa: E402
+
+MIRROR = {"right_eye_outer": "left_eye_outer", "left_eye_outer": "right_eye_outer",
+          "right_eye_inner": "left_eye_inner", "left_eye_inner": "right_eye_inner",
+          "mouth_right": "mouth_left", "mouth_left": "mouth_right", "nose_tip": "nose_tip"}
+
+
+def refused_before_the_disk_maps(V_s, F_s, V_t, F_t, L_s, L_t, *words):
+    """The run stops with a LandmarkError while validating: no stage after it has started."""
+    stages = []
+    gen = iter_register(V_s, F_s, V_t, F_t, L_s, L_t, workers=1)
+    with pytest.raises(LandmarkError) as e:
+        for p in gen:
+            stages.append(p.stage)
+    assert stages == ["validate"], stages
+    for w in words:
+        assert w in str(e.value), (w, str(e.value))
+    return str(e.value)
+
+
+@pytest.fixture(scope="module")
+def ict():
+    require_data()
+    return pairs.load_pair("ict_smile")
+
+
+def test_left_and_right_swapped_on_one_side(ict):
+    L_t = {MIRROR[k]: v for k, v in ict.landmarks_t.items()}
+    refused_before_the_disk_maps(ict.source.V, ict.source.F, ict.target.V, ict.target.F, ict.landmarks_s,
+                                 L_t, "mirrored", "left/right")
+
+
+def test_two_landmarks_swapped(ict):
+    L_t = dict(ict.landmarks_t)
+    L_t["mouth_left"], L_t["mouth_right"] = L_t["mouth_right"], L_t["mouth_left"]
+    refused_before_the_disk_maps(ict.source.V, ict.source.F, ict.target.V, ict.target.F, ict.landmarks_s,
+                                 L_t, "'mouth_right' and 'mouth_left'", "swapped")
+
+
+@pytest.mark.parametrize("side", ["source", "target"])
+def test_one_based_ids_on_one_side(ict, side):
+    L_s, L_t = dict(ict.landmarks_s), dict(ict.landmarks_t)
+    shifted = {k: v + 1 for k, v in (L_s if side == "source" else L_t).items()}
+    L_s, L_t = (shifted, L_t) if side == "source" else (L_s, shifted)
+    refused_before_the_disk_maps(ict.source.V, ict.source.F, ict.target.V, ict.target.F, L_s, L_t,
+                                 f"the vertex ids of the {side} landmarks look 1-based", "subtract 1")
+
+
+def test_the_command_line_names_the_files(ict, tmp_path, capsys):
+    from solver import cli
+
+    a, b = tmp_path / "face.landmarks.json", tmp_path / "smile.landmarks.json"
+    a.write_text(json.dumps(ict.landmarks_s))
+    b.write_text(json.dumps({MIRROR[k]: v for k, v in ict.landmarks_t.items()}))
+    rc = cli.main(["register", str(DATA / pairs.PAIRS["ict_smile"].source), str(DATA / pairs.PAIRS["ict_smile"].target),
+                   "--source-landmarks", str(a), "--target-landmarks", str(b), "--out", str(tmp_path / "R.npz"),
+                   "--quiet", "--workers", "1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "mirrored" in err[0] and str(a) in err[0] and str(b) in err[0]
+    assert not (tmp_path / "R.npz").exists()
+
+
+def test_sets_without_a_mistake_pass():
+    from solver.landmark_checks import check_landmark_pairs
+
+    require_data()
+    common = json.loads((DATA / "ict_sfm_ibug_common.json").read_text())["pairs"]
+    for name, pair in pairs.PAIRS.items():
+        p = pairs.load_pair(name)
+        names = sorted(p.landmarks_s)
+        check_landmark_pairs(names, [p.landmarks_s[n] for n in names], [p.landmarks_t[n] for n in names],
+                             p.source.V, p.source.F, p.target.V, p.target.F)
+        sa, sb = pair.source.split("/")[0], pair.target.split("/")[0]
+        ks = sorted(common, key=int)
+        check_landmark_pairs(ks, [common[k][sa] for k in ks], [common[k][sb] for k in ks],
+                             p.source.V, p.source.F, p.target.V, p.target.F)
+
+
+def _disks():
+    V, F = disk_mesh(8, jitter=0.1, seed=1)
+    Vt = V.copy()
+    Vt[:, 2] = 0.1 * V[:, 0] ** 2
+    return V, F, Vt, F, {"a": 0, "b": 40, "c": 60, "d": 100}
+
+
+def test_landmarks_nearly_on_top_of_each_other_on_one_side():
+    V, F, Vt, Ft, L = _disks()
+    V = V.copy()
+    V[41] = V[40] + 1e-6 * (V[41] - V[40])  # 'e' right next to 'b' on the source only
+    refused_before_the_disk_maps(V, F, Vt, Ft, {**L, "e": 41}, {**L, "e": 120},
+                                 "'b' and 'e'", "nearly on top of each other on the source", "move one")
+
+
+def test_a_landmark_inside_a_sliver():
+    V, F, Vt, Ft, L = _disks()
+    V = V.copy()
+    a, b, c = F[7]
+    mid = 0.5 * (V[b] + V[c])
+    V[a] = mid + 1e-5 * (V[a] - mid)  # face 7 all but flat
+    L_s = {**L, "e": FacePoint(7, (0.2, 0.4, 0.4))}
+    refused_before_the_disk_maps(V, F, Vt, Ft, L_s, {**L, "e": 5}, "'e'", "face 7", "sliver", "vertex nearby")
+
+
+def test_a_run_that_cannot_place_its_landmarks_names_them(monkeypatch):
+    """When the staged map gives up (the landmark map raising), the message names the
+    landmarks whose triangle turns over between the disks and says what to do."""
+    V, F, Vt, Ft, L = _disks()
+    register_module = importlib.import_module("solver.register")
+
+    def gives_up(*args, **kwargs):
+        raise SolveError("could not move the landmarks without folding the map")
+        yield  # a generator, as iter_landmark_map
+
+    monkeypatch.setattr(register_module, "iter_landmark_map", gives_up)
+    # 'c' and 'd' exchange places on the target: triangles with them turn over
+    L_t = {**L, "c": L["d"], "d": L["c"]}
+    monkeypatch.setattr(register_module, "check_landmark_pairs", lambda *a, **k: None)
+    with pytest.raises(SolveError) as e:
+        register_module.register(V, F, Vt, Ft, L, L_t, workers=1)
+    msg = str(e.value)
+    assert msg.startswith("could not move the landmarks without folding the map: ")
+    assert "in conflict" in msg and "'c'" in msg and "'d'" in msg and "remove one" in msg
