@@ -120,6 +120,16 @@ def read_landmarks(obj, V, F, landmark_from_weights, prefix=DEFAULT_PREFIX, name
     return out
 
 
+def landmark_vertices(obj, group_name):
+    """The member vertex ids (j,) of the vertex group ``group_name``, or None when the object
+    has no such group (in Edit Mode, call ``obj.update_from_editmode()`` first)."""
+    group = obj.vertex_groups.get(group_name)
+    if group is None:
+        return None
+    ids, w = mesh_data.vertex_group_members(obj, [group.index])[group.index]
+    return ids[w > 0]
+
+
 def set_landmark(obj, name, ids, weights=None, prefix=DEFAULT_PREFIX):
     """Create or replace the landmark group ``prefix + name`` (Object Mode).
 

@@ -146,12 +146,18 @@ def _ramp(counts):
     return np.arange(ends[-1] if len(ends) else 0) - np.repeat(ends - counts, counts)
 
 
-def uv_layer_name(mesh, name=""):
-    """The UV map called ``name``, or the active one when ``name`` is empty; None if there is none."""
+def uv_layer_name(mesh, name="", exclude=()):
+    """The UV map called ``name``; when ``name`` is empty, the active one unless its name is
+    in ``exclude`` (e.g. the add-on's own outputs), else the render-active one, else the
+    first; None if there is none."""
     if name:
         return name if mesh.uv_layers.get(name) is not None else None
-    active = mesh.uv_layers.active
-    return active.name if active is not None else None
+    uvs = mesh.uv_layers
+    mine = [l for l in uvs if l.name not in exclude]
+    for layer in ([uvs.active] if uvs.active is not None else []) + [l for l in mine if l.active_render] + mine:
+        if layer.name not in exclude:
+            return layer.name
+    return None
 
 
 def corner_uvs(mesh, name):
@@ -227,7 +233,12 @@ def uv_map_free_slots(mesh, name):
 
 
 def write_uv_map(mesh, name, uv, activate=False):
-    """Create or overwrite the UV map ``name`` with per-corner coordinates uv (n_loops,2)."""
+    """Create or overwrite the UV map ``name`` with per-corner coordinates uv (n_loops,2).
+
+    ``activate`` makes it the active map (the one the UV editor shows); the map materials
+    render through when they name none (``active_render``) is never changed here (a new
+    mesh's only UV map is both, as Blender makes it).
+    """
     layer = mesh.uv_layers.get(name)
     if layer is None:
         layer = mesh.uv_layers.new(name=name, do_init=False)
@@ -236,15 +247,19 @@ def write_uv_map(mesh, name, uv, activate=False):
                              f"(Blender allows {MAX_UV_MAPS})")
     _set(mesh.uv_layers[name].uv, "vector", uv, 2, np.float32, f"UV map '{name}'")
     if activate:
+        render = next((l.name for l in mesh.uv_layers if l.active_render), None)
         mesh.uv_layers.active = mesh.uv_layers[name]
-        mesh.uv_layers[name].active_render = True
+        if render is not None:  # (setting the active map must not move the render one)
+            mesh.uv_layers[render].active_render = True
 
 
 def write_shape_key(obj, name, co, basis_name="Basis"):
     """Create or overwrite the shape key ``name`` with vertex coordinates co (n,3).
 
     A reference key ``basis_name`` holding the current vertex positions is added first
-    when the mesh has no shape keys.
+    when the mesh has no shape keys. A new key starts at value 0 (Blender 5.0 would start
+    it at 1, 4.2 at 0): the mesh keeps showing its own shape until the slider moves; a
+    replaced key keeps its value.
     """
     mesh = obj.data
     co = np.asarray(co, dtype=np.float32)
@@ -256,10 +271,12 @@ def write_shape_key(obj, name, co, basis_name="Basis"):
     key = mesh.shape_keys.key_blocks.get(name)
     if key is None:
         key = obj.shape_key_add(name=name, from_mix=False)
+        key.value = 0.0
     _set(key.data, "co", co, 3, np.float32, f"shape key '{name}'")
 
 
-_ATTRIBUTE_FIELD = {"FLOAT": ("value", 1), "FLOAT2": ("vector", 2), "FLOAT_COLOR": ("color", 4)}
+_ATTRIBUTE_FIELD = {"FLOAT": ("value", 1, np.float32), "FLOAT2": ("vector", 2, np.float32),
+                    "FLOAT_COLOR": ("color", 4, np.float32), "BOOLEAN": ("value", 1, bool)}
 
 
 def _fresh_attribute(mesh, name, data_type, domain):
@@ -277,13 +294,14 @@ def _fresh_attribute(mesh, name, data_type, domain):
 
 
 def write_attribute(mesh, name, data_type, domain, values):
-    """Create or overwrite a generic attribute (FLOAT, FLOAT2 or FLOAT_COLOR) on a domain.
+    """Create or overwrite a generic attribute (FLOAT, FLOAT2, FLOAT_COLOR or BOOLEAN) on a
+    domain.
 
-    values : (n_domain,) or (n_domain, width) float
+    values : (n_domain,) or (n_domain, width) float (bool for BOOLEAN)
     """
-    field, width = _ATTRIBUTE_FIELD[data_type]
+    field, width, dtype = _ATTRIBUTE_FIELD[data_type]
     attr = _fresh_attribute(mesh, name, data_type, domain)
-    _set(attr.data, field, values, width, np.float32, f"attribute '{name}'")
+    _set(attr.data, field, values, width, dtype, f"attribute '{name}'")
 
 
 def write_color_attribute(mesh, name, rgba, activate=False):
@@ -297,6 +315,22 @@ def write_color_attribute(mesh, name, rgba, activate=False):
 
 #: Shape key settings carried with a transferred key (``relative_key`` by name).
 KEY_SETTINGS = ("slider_min", "slider_max", "vertex_group", "interpolation", "mute")
+
+
+def shown_shape_keys(obj, skip=()):
+    """The shape keys that change how the object looks: ``[(name, value)]`` of the keys
+    other than the reference (and those named in ``skip``) that are mixed in (not muted,
+    value not 0), or the key pinned with *Shape Key Lock*."""
+    keys = obj.data.shape_keys if obj is not None and obj.type == "MESH" else None
+    if keys is None or not keys.use_relative:
+        return []
+    blocks = keys.key_blocks
+    ref = keys.reference_key.name
+    if obj.show_only_shape_key:
+        kb = blocks[obj.active_shape_key_index] if 0 <= obj.active_shape_key_index < len(blocks) else None
+        return [] if kb is None or kb.name == ref or kb.name in skip else [(kb.name, 1.0)]
+    return [(kb.name, float(kb.value)) for kb in blocks
+            if kb.name != ref and kb.name not in skip and not kb.mute and kb.value != 0.0]
 
 
 def shape_keys(obj):

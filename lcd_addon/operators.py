@@ -10,11 +10,10 @@ from bpy.props import BoolProperty, EnumProperty, StringProperty
 
 from . import landmarks, mesh_data, preferences, register_job
 from .errors import AddonError
-from .properties import (BAKE_OPTIONS, REGISTER_OPTIONS, TRANSFER_REGISTRATION, BakeOptions,
+from .properties import (BAKE_OPTIONS, DISK_UV_MAP, REGISTER_OPTIONS, TRANSFER_REGISTRATION, BakeOptions,
                          RegisterOptions, TransferRegistration)
 
 TIMER_STEP = 0.02        # seconds between modal ticks; the work per tick is in the preferences
-DISK_UV_MAP = "LCD_Disk"
 
 
 def _error_types(op):
@@ -316,6 +315,9 @@ class LCD_OT_add_landmark(bpy.types.Operator):
     name: StringProperty(name="Name", description="Landmark name, without the prefix "
                          "(empty: the panel's name field)")
     landmark_prefix: StringProperty(name="Prefix", description="Empty: the panel's prefix")
+    replace: BoolProperty(name="Replace", default=False, options={"SKIP_SAVE"},
+                          description="Move the landmark if one of that name exists (otherwise "
+                                      "the operator refuses; from the panel it asks first)")
 
     @classmethod
     def poll(cls, context):
@@ -325,11 +327,25 @@ class LCD_OT_add_landmark(bpy.types.Operator):
             return False
         return True
 
+    def _target(self, context):
+        name = self.name or getattr(getattr(context.scene, "lcd", None), "new_landmark_name", "")
+        prefix = self.landmark_prefix or _scene_prefix(context)
+        return name.strip(), prefix
+
+    def invoke(self, context, event):
+        name, prefix = self._target(context)
+        obj = context.active_object
+        if name and not self.replace and obj.vertex_groups.get(prefix + name) is not None:
+            self.replace = True  # what the confirmation runs
+            return context.window_manager.invoke_confirm(
+                self, event, title=f"Move landmark '{prefix}{name}'?",
+                message=f"'{obj.name}' already has landmark '{prefix}{name}': move it to the "
+                        "selection?", confirm_text="Move")
+        return self.execute(context)
+
     def execute(self, context):
         obj = context.active_object
-        prefix = self.landmark_prefix or _scene_prefix(context)
-        name = self.name or getattr(getattr(context.scene, "lcd", None), "new_landmark_name", "")
-        name = name.strip()
+        name, prefix = self._target(context)
         if not name:
             self.report({"ERROR"}, "give the landmark a name")
             return {"CANCELLED"}
@@ -337,14 +353,30 @@ class LCD_OT_add_landmark(bpy.types.Operator):
         if len(ids) == 0:
             self.report({"ERROR"}, f"select a vertex of '{obj.name}' first")
             return {"CANCELLED"}
+        before = landmarks.landmark_vertices(obj, prefix + name)
+        if before is not None and not self.replace:
+            self.report({"ERROR"}, f"'{obj.name}' already has landmark '{prefix}{name}' ("
+                        f"{_vertices_text(before)}); to move it use replace=True (the panel asks "
+                        "first), or give another name")
+            return {"CANCELLED"}
         weights = [1.0] * len(ids)
         if obj.mode == "EDIT":
             landmarks.set_landmark_edit_mode(obj, name, ids, weights, prefix)
         else:
             landmarks.set_landmark(obj, name, ids, weights, prefix)
-        what = f"vertex {int(ids[0])}" if len(ids) == 1 else f"the average of {len(ids)} vertices"
-        self.report({"INFO"}, f"'{obj.name}': landmark '{prefix}{name}' = {what}")
+        what = _vertices_text(ids)
+        if before is None:
+            self.report({"INFO"}, f"'{obj.name}': landmark '{prefix}{name}' = {what}")
+        else:
+            self.report({"INFO"}, f"'{obj.name}': moved landmark '{prefix}{name}' from "
+                                  f"{_vertices_text(before)} to {what}")
         return {"FINISHED"}
+
+
+def _vertices_text(ids):
+    if len(ids) == 0:
+        return "no vertex"
+    return f"vertex {int(ids[0])}" if len(ids) == 1 else f"the average of {len(ids)} vertices"
 
 
 class LCD_OT_mirror_landmarks(bpy.types.Operator):

@@ -2,8 +2,8 @@
 
 import bpy
 
-from . import landmarks
-from .properties import BAKE_OPTIONS, REGISTER_OPTIONS, TRANSFER_REGISTRATION
+from . import landmarks, mesh_data
+from .properties import BAKE_OPTIONS, FOLDED, REGISTER_OPTIONS, SHAPE_KEY, TRANSFER_REGISTRATION
 
 
 class _LCDPanel:
@@ -28,6 +28,10 @@ class LCD_PT_main(_LCDPanel, bpy.types.Panel):
         layout.prop(s, "landmark_prefix")
         if s.target is not None:
             layout.prop_search(s, "uv_map", s.target.data, "uv_layers", text="Target UVs")
+        for role, obj in (("Source", s.source), ("Target", s.target)):
+            shown = mesh_data.shown_shape_keys(obj, skip=(SHAPE_KEY,))
+            if shown:
+                layout.label(text=f"{role} shows shape keys: its basis is registered", icon="INFO")
         col = layout.column(heading="Outputs", align=True)
         col.prop(s, "output_uv")
         col.prop(s, "output_shape_key")
@@ -93,7 +97,14 @@ class LCD_PT_result(_LCDPanel, bpy.types.Panel):
         col.label(text=f"|mu| max {r.mu_max:.3f}, mean {r.mu_mean:.3f}")
         if r.flipped_faces or r.folded_faces:
             col.label(text=f"Flipped in the disk: {r.flipped_faces}, folded on the target: "
-                           f"{r.folded_faces}", icon="ERROR")
+                           f"{r.folded_faces} (red, {FOLDED})", icon="ERROR")
+        else:
+            col.label(text="No folds", icon="CHECKMARK")
+        src = bpy.data.objects.get(r.source)
+        keys = src.data.shape_keys if src is not None and src.type == "MESH" else None
+        kb = keys.key_blocks.get(SHAPE_KEY) if keys is not None else None
+        if kb is not None:
+            col.prop(kb, "value", text=f"{SHAPE_KEY} (1: on the target)", slider=True)
         col.label(text=f"{r.seconds:.1f} s (solver {r.solver_seconds:.1f} s, "
                        f"mesh I/O {r.io_seconds:.2f} s)")
         if r.message:

@@ -26,6 +26,12 @@ SHAPE_KEY = "LCD_Target"
 MU_ABS = "lcd_mu_abs"
 MU = "lcd_mu"
 MU_COLOR = "lcd_mu_color"
+FOLDED = "lcd_folded"
+#: The UV map ``lcd.disk_map`` writes.
+DISK_UV_MAP = "LCD_Disk"
+#: UV maps the add-on writes itself: never a default for what it reads (the target's UVs,
+#: the layout a bake goes into).
+OWN_UV_MAPS = (UV_MAP, DISK_UV_MAP)
 
 
 class RegisterOptions:
@@ -43,15 +49,16 @@ class RegisterOptions:
         name="Landmark prefix", default=DEFAULT_PREFIX,
         description="Vertex groups whose name starts with this are landmarks")
     uv_map: StringProperty(name="Target UV map", default="",
-                           description="UV map of the target to transfer (empty: its active one)")
+                           description="UV map of the target to transfer (empty: its active one, "
+                                       f"never the add-on's own {UV_MAP} or {DISK_UV_MAP})")
     output_uv: BoolProperty(name="UV map", default=True,
                             description=f"Write the target's UVs on the source ({UV_MAP})")
     output_shape_key: BoolProperty(name="Shape key", default=True,
                                    description=f"Write the source morphed onto the target "
                                                f"({SHAPE_KEY})")
     output_distortion: BoolProperty(name="Distortion", default=True,
-                                    description=f"Write {MU_ABS}, {MU} and the colour attribute "
-                                                f"{MU_COLOR}")
+                                    description=f"Write {MU_ABS}, {MU}, {FOLDED} and the colour "
+                                                f"attribute {MU_COLOR}")
 
 
 #: The names of the registration options, in the panel's order.
@@ -132,11 +139,12 @@ class LCD_PG_summary(bpy.types.PropertyGroup):
     mu_max: FloatProperty(name="Max |mu|", precision=4,
                           description="Largest Beltrami coefficient of the map over the faces")
     mu_mean: FloatProperty(name="Mean |mu|", precision=4,
-                           description="Area-weighted mean Beltrami coefficient")
+                           description="Area-weighted mean Beltrami coefficient (the solver's summary)")
     flipped_faces: IntProperty(name="Flipped faces",
                                description="Source faces whose disk map is flipped (solver)")
     folded_faces: IntProperty(name="Folded faces",
-                              description="Source faces folded over on the target (|mu| >= 1)")
+                              description="Source triangles folded over on the target (the "
+                                          f"solver's surface_folds; red in {MU_COLOR}, {FOLDED})")
     seconds: FloatProperty(name="Seconds", precision=2, description="Whole run, wall clock")
     solver_seconds: FloatProperty(name="Solver seconds", precision=2)
     io_seconds: FloatProperty(name="Mesh I/O seconds", precision=3,

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import face_values, landmarks, last_registration, mesh_data
 from .errors import AddonError
-from .properties import (MU, MU_ABS, MU_COLOR, REGISTER_OPTIONS, SHAPE_KEY, UV_MAP,
+from .properties import (FOLDED, MU, MU_ABS, MU_COLOR, OWN_UV_MAPS, REGISTER_OPTIONS, SHAPE_KEY, UV_MAP,
                          register_option_defaults)
 
 
@@ -121,6 +121,7 @@ class RegisterJob:
         self.tgt = _MeshInput(tgt)
         uv_t = self._target_uvs(src, tgt, opt.uv_map) if opt.output_uv else None
         self._read_landmarks(src, tgt, opt.landmark_prefix)
+        self._warn_shown_keys(src, tgt)
         self.read_seconds = time.perf_counter() - t0
 
         self._gen = api["iter_register"](
@@ -134,7 +135,7 @@ class RegisterJob:
 
     def _target_uvs(self, src, tgt, uv_map):
         """The target's UVs per triangle corner (m_t,3,2), or None (with a warning) if it has none."""
-        uv_name = mesh_data.uv_layer_name(tgt.data, uv_map)
+        uv_name = mesh_data.uv_layer_name(tgt.data, uv_map, exclude=OWN_UV_MAPS)
         if uv_name is None and uv_map:
             have = ", ".join(l.name for l in tgt.data.uv_layers) or "none"
             raise AddonError(f"target '{tgt.name}' has no UV map '{uv_map}' (it has: {have})")
@@ -167,6 +168,16 @@ class RegisterJob:
                                              self.names)
         self.lm_t = landmarks.read_landmarks(tgt, self.tgt.V, self.tgt.F, from_weights, prefix,
                                              self.names)
+
+    def _warn_shown_keys(self, src, tgt):
+        """Say so when a mesh shows shape keys: the registration reads the basis shapes."""
+        for role, obj in (("source", src), ("target", tgt)):
+            shown = mesh_data.shown_shape_keys(obj, skip=(SHAPE_KEY,))
+            if shown:
+                keys = ", ".join(f"'{k}' at {v:.2f}" for k, v in shown[:3]) + (", ..." if len(shown) > 3 else "")
+                self.warnings.append(f"{role} '{obj.name}' shows shape keys ({keys}); the registration "
+                                     "uses its basis shape (set them to 0, or apply them, to register "
+                                     "the shape you see)")
 
     def fingerprint(self):
         """The key of this registration in :mod:`.last_registration` (its inputs' digest)."""
@@ -261,7 +272,7 @@ class RegisterJob:
         mu = np.asarray(R.mu)
         if self.outputs["distortion"]:
             out.update(self._distortion(me, mu, mu_color_max))
-        out["summary"] = self._summary(src, tgt, P, np.abs(mu))
+        out["summary"] = self._summary(src, tgt)
         return out
 
     def _distortion(self, me, mu, mu_color_max):
@@ -275,23 +286,23 @@ class RegisterJob:
         folded = face_values.polygon_any(self.src.tris.polygon, self.result.folded, self.src.sizes[2])
         colors = face_values.mu_colors(mu_abs, mu_color_max, folded)
         return {"mu": np.stack([poly_mu.real, poly_mu.imag], axis=1), "mu_abs": mu_abs,
-                "mu_color": colors[mesh_data.loop_polygons(me)]}
+                "mu_color": colors[mesh_data.loop_polygons(me)], "folded": folded}
 
-    def _summary(self, src, tgt, P, mu_abs):
-        """The run's summary: landmark error of the morph ``P`` (n,3), |mu| per triangle."""
-        area = face_values.triangle_areas(self.src.V, self.src.F)
-        positions = self.api["landmark_positions"]
-        lp_s = positions([self.lm_s[k] for k in self.names], P, self.src.F)
-        lp_t = positions([self.lm_t[k] for k in self.names], self.tgt.V, self.tgt.F)
-        err = float(np.max(np.linalg.norm(lp_s - lp_t, axis=1)))
-        diag = float(np.linalg.norm(self.tgt.V.max(0) - self.tgt.V.min(0)))
+    def _summary(self, src, tgt):
+        """The run's summary: the solver's own (world units: it registered the meshes in world
+        space), not recomputed here."""
+        s = self.result.summary
+        folds = int(s["surface_folds"])
+        if folds:
+            self.warnings.append(
+                f"{folds} triangles of '{src.name}' fold over on the target (red in {MU_COLOR}, "
+                f"{FOLDED} on their faces): add a landmark near them, or refine the source there")
         return dict(
             source=src.name, target=tgt.name, method=self.method, landmarks=len(self.names),
-            landmark_error=err, landmark_error_relative=err / diag if diag > 0 else 0.0,
-            mu_max=float(mu_abs.max()) if len(mu_abs) else 0.0,
-            mu_mean=float(np.sum(mu_abs * area) / max(np.sum(area), 1e-300)),
-            flipped_faces=int(self.result.summary["flipped_faces"]),
-            folded_faces=int(np.count_nonzero(self.result.folded | (mu_abs >= 1.0))),
+            landmark_error=float(s["landmark_error"]),
+            landmark_error_relative=float(s["landmark_error_relative"]),
+            mu_max=float(s["mu_max"]), mu_mean=float(s["mu_mean"]),
+            flipped_faces=int(s["flipped_faces"]), folded_faces=folds,
         )
 
     def write(self, out):
@@ -305,6 +316,7 @@ class RegisterJob:
         if "mu" in out:
             mesh_data.write_attribute(me, MU_ABS, "FLOAT", "FACE", out["mu_abs"])
             mesh_data.write_attribute(me, MU, "FLOAT2", "FACE", out["mu"])
+            mesh_data.write_attribute(me, FOLDED, "BOOLEAN", "FACE", out["folded"])
             mesh_data.write_color_attribute(me, MU_COLOR, out["mu_color"], activate=self.activate)
         me.update()
 

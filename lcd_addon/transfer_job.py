@@ -22,10 +22,7 @@ import numpy as np
 
 from . import last_registration, mesh_data, register_job, textures
 from .errors import AddonError
-from .properties import UV_MAP
-
-#: UV maps the add-on writes itself; never the layout a bake goes into by default.
-OWN_UV_MAPS = (UV_MAP, "LCD_Disk")
+from .properties import OWN_UV_MAPS
 #: Share of the progress bar a registration takes when one has to run first.
 REGISTRATION_SHARE = 0.7
 
@@ -154,10 +151,9 @@ def bake_uv_map(obj, name=""):
             have = ", ".join(l.name for l in uvs) or "none"
             raise AddonError(f"source '{obj.name}' has no UV map '{name}' (it has: {have})")
         return name
-    own = [l for l in uvs if l.name not in OWN_UV_MAPS]
-    for layer in ([uvs.active] if uvs.active is not None else []) + [l for l in own if l.active_render] + own:
-        if layer.name not in OWN_UV_MAPS:
-            return layer.name
+    layer = mesh_data.uv_layer_name(obj.data, "", exclude=OWN_UV_MAPS)
+    if layer is not None:
+        return layer
     raise AddonError(f"source '{obj.name}' has no UV map of its own to bake into"
                      + (f" (only {', '.join(l.name for l in uvs)})" if len(uvs) else ""))
 
@@ -180,7 +176,7 @@ class BakeJob(_TransferJob):
         else:
             img, node_uv = textures.target_image(tgt)
         want = self.uv_map or node_uv
-        t_uv = mesh_data.uv_layer_name(tgt.data, want)
+        t_uv = mesh_data.uv_layer_name(tgt.data, want, exclude=OWN_UV_MAPS)
         if t_uv is None:
             raise AddonError(f"target '{tgt.name}' has no UV map "
                              + (f"'{want}'" if want else "to read its image with"))

@@ -341,9 +341,9 @@ def main(argv=None):
                                                     tgt.data.uv_layers.active.name))
         s = bpy.context.scene.lcd
         s.source, s.target = src, tgt
-        # The add-on leaves its shape key LCD_Target at 1 (the source shown morphed onto
-        # the target); the picture shows the source's own shape.
-        src.data.shape_keys.key_blocks["LCD_Target"].value = 0.0
+        # The add-on leaves its new shape key LCD_Target at 0 (the source's own shape), which
+        # the picture shows.
+        assert src.data.shape_keys.key_blocks["LCD_Target"].value == 0.0
         plain = plain_copy(src, "Source (plain)")
         denoised = stage(src, tgt, plain, args.width, args.samples, not args.no_denoise)
 
