@@ -24,30 +24,12 @@ import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "scripts"))
+from enable_addon import ensure_addon  # noqa: E402
 
 
 def _argv():
     return sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
-
-
-def ensure_addon(tmp):
-    """Use the installed LCD extension if it is enabled, else enable this checkout."""
-    import addon_utils
-    import bpy
-
-    if hasattr(bpy.ops, "lcd") and "register" in dir(bpy.ops.lcd):
-        return
-    for module in ("bl_ext.user_default.lcd",):
-        try:
-            if addon_utils.enable(module, default_set=False, handle_error=None):
-                return
-        except Exception:
-            pass
-    (Path(tmp) / "lcd").symlink_to(REPO, target_is_directory=True)
-    bpy.context.preferences.extensions.repos.new(name="lcd_batch", module="lcd_batch",
-                                                 custom_directory=str(tmp), source="USER")
-    if addon_utils.enable("bl_ext.lcd_batch.lcd", default_set=False, handle_error=None) is None:
-        raise SystemExit("batch_register: could not enable the LCD add-on")
 
 
 def import_obj(path, prefix):
