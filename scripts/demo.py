@@ -334,6 +334,20 @@ def write_registration(out, reg, folded):
                    out / "summary.json": (json.dumps(reg.summary, indent=1) + "\n").encode()})
 
 
+def cli_example(out):
+    """The command line ``make demo`` suggests for its faces, run with this Python: the
+    project's environment (``.venv/bin/python``) when the demo ran in it, which has every
+    dependency (another Python without them is told so, and how to get them)."""
+    exe = Path(sys.executable)
+    try:
+        python = str(exe.relative_to(REPO)) if exe.is_absolute() else str(exe)
+    except ValueError:
+        python = "python"
+    return (f"{python} -m solver register {out}/source_face.obj {out}/target_face.obj "
+            f"--source-landmarks {out}/source_face.landmarks.json --target-landmarks "
+            f"{out}/target_face.landmarks.json --out {out}/cli_result.npz --summary {out}/cli_summary.json")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
@@ -384,10 +398,7 @@ def main(argv=None):
         print(f"  {f}")
     if args.docs:
         print(f"copied mu.png and checkerboard.png to {Path(args.docs).resolve()}/")
-    print("try the command line on them:\n"
-          f"  python -m solver register {out}/source_face.obj {out}/target_face.obj "
-          f"--source-landmarks {out}/source_face.landmarks.json --target-landmarks {out}/target_face.landmarks.json "
-          f"--out {out}/cli_result.npz --summary {out}/cli_summary.json")
+    print("try the command line on them:\n  " + cli_example(out))
     print(f"demo took {time.perf_counter() - t0:.1f} s")
     return 0
 

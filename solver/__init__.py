@@ -5,6 +5,14 @@ user of the library needs, grouped by pipeline stage (docs/math.md section 1); t
 modules behind it hold the rest.
 """
 
+try:  # what every stage needs: without it, say which environment to use (one line)
+    import numpy as _numpy  # noqa: F401
+    import scipy.sparse as _sparse  # noqa: F401
+except ModuleNotFoundError as _e:
+    from ._environment import missing_dependency
+
+    missing_dependency(_e)
+
 from .errors import LCDError, LandmarkError, MeshError, SolveError
 
 # 1. mesh and landmark input, checks

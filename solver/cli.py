@@ -35,10 +35,10 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{PREFIX}: error: {message} (see '{self.prog} --help')\n")
 
 
-def build_parser():
-    """The argument parser of ``python -m solver``."""
+def build_parser(prog="python -m solver"):
+    """The argument parser of ``python -m solver`` (and of ``lcd``, with ``prog='lcd'``)."""
     p = _Parser(
-        prog="python -m solver",
+        prog=prog,
         description="Landmark-matching Teichmueller (extremal quasiconformal) maps between "
         "disk-topology surfaces.",
     )
@@ -125,13 +125,13 @@ def _add_bake_parser(sub):
     b.set_defaults(func=_cmd_bake)
 
 
-def main(argv=None):
+def main(argv=None, prog="python -m solver"):
     """Run the command line; returns the exit status.
 
     SIGTERM and SIGHUP are handled as Ctrl-C is: the run stops, temporary files and
     worker processes are removed, and the status is 128 + the signal's number.
     """
-    args = build_parser().parse_args(argv)
+    args = build_parser(prog).parse_args(argv)
     try:
         with _signals_as_interrupts():
             return args.func(args)
@@ -157,6 +157,19 @@ def main(argv=None):
         print(f"{PREFIX}: internal error: {line} (set LCD_DEBUG=1 for the traceback)",
               file=sys.stderr, flush=True)
         return 1
+
+
+def console(argv=None, prog="lcd"):
+    """The ``lcd`` command (``pip install .``'s entry point) and ``python -m solver``: run
+    :func:`main` and exit with its status. Every output is written, synced and renamed by
+    then, so the interpreter's teardown of numpy and scipy (about 0.1 s) is skipped."""
+    try:
+        status = main(argv, prog)
+    except SystemExit as e:  # argparse: usage errors and --help
+        status = e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
 
 
 class Interrupted(KeyboardInterrupt):

@@ -148,7 +148,8 @@ def _ply_elements(data):
 
 
 def _missing_module(e, what):
-    return (f"{what} needs the Python package '{e.name}', which this Python lacks: run the "
+    package = (e.name or "trimesh").split(".")[0]
+    return (f"{what} needs the Python package '{package}', which this Python lacks: run the "
             "project's environment (.venv/bin/python, made by `make demo`) or install the "
             "dependencies (pip install -r requirements.txt)")
 
