@@ -181,16 +181,12 @@ class _Context:
         self.area0 = signed_areas(W, F_s)
         self.mu_cap = float(np.abs(beltrami_coefficient(V_s, F_s, P)).max())
         T = uv_t[F_t]
-        self._box_lo, self._box_hi = T.min(axis=1), T.max(axis=1)
         e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
         det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = np.where(det != 0, 1.0 / det, 0.0)
         self._affine = np.stack([T[:, 0, 0], T[:, 0, 1], e2[:, 1] * inv, -e2[:, 0] * inv,
                                  -e1[:, 1] * inv, e1[:, 0] * inv], axis=1)
-        order_t = np.argsort(F_t.ravel(), kind="stable")
-        self._t_faces = order_t // 3
-        self._t_start = np.searchsorted(F_t.ravel()[order_t], np.arange(len(V_t) + 1))
         self._tree = None
         # radius of the disk inside the target's boundary polygon (its vertices on the circle)
         loop = boundary_loop(F_t)
@@ -199,30 +195,25 @@ class _Context:
         self.r_in = float(np.cos(step.max() / 2) * np.linalg.norm(uv_t[loop], axis=1).min())
 
     def locate(self, Q, near):
-        """:meth:`PointLocator.locate` for a few points near the target faces ``near``:
-        tried first in the faces sharing a vertex with those (the locator's grid leaves
-        long fan faces to slower searches), then in the faces whose box holds the point,
-        then by the locator."""
+        """:meth:`PointLocator.locate` for a few points near the target faces ``near``: tried
+        first in those, then by the locator, with enough k-d candidates for the faces of a
+        long hole fan (which its grid leaves to slower searches)."""
         face = np.full(len(Q), -1, dtype=np.int64)
         bary = np.zeros((len(Q), 3))
         near = np.unique(near)
-        self._try(Q, np.arange(len(Q)), np.broadcast_to(near, (len(Q), len(near))), face, bary)
+        self._try(Q, np.arange(len(Q)), near, face, bary)
         dist = np.zeros(len(Q))
         rest = np.flatnonzero(face < 0)
         if len(rest):
-            # (k: enough nearest centroids to reach the faces of a long fan)
             face[rest], bary[rest], dist[rest] = self.locator.locate(Q[rest], k=NEAR_FACES)
         bary = np.clip(bary, 0.0, None)
         return face, bary / bary.sum(axis=1, keepdims=True), dist
 
     def _try(self, Q, ids, cand, face, bary):
-        """Place points ``Q[ids]`` in candidate faces: (len(ids),h) array, or (rows, faces)
-        pairs (rows index ``ids``); the first face holding a point wins."""
-        if isinstance(cand, tuple):
-            qi, fi = cand
-        else:
-            qi = np.repeat(np.arange(len(ids)), cand.shape[1])
-            fi = np.ascontiguousarray(cand).ravel()
+        """Place points ``Q[ids]`` in the candidate faces ``cand`` (h,) where one holds them
+        (the first that does)."""
+        qi = np.repeat(np.arange(len(ids)), len(cand))
+        fi = np.tile(cand, len(ids))
         if not len(qi):
             return
         M = self._affine[fi]  # (k,6): corner 0 and the inverse edge matrix
