@@ -33,6 +33,7 @@ bench: $(VENV)/.runtime
 	$(PY) benchmarks/bench_register.py
 	$(PY) benchmarks/bench_validate.py
 	$(PY) benchmarks/bench_transfer.py
+	$(PY) benchmarks/bench_unfold.py
 
 # The peers (MeshMonk, trimesh's non-rigid ICP) in their own environment, never the
 # project's; then every method side by side (benchmarks/bench_fit.py, in .venv).

@@ -1,7 +1,8 @@
 """The unfold stage (solver/unfold.py) on every benchmark pair: surface folds before and after
 it, by the registration's count and by the method-independent measure of ``pairs.quality``,
 the vertices it moved, what it does to the error at the scored points and to ``max |mu|``,
-and its seconds (median of ``--repeat`` runs of the stage alone).
+and its seconds (wall clock and CPU time, medians of ``--repeat`` runs of the stage alone;
+the CPU time is what an idle machine takes when others share it).
 
     .venv/bin/python benchmarks/bench_unfold.py [--pairs ict_smile ...] [--repeat 5]
 """
@@ -43,11 +44,12 @@ def measure(name, repeat):
         register_module.relax_folds = real
     V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator = seen["args"]
     before = transfer_positions(V_t, F_t, face, bary)
-    runs = []
+    runs, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         real(*seen["args"])
         runs.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     q0, q1 = pairs.quality(p, before, uv_t), pairs.quality(p, reg.positions, uv_t)
     mu0 = np.abs(beltrami_coefficient(V_s, F_s, before)).max()
     return {"pair": name, "faces": len(F_s), "folds": (reg.summary["unfold"]["folds_before"], reg.summary["surface_folds"]),
@@ -55,6 +57,7 @@ def measure(name, repeat):
             "moved": reg.summary["unfold"]["vertices_moved"],
             "error": (pairs.score(p, before)["mean"], pairs.score(p, reg.positions)["mean"]),
             "mu_max": (float(mu0), reg.summary["mu_max"]), "seconds": statistics.median(runs),
+            "cpu": statistics.median(cpu),
             "registration": reg.summary["seconds"]["total"]}
 
 
@@ -64,12 +67,12 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args(argv)
     print("pair          faces  folds before -> after (measured)  moved  mean error (eye)   max |mu|        "
-          "stage s (median)  registration s")
+          "stage s wall / CPU (medians)  registration s")
     for name in args.pairs:
         r = measure(name, args.repeat)
         print(f"{r['pair']:<13} {r['faces']:>5}  {r['folds'][0]:>4} -> {r['folds'][1]:<3} ({r['measured'][0]} -> "
               f"{r['measured'][1]})        {r['moved']:>4}   {r['error'][0]:.4f} -> {r['error'][1]:.4f}  "
-              f"{r['mu_max'][0]:.3f} -> {r['mu_max'][1]:.3f}   {r['seconds']:.3f}            "
+              f"{r['mu_max'][0]:.3f} -> {r['mu_max'][1]:.3f}   {r['seconds']:.3f} / {r['cpu']:.3f}           "
               f"{r['registration']:.2f}", flush=True)
         assert r["covered2"] == (0.0, 0.0) or r["covered2"][1] <= r["covered2"][0]
 
