@@ -60,19 +60,23 @@ class LinearBeltramiSolver:
         self._indptr = np.searchsorted(ukey // self.n, np.arange(self.n + 1)).astype(np.int32)
         self._nnz = len(ukey)
         self._pre = None
+        self._other = {}
         self._area = None
         self.rtol = float(rtol)
         self.max_cg = int(max_cg)
         self.factorizations = 0
         self.cg_iterations = 0
 
-    def stiffness(self, mu):
+    def stiffness(self, mu, faces=None):
         """The stiffness matrix `K(mu)` (n,n), symmetric positive semi-definite.
 
         Parameters
         ----------
         mu : (m,) complex128
             Beltrami coefficient per face, `|mu| < 1`.
+        faces : (k,) int64, optional
+            Assemble only these faces (the rows of vertices whose every face is among them
+            are those of the whole matrix).
 
         Returns
         -------
@@ -81,20 +85,32 @@ class LinearBeltramiSolver:
         mu = np.asarray(mu, dtype=np.complex128)
         if mu.shape != (len(self.F),):
             raise ValueError(f"mu must be ({len(self.F)},) complex, got shape {mu.shape}")
-        r, t = mu.real, mu.imag
+        if faces is None:
+            vals = self._element_matrices(mu, slice(None))
+            data = np.bincount(self._slot, weights=vals.ravel(), minlength=self._nnz)
+            return sp.csr_matrix((data, self._indices, self._indptr), shape=(self.n, self.n))
+        faces = np.asarray(faces, dtype=np.int64)
+        vals = self._element_matrices(mu, faces)
+        Ff = self.F[faces]
+        rows = np.repeat(Ff, 3, axis=1).ravel()
+        cols = np.tile(Ff, (1, 3)).ravel()
+        return sp.csr_matrix((vals.ravel(), (rows, cols)), shape=(self.n, self.n))
+
+    def _element_matrices(self, mu, idx):
+        """(k,3,3) P1 stiffness of the faces ``idx`` for the coefficient ``mu`` (docs/math.md section 3)."""
+        r, t = mu.real[idx], mu.imag[idx]
         s = 1.0 - r * r - t * t
         if np.any(s <= 0):
-            f = int(np.argmax(s <= 0))
+            f = int(np.arange(len(mu))[idx][np.argmax(s <= 0)])
             raise SolveError(f"|mu| >= 1 on face {f} (|mu| = {abs(mu[f]):.4g}): not a diffeomorphism")
-        a11 = ((r - 1) ** 2 + t * t) / s * self.area
-        a12 = -2 * t / s * self.area
-        a22 = ((1 + r) ** 2 + t * t) / s * self.area
-        gx, gy = self._gx, self._gy
-        vals = (a11[:, None, None] * gx[:, :, None] * gx[:, None, :]
+        area = self.area[idx]
+        a11 = ((r - 1) ** 2 + t * t) / s * area
+        a12 = -2 * t / s * area
+        a22 = ((1 + r) ** 2 + t * t) / s * area
+        gx, gy = self._gx[idx], self._gy[idx]
+        return (a11[:, None, None] * gx[:, :, None] * gx[:, None, :]
                 + a12[:, None, None] * (gx[:, :, None] * gy[:, None, :] + gy[:, :, None] * gx[:, None, :])
                 + a22[:, None, None] * gy[:, :, None] * gy[:, None, :])
-        data = np.bincount(self._slot, weights=vals.ravel(), minlength=self._nnz)
-        return sp.csr_matrix((data, self._indices, self._indptr), shape=(self.n, self.n))
 
     def _area_form(self):
         # Twice the signed image area as a quadratic form in [u; v]: area = 1/2 sum over
@@ -112,29 +128,40 @@ class LinearBeltramiSolver:
         # Refactoring costs far more than a triangular solve, and successive solves of an
         # iteration differ little: so conjugate gradients preconditioned by the last
         # factorisation made for the same constraint pattern, refactoring only when that
-        # preconditioner has gone stale (too many CG steps) or none exists yet.
-        pre = self._pre[1] if (self._pre is not None and self._pre[0] == key) else None
+        # preconditioner has gone stale (too many CG steps) or none exists yet. The last
+        # factorisation of one other pattern is kept too (the fit alternates a pulled solve
+        # with a plain one on the same mesh).
+        if self._pre is not None and self._pre[0] == key:
+            pre = self._pre
+        else:
+            pre = self._other.get(key)
         if pre is not None:
             x0 = None
             if guess is not None:
                 g = np.r_[guess[:, 0], guess[:, 1]] - c
                 x0 = _restrict(Pm, g)
-            x, its = _pcg(M, rhs, pre.solve, x0, rtol=self.rtol, maxiter=self.max_cg)
+            x, its = _pcg(M, rhs, pre[1].solve, x0, rtol=self.rtol, maxiter=self.max_cg)
             self.cg_iterations += its
             if its < self.max_cg:
+                self._make_current(pre)
                 return x
-        if pre is not None and pre.order is not None:
-            factor = pre.refactor(M)  # same pattern: the nested-dissection order is kept
+        if pre is not None and pre[1].order is not None:
+            factor = pre[1].refactor(M)  # same pattern: the nested-dissection order is kept
         else:
             # The unknowns are [u_free, v_free, t_slide]: the u and v blocks are the same
             # matrix and meet only through the sliding unknowns.
             order = geometric_order(M, xy, copies=2)
             factor = SPDFactor(M, order, what="linear Beltrami system")
         self.factorizations += 1
-        self._pre = (key, factor)
+        self._make_current((key, factor))
         return factor.solve(rhs)
 
-    def solve(self, mu, b, bc, slide=None, slide_points=None, slide_dirs=None, guess=None, ties=None):
+    def _make_current(self, pre):
+        if self._pre is not None and self._pre[0] != pre[0]:
+            self._other = {self._pre[0]: self._pre}
+        self._pre = pre
+
+    def solve(self, mu, b, bc, slide=None, slide_points=None, slide_dirs=None, guess=None, ties=None, pull=None):
         """Map with Beltrami coefficient `mu`, Dirichlet vertices and sliding vertices.
 
         Parameters
@@ -154,6 +181,11 @@ class LinearBeltramiSolver:
             neighbours `o[i]` (t,2) by `w[e] = const[i] + coef[i,0] w[o0] + coef[i,1] w[o1]`
             (`const` (t,2)), so that a barycentric point of the face maps exactly to its
             target. Tied vertices must be otherwise free; `o` must not be tied.
+        pull : tuple (c, t), optional
+            Least-squares pull towards targets: `c` (n,) float64 >= 0 weights, `t` (n,2)
+            float64 targets. The map then minimises the Beltrami energy of `mu` plus
+            `sum_i c_i |w_i - t_i|^2` (docs/math.md section 11): with `c = 0` it is the
+            map with coefficient `mu`, with large `c` it follows `t`.
 
         Returns
         -------
@@ -178,9 +210,17 @@ class LinearBeltramiSolver:
             # E_mu to tangential motion (E_mu - 2 Area = 4 int |f_zbar - mu f_z|^2/(1-|mu|^2)
             # vanishes on the exact solution), so sliding converges in a few rounds.
             Q = Q - self._area_form()
+        pulled = np.zeros(2 * n)
+        if pull is not None:
+            pc, pt = np.asarray(pull[0], dtype=np.float64), np.asarray(pull[1], dtype=np.float64)
+            if pc.shape != (n,) or pt.shape != (n, 2) or np.any(pc < 0) or not np.all(np.isfinite(pt)):
+                raise ValueError(f"pull must be weights (n,) >= 0 and finite targets (n,2) with n = {n}, "
+                                 f"got shapes {pc.shape} and {pt.shape}")
+            Q = Q + sp.diags(np.r_[pc, pc])
+            pulled = np.r_[pc * pt[:, 0], pc * pt[:, 1]]
         M = (Pm.T @ Q @ Pm).tocsr()
-        rhs = -(Pm.T @ (Q @ c))
-        key = (b.tobytes(), slide.tobytes(), None if ties is None else ties[0].tobytes())
+        rhs = Pm.T @ (pulled - Q @ c)
+        key = (b.tobytes(), slide.tobytes(), None if ties is None else ties[0].tobytes(), pull is not None)
         x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[free])
         w = Pm @ x + c
         if not np.all(np.isfinite(w)):
@@ -263,11 +303,14 @@ class LinearBeltramiSolver:
                 break
         return w
 
-    def slide_step(self, mu, b, bc, w, bnd, ties=None):
-        """One tangent-line round of :meth:`solve_disk`; returns `(w, boundary_move)`."""
+    def slide_step(self, mu, b, bc, w, bnd, ties=None, pull=None):
+        """One tangent-line round of :meth:`solve_disk`; returns `(w, boundary_move)`.
+
+        ``pull`` is that of :meth:`solve`.
+        """
         nb = w[bnd] / np.linalg.norm(w[bnd], axis=1, keepdims=True)
         dirs = np.column_stack([-nb[:, 1], nb[:, 0]])
-        w = self.solve(mu, b, bc, slide=bnd, slide_points=nb, slide_dirs=dirs, guess=w, ties=ties)
+        w = self.solve(mu, b, bc, slide=bnd, slide_points=nb, slide_dirs=dirs, guess=w, ties=ties, pull=pull)
         proj = w[bnd] / np.linalg.norm(w[bnd], axis=1, keepdims=True)
         move = float(np.max(np.linalg.norm(proj - nb, axis=1)))
         w[bnd] = proj

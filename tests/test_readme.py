@@ -31,5 +31,7 @@ def test_the_readme_lists_every_summary_key(tmp_path, capsys):
     missing = sorted(set(summary) - listed)
     assert not missing, f"summary keys the README does not list: {missing}"
     nested = set(summary["seconds"]) | set(summary["unfold"]) | set(summary["moebius"])
+    for level in summary.get("fit_levels", []):
+        nested |= set(level)
     unknown = sorted(listed - set(summary) - nested)
     assert not unknown, f"keys the README lists that the summary does not have: {unknown}"
