@@ -549,10 +549,10 @@ class FitSolver:
         """(m,) bool: source faces the registration through ``w`` folds over on the target
         surface (as :func:`solver.register.register` counts them, ``summary['surface_folds']``),
         and ``(positions, target faces)`` of the registration."""
-        from .register import _surface_folds  # register imports this module
+        from .unfold import surface_folds
 
         x, face = self._positions(w, hint_faces)
-        return _surface_folds(self.F_s, self.V_t, self.F_t, x, w, face, self.locator), (x, face)
+        return surface_folds(self.F_s, self.V_t, self.F_t, x, w, face, self.locator), (x, face)
 
 
 def iter_fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0):
