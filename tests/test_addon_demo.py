@@ -57,5 +57,5 @@ def test_demo_blender_writes_blend_and_render(tmp_path):
     assert line, r.stdout[-2000:] + r.stderr[-2000:]
     uv, keys, attrs, packed, objects = json.loads(line[0][7:])
     assert {"LCD_Transfer", "LCD_Disk"} <= set(uv) and keys == ["Basis", "LCD_Target"]
-    assert attrs == ["lcd_mu", "lcd_mu_abs", "lcd_mu_color"] and packed
+    assert attrs == ["lcd_folded", "lcd_mu", "lcd_mu_abs", "lcd_mu_color"] and packed
     assert objects == ["Source", "Source (plain)", "Target"]

@@ -183,7 +183,7 @@ def test_register_reports_the_fit_as_its_own_stage():
     stages = [p.stage for p in states]
     order = [st for i, st in enumerate(stages) if i == 0 or stages[i - 1] != st]
     assert order == ["validate", "source_disk", "target_disk", "align", "teichmuller", "fit", "correspondence",
-                     "transfer", "done"]
+                     "unfold", "transfer", "done"]
     fr = [p.fraction for p in states]
     assert all(0 <= f <= 1 for f in fr) and all(b >= a for a, b in zip(fr, fr[1:]))
     assert any(p.iteration for p in states if p.stage == "fit")
