@@ -18,8 +18,9 @@ import numpy as np
 from .beltrami_coefficient import beltrami_coefficient, signed_areas
 from .boundary_loop import boundary_loop
 from .disk_conformal_map import disk_conformal_map
-from .errors import LandmarkError, MeshError
+from .errors import LandmarkError, MeshError, SolveError
 from .fit import FitSolver
+from .landmark_checks import check_landmark_pairs, explain_fold
 from .landmark_map import METHODS as LANDMARK_METHODS, iter_landmark_map
 from .landmarks import is_face_point, landmark_positions, match_landmarks, validate_landmarks
 from .locate_points import PointLocator
@@ -27,6 +28,7 @@ from .moebius import fit_disk_moebius
 from .run_generator import run_generator
 from .transfer import transfer_positions
 from .tolerances import LANDMARK_DISK
+from .unfold import relax_folds
 from .unmatched import hole_fans, unmatched_faces
 from .validate import coerce_mesh
 from . import focus, pieces, worker
@@ -64,7 +66,8 @@ _WEIGHTS = {
     "align": 0.01,
     "landmark_map": 0.59,
     "fit": 0.0,
-    "correspondence": 0.06,
+    "correspondence": 0.05,
+    "unfold": 0.01,
     "transfer": 0.03,
     "carry": 0.03,
 }
@@ -79,8 +82,8 @@ class Progress(NamedTuple):
     stage : str
         'validate', 'topology', 'focus' (where to compute; for two whole heads after the
         disk maps too), 'source_disk', 'target_disk', 'align', the landmark map's method
-        ('teichmuller' or 'harmonic'), 'fit' (method 'fit'), 'correspondence', 'transfer',
-        'carry' or 'done'.
+        ('teichmuller' or 'harmonic'), 'fit' (method 'fit'), 'correspondence', 'unfold',
+        'transfer', 'carry' or 'done'.
     fraction : float
         Estimated share of the whole run done so far, in [0, 1].
     message : str
@@ -155,9 +158,11 @@ class Registration(NamedTuple):
         over the target's bounding box diagonal), ``landmark_error_disk`` (in the target
         disk), ``flipped_faces`` (source faces whose disk map has non-positive signed area),
         ``surface_folds`` (morphed faces facing away from the target surface
-        where they land; `mu` cannot show these, see above), ``mu_max``, ``mu_mean`` (of
-        ``mu`` on the registered faces), ``disk_mu_max``, ``disk_mu_mean`` (of `f`),
-        ``iterations``, ``converged``
+        where they land; `mu` cannot show these, see above), ``unfold`` (``folds_before``: the
+        surface folds before the last stage, :func:`solver.unfold.relax_folds`, laid them
+        along the target; ``vertices_moved``), ``mu_max``, ``mu_mean`` (of ``|mu|`` on the
+        registered faces, weighted by their areas), ``disk_mu_max``, ``disk_mu_mean`` (of `f`,
+        the same way), ``iterations``, ``converged``
         (the landmark map met its stopping test; see :class:`solver.landmark_map.LandmarkMap`),
         ``unmatched_faces`` (freed with ``unmatched='free'``), ``unmatched_target_faces`` and
         ``inverted`` (the map made target onto source and inverted), ``method``,
@@ -282,9 +287,12 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     Yields a :class:`Progress` at the start of every stage and once per landmark map
     iteration; returns the :class:`Registration` (as ``StopIteration.value``).
     Parameters are those of :func:`register`. The stages, in order, are the functions
-    below it: the checks, the two disk conformal maps, the unmatched parts, the landmark
+    below it: the checks, the pieces and openings (:mod:`solver.pieces`), where to compute
+    (:mod:`solver.focus`), the two disk conformal maps, the unmatched parts, the landmark
     map between the disks (and with method 'fit' its fit to the surfaces), the dense
-    correspondence, and the transfers with the summary.
+    correspondence, the unfold stage (every method ends with it, on the computation disk:
+    :mod:`solver.unfold`), the transfers with the summary, and the whole mesh
+    (:mod:`solver.carry`, :mod:`solver.whole_mesh`).
     """
     _check_options(method, unmatched, workers)
     clock = _Clock()
@@ -309,7 +317,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     lm_method = "teichmuller" if method == "fit" else method
     free = _unmatched_parts(src, tgt, b_s, b_t, unmatched, lm_method)
     clock.lap("align")
-    disk = yield from _landmark_disk_map(uv_sd, src.F, uv_td, tgt.F, b_s, b_t, lm_method, free, method)
+    disk = yield from _landmark_disk_map(uv_sd, src.F, uv_td, tgt.F, b_s, b_t, lm_method, free, names, method)
     clock.lap(lm_method)
     clock.seconds["teichmuller"] = clock.seconds[lm_method]
     fitted = None
@@ -320,17 +328,20 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
                    f"locating {len(src.V)} source vertices in the target disk")
     locator, (face, bary, dist) = _correspondence(uv_td, tgt.F, disk)
     clock.lap("correspondence")
+    yield Progress("unfold", _done_before("unfold"), "laying folded triangles along the target")
+    relaxed = relax_folds(src.V, src.F, tgt.V, tgt.F, uv_td, disk.disk_map, face, bary, _fixed(src.F, b_s),
+                          locator)
+    disk, face, bary, positions, folded = _after_unfold(disk, src.F, relaxed)
+    clock.lap("unfold")
     yield Progress("transfer", _done_before("transfer"), "morph and distortion")
-    positions = transfer_positions(tgt.V, tgt.F, face, bary)
     mu = beltrami_coefficient(src.V, src.F, positions)
-    folded = _surface_folds(src.F, tgt.V, tgt.F, positions, disk.disk_map, face, locator)
     summary = _summary(src.V, src.F, tgt.V, tgt.F, b_s, b_t, names, uv_td, disk, locator, folded, mu, free,
-                       dist, method)
+                       dist, method, relaxed)
     clock.lap("transfer")
     yield Progress("carry", _done_before("carry"), "carrying the other pieces, writing every vertex")
     whole = whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, _DiskResult(
         disk.source_disk, uv_td, disk.disk_map, face, bary, positions, mu, folded))
-    _whole_summary(summary, src, tgt, whole, chosen)
+    _whole_summary(summary, src, tgt, whole, chosen, V_s, F_s)
     clock.lap("carry")
     clock.seconds["total"] = time.perf_counter() - clock.start
     summary["seconds"] = clock.seconds
@@ -389,12 +400,12 @@ def _conformal_focus(src, tgt, uv_s, uv_t, names, workers, clock):
     return src, tgt, uv_s, uv_t
 
 
-def _whole_summary(summary, src, tgt, whole, chosen):
+def _whole_summary(summary, src, tgt, whole, chosen, V_s, F_s):
     """The summary's whole-mesh entries; |mu| and folds counted on the user's faces."""
     reg = whole.registered
     amu = np.abs(whole.mu[reg])
     summary["mu_max"] = float(amu.max()) if len(amu) else 0.0
-    summary["mu_mean"] = float(amu.mean()) if len(amu) else 0.0
+    summary["mu_mean"] = area_weighted_mean(amu, V_s, F_s[reg]) if len(amu) else 0.0
     summary["surface_folds"] = int(np.count_nonzero(whole.folded))
     summary["registered_faces"] = int(np.count_nonzero(reg))
     summary["landed_in_fill"] = whole.report["landed_in_fill"]
@@ -470,6 +481,8 @@ def _validated_input(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, uv_s):
         raise LandmarkError("source and target share no landmark name")
     uv_t = _checked_uvs(uv_t, F_t, "target")
     uv_s = _checked_uvs(uv_s, F_s, "source")
+    check_landmark_pairs(names, [landmarks_s[k] for k in names], [landmarks_t[k] for k in names],
+                         V_s, F_s, V_t, F_t)  # the mistakes users make
     return (V_s, F_s, V_t, F_t, names, {k: landmarks_s[k] for k in names},
             {k: landmarks_t[k] for k in names}, uv_t, uv_s)
 
@@ -564,7 +577,7 @@ class _DiskMap(NamedTuple):
     located: Optional[tuple]  # inverted: (face, bary, distance) of every source vertex
 
 
-def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, run_method=None):
+def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, names, run_method=None):
     """Stage 'teichmuller' or 'harmonic': the landmark map between the disks, yielding
     Progress; made target onto source and inverted where ``free.weights_t`` says so and
     the inverse folds nothing, else forward. Returns a :class:`_DiskMap`. (``run_method``,
@@ -576,7 +589,8 @@ def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, run_method
     yield Progress(method, done, f"{method} map between the disks")
     if free.weights_t is not None:
         M = fit_disk_moebius(q, p)
-        lm = yield from _disk_map_between(_aligned(M, uv_td, F_t), F_t, b_t, p, method, free.weights_t, done, share)
+        lm = yield from _disk_map_between(_aligned(M, uv_td, F_t), F_t, b_t, p, method, free.weights_t, done,
+                                          share, names)
         # Each source vertex lies in one triangle of the target mesh as mapped into the
         # source's disk; the same barycentric weights in the target's disk invert the map.
         located = PointLocator(lm.w, F_t).locate(uv_s)
@@ -588,7 +602,7 @@ def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, run_method
         yield Progress(method, done, f"{method} map between the disks (forward)")
     M = fit_disk_moebius(p, q)
     uv_s = _aligned(M, uv_s, F_s)
-    lm = yield from _disk_map_between(uv_s, F_s, b_s, q, method, free.weights, done, share)
+    lm = yield from _disk_map_between(uv_s, F_s, b_s, q, method, free.weights, done, share, names)
     return _DiskMap(uv_s, np.asarray(lm.w, dtype=np.float64), lm.mu, lm, M, False, None)
 
 
@@ -620,7 +634,8 @@ def _correspondence(uv_td, F_t, disk):
     return locator, (disk.located if disk.located is not None else locator.locate(disk.disk_map))
 
 
-def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, dist, method):
+def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, dist, method,
+             relaxed):
     """Stage 'transfer': the summary of :class:`Registration` (but for the seconds)."""
     # The registration at each landmark: f at the source landmark, then phi_T^{-1}.
     f_p = landmark_positions(b_s, disk.disk_map, F_s)
@@ -638,23 +653,24 @@ def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, 
         "landmark_errors": {nm: float(e) for nm, e in zip(names, err)},
         "flipped_faces": int(np.count_nonzero(signed_areas(disk.disk_map, F_s) <= 0)),
         "surface_folds": int(np.count_nonzero(folded)),
+        "unfold": {"folds_before": relaxed.folds_before, "vertices_moved": int(np.count_nonzero(relaxed.moved))},
         "mu_max": float(np.abs(mu).max()),
-        "mu_mean": float(np.abs(mu).mean()),
+        "mu_mean": area_weighted_mean(np.abs(mu), V_s, F_s),
         "disk_mu_max": float(np.abs(disk.disk_mu).max()),
-        "disk_mu_mean": float(np.abs(disk.disk_mu).mean()),
+        "disk_mu_mean": area_weighted_mean(np.abs(disk.disk_mu), V_s, F_s),
         "iterations": int(disk.lm.iterations),
         "converged": bool(disk.lm.converged),
         "unmatched_faces": free.n,
         "unmatched_target_faces": free.n_t if disk.inverted else 0,
         "inverted": disk.inverted,
-        "outside_points": int(np.count_nonzero(dist > 0)),
+        "outside_points": int(np.count_nonzero((dist > 0) & ~relaxed.moved)),
         "moebius": {"a": [float(np.real(disk.M.a)), float(np.imag(disk.M.a))], "theta": float(disk.M.theta)},
     }
 
 
-def _disk_map_between(uv, F, b, targets, method, weights, done, w0):
+def _disk_map_between(uv, F, b, targets, method, weights, done, w0, names):
     """Run the landmark map of ``uv`` (``b`` to ``targets``), yielding Progress over the
-    share ``w0`` of the run; returns it."""
+    share ``w0`` of the run; returns it. (``names`` name the landmarks when it gives up.)"""
     gen = iter_landmark_map(uv, F, b, targets, method=method, weights=weights)
     frac_max = 0.0
     while True:
@@ -662,6 +678,9 @@ def _disk_map_between(uv, F, b, targets, method, weights, done, w0):
             st = next(gen)
         except StopIteration as stop:
             return stop.value
+        except SolveError as e:  # say which landmarks could not be placed, and what to do
+            p = landmark_positions(b, uv, F) @ np.array([1, 1j])
+            raise SolveError(f"{e}: {explain_fold(names, p, np.asarray(targets) @ np.array([1, 1j]))}") from None
         n_st = max(st.n_stages, 1)
         stage_no = min(max(st.stage, 1), n_st)  # 1-based
         it = st.iteration
@@ -706,28 +725,36 @@ def _disk_map_job(V, F):
     return disk_conformal_map(V, F)
 
 
-def _surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):
-    """Source faces whose morphed triangle faces away from the target surface: (m_s,) bool.
+def area_weighted_mean(x, V, F):
+    """The mean of a per-face quantity ``x`` (m,) over the surface ``V, F``: weighted by
+    the faces' areas (the summary's ``mu_mean``; a mesh's small faces do not count more)."""
+    T = V[F]
+    area = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    total = float(area.sum())
+    return float(np.dot(area, x) / total) if total > 0 else float(np.mean(x))
 
-    A morphed triangle (straight between its corners' images) is compared with the target
-    surface where it lands: where the normals of the target faces its three corners land in
-    all agree with its own (positive dot products), it is not folded; otherwise it is judged
-    against the target face that contains the image of its centroid. (Interpolated vertex
-    normals, or the corners' faces alone, would flag the identity map itself where the
-    target creases sharply, e.g. at the eyelids.)
-    """
-    n_t = np.cross(V_t[F_t[:, 1]] - V_t[F_t[:, 0]], V_t[F_t[:, 2]] - V_t[F_t[:, 0]])
-    P = positions[F_s]
-    n_s = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    corner_faces = face[F_s]
-    dots = np.einsum("ijk,ik->ij", n_t[corner_faces], n_s)
-    folded = np.zeros(len(F_s), dtype=bool)
-    unsure = np.flatnonzero(np.any(dots < 0, axis=1))
-    if len(unsure):
-        c = disk_map[F_s[unsure]].mean(axis=1)
-        tf, _, _ = locator.locate(c, hint=corner_faces[unsure])
-        folded[unsure] = np.einsum("ij,ij->i", n_t[tf], n_s[unsure]) < 0
-    return folded
+
+def _fixed(F_s, b_s):
+    """(n_s,) bool: the source vertices the unfold stage must not move: the boundary, the
+    landmark vertices and the corners of every face holding a landmark."""
+    fixed = np.zeros(int(F_s.max()) + 1, dtype=bool)
+    fixed[boundary_loop(F_s)] = True
+    for lm in b_s:
+        if is_face_point(lm):
+            fixed[F_s[int(lm.face if hasattr(lm, "face") else lm[0])]] = True
+        else:
+            fixed[int(lm)] = True
+    return fixed
+
+
+def _after_unfold(disk, F_s, relaxed):
+    """The disk map and correspondence after :func:`solver.unfold.relax_folds`: ``disk``
+    (its map and Beltrami coefficient updated where vertices moved), face, bary, positions
+    and the fold mask."""
+    if relaxed.moved.any():
+        disk = disk._replace(disk_map=relaxed.disk_map,
+                             disk_mu=beltrami_coefficient(disk.source_disk, F_s, relaxed.disk_map))
+    return disk, relaxed.face, relaxed.bary, relaxed.positions, relaxed.folded
 
 
 def _validated(V, F, which):
