@@ -564,7 +564,15 @@ def _open_closed(V, F, faces, lm_vertices):
 
 def _disk_region(F, faces, lm_vertices):
     """Of the faces ``faces``, those joined through edges to the landmarks' faces, less
-    the faces at vertices where the boundary would touch itself (repeated until none)."""
+    the faces at vertices where the boundary would touch itself and the faces with two
+    edges on the boundary (ears; repeated until none).
+
+    An ear of a cut has its three corners on the circle of the disk map, and so on the
+    target's boundary: where it folds over on the target it cannot be laid along it,
+    because the last stage (:mod:`solver.unfold`) keeps the boundary where it is (on the
+    ICT head onto itself smiling, the 3 folds left; onto MediaPipe's face, 12). Ears are
+    carried with the surface around them instead (docs/math.md section 12).
+    """
     for _ in range(64):
         faces = _component(F, faces, lm_vertices)
         Fp = F[faces]
@@ -573,10 +581,8 @@ def _disk_region(F, faces, lm_vertices):
         key = tail * n + head
         lone = ~np.isin(key, head * n + tail)
         starts = np.bincount(tail[lone], minlength=n)
-        pinch = np.flatnonzero(starts > 1)
-        if not len(pinch):
-            return faces
-        hit = np.isin(Fp, pinch).any(axis=1) & ~np.isin(Fp, lm_vertices).any(axis=1)
+        ear = lone.reshape(-1, 3).sum(axis=1) >= 2
+        hit = (np.isin(Fp, np.flatnonzero(starts > 1)).any(axis=1) | ear) & ~np.isin(Fp, lm_vertices).any(axis=1)
         if not hit.any():
             return faces
         faces = faces[~hit]
