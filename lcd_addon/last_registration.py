@@ -43,6 +43,8 @@ def store(key, registration):
     """Keep the arrays the transfers read from a finished registration."""
     _store[key] = {k: np.array(getattr(registration, k)) for k in
                    ("disk_map", "target_disk", "target_face", "target_bary")}
+    how = getattr(registration, "carried_by", None)   # how each vertex was placed (pieces)
+    _store[key]["carried_by"] = None if how is None else np.array(how)
     _store.move_to_end(key)
     while len(_store) > KEEP:
         _store.popitem(last=False)

@@ -266,7 +266,7 @@ class ShapeKeyJob(_TransferJob):
         out = transfer_shape_keys(mesh_data.transform_points(M_s, self.source_basis),
                                   mesh_data.transform_points(M_t, self.target_basis), self.tgt.F,
                                   reg["target_face"], reg["target_bary"], world_t,
-                                  relative=self.relative)
+                                  relative=self.relative, F_s=self.src.F, carried_by=reg.get("carried_by"))
         inv = np.linalg.inv(M_s)
         return {n: mesh_data.transform_points(inv, X) for n, X in out.items()}
 

@@ -29,6 +29,17 @@ from .landmarks import _closest_point_bary
 #: centre fit its motion (gap: the piece's distance to the registered surface).
 NEAR = 1.5
 
+#: How each source vertex is placed (``Registration.carried_by``): by the map itself ...
+REGISTERED = 0
+#: ... cut from the registered piece, carried with the surface around it (harmonic);
+CUT = 1
+#: ... on another piece, moved by the similarity of the registered surface near it;
+PIECE = 2
+#: ... on another piece fitted onto a target piece of the same mesh (its counterpart);
+ONTO_PIECE = 3
+#: ... in no face, moved with the nearest registered vertex.
+LOOSE = 4
+
 
 def harmonic_carry(F, n, known, D):
     """Displacements of the vertices joined to ``known`` ones: the uniform-Laplacian harmonic
@@ -111,13 +122,38 @@ def piece_carry(V, X, pieces, V_reg, X_reg):
         ``X`` with every piece's vertices moved. A registered vertex's weight is
         ``exp(-(d / sigma)^2)``, ``d`` its distance to the piece's nearest vertex, ``sigma``
         the piece's gap to the registered surface plus its radius; those farther than
-        ``NEAR`` times that from the piece's centre are not used.
+        ``NEAR`` times that from the piece's centre are not used (:func:`piece_neighbours`).
+    """
+    X = np.array(X, dtype=np.float64)
+    for ids, (near, w) in zip(pieces, piece_neighbours(V, pieces, V_reg)):
+        s, R, t = weighted_similarity(V_reg[near], X_reg[near], w)
+        X[ids] = s * V[ids] @ R.T + t
+    return X
+
+
+def piece_neighbours(V, pieces, V_reg):
+    """The registered vertices each carried piece follows, and their weights.
+
+    Parameters
+    ----------
+    V : (n,3) float64
+    pieces : list of (k_i,) int64
+        The vertices of each carried piece.
+    V_reg : (r,3) float64
+        The registered vertices (before the registration moves them).
+
+    Returns
+    -------
+    list of (near, w)
+        Per piece: ``near`` (q,) int64 rows of ``V_reg`` and ``w`` (q,) float64 weights
+        ``exp(-(d / sigma)^2)`` (see :func:`piece_carry`; at least 4 rows: the nearest 16
+        when fewer are that near).
     """
     from scipy.spatial import cKDTree
 
-    X = np.array(X, dtype=np.float64)
     tree = cKDTree(V_reg, balanced_tree=False, compact_nodes=False)
     k = min(16, len(V_reg))
+    out = []
     for ids in pieces:
         P = V[ids]
         c = P.mean(axis=0)
@@ -128,10 +164,51 @@ def piece_carry(V, X, pieces, V_reg, X_reg):
         near = np.flatnonzero(d <= NEAR * sigma)
         if len(near) < 4:
             near = np.asarray(tree.query(c, k=k)[1]).ravel()
-        w = np.exp(-(d[near] / sigma) ** 2) + 1e-12
-        s, R, t = weighted_similarity(V_reg[near], X_reg[near], w)
-        X[ids] = s * P @ R.T + t
-    return X
+        out.append((near, np.exp(-(d[near] / sigma) ** 2) + 1e-12))
+    return out
+
+
+def piece_offsets(V, pieces, V_reg, D_reg):
+    """Offsets of carried pieces that follow offsets of the registered surface (shape keys):
+    each piece moved by the similarity that best fits ``V_reg -> V_reg + D_reg`` near it,
+    as :func:`piece_carry` moves it with the registration, for every key at once.
+
+    Parameters
+    ----------
+    V : (n,3) float64
+    pieces : list of (k_i,) int64
+    V_reg : (r,3) float64
+    D_reg : (k,r,3) float64
+        ``k`` offset sets on the registered vertices.
+
+    Returns
+    -------
+    list of (k,k_i,3) float64
+        Per piece, its vertices' offsets for each key.
+    """
+    D_reg = np.asarray(D_reg, dtype=np.float64)
+    out = []
+    for ids, (near, w) in zip(pieces, piece_neighbours(V, pieces, V_reg)):
+        P = V_reg[near]
+        s, R, t = batched_similarity(P, P[None] + D_reg[:, near], w)
+        Y = s[:, None, None] * np.einsum("ij,klj->kil", V[ids], R) + t[:, None, :]
+        out.append(Y - V[ids][None])
+    return out
+
+
+def batched_similarity(P, Q, w):
+    """:func:`weighted_similarity` of ``P`` (q,3) onto each of ``Q`` (k,q,3): ``s`` (k,),
+    ``R`` (k,3,3), ``t`` (k,3)."""
+    w = np.asarray(w, dtype=np.float64) / np.sum(w)
+    mp, mq = w @ P, np.einsum("j,kjl->kl", w, Q)
+    X, Y = P - mp, Q - mq[:, None, :]
+    U, S, Wt = np.linalg.svd(np.einsum("kji,jl->kil", Y * w[None, :, None], X))
+    d = np.ones((len(Q), 3))
+    d[np.linalg.det(U) * np.linalg.det(Wt) < 0, 2] = -1.0
+    R = (U * d[:, None, :]) @ Wt
+    var = float(w @ (X ** 2).sum(axis=1))
+    s = (S * d).sum(axis=1) / var if var > 0 else np.ones(len(Q))
+    return s, R, mq - s[:, None] * np.einsum("kij,j->ki", R, mp)
 
 
 def template_pieces(F_s, fp_s, pieces_s, F_t, fp_t, skip_t, X, V_t, reach):

@@ -61,7 +61,8 @@ def build_parser(prog="python -m solver"):
         "Meshes are taken as they come: the piece with the landmarks is registered (its openings "
         "filled, a closed piece opened), the other pieces are carried along. RESULT.npz holds "
         "positions (n_s,3), target_face (n_s,), target_bary (n_s,3), mu (m_s,), folded (m_s,), "
-        "registered (m_s,), registered_vertices (n_s,), source_disk (n_s,2), target_disk (n_t,2), "
+        "registered (m_s,), registered_vertices (n_s,), carried_by (n_s,), source_disk (n_s,2), "
+        "target_disk (n_t,2), "
         "disk_map (n_s,2) and, when the target has UVs, uv (m_s,3,2) (see the README).",
     )
     r.add_argument("source", metavar="SOURCE", help="source mesh (OBJ or PLY)")
@@ -362,6 +363,7 @@ def registration_arrays(reg, with_uv=True):
         "folded": np.asarray(reg.folded, dtype=bool),
         "registered": np.asarray(reg.registered, dtype=bool),
         "registered_vertices": np.asarray(reg.registered_vertices, dtype=bool),
+        "carried_by": np.asarray(reg.carried_by, dtype=np.int8),
         "source_disk": np.asarray(reg.source_disk, dtype=np.float64),
         "target_disk": np.asarray(reg.target_disk, dtype=np.float64),
         "disk_map": np.asarray(reg.disk_map, dtype=np.float64),
@@ -469,6 +471,8 @@ def _existing_parent(path):
 
 
 _REGISTRATION_ARRAYS = ("disk_map", "target_disk", "target_face", "target_bary")
+#: Read when present (a registration of meshes as they come: how each vertex was placed).
+_OPTIONAL_ARRAYS = ("carried_by",)
 
 
 def _read_registration(path, n_s, n_t, m_t):
@@ -479,15 +483,15 @@ def _read_registration(path, n_s, n_t, m_t):
             if missing:
                 raise LCDError(f"{path}: not a registration written by `register` (no "
                                f"{', '.join(missing)})")
-            reg = {k: np.asarray(z[k]) for k in _REGISTRATION_ARRAYS}
+            reg = {k: np.asarray(z[k]) for k in _REGISTRATION_ARRAYS + _OPTIONAL_ARRAYS if k in z.files}
     except (OSError, ValueError) as e:
         if isinstance(e, FileNotFoundError):
             raise LCDError(f"{path}: no such file") from None
         raise LCDError(f"{path}: cannot read the registration ({e})") from None
     want = {"disk_map": (n_s, 2), "target_disk": (n_t, 2), "target_face": (n_s,),
-            "target_bary": (n_s, 3)}
+            "target_bary": (n_s, 3), "carried_by": (n_s,)}
     for k, shape in want.items():
-        if reg[k].shape != shape:
+        if k in reg and reg[k].shape != shape:
             raise LCDError(f"{path}: {k} has shape {reg[k].shape}, but SOURCE and TARGET need "
                            f"{shape}: was it made for these two meshes?")
     f = reg["target_face"]
@@ -555,7 +559,7 @@ def _shape_files(args, src_mesh, V_s, V_t, F_t, reg, keys):
     from .io.write_obj import obj_bytes, obj_with_positions
 
     shapes = transfer_shape_keys(V_s, V_t, F_t, reg["target_face"], reg["target_bary"], keys,
-                                 scale=args.shape_scale)
+                                 scale=args.shape_scale, F_s=src_mesh.F, carried_by=reg.get("carried_by"))
     original = Path(args.source).read_bytes() if Path(args.source).suffix.lower() == ".obj" else None
     out = {}
     for name, X in shapes.items():

@@ -183,6 +183,12 @@ class Registration(NamedTuple):
         Source faces placed by the map itself (the others are carried).
     registered_vertices : (n_s,) bool
         Source vertices placed by the map itself.
+    carried_by : (n_s,) int8
+        How each source vertex was placed: 0 by the map, 1 cut from the registered piece
+        and carried with the surface around it, 2 on another piece moved by the similarity
+        of the registered surface near it, 3 on another piece fitted onto a target piece of
+        the same mesh, 4 in no face (:mod:`solver.carry`'s ``REGISTERED`` ... ``LOOSE``).
+        Shape keys carry the same way (:func:`solver.shape_transfer.transfer_shape_keys`).
     """
 
     source_disk: np.ndarray
@@ -198,6 +204,7 @@ class Registration(NamedTuple):
     folded: np.ndarray
     registered: Optional[np.ndarray] = None
     registered_vertices: Optional[np.ndarray] = None
+    carried_by: Optional[np.ndarray] = None
 
 
 def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method="fit",
@@ -362,7 +369,8 @@ def _registration(whole, names, summary):
         source_disk=whole.source_disk, target_disk=whole.target_disk, disk_map=whole.disk_map,
         target_face=whole.target_face, target_bary=whole.target_bary, positions=whole.positions,
         uv=whole.uv, mu=whole.mu, landmark_names=names, summary=summary, folded=whole.folded,
-        registered=whole.registered, registered_vertices=whole.registered_vertices)
+        registered=whole.registered, registered_vertices=whole.registered_vertices,
+        carried_by=whole.carried_by)
 
 
 class _DiskResult(NamedTuple):

@@ -37,7 +37,9 @@ scale (:func:`fit_scale`: from the similarity fit of the landmarks).
 
 import numpy as np
 
+from .carry import PIECE, REGISTERED, piece_offsets
 from .errors import MeshError
+from .pieces import mesh_pieces
 
 
 def transfer_offsets(F_t, target_face, target_bary, D_t):
@@ -85,7 +87,7 @@ def transfer_offsets(F_t, target_face, target_bary, D_t):
 
 
 def transfer_shape_keys(V_s, V_t, F_t, target_face, target_bary, keys, *, scale=1.0,
-                        relative=None):
+                        relative=None, F_s=None, carried_by=None):
     """Every target shape key as a source shape key on the source's own basis.
 
     Parameters
@@ -109,6 +111,15 @@ def transfer_shape_keys(V_s, V_t, F_t, target_face, target_bary, keys, *, scale=
         ``relative[name]`` is the key that ``name`` is relative to (default: the basis).
         The source key is then the transferred reference key plus the transferred offsets
         ``keys[name] - keys[relative[name]]``, so chains of relative keys stay chains.
+    F_s : (m_s,3) int64, optional
+    carried_by : (n_s,) int8, optional
+        The source's faces and ``Registration.carried_by``: given both, the vertices of a
+        piece the registration carried by a similarity (eyeballs, teeth onto a target
+        without them) take the similarity that best fits the key's offsets of the
+        registered vertices near the piece (:func:`solver.carry.piece_offsets`), as the
+        registration moved them: each piece keeps its shape and follows the surface
+        around it instead of taking, vertex by vertex, the offsets of whatever surface
+        point is nearest (see the module's description).
 
     Returns
     -------
@@ -146,11 +157,31 @@ def transfer_shape_keys(V_s, V_t, F_t, target_face, target_bary, keys, *, scale=
         ref = relative.get(name)
         D[i] = X - (V_t if ref is None else np.asarray(keys[ref], dtype=np.float64))
     D_s = scale * transfer_offsets(F_t, target_face, target_bary, D)
+    if carried_by is not None and F_s is not None:
+        _pieces_follow(V_s, F_s, carried_by, D_s)
     out = {}
     for i in order:
         ref = relative.get(names[i])
         out[names[i]] = (V_s if ref is None else out[ref]) + D_s[i]
     return {name: out[name] for name in names}
+
+
+def _pieces_follow(V_s, F_s, carried_by, D_s):
+    """Replace, in place in ``D_s`` (k,n_s,3), the offsets of the vertices on pieces carried
+    by a similarity with those of :func:`solver.carry.piece_offsets`."""
+    how = np.asarray(carried_by)
+    if how.shape != (len(V_s),):
+        raise MeshError(f"carried_by must be (n_s,) = ({len(V_s)},), got shape {how.shape}")
+    moved = np.flatnonzero(how == PIECE)
+    reg = np.flatnonzero(how == REGISTERED)
+    if not len(moved) or not len(reg):
+        return
+    _, vp, _ = mesh_pieces(np.asarray(F_s, dtype=np.int64), len(V_s))
+    order = moved[np.argsort(vp[moved], kind="stable")]
+    _, starts = np.unique(vp[order], return_index=True)
+    groups = np.split(order, starts[1:])
+    for ids, off in zip(groups, piece_offsets(V_s, groups, V_s[reg], D_s[:, reg])):
+        D_s[:, ids] = off
 
 
 def fit_scale(P_s, P_t):

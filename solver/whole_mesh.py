@@ -11,8 +11,9 @@ were added by fills. Here the disk results become whole-mesh outputs:
   registered faces;
 - every other vertex is carried (:mod:`solver.carry`); what was cut from the source's
   registered piece reads its target face at the closest point of the target's registered
-  faces, a vertex of another piece at its counterpart on a target piece of the same mesh,
-  or where the registered vertex nearest to its carried position lands;
+  piece (on a whole head, the back of the head reads the target's back of the head), a
+  vertex of another piece at its counterpart on a target piece of the same mesh, or where
+  the registered vertex nearest to its carried position lands;
 - faces of the source's other pieces keep their own UVs when the source's are given;
 - ``mu`` and the disk maps are NaN off the registered part (``registered`` says where).
 """
@@ -22,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import carry
 from .carry import closest_points, harmonic_carry, piece_carry, template_pieces, weighted_similarity
 from .pieces import mesh_pieces
 from .transfer import transfer_corner_uvs
@@ -42,6 +44,7 @@ class WholeMesh(NamedTuple):
     registered: np.ndarray
     registered_vertices: np.ndarray
     report: dict
+    carried_by: np.ndarray  # (n_s,) int8: solver.carry.REGISTERED, CUT, PIECE, ONTO_PIECE, LOOSE
 
 
 def whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, disk):
@@ -78,8 +81,9 @@ def whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, disk):
     D, reached = harmonic_carry(F_s[in_piece], n_s, known, X - V_s)
     X[reached] = V_s[reached] + D[reached]
     X, others = _carry_others(V_s, X, vp, reached, known)
-    pairs = _onto_target_pieces(src, tgt, V_s, F_s, fp, others, V_t, F_t, X)
-    tface, tbary, landed = _target_points(src, tgt, V_t, F_t, X, rows, reg_v, disk, known, reached, pairs)
+    fp_t = mesh_pieces(F_t, n_t)[0]
+    pairs = _onto_target_pieces(tgt, V_s, F_s, fp, others, V_t, F_t, fp_t, X)
+    tface, tbary, landed = _target_points(tgt, V_t, F_t, fp_t, X, rows, reg_v, disk, known, reached, pairs)
     uv = None
     if uv_t is not None:
         uv = transfer_corner_uvs(uv_t, F_s, tface, tbary)
@@ -97,7 +101,18 @@ def whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, disk):
               "carried_pieces": others, "onto_target_pieces": len(pairs)}
     return WholeMesh(_on(n_s, rows, reg_v, disk.source_disk), _on(n_t, *_rows(tgt), disk.target_disk),
                      _on(n_s, rows, reg_v, disk.disk_map), tface, tbary, X, uv, mu, folded, registered,
-                     known, report)
+                     known, report, _carried_by(known, reached, vp, pairs))
+
+
+def _carried_by(known, reached, vp, pairs):
+    """(n_s,) int8: how each source vertex was placed (the codes of :mod:`solver.carry`)."""
+    how = np.full(len(known), carry.PIECE, dtype=np.int8)
+    how[vp < 0] = carry.LOOSE
+    how[reached] = carry.CUT
+    how[known] = carry.REGISTERED
+    for ids_s, _ids_t in pairs:
+        how[ids_s] = carry.ONTO_PIECE
+    return how
 
 
 def _rows(surface):
@@ -133,12 +148,11 @@ def _carry_others(V_s, X, vp, reached, known):
     return X, [int(p) for p in labels]
 
 
-def _onto_target_pieces(src, tgt, V_s, F_s, fp, others, V_t, F_t, X):
+def _onto_target_pieces(tgt, V_s, F_s, fp, others, V_t, F_t, fp_t, X):
     """Carried pieces with a counterpart of the same mesh among the target's pieces, fitted
     onto it (in place in ``X``); returns the pairs of vertex ids."""
     if not others or tgt.report["pieces"] < 2:
         return []
-    fp_t, _, _ = mesh_pieces(F_t, len(V_t))
     P = V_t[tgt.vert[tgt.vert >= 0]]
     reach = 2.0 * float(np.sqrt(((P - P.mean(axis=0)) ** 2).sum(axis=1).mean()))
     pairs = template_pieces(F_s, fp, others, F_t, fp_t, tgt.piece, X, V_t, 0.5 * reach)
@@ -148,7 +162,7 @@ def _onto_target_pieces(src, tgt, V_s, F_s, fp, others, V_t, F_t, X):
     return pairs
 
 
-def _target_points(src, tgt, V_t, F_t, X, rows, reg_v, disk, known, reached, pairs):
+def _target_points(tgt, V_t, F_t, fp_t, X, rows, reg_v, disk, known, reached, pairs):
     """Target face and barycentric coordinates (the user's target ids) of every source
     vertex, and how many registered vertices landed in a fill of the target. A vertex of a
     piece fitted onto the target's (``pairs``) lands on its counterpart vertex."""
@@ -159,11 +173,12 @@ def _target_points(src, tgt, V_t, F_t, X, rows, reg_v, disk, known, reached, pai
     ok = user_face >= 0
     tface[reg_v[ok]] = user_face[ok]
     tbary[reg_v[ok]] = disk.bary[rows][ok]
-    tgt_real = np.unique(tgt.face[tgt.face >= 0])
-    near_piece = np.concatenate([reg_v[~ok], np.flatnonzero(reached & ~known)])
-    if len(near_piece):
-        f, b, _ = closest_points(V_t, F_t[tgt_real], X[near_piece])
-        tface[near_piece], tbary[near_piece] = tgt_real[f], b
+    # in a fill: the closest of the target's registered faces; cut away: of its piece's
+    for ids, faces in ((reg_v[~ok], np.unique(tgt.face[tgt.face >= 0])),
+                       (np.flatnonzero(reached & ~known), np.flatnonzero(fp_t == tgt.piece))):
+        if len(ids):
+            f, b, _ = closest_points(V_t, F_t[faces], X[ids])
+            tface[ids], tbary[ids] = faces[f], b
     done = np.zeros(n_s, dtype=bool)
     if pairs:
         ids_s = np.concatenate([a for a, _ in pairs])

@@ -178,6 +178,7 @@ def test_a_second_piece_is_carried_and_every_vertex_written(case):
     assert z["registered"].tolist() == [True] * len(case.F) + [False] * len(Fe)
     assert np.isnan(z["mu"][len(case.F):]).all() and np.isnan(z["disk_map"][len(case.V):]).all()
     assert z["target_face"].max() < len(case.F) and "1 other piece(s) carried (32 faces)" in p.stderr
+    assert z["carried_by"].tolist() == [0] * len(case.V) + [2] * len(Ve)   # the map; a similarity
     case.out.unlink()
     bad = case.tmp / "both.json"
     bad.write_text(json.dumps({**GOOD_LM, "d": len(case.V) + 2}))

@@ -125,3 +125,42 @@ def test_bad_keys_are_named():
         transfer_shape_keys(V[:-1], V, F, f, b, {"jaw": V})
     with pytest.raises(MeshError, match="out of range"):
         transfer_offsets(F, f + len(F), b, V)
+
+
+def _similarity_residual(P, Q):
+    """RMS distance of Q from the best similarity image of P, over P's size."""
+    from solver.carry import weighted_similarity
+
+    s, R, t = weighted_similarity(P, Q, np.ones(len(P)))
+    return float(np.sqrt(((s * P @ R.T + t - Q) ** 2).sum(axis=1).mean()) / np.ptp(P, axis=0).max())
+
+
+def test_carried_pieces_follow_a_key_as_a_whole():
+    """Eyeballs (pieces the registration carried) take the similarity that best fits the
+    key's motion of the face around them: they stay round and turn with the face; read
+    vertex by vertex at the nearest registered vertex's landing point they would not."""
+    from solver import register
+    from solver.carry import LOOSE, PIECE, REGISTERED
+    from solver.demo_faces import demo_face
+    from test_whole_mesh import with_eyeballs
+
+    Vs, Fs, uvs, lms = demo_face("source", resolution=0.06)
+    Vt, Ft, uvt, lmt = demo_face("target", resolution=0.055)
+    V, F, uv_s, _ = with_eyeballs(Vs, Fs, uvs, lms)
+    reg = register(V, F, Vt, Ft, lms, lmt, uv_t=uvt, uv_s=uv_s, workers=1, method="teichmuller")
+    how = reg.carried_by
+    assert (how[:len(Vs)] == REGISTERED).all() and (how[len(Vs):-1] == PIECE).all() and how[-1] == LOOSE
+    a = np.radians(12.0)   # the key: the target face turned about its nose
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    c = Vt[lmt["nose_tip"]]
+    key = {"turn": (Vt - c) @ R.T + c}
+    ours = transfer_shape_keys(V, Vt, Ft, reg.target_face, reg.target_bary, key, F_s=F, carried_by=how)["turn"]
+    plain = transfer_shape_keys(V, Vt, Ft, reg.target_face, reg.target_bary, key)["turn"]
+    assert np.array_equal(ours[:len(Vs)], plain[:len(Vs)])       # the registered part as before
+    for ids in (slice(len(Vs), len(Vs) + 18), slice(len(Vs) + 18, len(Vs) + 36)):
+        assert _similarity_residual(V[ids], ours[ids]) < 1e-9    # moved as a whole
+        assert _similarity_residual(V[ids], plain[ids]) > 0.01   # torn apart (0.03)
+        # and turned with the face: its centre near where the face's turn takes it (not
+        # exactly: the registered vertices take the turn of where they land on the target)
+        want = (V[ids].mean(axis=0) - c) @ R.T + c
+        assert np.linalg.norm(ours[ids].mean(axis=0) - want) < 0.2 * np.linalg.norm(want - V[ids].mean(axis=0))
