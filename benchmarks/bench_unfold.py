@@ -42,7 +42,7 @@ def measure(name, repeat):
                                        p.landmarks_t, workers=1)
     finally:
         register_module.relax_folds = real
-    V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator = seen["args"]
+    V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, locator = seen["args"]
     before = transfer_positions(V_t, F_t, face, bary)
     runs, cpu = [], []
     for _ in range(repeat):

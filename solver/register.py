@@ -268,14 +268,15 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     locator, (face, bary, dist) = _correspondence(uv_td, F_t, disk)
     clock.lap("correspondence")
     yield Progress("unfold", _done_before("unfold"), "laying folded triangles along the target")
-    relaxed = relax_folds(V_s, F_s, V_t, F_t, uv_td, disk.disk_map, face, bary, _fixed(F_s, b_s), locator)
+    relaxed = relax_folds(V_s, F_s, V_t, F_t, uv_td, disk.disk_map, face, bary, dist, _fixed(F_s, b_s),
+                          locator)
     disk, face, bary, positions, folded = _after_unfold(disk, F_s, relaxed)
     clock.lap("unfold")
     yield Progress("transfer", _done_before("transfer"), "morph, UVs and distortion")
     uv = None if uv_t is None else transfer_corner_uvs(uv_t, F_s, face, bary)
     mu = beltrami_coefficient(V_s, F_s, positions)
-    summary = _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, dist,
-                       method, relaxed)
+    summary = _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, method,
+                       relaxed)
     clock.lap("transfer")
     clock.seconds["total"] = time.perf_counter() - clock.start
     summary["seconds"] = clock.seconds
@@ -492,8 +493,7 @@ def _correspondence(uv_td, F_t, disk):
     return locator, (disk.located if disk.located is not None else locator.locate(disk.disk_map))
 
 
-def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, dist, method,
-             relaxed):
+def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, method, relaxed):
     """Stage 'transfer': the summary of :class:`Registration` (but for the seconds)."""
     # The registration at each landmark: f at the source landmark, then phi_T^{-1}.
     f_p = landmark_positions(b_s, disk.disk_map, F_s)
@@ -521,7 +521,7 @@ def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, 
         "unmatched_faces": free.n,
         "unmatched_target_faces": free.n_t if disk.inverted else 0,
         "inverted": disk.inverted,
-        "outside_points": int(np.count_nonzero((dist > 0) & ~relaxed.moved)),
+        "outside_points": int(np.count_nonzero(relaxed.dist > 0)),
         "moebius": {"a": [float(np.real(disk.M.a)), float(np.imag(disk.M.a))], "theta": float(disk.M.theta)},
     }
 
@@ -593,10 +593,10 @@ def area_weighted_mean(x, V, F):
 
 
 def _fixed(F_s, b_s):
-    """(n_s,) bool: the source vertices the unfold stage must not move: the boundary, the
-    landmark vertices and the corners of every face holding a landmark."""
+    """(n_s,) bool: the source vertices the unfold stage must not move: the landmark
+    vertices and the corners of every face holding a landmark (boundary vertices slide
+    along the circle)."""
     fixed = np.zeros(int(F_s.max()) + 1, dtype=bool)
-    fixed[boundary_loop(F_s)] = True
     for lm in b_s:
         if is_face_point(lm):
             fixed[F_s[int(lm.face if hasattr(lm, "face") else lm[0])]] = True

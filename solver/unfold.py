@@ -9,7 +9,10 @@ Beltrami coefficient, measured on the triangle laid flat, cannot show.
 :func:`surface_folds` finds them; :func:`relax_folds` moves the few free vertices of the
 folded triangles along the target surface (in the target's disk, so every vertex stays on
 the surface and the disk map stays one-to-one) until none is left, keeping the landmarks
-where they are. Every registration method ends with it.
+where they are; a boundary vertex moves along the circle, so its image slides along the
+target's boundary (a boundary triangle whose straight image cuts across a reflex corner
+of the target's boundary folds, and only its boundary corners can undo that). Every
+registration method ends with it.
 """
 
 from typing import NamedTuple
@@ -26,6 +29,8 @@ RELAX_ROUNDS = 12
 #: whether a move may raise the map's largest |mu|). The last pass trades distortion for
 #: the folds that are left.
 PASSES = ((0, True), (1, True), (2, False))
+#: Rounds of distortion-lowering moves where the unfolding raised |mu| above the map's largest.
+SMOOTH_ROUNDS = 6
 #: A moved vertex keeps every disk triangle around it at least this share of the area it had.
 MIN_AREA_SHARE = 0.05
 #: Steps towards (positive) and away from (negative) each neighbour tried for a vertex, as
@@ -35,6 +40,11 @@ STEPS = (0.1, 0.25, 0.4, 0.55, -0.15, -0.3)
 NEAR_TARGET_VERTICES = 24
 #: Candidate faces the point locator tries for a point its grid leaves (hole fans).
 NEAR_FACES = 96
+
+
+def _turn(a):
+    """Angles (radians) wrapped into (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), 2 * np.pi)
 
 
 def face_normals(V, F):
@@ -104,9 +114,10 @@ class Relaxed(NamedTuple):
     folded: np.ndarray  # (m_s,) bool
     folds_before: int
     moved: np.ndarray  # (n_s,) bool: the vertices moved
+    dist: np.ndarray  # (n_s,) distance each vertex was snapped onto the target's disk polygon
 
 
-def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator):
+def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, locator):
     """Move the free corners of folded faces along the target surface until none folds.
 
     Each round visits the free corners of the folded faces; for each it tries points of the
@@ -114,9 +125,13 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator):
     target vertices within reach) that keep every source triangle around it positively
     oriented in the disk, with at least ``MIN_AREA_SHARE`` of its area, and takes the one
     that folds the fewest faces around it, then the one with the least angle distortion
-    ``max |mu|`` there (ties keep the vertex where it is). The correspondence stays one to
-    one and on the surface; fixed vertices (landmarks, the corners of a face holding a
-    landmark, the boundary) never move.
+    ``max |mu|`` there (ties keep the vertex where it is). A boundary vertex is tried only
+    on the circle, strictly between its two neighbours along the boundary (steps towards
+    each, and the angles of the target's boundary vertices between them); its image is its
+    snap onto the target's boundary, as in the correspondence. The correspondence stays one
+    to one (every triangle positive in the disk, the boundary once around the circle in
+    order) and on the surface; fixed vertices (landmarks, the corners of a face holding a
+    landmark) never move.
 
     Parameters
     ----------
@@ -128,8 +143,8 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator):
         The target's disk map.
     disk_map : (n_s,2) float64
         Where each source vertex lands in the target's disk.
-    face : (n_s,) int64, bary : (n_s,3) float64
-        Its target face and barycentric coordinates there.
+    face : (n_s,) int64, bary : (n_s,3) float64, dist : (n_s,) float64
+        Its target face, barycentric coordinates there and snap distance (``locator.locate``).
     fixed : (n_s,) bool
         Vertices that must not move.
     locator : PointLocator
@@ -141,13 +156,13 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator):
     """
     n_t = face_normals(V_t, F_t)
     W = np.array(disk_map, dtype=np.float64)
-    face, bary = np.array(face), np.array(bary)
+    face, bary, dist = np.array(face), np.array(bary), np.array(dist, dtype=np.float64)
     P = np.einsum("ij,ijk->ik", bary, V_t[F_t[face]])
     folded = _cosines(F_s, n_t, P, W, face, locator) < 0
     before = int(np.count_nonzero(folded))
     if not before:
-        return Relaxed(W, face, bary, P, folded, 0, np.zeros(len(V_s), dtype=bool))
-    ctx = _Context(V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P)
+        return Relaxed(W, face, bary, P, folded, 0, np.zeros(len(V_s), dtype=bool), dist)
+    ctx = _Context(V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P, dist)
     moved = np.zeros(len(V_s), dtype=bool)
     for grow, capped in PASSES:
         for _ in range(RELAX_ROUNDS):
@@ -165,16 +180,35 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator):
                 break
         if not folded.any():
             break
-    return Relaxed(ctx.W, ctx.face, ctx.bary, ctx.P, folded, before, moved)
+    _smooth(ctx, moved, fixed)
+    folded = _cosines(F_s, n_t, ctx.P, ctx.W, ctx.face, locator) < 0
+    return Relaxed(ctx.W, ctx.face, ctx.bary, ctx.P, folded, before, moved, ctx.dist)
+
+
+def _smooth(ctx, moved, fixed):
+    """Rounds of moves that only lower the largest ``|mu|`` around a vertex (never folding
+    a face there), over the moved vertices of the faces the unfolding left above the map's
+    own largest ``|mu|`` (the last pass may force a few triangles so far)."""
+    for _ in range(SMOOTH_ROUNDS):
+        over = np.abs(beltrami_coefficient(ctx.V_s, ctx.F_s, ctx.P)) > ctx.mu_cap
+        todo = np.zeros(len(moved), dtype=bool)
+        todo[ctx.F_s[over]] = True
+        todo &= moved & ~fixed
+        changed = False
+        for v in np.flatnonzero(todo).tolist():
+            if ctx.improve(v, capped=False):
+                changed = True
+        if not changed:
+            break
 
 
 class _Context:
     """The state :func:`relax_folds` moves vertices in, with the source's vertex-face rings."""
 
-    def __init__(self, V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P):
+    def __init__(self, V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P, dist):
         self.V_s, self.F_s, self.V_t, self.F_t, self.uv_t = V_s, F_s, V_t, F_t, uv_t
         self.n_t, self.locator = n_t, locator
-        self.W, self.face, self.bary, self.P = W, face, bary, P
+        self.W, self.face, self.bary, self.P, self.dist = W, face, bary, P, dist
         order = np.argsort(F_s.ravel(), kind="stable")
         self._ring_faces = order // 3
         self._ring_start = np.searchsorted(F_s.ravel()[order], np.arange(len(V_s) + 1))
@@ -193,6 +227,12 @@ class _Context:
         ang = np.angle(uv_t[loop, 0] + 1j * uv_t[loop, 1])
         step = np.abs(np.angle(np.exp(1j * (np.roll(ang, -1) - ang))))
         self.r_in = float(np.cos(step.max() / 2) * np.linalg.norm(uv_t[loop], axis=1).min())
+        self.t_angles = np.sort(ang)
+        # the source's boundary: each vertex's neighbours along it (-1: not on it)
+        loop_s = boundary_loop(F_s)
+        self.prev = np.full(len(V_s), -1, dtype=np.int64)
+        self.next = np.full(len(V_s), -1, dtype=np.int64)
+        self.prev[loop_s], self.next[loop_s] = np.roll(loop_s, 1), np.roll(loop_s, -1)
 
     def locate(self, Q, near):
         """:meth:`PointLocator.locate` for a few points near the target faces ``near``: tried
@@ -245,20 +285,39 @@ class _Context:
         C.append(self.uv_t[near[np.isfinite(dist)]][None])
         return np.concatenate([c.reshape(-1, 2) for c in C])
 
+    def boundary_candidates(self, v):
+        """(c,2) points on the circle through ``W[v]`` strictly between the boundary
+        neighbours of boundary vertex ``v``: steps towards each, and the angles of the
+        target's boundary vertices between them (where the target's boundary turns)."""
+        w = self.W[v]
+        r, a = float(np.hypot(w[0], w[1])), float(np.arctan2(w[1], w[0]))
+        lo = _turn(np.arctan2(self.W[self.prev[v], 1], self.W[self.prev[v], 0]) - a)  # < 0
+        hi = _turn(np.arctan2(self.W[self.next[v], 1], self.W[self.next[v], 0]) - a)  # > 0
+        steps = np.array([s for s in STEPS if s > 0])
+        d = _turn(self.t_angles - a)
+        d = d[(d > 0.9 * lo) & (d < 0.9 * hi) & (d != 0)]
+        t = a + np.concatenate([steps * lo, steps * hi, d])
+        return r * np.stack([np.cos(t), np.sin(t)], axis=1)
+
     def improve(self, v, capped=True):
         """Move vertex ``v`` to its best candidate; True when it moved."""
         faces = self.ring(v)
-        C = self.candidates(v, faces)
-        # inside the disk polygon for sure (no boundary snapping), and one-to-one
-        C = C[(np.einsum("ij,ij->i", C, C) < self.r_in ** 2) & self._keeps_orientation(v, faces, C)]
+        on_boundary = self.next[v] >= 0
+        if on_boundary:
+            C = self.boundary_candidates(v)
+        else:  # inside the disk polygon for sure (no boundary snapping)
+            C = self.candidates(v, faces)
+            C = C[np.einsum("ij,ij->i", C, C) < self.r_in ** 2]
+        C = C[self._keeps_orientation(v, faces, C)]  # one-to-one
         if not len(C):
             return False
         Fr = self.F_s[faces]
         cf, cb, dist = self.locate(C, self.face[Fr].ravel())
-        inside = dist == 0
-        C = np.vstack([self.W[v][None], C[inside]])
-        cf = np.r_[self.face[v], cf[inside]]
-        cb = np.vstack([self.bary[v][None], cb[inside]])
+        keep = np.ones(len(C), dtype=bool) if on_boundary else dist == 0
+        C = np.vstack([self.W[v][None], C[keep]])
+        cf = np.r_[self.face[v], cf[keep]]
+        cb = np.vstack([self.bary[v][None], cb[keep]])
+        cd = np.r_[self.dist[v], dist[keep]]
         folds, mu = self._scores(v, Fr, C, cf, cb)
         # never above the map's own largest distortion (or the ring's, if above it already)
         if capped:
@@ -267,7 +326,7 @@ class _Context:
         best = int(np.lexsort((np.arange(len(C)), np.round(mu, 6), folds))[0])
         if best == 0:
             return False
-        self.W[v], self.face[v], self.bary[v] = C[best], cf[best], cb[best]
+        self.W[v], self.face[v], self.bary[v], self.dist[v] = C[best], cf[best], cb[best], cd[best]
         self.P[v] = cb[best] @ self.V_t[self.F_t[cf[best]]]
         return True
 

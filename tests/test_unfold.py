@@ -1,10 +1,11 @@
 """The unfold stage (solver.unfold): a registration's surface folds are found and removed.
 
 On the shared pairs the straight morphed triangles across sharp target creases (lips,
-eyelids) faced away from the target (15 on ICT neutral onto its smiling identity, 3 on the
-SFM identity); after the stage none does, by the registration's own count and by the
-benchmarks' method-independent measure, with the landmarks exact, the disk map one-to-one
-and every vertex still on the target surface.
+eyelids) faced away from the target (14 on ICT neutral onto its smiling identity; on the
+SFM identity one boundary triangle across a reflex corner of the target's boundary); after
+the stage none does, by the registration's own count and by the benchmarks'
+method-independent measure, with the landmarks exact, the disk map one-to-one, the
+boundary in order on the circle and every vertex still on the target surface.
 """
 
 import importlib
@@ -18,6 +19,8 @@ from tolerances import LANDMARK_REL
 
 from solver.beltrami_coefficient import signed_areas
 from solver.boundary_loop import boundary_loop
+from solver.locate_points import PointLocator
+from solver.unfold import relax_folds, surface_folds
 
 sys.path.insert(0, str(REPO / "benchmarks"))
 import pairs  # noqa: E402
@@ -32,15 +35,22 @@ def _register(source, target, monkeypatch=None):
     if monkeypatch is not None:
         real = reg_module.relax_folds
 
-        def skip(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator):
+        def skip(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, locator):
             given.update(fixed=fixed.copy())
-            return real(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, np.ones_like(fixed), locator)
+            return real(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, np.ones_like(fixed), locator)
 
         monkeypatch.setattr(reg_module, "relax_folds", skip)
     s, t = shared_mesh(source), shared_mesh(target)
     reg = reg_module.register(s.V, s.F, t.V, t.F, shared_landmarks(source), shared_landmarks(target),
                               workers=1)
     return s, t, reg, given
+
+
+def _check_boundary_in_order(W, loop):
+    """The boundary of the disk map ``W`` on the unit circle, once around it in order."""
+    assert np.allclose(np.linalg.norm(W[loop], axis=1), 1.0, atol=1e-12)
+    turn = np.angle(np.exp(1j * np.diff(np.angle(W[np.r_[loop, loop[0]]] @ [1, 1j]))))
+    assert np.all(turn > 0) and np.isclose(turn.sum(), 2 * np.pi)
 
 
 def _check_fold_free(s, t, reg, source, target):
@@ -85,8 +95,10 @@ def test_fixed_vertices_never_move_and_nothing_else_changes(monkeypatch):
     assert moved.sum() == reg.summary["unfold"]["vertices_moved"] > 0
     fixed = given["fixed"]
     assert not (moved & fixed).any()
-    assert fixed[boundary_loop(s.F)].all()
     assert fixed[list(shared_landmarks(src).values())].all()
+    loop = boundary_loop(s.F)  # free, but only along the circle, in order
+    assert not fixed[loop].any()
+    _check_boundary_in_order(reg.disk_map, loop)
     # only around the folded faces: within two rings of their corners
     near = np.zeros(len(s.V), dtype=bool)
     near[s.F[frozen.folded]] = True
@@ -95,3 +107,63 @@ def test_fixed_vertices_never_move_and_nothing_else_changes(monkeypatch):
     assert not (moved & ~near).any()
     # the map it came from, everywhere else
     assert np.array_equal(reg.target_face[~moved], frozen.target_face[~moved])
+    # and no more distortion than it had (its fold was forced out at first)
+    assert reg.summary["mu_max"] <= frozen.summary["mu_max"] + 1e-12
+
+
+def _notched_disk(n=24, notch=0.85, turn=0.75):
+    """A planar target with a notch in its boundary (spoke 0 pulled in to ``notch``: a
+    reflex corner), the same mesh as source, and a disk map of the source whose boundary is
+    turned by ``turn`` of a spoke's angle along the circle (its interior as the target's):
+    the image of the boundary triangle ending at the notch cuts across it and folds."""
+    radii = (0.5, 0.9, 1.0)
+    t = 2 * np.pi * np.arange(n) / n
+    uv = np.vstack([[0.0, 0.0]] + [np.c_[r * np.cos(t), r * np.sin(t)] for r in radii])
+    F = [[0, 1 + i, 1 + (i + 1) % n] for i in range(n)]
+    for k in range(len(radii) - 1):
+        a, b = 1 + k * n, 1 + (k + 1) * n
+        for i in range(n):
+            j = (i + 1) % n
+            F += [[a + i, b + i, b + j], [a + i, b + j, a + j]]
+    F = np.array(F)
+    V = np.c_[uv, np.zeros(len(uv))]
+    V[1::n, :2] *= notch  # spoke 0
+    loop = boundary_loop(F)
+    W = uv.copy()
+    W[loop] = np.c_[np.cos(t + turn * 2 * np.pi / n), np.sin(t + turn * 2 * np.pi / n)]
+    return V, F, uv, W, loop
+
+
+def test_a_boundary_fold_is_removed_by_sliding_the_boundary_along_the_target():
+    """A boundary triangle with two corners on the boundary, folded across a reflex corner
+    of the target's boundary, its third corner pinned (a landmark): moving free interior
+    vertices cannot unfold it; sliding its boundary corners along the circle (their images
+    along the target's boundary) does, keeping the map one-to-one, on the surface, the
+    boundary in order and the landmark where it was."""
+    V, F, uv, W, loop = _notched_disk()
+    assert np.all(signed_areas(V[:, :2], F) > 0) and np.all(signed_areas(W, F) > 0)
+    locator = PointLocator(uv, F)
+    face, bary, dist = locator.locate(W)
+    P = np.einsum("ij,ijk->ik", bary, V[F[face]])
+    folded = surface_folds(F, V, F, P, W, face, locator)
+    n_loop = np.isin(F, loop).sum(axis=1)
+    assert folded.any() and (n_loop[folded] == 2).any()
+    pinned = np.zeros(len(V), dtype=bool)
+    pinned[F[folded & (n_loop == 2)][0][~np.isin(F[folded & (n_loop == 2)][0], loop)]] = True
+    # with the boundary fixed (as it was) the boundary fold stays
+    stuck = pinned.copy()
+    stuck[loop] = True
+    before = relax_folds(V, F, V, F, uv, W, face, bary, dist, stuck, locator)
+    assert before.folded.any() and (n_loop[before.folded] == 2).all()
+    r = relax_folds(V, F, V, F, uv, W, face, bary, dist, pinned, locator)
+    assert r.folds_before == folded.sum() and not r.folded.any()
+    assert r.moved[loop].any() and not r.moved[pinned].any()
+    assert np.array_equal(r.disk_map[pinned], W[pinned])
+    assert np.all(signed_areas(r.disk_map, F) > 0)
+    _check_boundary_in_order(r.disk_map, loop)
+    # every vertex where the correspondence puts its disk point (the boundary snapped onto
+    # the target's boundary edges), so on the target surface
+    f2, b2, d2 = locator.locate(r.disk_map)
+    assert np.allclose(np.einsum("ij,ijk->ik", b2, V[F[f2]]), r.positions, atol=1e-12)
+    assert np.allclose(d2, r.dist, atol=1e-12) and np.all(r.dist[~np.isin(np.arange(len(V)), loop)] == 0)
+    assert not surface_folds(F, V, F, r.positions, r.disk_map, r.face, locator).any()
