@@ -567,11 +567,12 @@ def _disk_region(F, faces, lm_vertices):
     the faces at vertices where the boundary would touch itself and the faces with two
     edges on the boundary (ears; repeated until none).
 
-    An ear of a cut has its three corners on the circle of the disk map, and so on the
-    target's boundary: where it folds over on the target it cannot be laid along it,
-    because the last stage (:mod:`solver.unfold`) keeps the boundary where it is (on the
-    ICT head onto itself smiling, the 3 folds left; onto MediaPipe's face, 12). Ears are
-    carried with the surface around them instead (docs/math.md section 12).
+    An ear of a cut has its three corners on the circle of the disk map, a sliver between
+    three points of the circle whose image on the target is a chord along the target's
+    boundary: most of the surface folds the last stage (:mod:`solver.unfold`) must undo
+    on a cut are ears (ICT head onto itself smiling: 5 folds before that stage with them,
+    1 without; onto MediaPipe's face 13 and 9). Ears are carried with the surface around
+    them instead (docs/math.md section 12).
     """
     for _ in range(64):
         faces = _component(F, faces, lm_vertices)
