@@ -353,7 +353,7 @@ def restrict(surface, keep, which="source"):
     """
     S = surface
     lm_vertices = _landmark_vertices(S.landmarks, S.F)
-    faces = _disk_region(S.F, np.flatnonzero(keep), lm_vertices)
+    faces = _landmarks_joined(S.F, np.asarray(keep, dtype=bool), lm_vertices, which)
     loops = sorted(boundary_loops(S.F[faces]), key=lambda l: -loop_length(S.V, l))
     where = f"{which} mesh: "
     disk = _disk(S.V, S.F, S.vert, S.face, faces, loops, 0, where)
@@ -361,6 +361,32 @@ def restrict(surface, keep, which="source"):
     report["focus_faces"] = int(np.count_nonzero(disk[3] >= 0))
     report["fill_faces"] = int(np.count_nonzero(disk[3] < 0))
     return _surface(disk, S.landmarks, (S.n, S.m), S.piece, report)
+
+
+def _landmarks_joined(F, keep, lm_vertices, which):
+    """:func:`_disk_region` of the faces ``keep`` (m,) bool, grown by rings around the
+    landmarks it would leave out until every landmark is in (a mouth corner on the rim of a
+    cavity that was cut away can hang on to the rest by a vertex only)."""
+    keep = keep.copy()
+    for rings in (0, 1, 2, 4, 8, 16):
+        if rings:
+            keep |= _rings(F, lost, rings)
+        faces = _disk_region(F, np.flatnonzero(keep), lm_vertices)
+        lost = np.setdiff1d(lm_vertices, F[faces])
+        if not len(lost):
+            return faces
+    raise MeshError(f"{which} mesh: the part that corresponds to the other surface does not reach "
+                    f"every landmark (vertices {lost.tolist()} of the disk are cut off from the others)")
+
+
+def _rings(F, vertices, rings):
+    """(m,) bool: the faces within ``rings`` rings of ``vertices``."""
+    mark = np.zeros(int(F.max()) + 1, dtype=bool)
+    mark[vertices] = True
+    for _ in range(rings):
+        faces = mark[F].any(axis=1)
+        mark[F[faces]] = True
+    return mark[F].any(axis=1)
 
 
 def _surface(disk, landmarks, sizes, piece, report):
@@ -380,6 +406,8 @@ def _surface(disk, landmarks, sizes, piece, report):
             moved[name] = FacePoint(int(inv_f[int(f)]), tuple(float(x) for x in b))
         else:
             moved[name] = int(inv_v[int(lm)])
+        if (moved[name].face if hasattr(moved[name], "face") else moved[name]) < 0:
+            raise MeshError(f"landmark '{name}' is not on the part computed on")
     return Surface(Vc, Fc, vert, face, moved, int(sizes[0]), int(sizes[1]), piece, report)
 
 

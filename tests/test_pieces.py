@@ -173,3 +173,20 @@ def test_a_cut_leaves_no_face_with_two_edges_on_the_boundary():
     assert not (lone(R.F).reshape(-1, 3).sum(axis=1) >= 2).any()
     assert 0.8 * keep.sum() < len(real) <= keep.sum()
     assert R.vert[R.landmarks["a"]] == S.vert[centre]
+
+
+def test_a_cut_that_strands_a_landmark_grows_back_to_it():
+    """A landmark whose kept neighbourhood touches the rest by a vertex only (a mouth corner
+    on the rim of a cavity cut away) is joined back, not dropped."""
+    V, F = disk_mesh(10, jitter=0.1, seed=4)
+    centre = int(np.argmin(np.linalg.norm(V[:, :2], axis=1)))
+    far = int(np.argmin(np.linalg.norm(V[:, :2] - [0.45, 0.0], axis=1)))
+    S = prepare(V, F, {"a": centre, "b": far})
+    c = S.V[S.F].mean(axis=1)
+    d = np.linalg.norm(c[:, :2] - S.V[S.landmarks["b"], :2], axis=1)
+    ring = np.isin(S.F, S.landmarks["b"]).any(axis=1)
+    keep = (d > 0.3) | ring             # b's own faces, a moat around them, then the rest
+    R = restrict(S, keep)
+    validate_mesh(R.V, R.F)
+    assert R.vert[R.landmarks["b"]] == S.vert[S.landmarks["b"]]
+    assert R.vert[R.landmarks["a"]] == S.vert[S.landmarks["a"]]
