@@ -592,16 +592,7 @@ def _open_closed(V, F, faces, lm_vertices):
 
 def _disk_region(F, faces, lm_vertices):
     """Of the faces ``faces``, those joined through edges to the landmarks' faces, less
-    the faces at vertices where the boundary would touch itself and the faces with two
-    edges on the boundary (ears; repeated until none).
-
-    An ear of a cut has its three corners on the circle of the disk map, a sliver between
-    three points of the circle whose image on the target is a chord along the target's
-    boundary: most of the surface folds the last stage (:mod:`solver.unfold`) must undo
-    on a cut are ears (ICT head onto itself smiling: 5 folds before that stage with them,
-    1 without; onto MediaPipe's face 13 and 9). Ears are carried with the surface around
-    them instead (docs/math.md section 12).
-    """
+    the faces at vertices where the boundary would touch itself (repeated until none)."""
     for _ in range(64):
         faces = _component(F, faces, lm_vertices)
         Fp = F[faces]
@@ -610,8 +601,10 @@ def _disk_region(F, faces, lm_vertices):
         key = tail * n + head
         lone = ~np.isin(key, head * n + tail)
         starts = np.bincount(tail[lone], minlength=n)
-        ear = lone.reshape(-1, 3).sum(axis=1) >= 2
-        hit = (np.isin(Fp, np.flatnonzero(starts > 1)).any(axis=1) | ear) & ~np.isin(Fp, lm_vertices).any(axis=1)
+        pinch = np.flatnonzero(starts > 1)
+        if not len(pinch):
+            return faces
+        hit = np.isin(Fp, pinch).any(axis=1) & ~np.isin(Fp, lm_vertices).any(axis=1)
         if not hit.any():
             return faces
         faces = faces[~hit]

@@ -155,26 +155,6 @@ def test_messages_from_the_disk_name_the_users_vertices_and_faces():
     assert renamed("vertex 2 is non-manifold", vert, face) == "vertex 12 is non-manifold"
 
 
-def test_a_cut_leaves_no_face_with_two_edges_on_the_boundary():
-    """Cutting a disk down (solver.focus) leaves no triangle with three corners on the new
-    circle: the last stage, which keeps the boundary, could not lay it along the target."""
-    V, F = disk_mesh(10, jitter=0.2, seed=3)
-    centre = int(np.argmin(np.linalg.norm(V[:, :2], axis=1)))
-    S = prepare(V, F, {"a": centre})
-    c = S.V[S.F].mean(axis=1)
-    keep = (np.abs(c[:, 0]) < 0.55) & (np.abs(c[:, 1] - 0.1 * np.sin(9 * c[:, 0])) < 0.45)
-    Fk = S.F[keep]
-    lone = lambda G: ~np.isin(G.ravel() * len(S.V) + G[:, [1, 2, 0]].ravel(),
-                              G[:, [1, 2, 0]].ravel() * len(S.V) + G.ravel())
-    assert (lone(Fk).reshape(-1, 3).sum(axis=1) >= 2).any()        # the cut makes such faces
-    R = restrict(S, keep)
-    validate_mesh(R.V, R.F)
-    real = R.F[R.face >= 0]
-    assert not (lone(R.F).reshape(-1, 3).sum(axis=1) >= 2).any()
-    assert 0.8 * keep.sum() < len(real) <= keep.sum()
-    assert R.vert[R.landmarks["a"]] == S.vert[centre]
-
-
 def test_a_cut_that_strands_a_landmark_grows_back_to_it():
     """A landmark whose kept neighbourhood touches the rest by a vertex only (a mouth corner
     on the rim of a cavity cut away) is joined back, not dropped."""
