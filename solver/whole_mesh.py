@@ -70,7 +70,8 @@ def whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, disk):
     WholeMesh
     """
     n_s, m_s, n_t = len(V_s), len(F_s), len(V_t)
-    rows = np.flatnonzero(src.vert >= 0)
+    ears, tips = _folded_ears(src, disk.folded)
+    rows = np.setdiff1d(np.flatnonzero(src.vert >= 0), tips)
     reg_v = src.vert[rows]
     known = np.zeros(n_s, dtype=bool)
     known[reg_v] = True
@@ -89,7 +90,7 @@ def whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, disk):
         uv = transfer_corner_uvs(uv_t, F_s, tface, tbary)
         if uv_s is not None:
             uv[~in_piece] = np.asarray(uv_s, dtype=np.float64)[~in_piece]
-    real = np.flatnonzero(src.face >= 0)
+    real = np.flatnonzero((src.face >= 0) & ~ears)
     registered = np.zeros(m_s, dtype=bool)
     registered[src.face[real]] = True
     mu = np.full(m_s, np.nan + 1j * np.nan, dtype=np.complex128)
@@ -98,7 +99,7 @@ def whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, disk):
     folded[src.face[real]] = disk.folded[real]
     report = {"carried_vertices": int(np.count_nonzero(~known)), "landed_in_fill": landed,
               "cut_faces": int(np.count_nonzero(in_piece & ~registered)),
-              "carried_pieces": others, "onto_target_pieces": len(pairs)}
+              "carried_pieces": others, "onto_target_pieces": len(pairs), "folded_ears": int(ears.sum())}
     return WholeMesh(_on(n_s, rows, reg_v, disk.source_disk), _on(n_t, *_rows(tgt), disk.target_disk),
                      _on(n_s, rows, reg_v, disk.disk_map), tface, tbary, X, uv, mu, folded, registered,
                      known, report, _carried_by(known, reached, vp, pairs))
@@ -113,6 +114,35 @@ def _carried_by(known, reached, vp, pairs):
     for ids_s, _ids_t in pairs:
         how[ids_s] = carry.ONTO_PIECE
     return how
+
+
+def _folded_ears(src, folded):
+    """The folded disk faces with every corner on the circle, which the last stage cannot
+    lay along the target, freed: for each, its corner in the fewest faces (an ear's tip,
+    in no other face), landmarks aside. Returns the faces at the freed corners, (m_c,)
+    bool, and the corners, (k,) int64.
+
+    All three corners of such a face (an ear, with two edges on the circle, or a face
+    bridging two points of it) land on the target's boundary, and where the chord between
+    them crosses a crease the face folds over on the target whatever the last stage does
+    along the boundary (docs/math.md section 12). The faces at a freed corner are carried
+    like the parts cut away: the corner follows the surface around it."""
+    F = src.F
+    n = int(F.max()) + 1
+    if not folded.any():
+        return np.zeros(len(F), dtype=bool), np.zeros(0, dtype=np.int64)
+    tail, head = F.ravel(), F[:, [1, 2, 0]].ravel()
+    on_circle = np.zeros(n, dtype=bool)
+    on_circle[tail[~np.isin(tail * n + head, head * n + tail)]] = True
+    marked = np.zeros(n, dtype=bool)
+    for lm in src.landmarks.values():
+        marked[F[int(lm.face)] if hasattr(lm, "face") else int(lm)] = True
+    count = np.bincount(F.ravel(), minlength=n)
+    stuck = F[folded & on_circle[F].all(axis=1)]
+    rank = np.where(marked[stuck], np.iinfo(np.int64).max, count[stuck])
+    tips = np.unique(stuck[np.arange(len(stuck)), np.argmin(rank, axis=1)]) if len(stuck) else stuck[:, 0]
+    tips = tips[~marked[tips]]
+    return np.isin(F, tips).any(axis=1), tips
 
 
 def _rows(surface):

@@ -325,6 +325,22 @@ head["skin_mean"] = float(d[vp == 0].mean())
 head["landmark_err"] = float(max(np.linalg.norm(K[v] - Vs[lm_hs[k]]) for k, v in lm_h.items()))
 bpy.ops.ed.undo()
 head["undone"] = snapshot(bpy.data.objects["Head"]) == before_h
+# The smile's offsets as a key of the smiling head, carried back onto the head (56 pieces):
+# the key lands on the smiling head again, its eyeballs and teeth on the target's own.
+Hs = bpy.data.objects["HeadSmile"]
+Vh = arr(bpy.data.objects["Head"].data.vertices, "co", 3)
+Hs.shape_key_add(name="Basis")
+Hs.shape_key_add(name="smile").data.foreach_set("co", (2 * Vs - Vh).astype(np.float32).ravel())
+bpy.context.view_layer.update()
+bpy.ops.ed.undo_push(message="before the head's keys")
+head["keys"] = sorted(bpy.ops.lcd.transfer_shape_keys("EXEC_DEFAULT", True, source="Head", target="HeadSmile"))
+kb = bpy.data.objects["Head"].data.shape_keys.key_blocks
+head["key_names"] = [k.name for k in kb]
+dk = np.linalg.norm(arr(kb["smile"].data, "co", 3) - Vs, axis=1)
+head["key_skin_mean"] = float(dk[vp == 0].mean())
+head["key_eyes_teeth_max"] = float(dk[(vp >= 2) & (vp <= 37)].max())
+bpy.ops.ed.undo()
+head["keys_undone"] = bpy.data.objects["Head"].data.shape_keys is None
 out["head"] = head
 bpy.ops.wm.save_userpref()          # as `blender --command extension install-file -e` does
 print("RESULT:" + json.dumps(out))
@@ -418,6 +434,9 @@ def test_installed_head_with_its_pieces_gets_every_output(installed_run):
     assert h["landmark_err"] < 1e-4                              # cm, float32 storage
     assert h["eyes_teeth_max"] < 0.3 and h["skin_mean"] < 1.0    # cm
     assert h["undone"]
+    # shape keys on the whole head: every vertex keyed, pieces onto the target's own
+    assert h["keys"] == ["FINISHED"] and h["key_names"] == ["Basis", "smile"] and h["keys_undone"]
+    assert h["key_eyes_teeth_max"] < 0.3 and h["key_skin_mean"] < 1.0     # cm
 
 
 def test_installed_register_outputs_match_the_target(installed_run):

@@ -3,12 +3,13 @@ it): ICT-FaceKit's full head (56 pieces) onto itself smiling, onto the SFM face 
 onto MediaPipe's face with its iris pieces, and a closed head made from its skin."""
 
 import json
+import sys
 from functools import lru_cache
 
 import numpy as np
 import pytest
 
-from helpers import DATA, require_data
+from helpers import DATA, REPO, require_data
 from solver import read_landmarks, read_mesh, register
 
 HEAD = "heads/ict_head_neutral.obj"
@@ -60,6 +61,7 @@ def check_whole(reg, s, lm_s, t, lm_t):
     P = reg.positions[[lm_s[k] for k in reg.landmark_names]]
     Q = t.V[[lm_t[k] for k in reg.landmark_names]]
     assert np.linalg.norm(P - Q, axis=1).max() < 1e-9
+    assert reg.summary["surface_folds"] == 0 and not reg.folded.any()   # none on the registered part
 
 
 def test_ict_head_onto_itself_smiling():
@@ -120,3 +122,52 @@ def test_a_closed_head_onto_the_full_head():
     check_whole(reg, s, lm, t, lm_t)
     assert reg.summary["source"]["outer"]["cut"]
     assert reg.registered.sum() == reg.summary["registered_faces"] < len(F)
+
+
+def test_a_closed_scan_onto_a_face():
+    """The Lee Perry-Smith scan with its rim capped (closed, its mouth and eyes scanned as
+    cavities) onto the ICT face: the cavities facing away are cut, the mouth corner on the
+    mouth's rim is kept (it hung on by a vertex), landmark-exact and fold-free."""
+    from transfer_cases import LPS, LPS_LANDMARKS
+
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from bench_heads import capped
+
+    require_data()
+    m = read_mesh(DATA / LPS)
+    V, F = capped(m.V, m.F)
+    t, lm_t = mesh("ict/ict_neutral_face.obj")
+    reg = register(V, F, t.V, t.F, LPS_LANDMARKS, lm_t, uv_t=t.uv)
+    s = type("S", (), {"V": V, "F": F})
+    check_whole(reg, s, LPS_LANDMARKS, t, lm_t)
+    assert reg.summary["source"]["outer"]["cut"] and reg.summary["focus"]["rule"] == "matched source"
+
+
+def test_the_smile_onto_a_head_of_another_identity():
+    """The ICT model adds one smile to every identity: the ICT head onto the ICT head with
+    random00's face (bench_heads.identity_head), that head's smile carried back must be the
+    head's own smile at every vertex id; within 0.8 of the nearest-point baseline on the
+    vertices the smile moves, eyeballs, teeth and lashes on the target's own pieces."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from bench_heads import identity_head
+    from transfer_baseline import closest_point_offsets
+
+    from solver import transfer_shape_keys
+    from solver.pieces import mesh_pieces
+
+    (h, lm), (smile, _) = mesh(HEAD), mesh(SMILE)
+    r00, _ = mesh("ict/ict_random00_seed2024.obj")
+    other = identity_head(h.V, h.F, r00.V)
+    truth = smile.V - h.V
+    reg = register(h.V, h.F, other, h.F, lm, lm)
+    key = {"smile": other + truth}
+    D = transfer_shape_keys(h.V, other, h.F, reg.target_face, reg.target_bary, key, F_s=h.F,
+                            carried_by=reg.carried_by)["smile"] - h.V
+    names = sorted(lm)
+    B = closest_point_offsets(h.V, other, h.F, h.V[[lm[k] for k in names]], other[[lm[k] for k in names]], truth)
+    mag = np.linalg.norm(truth, axis=1)
+    moved = mag > 0.05 * mag.max()
+    ours, base = (np.linalg.norm(X - truth, axis=1)[moved].mean() for X in (D, B))
+    assert ours <= 0.8 * base, (ours, base)                        # measured 0.37
+    _, vp, _ = mesh_pieces(h.F, len(h.V))
+    assert np.abs(D - truth)[vp >= 1].max() < 1e-9                  # pieces: their counterparts' offsets

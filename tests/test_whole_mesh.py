@@ -125,3 +125,34 @@ def test_a_closed_source_is_opened_and_every_vertex_written(faces):
     s = reg.summary["source"]
     assert s["outer"]["cut"] and s["opened_faces"] > 0
     assert not reg.registered[len(Fs):].all()                    # some of the back is carried
+
+
+def test_a_folded_face_with_every_corner_on_the_circle_is_freed_at_its_tip():
+    """solver.whole_mesh._folded_ears: an ear (two edges on the circle) frees its tip, a face
+    bridging the circle its corner in the fewest faces; interior folds, which the last stage
+    can undo, and landmarks are never freed."""
+    from types import SimpleNamespace
+
+    from helpers import disk_mesh
+    from solver.boundary_loop import boundary_loop
+    from solver.whole_mesh import _folded_ears
+
+    V, F = disk_mesh(4)
+    loop = boundary_loop(F)           # an ear outside the first boundary edge
+    a, b = int(loop[0]), int(loop[1])
+    if not any(f[i] == a and f[(i + 1) % 3] == b for f in F.tolist() for i in range(3)):
+        a, b = b, a
+    V = np.vstack([V, 1.2 * (V[a] + V[b]) / 2])
+    F = np.vstack([F, [b, a, len(V) - 1]])
+    loop = set(boundary_loop(F).tolist())
+    on = np.array([all(v in loop for v in f) for f in F.tolist()])
+    count = np.bincount(F.ravel())
+    ear = int(np.flatnonzero(on & (count[F] == 1).any(axis=1))[0])
+    inner = int(np.flatnonzero(~np.isin(F, list(loop)).any(axis=1))[0])
+    folded = np.zeros(len(F), dtype=bool)
+    folded[[ear, inner]] = True
+    tip = int(F[ear][count[F[ear]] == 1][0])
+    faces, tips = _folded_ears(SimpleNamespace(F=F, landmarks={"a": int(F[inner, 0])}), folded)
+    assert tips.tolist() == [tip] and np.flatnonzero(faces).tolist() == [ear]
+    faces, tips = _folded_ears(SimpleNamespace(F=F, landmarks={"a": tip}), folded)
+    assert len(tips) == 0 or tip not in tips.tolist()
