@@ -16,18 +16,21 @@ it to 0.2-0.9, and undoing the mistake brings it back, which is what names the m
   would have to tear them apart), or a landmark inside a sliver face.
 
 Without these, each such set made the staged landmark map give up after 12-16 s on the
-ICT pair ("could not move the landmarks without folding the map"); :func:`explain_fold`
-names the landmarks in conflict when a set that passes still cannot be placed.
+ICT pair ("could not move the landmarks without folding the map"). Once the disk maps are
+made, :func:`check_turns` names the landmarks of a triangle that turns over between the
+disks by a wide margin (one landmark marked past two others), before the staged map; and
+:func:`explain_fold` names the landmarks in conflict when a set that passes still cannot be
+placed.
 """
 
 import itertools
 
 import numpy as np
 
-from .errors import LandmarkError
+from .errors import LandmarkError, SolveError
 from .landmarks import is_face_point, landmark_positions
 from .tolerances import (LANDMARK_FIT_GAIN, LANDMARK_MISFIT, LANDMARK_NEAR, LANDMARK_NEAR_RATIO,
-                         LANDMARK_ONE_BASED_GAIN, LANDMARK_SLIVER, LANDMARK_SWAP_GAIN)
+                         LANDMARK_ONE_BASED_GAIN, LANDMARK_SLIVER, LANDMARK_SWAP_GAIN, LANDMARK_TURN)
 
 #: Swaps tried for the swapped-pair check up to this many landmarks (k (k - 1) / 2 fits).
 MAX_SWAP_LANDMARKS = 80
@@ -157,6 +160,48 @@ def _check_swapped(names, P, Q, r0, labels):
             f"landmarks '{names[i]}' and '{names[j]}' look swapped on one side: swapping them fits "
             f"{r0 / r:.1f} times better ({r0:.2f} -> {r:.2f} of the landmarks' spread); check which "
             f"is which on the {labels[0]} and on the {labels[1]}")
+
+
+def turned_triangles(p, q):
+    """How far each triangle of landmarks turns over between two disks.
+
+    Parameters
+    ----------
+    p, q : (k,) complex
+        The landmarks in the source's disk (after the Moebius alignment) and in the
+        target's.
+
+    Returns
+    -------
+    triples : (t,3) int64
+        The triangles of landmarks going round in opposite orders in ``p`` and ``q``.
+    depth : (t,) float64
+        For each, the smaller of its two areas, each over its set's spread squared (the mean
+        squared distance from the set's centroid): near 0 for nearly collinear landmarks
+        (eye corners), which any small difference turns over.
+    """
+    k = len(p)
+    if k < 3:
+        return np.zeros((0, 3), dtype=np.int64), np.zeros(0)
+    T = np.array(list(itertools.combinations(range(k), 3)), dtype=np.int64)
+
+    def areas(z):
+        spread = float(np.mean(np.abs(z - z.mean()) ** 2)) or 1.0
+        return 0.5 * np.imag(np.conj(z[T[:, 1]] - z[T[:, 0]]) * (z[T[:, 2]] - z[T[:, 0]])) / spread
+
+    a, b = areas(np.asarray(p)), areas(np.asarray(q))
+    turned = a * b < 0
+    return T[turned], np.minimum(np.abs(a), np.abs(b))[turned]
+
+
+def check_turns(names, p, q):
+    """Raise a :class:`SolveError` naming the landmarks in conflict, before the staged map,
+    when a triangle of them turns over between the disks by at least ``LANDMARK_TURN``
+    (a landmark on the other side of two others: the staged map gives up on these only
+    after its long run, 17-25 s on the ICT pair). ``p``, ``q`` as in :func:`explain_fold`."""
+    _, depth = turned_triangles(p, q)
+    if len(depth) and depth.max() >= LANDMARK_TURN:
+        raise SolveError(f"could not move the landmarks without folding the map: {explain_fold(names, p, q)}")
 
 
 def explain_fold(names, p, q):

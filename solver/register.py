@@ -20,7 +20,7 @@ from .boundary_loop import boundary_loop
 from .disk_conformal_map import disk_conformal_map
 from .errors import LandmarkError, MeshError, SolveError
 from .fit import FitSolver
-from .landmark_checks import check_landmark_pairs, explain_fold
+from .landmark_checks import check_landmark_pairs, check_turns, explain_fold
 from .landmark_map import METHODS as LANDMARK_METHODS, iter_landmark_map
 from .landmarks import is_face_point, landmark_positions, match_landmarks, validate_landmarks
 from .locate_points import PointLocator
@@ -528,7 +528,9 @@ def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, 
 
 def _disk_map_between(uv, F, b, targets, method, weights, done, w0, names):
     """Run the landmark map of ``uv`` (``b`` to ``targets``), yielding Progress over the
-    share ``w0`` of the run; returns it. (``names`` name the landmarks when it gives up.)"""
+    share ``w0`` of the run; returns it. (``names`` name the landmarks when it gives up, or
+    before it starts when a triangle of them turns over too far to be placed.)"""
+    check_turns(names, landmark_positions(b, uv, F) @ np.array([1, 1j]), np.asarray(targets) @ np.array([1, 1j]))
     gen = iter_landmark_map(uv, F, b, targets, method=method, weights=weights)
     frac_max = 0.0
     while True:

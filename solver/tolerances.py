@@ -54,3 +54,10 @@ LANDMARK_NEAR_RATIO = 10.0
 #: A landmark inside a face of shape quality (4 sqrt(3) area / sum of squared edges, 1 for
 #: an equilateral triangle) below this is inside a sliver.
 LANDMARK_SLIVER = 1e-3
+#: A triangle of landmarks turning over between the disks with both its areas above this
+#: share of their set's spread squared (solver.landmark_checks.turned_triangles) cannot be
+#: placed: on the ICT pair the nose tip moved 30-40 % of the way to the chin turns triangles
+#: by up to 0.19 and is placed (max |mu| 0.94-0.95), moved past the mouth by 0.37 and the
+#: staged map gives up after 17-25 s; the benchmark pairs' 7 landmarks turn none, their 50
+#: shared ibug points (placed) up to 0.13.
+LANDMARK_TURN = 0.3

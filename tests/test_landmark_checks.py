@@ -1,7 +1,8 @@
 """The mistakes users make with landmarks (solver.landmark_checks): each named, with what to
 do, at the validate stage, before any disk map, instead of a staged landmark map giving up
-after 12-16 s; and sets without a mistake (the seven landmarks and the 50 shared ibug
-points on every benchmark pair) pass."""
+after 12-16 s; a landmark marked past two others named once the disk maps are made; and
+sets without a mistake (the seven landmarks and the 50 shared ibug points on every
+benchmark pair) pass."""
 
 import importlib
 import json
@@ -14,6 +15,7 @@ from helpers import REPO, DATA, disk_mesh, require_data, write_obj
 
 from solver import FacePoint, iter_register
 from solver.errors import LandmarkError, SolveError
+from solver.landmarks import landmark_positions
 
 sys.path.insert(0, str(REPO / "benchmarks"))
 import pairs  # noqa: E402
@@ -138,3 +140,47 @@ def test_a_run_that_cannot_place_its_landmarks_names_them(monkeypatch):
     msg = str(e.value)
     assert msg.startswith("could not move the landmarks without folding the map: ")
     assert "in conflict" in msg and "'c'" in msg and "'d'" in msg and "remove one" in msg
+
+
+def test_a_landmark_moved_past_two_others_is_named_before_the_landmark_map(ict, monkeypatch):
+    """The nose tip marked at the chin on the target (past the mouth corners): named as in
+    conflict once the disk maps are made, without running the staged map (which gave up
+    only after 17-25 s); moved 30 % of the way there (turning triangles too, placed with
+    max |mu| 0.94) it is not refused."""
+    register_module = importlib.import_module("solver.register")
+    from solver.landmark_checks import turned_triangles
+    from solver.tolerances import LANDMARK_TURN
+
+    def not_run(*args, **kwargs):
+        raise AssertionError("the staged landmark map ran")
+        yield
+
+    monkeypatch.setattr(register_module, "iter_landmark_map", not_run)
+    p = ict
+    L_t = {**p.landmarks_t, "nose_tip": 966}  # ICT's chin
+    stages = []
+    with pytest.raises(SolveError) as e:
+        for st in register_module.iter_register(p.source.V, p.source.F, p.target.V, p.target.F, p.landmarks_s,
+                                                L_t, workers=1):
+            stages.append(st.stage)
+    assert stages[-1] == "teichmuller" and "source_disk" in stages
+    msg = str(e.value)
+    assert msg.startswith("could not move the landmarks without folding the map: the landmarks ")
+    assert all(f"'{n}'" in msg for n in ("nose_tip", "mouth_right", "mouth_left")) and "remove one" in msg
+    # the same check, on the disks, for a nose tip a third of the way down: turned, but not
+    # as far as the limit
+    seen = {}
+
+    def stop(uv, F, b, targets, **kwargs):
+        seen["pq"] = (landmark_positions(b, uv, F) @ np.array([1, 1j]), np.asarray(targets) @ np.array([1, 1j]))
+        raise SolveError("stopped")
+        yield
+
+    monkeypatch.setattr(register_module, "iter_landmark_map", stop)
+    a, b = p.target.V[p.landmarks_t["nose_tip"]], p.target.V[966]
+    near = int(np.argmin(np.linalg.norm(p.target.V - (a + 0.3 * (b - a)), axis=1)))
+    with pytest.raises(SolveError, match="^stopped"):
+        register_module.register(p.source.V, p.source.F, p.target.V, p.target.F, p.landmarks_s,
+                                 {**p.landmarks_t, "nose_tip": near}, workers=1)
+    _, depth = turned_triangles(*seen["pq"])
+    assert len(depth) and 0 < depth.max() < LANDMARK_TURN
