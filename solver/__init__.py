@@ -21,6 +21,7 @@ from .io import Mesh, read_mesh, write_obj
 from .landmarks import (FacePoint, landmark_from_weights, landmark_positions, match_landmarks, read_landmarks,
                         validate_landmarks)
 from .validate import validate_mesh
+from .pieces import mesh_pieces, what_it_is
 
 # 2. disk conformal map
 from .disk_conformal_map import disk_conformal_map
@@ -50,7 +51,8 @@ __all__ = [
     "LCDError", "LandmarkError", "MeshError", "SolveError",
     # 1. mesh and landmark input, checks
     "FacePoint", "Mesh", "boundary_loop", "landmark_from_weights", "landmark_positions", "match_landmarks",
-    "read_landmarks", "read_mesh", "validate_landmarks", "validate_mesh", "write_obj",
+    "mesh_pieces", "read_landmarks", "read_mesh", "validate_landmarks", "validate_mesh", "what_it_is",
+    "write_obj",
     # 2. disk conformal map
     "disk_conformal_map",
     # 3. alignment
