@@ -36,8 +36,14 @@ MIN_AREA_SHARE = 0.05
 #: Steps towards (positive) and away from (negative) each neighbour tried for a vertex, as
 #: shares of the distance to that neighbour in the disk.
 STEPS = (0.1, 0.25, 0.4, 0.55, -0.15, -0.3)
+#: Steps of a boundary vertex along the circle towards each of its two boundary neighbours,
+#: as shares of the angle to it (farther than inside: a boundary triangle across a reflex
+#: corner of the target's boundary may have to reach past the next corner).
+BOUNDARY_STEPS = (0.1, 0.25, 0.4, 0.55, 0.7, 0.85)
 #: The target vertices nearest to a vertex's image are tried too (where a crease runs).
 NEAR_TARGET_VERTICES = 24
+#: Candidates at a target vertex stop this share of the way short of it.
+VERTEX_SHORT = 1e-3
 #: Candidate faces the point locator tries for a point its grid leaves (hole fans).
 NEAR_FACES = 96
 
@@ -96,8 +102,11 @@ def _cosines(F_s, n_t, positions, disk_map, face, locator):
     cos = np.ones(len(F_s))
     unsure = np.flatnonzero(np.any(dots < 0, axis=1))
     if len(unsure):
-        c = disk_map[F_s[unsure]].mean(axis=1)
-        tf, _, _ = locator.locate(c, hint=corner_faces[unsure])
+        # the centroid of where the corners land in the target's disk (a boundary vertex's
+        # point on the circle snapped onto the polygon, as its image is)
+        cf, cb, _ = locator.locate(disk_map[F_s[unsure]].reshape(-1, 2), hint=corner_faces[unsure].reshape(-1, 1))
+        landed = np.einsum("ij,ijk->ik", cb, locator.uv[locator.F[cf]]).reshape(-1, 3, 2)
+        tf, _, _ = locator.locate(landed.mean(axis=1), hint=corner_faces[unsure])
         a, b = n_t[tf], n_s[unsure]
         norm = np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
         cos[unsure] = np.einsum("ij,ij->i", a, b) / np.where(norm > 0, norm, 1.0)
@@ -209,6 +218,7 @@ class _Context:
         self.V_s, self.F_s, self.V_t, self.F_t, self.uv_t = V_s, F_s, V_t, F_t, uv_t
         self.n_t, self.locator = n_t, locator
         self.W, self.face, self.bary, self.P, self.dist = W, face, bary, P, dist
+        self.S = np.einsum("ij,ijk->ik", bary, uv_t[F_t[face]])  # where W lands (snapped onto the polygon)
         order = np.argsort(F_s.ravel(), kind="stable")
         self._ring_faces = order // 3
         self._ring_start = np.searchsorted(F_s.ravel()[order], np.arange(len(V_s) + 1))
@@ -282,7 +292,10 @@ class _Context:
 
             self._tree = cKDTree(self.uv_t)
         dist, near = self._tree.query(w, k=NEAR_TARGET_VERTICES, distance_upper_bound=0.6 * reach)
-        C.append(self.uv_t[near[np.isfinite(dist)]][None])
+        # a hair short of each (exactly at a target vertex, the face it lands in, and with it
+        # the judgement of the triangles around, would be a tie between the vertex's faces)
+        at = self.uv_t[near[np.isfinite(dist)]]
+        C.append((at + VERTEX_SHORT * (w - at))[None])
         return np.concatenate([c.reshape(-1, 2) for c in C])
 
     def boundary_candidates(self, v):
@@ -293,10 +306,10 @@ class _Context:
         r, a = float(np.hypot(w[0], w[1])), float(np.arctan2(w[1], w[0]))
         lo = _turn(np.arctan2(self.W[self.prev[v], 1], self.W[self.prev[v], 0]) - a)  # < 0
         hi = _turn(np.arctan2(self.W[self.next[v], 1], self.W[self.next[v], 0]) - a)  # > 0
-        steps = np.array([s for s in STEPS if s > 0])
+        steps = np.asarray(BOUNDARY_STEPS)
         d = _turn(self.t_angles - a)
         d = d[(d > 0.9 * lo) & (d < 0.9 * hi) & (d != 0)]
-        t = a + np.concatenate([steps * lo, steps * hi, d])
+        t = a + np.concatenate([steps * lo, steps * hi, (1 - VERTEX_SHORT) * d])
         return r * np.stack([np.cos(t), np.sin(t)], axis=1)
 
     def improve(self, v, capped=True):
@@ -328,6 +341,7 @@ class _Context:
             return False
         self.W[v], self.face[v], self.bary[v], self.dist[v] = C[best], cf[best], cb[best], cd[best]
         self.P[v] = cb[best] @ self.V_t[self.F_t[cf[best]]]
+        self.S[v] = cb[best] @ self.uv_t[self.F_t[cf[best]]]
         return True
 
     def _scores(self, v, Fr, C, cf, cb):
@@ -337,7 +351,8 @@ class _Context:
         at_v = (Fr == v)[None, :, :, None]  # (1,k,3,1)
         Pc = np.einsum("ij,ijk->ik", cb, self.V_t[self.F_t[cf]])
         P = np.where(at_v, Pc[:, None, None, :], self.P[Fr][None])  # (c,k,3,3)
-        Wc = np.where(at_v, C[:, None, None, :], self.W[Fr][None])  # (c,k,3,2)
+        Sc = np.einsum("ij,ijk->ik", cb, self.uv_t[self.F_t[cf]])  # where v lands in the disk
+        Wc = np.where(at_v, Sc[:, None, None, :], self.S[Fr][None])  # (c,k,3,2)
         faces = np.where(at_v[..., 0], cf[:, None, None], self.face[Fr][None])  # (c,k,3)
         n_s = np.cross(P[:, :, 1] - P[:, :, 0], P[:, :, 2] - P[:, :, 0])  # (c,k,3)
         dots = np.einsum("cktj,ckj->ckt", self.n_t[faces], n_s)
@@ -345,11 +360,8 @@ class _Context:
         unsure = np.any(dots < 0, axis=2)
         if unsure.any():
             ci, ki = np.nonzero(unsure)
-            cen = Wc[ci, ki].mean(axis=1)
-            # (a centroid beyond the polygon is judged at the polygon's edge: no boundary snap)
-            r = np.linalg.norm(cen, axis=1, keepdims=True)
-            cen *= np.minimum(1.0, self.r_in * (1 - 1e-9) / np.maximum(r, 1e-300))
-            tf, _, _ = self.locate(cen, faces[ci, ki].ravel())
+            # the centroid of where the corners land (inside the convex disk polygon)
+            tf, _, _ = self.locate(Wc[ci, ki].mean(axis=1), faces[ci, ki].ravel())
             folded[ci, ki] = np.einsum("ij,ij->i", self.n_t[tf], n_s[ci, ki]) < 0
         Z = triangle_coordinates(self.V_s, Fr)
         Wz = triangle_coordinates(P.reshape(-1, 3), np.arange(3 * c * k).reshape(-1, 3))

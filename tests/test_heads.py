@@ -51,12 +51,13 @@ def run(src, tgt):
     return s, lm_s, t, lm_t, reg
 
 
-def check_whole(reg, s, lm_s, t, lm_t):
+def check_whole(reg, s, lm_s, t, lm_t, max_folds=0):
     n, m = len(s.V), len(s.F)
     assert reg.positions.shape == (n, 3) and np.isfinite(reg.positions).all()
     assert reg.uv.shape == (m, 3, 2) and np.isfinite(reg.uv).all()
     assert reg.target_face.min() >= 0 and reg.target_face.max() < len(t.F)
     assert reg.summary["flipped_faces"] == 0                      # no fold in the disk maps
+    assert reg.summary["surface_folds"] == reg.folded.sum() <= max_folds  # on the target (the unfold stage)
     P = reg.positions[[lm_s[k] for k in reg.landmark_names]]
     Q = t.V[[lm_t[k] for k in reg.landmark_names]]
     assert np.linalg.norm(P - Q, axis=1).max() < 1e-9
@@ -117,6 +118,10 @@ def test_a_closed_head_onto_the_full_head():
     assert boundary_loops(F) == []
     reg = register(V, F, t.V, t.F, lm, lm_t, uv_t=t.uv)
     s = type("S", (), {"V": V, "F": F})
-    check_whole(reg, s, lm, t, lm_t)
+    # two triangles of the cut with all three corners on its boundary (5 surface folds before
+    # the unfold stage, and 5 after it with the boundary held) each span a reflex corner of
+    # the target's cut boundary (241 and 271 degrees) with no convex one within their
+    # neighbours' reach: no sliding of their corners unfolds them
+    check_whole(reg, s, lm, t, lm_t, max_folds=2)
     assert reg.summary["source"]["outer"]["cut"]
     assert reg.registered.sum() == reg.summary["registered_faces"] < len(F)
