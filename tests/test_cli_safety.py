@@ -1,6 +1,7 @@
 """The command line never loses data: outputs that are inputs, folders, devices or misnamed
 are refused before any work; ``--out-mesh`` writes the morph as OBJ; an interrupt (Ctrl-C,
-SIGTERM) at any moment leaves no partial output, no temporary file and no worker process.
+SIGTERM) at any moment leaves no partial output, no temporary file and no worker process;
+two runs writing the same files at once leave one whole result.
 
 Most run ``solver.cli.main`` in this process (fast); the interrupts need a real process.
 """
@@ -295,3 +296,97 @@ def _read_for(stream, seconds, line=False):
         if line and "\n" in out:
             return out
     return out
+
+
+def _landmark_exact_for(npz, lm_s, lm_t):
+    """Whether the registration ``npz`` maps the source landmarks onto those targets."""
+    with np.load(npz) as z:
+        W, Q = z["disk_map"], z["target_disk"]
+    return all(np.linalg.norm(W[lm_s[k]] - Q[lm_t[k]]) < 1e-9 for k in lm_s)
+
+
+def test_two_runs_writing_the_same_outputs_at_once_leave_one_whole_result(files):
+    """Two commands with different landmarks write the same --out and --summary at once:
+    each file is whole and is one run's (its landmarks exact), and nothing else is left."""
+    tmp = files[0]
+    other = {**GOOD_LM, "d": 28}
+    b = tmp / "B.json"
+    b.write_text(json.dumps(other))
+    out = tmp / "out"
+    out.mkdir()
+    _, src, tgt, a = files
+    runs = [subprocess.Popen([sys.executable, "-m", "solver", "register", str(src), str(tgt), "--source-landmarks",
+                              str(lm), "--target-landmarks", str(lm), "--out", str(out / "R.npz"), "--summary",
+                              str(out / "S.json"), "--quiet", "--workers", "1"], cwd=REPO, stderr=subprocess.PIPE,
+                             text=True) for lm in (a, b)]
+    for p in runs:
+        assert p.wait(timeout=300) == 0, p.stderr.read()
+        p.stderr.close()
+    assert sorted(x.name for x in out.iterdir()) == ["R.npz", "S.json"]
+    assert _landmark_exact_for(out / "R.npz", GOOD_LM, GOOD_LM) != _landmark_exact_for(out / "R.npz", other, other)
+    assert sorted(json.loads((out / "S.json").read_text())["landmark_names"]) == sorted(GOOD_LM)
+
+
+#: Where the runs of the test below are stopped: before the command starts, and at the
+#: progress line of each stage (the signal lands in it or just after it).
+STOP_AT = ["start", "validate", "source_disk", "teichmuller", "fit", "unfold", "transfer", "done"]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc")
+def test_sigterm_at_any_moment_leaves_nothing_or_everything(files):
+    """SIGTERM at every stage of a run (and one never stopped), the runs side by side: each
+    ends with status 143 and nothing written, or all outputs whole (stopped too late, or
+    while they were renamed), or status 0; no temporary file and no process of its own is
+    left. (A signal while Python is still importing kills it before it has read anything.)"""
+    runs = []
+    for i, stage in enumerate(STOP_AT + [None]):
+        out = files[0] / f"out{i}"
+        out.mkdir()
+        argv = [x for x in register(files, "--out", out / "R.npz", "--summary", out / "S.json", "--workers", "1")
+                if x != "--quiet"]  # the progress lines tell the stages
+        p = subprocess.Popen([sys.executable, "-m", "solver", *argv],
+                             cwd=REPO, stderr=subprocess.PIPE)
+        os.set_blocking(p.stderr.fileno(), False)
+        runs.append({"stage": stage, "out": out, "p": p, "err": ""})
+    try:
+        runs[0]["p"].send_signal(signal.SIGTERM)
+        deadline = time.time() + 300
+        while any(r["p"].poll() is None for r in runs) and time.time() < deadline:
+            for r in runs:
+                r["err"] += _read_now(r["p"].stderr)
+                if r["stage"] and f"[{r['stage']}]" in r["err"] and r["p"].poll() is None:
+                    r["p"].send_signal(signal.SIGTERM)
+                    r["stage"] = None
+            time.sleep(0.002)
+        for r in runs:
+            rc, out = r["p"].wait(timeout=60), r["out"]
+            err = r["err"] + _read_now(r["p"].stderr)
+            names = sorted(x.name for x in out.iterdir())
+            assert names in ([], ["R.npz", "S.json"]), (names, err)
+            assert not _children(r["p"].pid)
+            if rc == -signal.SIGTERM:  # still importing
+                assert names == [] and err == "", err
+                continue
+            assert rc in (0, 128 + signal.SIGTERM), (rc, err)
+            if names:
+                json.loads((out / "S.json").read_text())
+                assert _landmark_exact_for(out / "R.npz", GOOD_LM, GOOD_LM)
+            if rc:
+                assert ("nothing written" in err) == (names == []), err
+            r["rc"], r["names"] = rc, names
+    finally:
+        for r in runs:
+            if r["p"].poll() is None:
+                r["p"].kill()
+                r["p"].wait()
+            r["p"].stderr.close()
+    stopped = [r for r in runs if r.get("rc") == 128 + signal.SIGTERM and not r["names"]]
+    assert len(stopped) >= len(STOP_AT) // 2 and runs[-1]["rc"] == 0
+
+
+def _read_now(stream):
+    """What a non-blocking pipe holds now, decoded."""
+    try:
+        return (os.read(stream.fileno(), 65536) or b"").decode(errors="replace")
+    except BlockingIOError:
+        return ""

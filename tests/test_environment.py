@@ -50,7 +50,9 @@ def test_obj_needs_no_trimesh_and_ply_names_it(tmp_path, monkeypatch):
     from solver.errors import MeshError
     from solver.io.read_mesh import read_mesh
 
-    monkeypatch.setitem(sys.modules, "trimesh", None)  # as a Python without trimesh
+    # as a Python without trimesh (its submodules too, in case a test before imported them)
+    for name in [m for m in sys.modules if m == "trimesh" or m.startswith("trimesh.")] + ["trimesh"]:
+        monkeypatch.setitem(sys.modules, name, None)
     V, F = disk_mesh(3)
     m = read_mesh(write_obj(tmp_path / "m.obj", V, F))
     assert m.V.shape == V.shape
