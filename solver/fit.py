@@ -82,8 +82,9 @@ from .landmarks import landmark_positions
 from .linear_beltrami_solver import LinearBeltramiSolver
 from .locate_points import PointLocator
 from .run_generator import run_generator
+from .similarity import similarity
 from .tolerances import LANDMARK_DISK
-from .unmatched import hole_fans, similarity
+from .unmatched import hole_fans
 
 #: Share of the source vertices in each template layer; of ``MAX_LAYER_POINTS`` when the
 #: source has more (the rest then follow the finest layer by interpolation, and the

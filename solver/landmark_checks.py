@@ -26,6 +26,7 @@ import numpy as np
 
 from .errors import LandmarkError
 from .landmarks import is_face_point, landmark_positions
+from .similarity import similarity
 from .tolerances import (LANDMARK_FIT_GAIN, LANDMARK_MISFIT, LANDMARK_NEAR, LANDMARK_NEAR_RATIO,
                          LANDMARK_ONE_BASED_GAIN, LANDMARK_SLIVER, LANDMARK_SWAP_GAIN)
 
@@ -36,18 +37,12 @@ MAX_SWAP_LANDMARKS = 80
 def misfit(P, Q, mirror=False):
     """RMS distance of the best similarity image of P (k,3) from Q (k,3), over Q's RMS radius.
 
-    With ``mirror``, the best similarity composed with a reflection. (Umeyama, IEEE PAMI
-    13(4), 1991.)
+    With ``mirror``, the best similarity composed with a reflection
+    (:func:`solver.similarity.similarity`).
     """
-    p, q = P - P.mean(axis=0), Q - Q.mean(axis=0)
-    U, S, Vt = np.linalg.svd(q.T @ p)
-    d = np.sign(np.linalg.det(U @ Vt)) or 1.0
-    D = np.diag([1.0, 1.0, -d if mirror else d])
-    R = U @ D @ Vt
-    pp = float((p ** 2).sum())
-    s = float(np.trace(np.diag(S) @ D)) / pp if pp > 0 else 0.0
-    r = q - s * p @ R.T
-    spread = np.sqrt((q ** 2).sum(axis=1).mean())
+    s, R, t = similarity(P, Q, mirror=mirror)
+    r = Q - (s * P @ R.T + t)
+    spread = np.sqrt(((Q - Q.mean(axis=0)) ** 2).sum(axis=1).mean())
     return float(np.sqrt((r ** 2).sum(axis=1).mean()) / spread) if spread > 0 else 0.0
 
 

@@ -38,6 +38,7 @@ scale (:func:`fit_scale`: from the similarity fit of the landmarks).
 import numpy as np
 
 from .errors import MeshError
+from .similarity import similarity
 
 
 def transfer_offsets(F_t, target_face, target_bary, D_t):
@@ -154,7 +155,8 @@ def transfer_shape_keys(V_s, V_t, F_t, target_face, target_bary, keys, *, scale=
 
 
 def fit_scale(P_s, P_t):
-    """Scale of the least-squares similarity taking points ``P_s`` onto ``P_t`` (Umeyama 1991).
+    """Scale of the least-squares similarity taking points ``P_s`` onto ``P_t``
+    (:func:`solver.similarity.similarity`, Umeyama 1991).
 
     The ``scale`` to give :func:`transfer_shape_keys` when the two meshes are in different
     units: ``1 / fit_scale(landmarks_s, landmarks_t)`` source units per target unit.
@@ -173,16 +175,9 @@ def fit_scale(P_s, P_t):
     if P_s.shape != P_t.shape or P_s.ndim != 2 or P_s.shape[1] != 3 or len(P_s) < 2:
         raise MeshError(f"matching points must be two (k,3) arrays with k >= 2, got shapes "
                         f"{P_s.shape} and {P_t.shape}")
-    xs = P_s - P_s.mean(axis=0)
-    xt = P_t - P_t.mean(axis=0)
-    var = float((xs ** 2).sum())
-    if var <= 0:
+    if not np.any(P_s != P_s[0]):
         raise MeshError("the matching points all coincide; no scale can be fitted")
-    U, S, Vt = np.linalg.svd(xt.T @ xs)
-    d = np.ones(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        d[2] = -1.0
-    return float((S * d).sum() / var)
+    return similarity(P_s, P_t)[0]
 
 
 def _relative_order(names, relative):

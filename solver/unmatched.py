@@ -9,6 +9,8 @@ are no surface either.
 
 import numpy as np
 
+from .similarity import similarity
+
 #: A source vertex is unmatched when farther from the target than this fraction of the
 #: RMS distance of the target's landmarks from their centroid.
 UNMATCHED_DISTANCE = 0.25
@@ -17,20 +19,6 @@ UNMATCHED_DISTANCE = 0.25
 #: that of a regular mesh vertex. (A bound relative to the median valence would change
 #: with refinement; the Surrey face's eye corners have 14 and 16, its mouth hub 48.)
 HUB_VALENCE = 18
-
-
-def similarity(P, Q):
-    """Least-squares similarity ``Q ~ s R P + t`` (Umeyama 1991): returns s, R (det +1), t."""
-    mp, mq = P.mean(axis=0), Q.mean(axis=0)
-    X, Y = P - mp, Q - mq
-    U, S, Wt = np.linalg.svd(Y.T @ X / len(P))
-    D = np.ones(3)
-    if np.linalg.det(U) * np.linalg.det(Wt) < 0:
-        D[2] = -1.0
-    R = (U * D) @ Wt
-    var = (X ** 2).sum() / len(P)
-    s = float((S * D).sum() / var) if var > 0 else 1.0
-    return s, R, mq - s * R @ mp
 
 
 def unmatched_faces(V_s, F_s, V_t, F_t, P, Q, fans=True):

@@ -7,7 +7,7 @@ import pytest
 from helpers import require_data
 from solver.io.read_mesh import read_mesh
 from solver.subdivide import subdivide
-from solver.unmatched import hole_fans, similarity, unmatched_faces
+from solver.unmatched import hole_fans, unmatched_faces
 
 
 def dome_with_fan(rings=6, per_ring=24):
@@ -60,16 +60,6 @@ def test_shared_faces_hole_fans():
     assert np.array_equal(hole_fans(V2, F2), np.tile(fan, 4))
     sfm = read_mesh(data / "sfm" / "sfm_mean.obj")
     assert np.array_equal(np.flatnonzero(hole_fans(sfm.V, sfm.F)), np.flatnonzero((sfm.F == 3448).any(axis=1)))
-
-
-def test_similarity_recovers_a_similarity():
-    rng = np.random.default_rng(3)
-    P = rng.standard_normal((7, 3))
-    q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
-    R = q * np.sign(np.linalg.det(q))
-    Q = 2.5 * P @ R.T + np.array([1.0, -2.0, 0.5])
-    s, R2, t = similarity(P, Q)
-    assert s == pytest.approx(2.5) and np.allclose(R2, R) and np.allclose(t, [1.0, -2.0, 0.5])
 
 
 def test_unmatched_faces_are_the_part_the_target_lacks():
