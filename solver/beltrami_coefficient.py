@@ -93,6 +93,12 @@ def disk_map_problem(W, F, loop):
     return None
 
 
+def fold_free(W, F, loop):
+    """Whether the map ``W`` onto the disk is one-to-one: :func:`disk_map_problem` finds
+    nothing."""
+    return disk_map_problem(W, F, loop) is None
+
+
 def affine_coefficients(Z, W):
     """Coefficients of the affine maps `w = a z + b conj(z) + c`, one per triangle.
 

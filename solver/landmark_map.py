@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .beltrami_coefficient import (affine_coefficients, beltrami_coefficient, disk_map_problem, signed_areas,
+from .beltrami_coefficient import (affine_coefficients, beltrami_coefficient, fold_free, signed_areas,
                                    triangle_coordinates)
 from .boundary_loop import boundary_loop
 from .convex_step import check_weights, harmonic_step, teichmuller_dual, teichmuller_step
@@ -94,13 +94,29 @@ class LandmarkMap:
     converged: bool = True
 
 
-class _Landmarks:
+class LandmarkConstraints:
     """Landmarks as constraints of the Beltrami solve.
 
     A vertex landmark is a Dirichlet vertex. A point inside a face is held exactly by
     tying one corner of its face to the other two (`w_e = (q - b_1 w_1 - b_2 w_2) / b_e`),
     so the PL map of the given mesh sends the point itself to its target. A point within
-    ``BARY_CORNER`` of a corner is held as that corner.
+    ``BARY_CORNER`` of a corner is held as that corner. The landmark map and the fit
+    (:mod:`solver.fit`) hold their landmarks this way.
+
+    Parameters
+    ----------
+    uv : (n,2) float64
+        The source disk.
+    F : (m,3) int64
+    b : sequence of int, FacePoint or (face, bary)
+        The landmarks (checked by :func:`solver.landmarks.validate_landmark_list`).
+    bnd : (k,) int64
+        The boundary loop in order.
+
+    Attributes
+    ----------
+    p : (k,) complex128
+        The landmarks' positions on ``uv``.
     """
 
     def __init__(self, uv, F, b, bnd):
@@ -214,10 +230,6 @@ def _distinct(z, what):
         raise LandmarkError(f"{what} {i} and {j} are at the same point ({z[i].real:.6g}, {z[i].imag:.6g})")
 
 
-def _fold_free(w, F, bnd):
-    return disk_map_problem(w, F, bnd) is None
-
-
 def _n_stages(p, q):
     # Move each landmark at most a fraction of its room (distance to the other landmarks
     # and to the circle) per stage.
@@ -244,7 +256,7 @@ class LandmarkMapSolver:
 
     Attributes
     ----------
-    landmarks : _Landmarks
+    landmarks : LandmarkConstraints
         The landmark constraints (``image(z)`` gives their images under a map ``z``).
     q : (k,) complex128
         The targets.
@@ -263,7 +275,7 @@ class LandmarkMapSolver:
         self.uv, self.F, bc = _check_inputs(uv, F, b, bc)
         self.bc = bc
         self.bnd = boundary_loop(self.F)
-        self.landmarks = _Landmarks(self.uv, self.F, b, self.bnd)
+        self.landmarks = LandmarkConstraints(self.uv, self.F, b, self.bnd)
         self.q = bc[:, 0] + 1j * bc[:, 1]
         _distinct(self.landmarks.p, "landmarks")
         _distinct(self.q, "targets")
@@ -287,7 +299,7 @@ class LandmarkMapSolver:
 
     def fold_free(self, w):
         """Whether the map ``w`` (n,2) is one-to-one onto the disk."""
-        return _fold_free(w, self.F, self.bnd)
+        return fold_free(w, self.F, self.bnd)
 
     def landmark_error(self, w):
         """Largest distance of a landmark's image under ``w`` from its target."""
