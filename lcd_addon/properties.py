@@ -67,9 +67,10 @@ class RegisterOptions:
 REGISTER_OPTIONS = tuple(RegisterOptions.__annotations__)
 
 
-def register_option_defaults():
-    """``{name: default}`` of every registration option (what ``lcd.register`` uses unset)."""
-    return {name: prop.keywords["default"] for name, prop in RegisterOptions.__annotations__.items()}
+def option_defaults(options):
+    """``{name: default}`` of the options an options class defines (:class:`RegisterOptions`,
+    :class:`BakeOptions`): what the operator and its job use when one is not given."""
+    return {name: prop.keywords["default"] for name, prop in options.__annotations__.items()}
 
 
 class TransferRegistration:

@@ -18,7 +18,8 @@ import numpy as np
 from . import face_values, landmarks, last_registration, mesh_data
 from .errors import AddonError
 from .properties import (FOLDED, MU, MU_ABS, MU_COLOR, OWN_UV_MAPS, REGISTER_OPTIONS, SHAPE_KEY, UV_MAP,
-                         register_option_defaults)
+                         RegisterOptions, option_defaults)
+from .stepped_job import SteppedJob
 
 
 def solver_api():
@@ -83,13 +84,23 @@ class _MeshInput:
         self.F = self.tris.F
         self.sizes = _sizes(me)
 
+    def unchanged(self, role):
+        """The object now, checked to be the mesh read (``role`` names it in the error)."""
+        import bpy
+
+        obj = bpy.data.objects.get(self.name)
+        if obj is None or obj.type != "MESH" or _sizes(obj.data) != self.sizes:
+            raise AddonError(f"{role} '{self.name}' was deleted or edited during the run; "
+                             f"nothing written")
+        return obj
+
 
 def _sizes(me):
     """What must not change between reading a mesh and writing on it: its element counts."""
     return (len(me.vertices), len(me.loops), len(me.polygons))
 
 
-class RegisterJob:
+class RegisterJob(SteppedJob):
     """Read inputs now, step the solver, then compute and write every output at once.
 
     Parameters mirror ``bpy.ops.lcd.register``: ``source``, ``target``, ``activate`` and the
@@ -105,7 +116,7 @@ class RegisterJob:
         if unknown:
             raise TypeError(f"RegisterJob got unknown options {', '.join(unknown)}; "
                             f"it takes {', '.join(REGISTER_OPTIONS)}")
-        opt = SimpleNamespace(**{**register_option_defaults(), **options})
+        opt = SimpleNamespace(**{**option_defaults(RegisterOptions), **options})
         api = self.api = solver_api()        # first call imports the solver: not mesh I/O
         t0 = time.perf_counter()
         src, tgt = resolve_objects(context, source, target)
@@ -124,7 +135,7 @@ class RegisterJob:
         self._warn_shown_keys(src, tgt)
         self.read_seconds = time.perf_counter() - t0
 
-        self._gen = api["iter_register"](
+        self.steps = api["iter_register"](
             self.src.V, self.src.F, self.tgt.V, self.tgt.F, self.lm_s, self.lm_t,
             uv_t=uv_t, method=opt.method.lower(), unmatched="free" if opt.free_unmatched else "keep",
             workers=1)  # Blender's Python must not fork
@@ -184,68 +195,14 @@ class RegisterJob:
         return last_registration.fingerprint(self.src.V, self.src.F, self.tgt.V, self.tgt.F,
                                              self.lm_s, self.lm_t, self.method, self.free_unmatched)
 
-    # ---------------------------------------------------------------- solving
-
-    def step(self, budget=0.05):
-        """Advance the solver for about ``budget`` seconds; True once it has finished."""
-        if self.result is not None:
-            return True
-        t0 = time.perf_counter()
-        end = t0 + budget
-        try:
-            while True:
-                try:
-                    self.progress = next(self._gen)
-                except StopIteration as stop:
-                    self.result = stop.value
-                    return True
-                if time.perf_counter() >= end:
-                    return False
-        finally:
-            self.solver_seconds += time.perf_counter() - t0
-
-    def close(self):
-        """Stop the solver's generator (cancel): nothing was written, nothing is."""
-        self._gen.close()
-
-    @property
-    def fraction(self):
-        p = self.progress
-        return 0.0 if p is None else float(np.clip(getattr(p, "fraction", 0.0) or 0.0, 0.0, 1.0))
-
-    @property
-    def stage_text(self):
-        p = self.progress
-        if p is None:
-            return "LCD: starting"
-        msg = getattr(p, "message", "") or ""
-        return f"LCD: {p.stage} {100 * self.fraction:.0f}%" + (f" - {msg}" if msg else "")
-
-    def run(self, log=None):
-        """Run the solver to the end, calling ``log(line)`` when the stage or 10% changes."""
-        last = None
-        while not self.step(0.0):          # one solver yield at a time
-            if log is not None and self.progress is not None:
-                key = (self.progress.stage, int(10 * self.fraction))
-                if key != last:
-                    last = key
-                    log(self.stage_text)
-
     # ---------------------------------------------------------------- outputs
 
     def compute_outputs(self, mu_color_max=0.5):
         """Every array to write, and the summary, from the finished registration (no writes)."""
-        import bpy
-
         R = self.result
         if R is None:
             raise AddonError("the registration has not finished")
-        src = bpy.data.objects.get(self.src.name)
-        tgt = bpy.data.objects.get(self.tgt.name)
-        for obj, inp, role in ((src, self.src, "source"), (tgt, self.tgt, "target")):
-            if obj is None or obj.type != "MESH" or _sizes(obj.data) != inp.sizes:
-                raise AddonError(f"{role} '{inp.name}' was deleted or edited during the run; "
-                                 f"nothing written")
+        src, tgt = self.src.unchanged("source"), self.tgt.unchanged("target")
         me = src.data
         n, n_loops, n_polys = self.src.sizes
         P = np.asarray(R.positions, dtype=np.float64)

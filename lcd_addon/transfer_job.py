@@ -6,8 +6,9 @@ registration of the source onto the target from :mod:`.last_registration` when t
 ``lcd.register`` run registered exactly these meshes with these landmarks and options, or
 registers them again (stepping the solver like :class:`~.register_job.RegisterJob`), then
 runs its own steps, and writes everything at the end. The operators drive a job at once
-(``execute``) or a slice per timer tick (``modal``), with the same interface as
-``RegisterJob``: ``step``, ``close``, ``fraction``, ``stage_text``, ``run``, ``finish``.
+(``execute``) or a slice per timer tick (``modal``), as ``RegisterJob``: both are
+:class:`~.stepped_job.SteppedJob` (``step``, ``close``, ``fraction``, ``stage_text``, ``run``)
+with a ``finish`` of their own.
 
 Frames: offsets of the target's keys go to world space with the linear part of the target's
 matrix, are carried there, and come back to the source's object space with the inverse of
@@ -22,7 +23,9 @@ import numpy as np
 
 from . import last_registration, mesh_data, register_job, textures
 from .errors import AddonError
-from .properties import OWN_UV_MAPS
+from .properties import BAKE_OPTIONS, OWN_UV_MAPS, BakeOptions, RegisterOptions, option_defaults
+from .stepped_job import SteppedJob
+
 #: Share of the progress bar a registration takes when one has to run first.
 REGISTRATION_SHARE = 0.7
 
@@ -47,92 +50,41 @@ def _scaled(gen, lo, hi):
         gen.close()
 
 
-class _TransferJob:
+class _TransferJob(SteppedJob):
     """Inputs of the registration, the registration (cached or stepped), the transfer."""
 
-    def __init__(self, context, *, source="", target="", method="FIT",
-                 free_unmatched=True, landmark_prefix="LM_", uv_map=""):
+    def __init__(self, context, *, source="", target="", **registration):
         self.t_start = time.perf_counter()
-        self.uv_map = uv_map          # the target's UV map for its texture ('' = its own choice)
-        reg = register_job.RegisterJob(
-            context, source=source, target=target, method=method, free_unmatched=free_unmatched,
-            landmark_prefix=landmark_prefix, output_uv=False, output_shape_key=False,
-            output_distortion=True)
+        # the target's UV map for its texture ('' = its own choice)
+        self.uv_map = {**option_defaults(RegisterOptions), **registration}["uv_map"]
+        reg = register_job.RegisterJob(context, source=source, target=target, **registration,
+                                       output_uv=False, output_shape_key=False, output_distortion=True)
         self.warnings = reg.warnings
         self.src, self.tgt = reg.src, reg.tgt
         self.source, self.target = register_job.resolve_objects(context, self.src.name, self.tgt.name)
         self._key = reg.fingerprint()
         self._reg_job = reg
         self.registered = last_registration.fetch(self._key) is None
-        self.progress = None
-        self.result = None
-        self._gen = None
 
     def _start(self):
-        self._gen = self._steps()
+        self.steps = self._stages()
 
-    def _steps(self):
+    def _stages(self):
         cached = last_registration.fetch(self._key)
         lo = 0.0
         if cached is None:
-            R = yield from _scaled(self._reg_job._gen, 0.0, REGISTRATION_SHARE)
+            R = yield from _scaled(self._reg_job.steps, 0.0, REGISTRATION_SHARE)
             last_registration.store(self._key, R)
             cached = last_registration.fetch(self._key)
             lo = REGISTRATION_SHARE
         return (yield from self._transfer(cached, lo))
 
-    # ---------------------------------------------------------------- stepping
-
-    def step(self, budget=0.05):
-        """Advance for about ``budget`` seconds; True once every output is computed."""
-        if self.result is not None:
-            return True
-        end = time.perf_counter() + budget
-        while True:
-            try:
-                self.progress = next(self._gen)
-            except StopIteration as stop:
-                self.result = stop.value
-                return True
-            if time.perf_counter() >= end:
-                return False
-
-    def close(self):
-        """Stop (cancel): nothing was written, nothing is."""
-        self._gen.close()
-
-    @property
-    def fraction(self):
-        return 0.0 if self.progress is None else float(self.progress.fraction)
-
-    @property
-    def stage_text(self):
-        p = self.progress
-        if p is None:
-            return "LCD: starting"
-        return f"LCD: {p.stage} {100 * self.fraction:.0f}%" + (f" - {p.message}" if p.message else "")
-
-    def run(self, log=None):
-        """Run to the end, calling ``log(line)`` when the stage or 10% changes."""
-        last = None
-        while not self.step(0.0):
-            if log is not None and self.progress is not None:
-                key = (self.progress.stage, int(10 * self.fraction))
-                if key != last:
-                    last = key
-                    log(self.stage_text)
-
     def finish(self, _mu_color_max=None):
         """Write the computed outputs (the meshes checked unchanged first); the summary."""
-        import bpy
-
         if self.result is None:
             raise AddonError("the transfer has not finished")
-        for inp, role in ((self.src, "source"), (self.tgt, "target")):
-            obj = bpy.data.objects.get(inp.name)
-            if obj is None or obj.type != "MESH" or register_job._sizes(obj.data) != inp.sizes:
-                raise AddonError(f"{role} '{inp.name}' was deleted or edited during the run; "
-                                 f"nothing written")
+        self.src.unchanged("source")
+        self.tgt.unchanged("target")
         summary = self.write(self.result)
         summary.update(source=self.src.name, target=self.tgt.name, registered=self.registered,
                        seconds=time.perf_counter() - self.t_start)
@@ -159,15 +111,19 @@ def bake_uv_map(obj, name=""):
 
 
 class BakeJob(_TransferJob):
-    """``lcd.bake_texture``: parameters as the operator's."""
+    """``lcd.bake_texture``: parameters as the operator's (the options of
+    :class:`~.properties.BakeOptions` and :class:`~.properties.TransferRegistration` by name,
+    with their defaults)."""
 
-    def __init__(self, context, *, source_uv_map="", image="", size=0, margin=8, save="AUTO",
-                 show_material=True, **registration):
-        super().__init__(context, **registration)
+    def __init__(self, context, **options):
+        bake = option_defaults(BakeOptions)
+        bake.update((name, options.pop(name)) for name in BAKE_OPTIONS if name in options)
+        super().__init__(context, **options)
         import bpy
 
         src, tgt = self.source, self.target
-        self.uv_name = bake_uv_map(src, source_uv_map)
+        image, size, save = bake["image"], bake["size"], bake["save"]
+        self.uv_name = bake_uv_map(src, bake["source_uv_map"])
         if image:
             img = bpy.data.images.get(image)
             if img is None:
@@ -184,14 +140,14 @@ class BakeJob(_TransferJob):
         self.pixels = mesh_data.image_pixels(img)
         h, w = self.pixels.shape[:2]
         self.size = (w, h) if not size else (int(size), int(size))
-        self.margin = int(margin)
+        self.margin = int(bake["margin"])
         if save == "AUTO":
             save = "FILE" if bpy.data.is_saved else "PACK"
         if save == "FILE" and not bpy.data.is_saved:
             raise AddonError("save the .blend first to write the baked PNG beside it, or pack it")
         if save == "FILE" and not os.access(bpy.path.abspath("//") or ".", os.W_OK):
             raise AddonError(f"the folder of the .blend ({bpy.path.abspath('//')}) is not writable")
-        self.save, self.show_material = save, show_material
+        self.save, self.show_material = save, bake["show_material"]
         self.name = textures.output_name(img, src)
         self.uv_s = mesh_data.corner_uvs(src.data, self.uv_name)[self.src.tris.loops]
         self.uv_t = mesh_data.corner_uvs(tgt.data, t_uv)[self.tgt.tris.loops]
@@ -283,24 +239,10 @@ class ShapeKeyJob(_TransferJob):
                                      f"'{s['vertex_group']}', so it has no mask")
                 s["vertex_group"] = ""
             settings[n] = s
-        ordered = _relative_first(order, self.relative)
+        from ..solver import relative_order
+
+        ordered = relative_order(order, self.relative)
         mesh_data.write_shape_keys(self.source, {n: keys[n] for n in ordered}, settings,
                                    basis_name=self.basis_name)
         self.source.data.update()
         return dict(kind="shape_keys", keys=len(keys), names=order)
-
-
-def _relative_first(names, relative):
-    """``names`` ordered so that a key comes after the key it is relative to."""
-    out, seen = [], set()
-
-    def visit(n):
-        if n in seen or n is None:
-            return
-        seen.add(n)
-        visit(relative.get(n))
-        out.append(n)
-
-    for n in names:
-        visit(n)
-    return out

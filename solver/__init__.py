@@ -42,7 +42,7 @@ from .register import Progress, Registration, iter_register, register
 
 # 8. transfer: morph, UVs, texture bake, shape keys
 from .bake import BakeResult, bake_texture, iter_bake_texture
-from .shape_transfer import transfer_offsets, transfer_shape_keys
+from .shape_transfer import relative_order, transfer_offsets, transfer_shape_keys
 from .transfer import transfer_corner_uvs, transfer_positions
 
 __all__ = [
@@ -63,6 +63,6 @@ __all__ = [
     "Fit", "FitSolver", "FitState", "PointLocator", "Progress", "Registration", "fit", "iter_fit", "iter_register",
     "locate_points", "register",
     # 8. transfer
-    "BakeResult", "bake_texture", "iter_bake_texture", "transfer_corner_uvs", "transfer_offsets",
-    "transfer_positions", "transfer_shape_keys",
+    "BakeResult", "bake_texture", "iter_bake_texture", "relative_order", "transfer_corner_uvs",
+    "transfer_offsets", "transfer_positions", "transfer_shape_keys",
 ]

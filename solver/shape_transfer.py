@@ -134,7 +134,7 @@ def transfer_shape_keys(V_s, V_t, F_t, target_face, target_bary, keys, *, scale=
         raise MeshError(f"scale must be a positive number, got {scale}")
     relative = dict(relative or {})
     names = list(keys)
-    order = _relative_order(names, relative)
+    order = relative_order(names, relative)
     D = np.empty((len(names), len(V_t), 3))
     for i, name in enumerate(names):
         X = np.asarray(keys[name], dtype=np.float64)
@@ -148,9 +148,10 @@ def transfer_shape_keys(V_s, V_t, F_t, target_face, target_bary, keys, *, scale=
         D[i] = X - (V_t if ref is None else np.asarray(keys[ref], dtype=np.float64))
     D_s = scale * transfer_offsets(F_t, target_face, target_bary, D)
     out = {}
-    for i in order:
-        ref = relative.get(names[i])
-        out[names[i]] = (V_s if ref is None else out[ref]) + D_s[i]
+    index = {name: i for i, name in enumerate(names)}
+    for name in order:
+        ref = relative.get(name)
+        out[name] = (V_s if ref is None else out[ref]) + D_s[index[name]]
     return {name: out[name] for name in names}
 
 
@@ -180,13 +181,30 @@ def fit_scale(P_s, P_t):
     return similarity(P_s, P_t)[0]
 
 
-def _relative_order(names, relative):
-    """Indices of ``names`` ordered so that every key comes after the key it is relative to."""
-    index = {n: i for i, n in enumerate(names)}
+def relative_order(names, relative):
+    """``names`` ordered so that every key comes after the key it is relative to (the order
+    to compute, or to create, relative shape keys in).
+
+    Parameters
+    ----------
+    names : sequence of str
+    relative : dict of str -> str or None
+        ``relative[name]``: the key ``name`` is relative to (None or absent: the basis).
+
+    Returns
+    -------
+    list of str
+
+    Raises
+    ------
+    MeshError
+        A relative key for an unknown name, to an unknown key, or a cycle.
+    """
+    known = set(names)
     for name, ref in relative.items():
-        if name not in index:
+        if name not in known:
             raise MeshError(f"relative key given for '{name}', which is not among the keys")
-        if ref is not None and ref not in index:
+        if ref is not None and ref not in known:
             raise MeshError(f"key '{name}' is relative to '{ref}', which is not among the keys "
                             f"(give the basis as None)")
     order, state = [], {}
@@ -201,5 +219,5 @@ def _relative_order(names, relative):
             raise MeshError(f"relative keys form a cycle through '{node}'")
         for n in reversed(chain):
             state[n] = "done"
-            order.append(index[n])
+            order.append(n)
     return order

@@ -339,7 +339,7 @@ def test_operator_and_scene_settings_share_the_options_and_their_defaults(fresh)
             assert prop.name == op_props[name].name and prop.description == op_props[name].description
     assert {p.identifier: p.default for p in op_props if p.identifier in ("source", "target", "activate")} \
         == {"source": "", "target": "", "activate": True}
-    assert fresh.properties.register_option_defaults() == expected
+    assert fresh.properties.option_defaults(fresh.properties.RegisterOptions) == expected
 
 
 # ---------------------------------------------------------------- mesh data
@@ -724,7 +724,7 @@ def test_modal_run_cancels_with_esc_and_writes_nothing(fresh):
         assert wm.removed == [timer] and op._timer is None
         assert wm.progress[0][0] == "begin" and wm.progress[-1] == ("end",)
         assert ctx.workspace.texts[-1] is None
-        assert job._gen.gi_frame is None                          # the generator was closed
+        assert job.steps.gi_frame is None                         # the generator was closed
         assert any("cancelled" in m for _k, m in op.reports)
         assert layers(src) == before and np.array_equal(co(src), co_before)
         assert tgt.data.shape_keys is None
