@@ -11,7 +11,7 @@ from transfer_cases import ICT, ICT_R00, ICT_R00_SMILE, registration
 
 from solver.errors import MeshError
 from solver.locate_points import PointLocator
-from solver.shape_transfer import fit_scale, transfer_offsets, transfer_shape_keys
+from solver.shape_transfer import fit_scale, relative_order, transfer_offsets, transfer_shape_keys
 
 sys.path.insert(0, str(REPO / "benchmarks"))
 from transfer_baseline import closest_point_offsets  # noqa: E402
@@ -93,6 +93,17 @@ def test_relative_keys_stay_chains():
         transfer_shape_keys(V, V, F, f, b, {"a": k1, "b": k2}, relative={"a": "b", "b": "a"})
     with pytest.raises(MeshError, match="'zz', which is not among the keys"):
         transfer_shape_keys(V, V, F, f, b, {"a": k1}, relative={"a": "zz"})
+
+
+def test_relative_order_puts_every_key_after_its_reference():
+    names = ["a", "b", "c", "d", "e"]
+    relative = {"a": "c", "c": "e", "b": None, "d": "a"}
+    order = relative_order(names, relative)
+    assert sorted(order) == names and order.index("e") < order.index("c") < order.index("a") < order.index("d")
+    assert order == ["e", "c", "a", "b", "d"]  # otherwise in the given order
+    assert relative_order(names, {}) == names
+    with pytest.raises(MeshError, match="cycle through"):
+        relative_order(["a", "b", "c"], {"a": "b", "b": "c", "c": "a"})
 
 
 def test_scale_and_fit_scale():
