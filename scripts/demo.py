@@ -30,6 +30,7 @@ from matplotlib.collections import LineCollection  # noqa: E402
 
 from solver.demo_faces import LANDMARK_NAMES, demo_face  # noqa: E402
 from solver.register import register  # noqa: E402
+from solver.io.registration_file import registration_bytes  # noqa: E402
 from solver.io.write_obj import write_obj  # noqa: E402
 from solver.io.write_outputs import write_outputs  # noqa: E402
 
@@ -325,12 +326,8 @@ def _progress(p):
         print(f"  [{p.fraction:5.1%}] {p.stage}: iteration {p.iteration}, max |mu| {p.mu_max:.4f}")
 
 
-def write_registration(out, reg, folded):
-    buf = io.BytesIO()
-    np.savez(buf, target_face=reg.target_face, target_bary=reg.target_bary, mu=reg.mu,
-             folded=folded, source_disk=reg.source_disk, target_disk=reg.target_disk,
-             disk_map=reg.disk_map, uv=reg.uv, positions=reg.positions)
-    write_outputs({out / "registration.npz": buf.getvalue(),
+def write_registration(out, reg):
+    write_outputs({out / "registration.npz": registration_bytes(reg, positions=True),
                    out / "summary.json": (json.dumps(reg.summary, indent=1) + "\n").encode()})
 
 
@@ -363,7 +360,7 @@ def main(argv=None):
     reg = register(V_s, F_s, V_t, F_t, L_s, L_t, uv_t=uv_t, method=args.method, callback=_progress)
     s = reg.summary
     folded = np.asarray(reg.folded, dtype=bool)
-    write_registration(out, reg, folded)
+    write_registration(out, reg)
 
     # Texture of the target: a checkerboard with the landmarks as coloured dots.
     lm_uv = np.array([uv_t[np.argwhere(F_t == L_t[nm])[0][0], np.argwhere(F_t == L_t[nm])[0][1]]

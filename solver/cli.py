@@ -23,7 +23,9 @@ import numpy as np
 
 from .errors import LCDError, MeshError
 from .io.output_paths import check_outputs
+from .io.registration_file import REGISTRATION_ARRAYS, npz_bytes, read_registration, registration_bytes, shape_text
 from .io.write_outputs import write_outputs
+from .register import METHODS
 
 PREFIX = "lcd"
 
@@ -58,8 +60,8 @@ def build_parser(prog="python -m solver"):
         "register",
         help="register a source surface onto a target surface by landmarks",
         description="Landmark-matching registration phi_T^-1 o f o phi_S of SOURCE onto TARGET. "
-        "RESULT.npz holds target_face (n_s,), target_bary (n_s,3), mu (m_s,), source_disk (n_s,2), "
-        "target_disk (n_t,2), disk_map (n_s,2) and, when the target has UVs, uv (m_s,3,2).",
+        "RESULT.npz holds " + ", ".join(f"{k} {shape_text(s)}" for k, (s, _) in REGISTRATION_ARRAYS.items())
+        + " and, when the target has UVs, uv (m_s,3,2).",
     )
     r.add_argument("source", metavar="SOURCE", help="source mesh (OBJ or PLY)")
     r.add_argument("target", metavar="TARGET", help="target mesh (OBJ or PLY)")
@@ -67,7 +69,7 @@ def build_parser(prog="python -m solver"):
                    help='source landmarks: {"name": vertex_id} or {"name": {"face": f, "bary": [a, b, c]}}')
     r.add_argument("--target-landmarks", required=True, metavar="B.json",
                    help="target landmarks, same names as the source's")
-    r.add_argument("--method", choices=("fit", "teichmuller", "harmonic"), default="fit",
+    r.add_argument("--method", choices=METHODS, default="fit",
                    help="map between the disks: fit (default: the Teichmueller map fitted to the "
                    "surfaces between the landmarks), teichmuller (the extremal map) or harmonic")
     r.add_argument("--out", required=True, metavar="RESULT.npz", help="output .npz")
@@ -261,7 +263,7 @@ def _cmd_disk(args):
     from .disk_conformal_map import disk_conformal_map
 
     uv = np.asarray(disk_conformal_map(V, F), dtype=np.float64)
-    _write(args, {args.out: _npz_bytes({"uv": uv})})
+    _write(args, {args.out: npz_bytes({"uv": uv})})
     _info(args, f"wrote {args.out} ({len(V)} vertices, {len(F)} faces, "
                 f"{time.perf_counter() - t0:.2f} s)")
     return 0
@@ -307,18 +309,7 @@ def _cmd_register(args):
     reg = register(V_s, F_s, V_t, F_t, lm_s, lm_t, uv_t=tgt_mesh.uv, method=args.method,
                    unmatched=args.unmatched, workers=workers, callback=progress)
 
-    arrays = {
-        "target_face": np.asarray(reg.target_face, dtype=np.int64),
-        "target_bary": np.asarray(reg.target_bary, dtype=np.float64),
-        "mu": np.asarray(reg.mu, dtype=np.complex128),
-        "folded": np.asarray(reg.folded, dtype=bool),
-        "source_disk": np.asarray(reg.source_disk, dtype=np.float64),
-        "target_disk": np.asarray(reg.target_disk, dtype=np.float64),
-        "disk_map": np.asarray(reg.disk_map, dtype=np.float64),
-    }
-    if tgt_mesh.uv is not None and reg.uv is not None:
-        arrays["uv"] = np.asarray(reg.uv, dtype=np.float64)
-    outputs = {args.out: _npz_bytes(arrays)}
+    outputs = {args.out: registration_bytes(reg)}
     if args.out_mesh:
         from .io.write_obj import obj_bytes
 
@@ -348,7 +339,7 @@ def _cmd_bake(args):
         raise LCDError("nothing to do: give --image and --out, or --target-shapes and --out-shapes")
     _check_bake_outputs(args)
     (src_mesh, V_s, F_s), (tgt_mesh, V_t, F_t) = _load_meshes(args.source, args.target, "auto")
-    reg = _read_registration(args.result, len(V_s), len(V_t), len(F_t))
+    reg = read_registration(args.result, len(V_s), len(V_t), len(F_t))
     keys = _read_shapes(args.target_shapes, V_t, F_t) if args.target_shapes else None
     outputs = {}
     if args.image:
@@ -392,34 +383,6 @@ def _existing_parent(path):
     while not path.exists():
         path = path.parent
     return path
-
-
-_REGISTRATION_ARRAYS = ("disk_map", "target_disk", "target_face", "target_bary")
-
-
-def _read_registration(path, n_s, n_t, m_t):
-    """The arrays of a RESULT.npz that the transfers read, checked against the meshes."""
-    try:
-        with np.load(path) as z:
-            missing = [k for k in _REGISTRATION_ARRAYS if k not in z.files]
-            if missing:
-                raise LCDError(f"{path}: not a registration written by `register` (no "
-                               f"{', '.join(missing)})")
-            reg = {k: np.asarray(z[k]) for k in _REGISTRATION_ARRAYS}
-    except (OSError, ValueError) as e:
-        if isinstance(e, FileNotFoundError):
-            raise LCDError(f"{path}: no such file") from None
-        raise LCDError(f"{path}: cannot read the registration ({e})") from None
-    want = {"disk_map": (n_s, 2), "target_disk": (n_t, 2), "target_face": (n_s,),
-            "target_bary": (n_s, 3)}
-    for k, shape in want.items():
-        if reg[k].shape != shape:
-            raise LCDError(f"{path}: {k} has shape {reg[k].shape}, but SOURCE and TARGET need "
-                           f"{shape}: was it made for these two meshes?")
-    f = reg["target_face"]
-    if len(f) and (f.min() < 0 or f.max() >= m_t):
-        raise LCDError(f"{path}: target_face refers to face {int(f.max())}; TARGET has {m_t} faces")
-    return reg
 
 
 def _baked_png(args, src_mesh, F_s, tgt_mesh, F_t, reg):
@@ -512,11 +475,3 @@ def json_safe(x):
     if x is None or isinstance(x, str):
         return x
     return str(x)
-
-
-def _npz_bytes(arrays):
-    import io
-
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    return buf.getvalue()
