@@ -25,7 +25,7 @@ import itertools
 import numpy as np
 
 from .errors import LandmarkError
-from .landmarks import is_face_point, landmark_positions
+from .landmarks import face_and_bary, is_face_point, landmark_positions
 from .similarity import similarity
 from .tolerances import (LANDMARK_FIT_GAIN, LANDMARK_MISFIT, LANDMARK_NEAR, LANDMARK_NEAR_RATIO,
                          LANDMARK_ONE_BASED_GAIN, LANDMARK_SLIVER, LANDMARK_SWAP_GAIN)
@@ -86,7 +86,7 @@ def _check_slivers(names, bs, Vs, Fs, labels):
         for name, lm in zip(names, b):
             if not is_face_point(lm):
                 continue
-            f = int(lm.face if hasattr(lm, "face") else lm[0])
+            f = int(face_and_bary(lm)[0])
             T = V[F[f]]
             area = 0.5 * np.linalg.norm(np.cross(T[1] - T[0], T[2] - T[0]))
             edges2 = float(np.sum((T - np.roll(T, 1, axis=0)) ** 2))

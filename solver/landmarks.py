@@ -43,7 +43,8 @@ def is_face_point(x):
     return isinstance(x, tuple) and len(x) == 2 and np.ndim(x[1]) == 1
 
 
-def _face_and_bary(x):
+def face_and_bary(x):
+    """``(face, bary)`` of a face point in any form :func:`is_face_point` accepts."""
     return (x.face, x.bary) if hasattr(x, "face") else x
 
 
@@ -74,7 +75,7 @@ def _parse_value(label, value, where):
     if isinstance(value, dict) and set(value) == {"face", "bary"}:
         return _parse_face_point(label, value["face"], value["bary"], where)
     if is_face_point(value):
-        return _parse_face_point(label, *_face_and_bary(value), where)
+        return _parse_face_point(label, *face_and_bary(value), where)
     if isinstance(value, dict):
         raise LandmarkError(
             f"{where}landmark {label} is an object with keys {sorted(value)}, "
@@ -359,7 +360,7 @@ def landmark_positions(landmarks, V, F):
     w = np.zeros((k, 3))
     for i, lm in enumerate(landmarks):
         if is_face_point(lm):
-            face, bary = _face_and_bary(lm)
+            face, bary = face_and_bary(lm)
             ids[i] = F[int(face)]
             w[i] = bary
         else:

@@ -17,10 +17,8 @@ import numpy as np
 from .errors import MeshError
 from .locate_points import PointLocator
 from .rasterize import rasterize_ids
+from .tolerances import INSIDE_SAMPLE
 
-#: Barycentric slack accepted as "inside" (the clamped coordinates then differ from the
-#: exact ones by about this much; far below a texel).
-INSIDE_TOL = 1e-9
 #: Walking steps tried before a point goes to the exact locator.
 WALK_STEPS = 12
 
@@ -137,7 +135,7 @@ class RasterLocator:
         Returns
         -------
         face : (p,) int64
-            The face containing each point (within ``INSIDE_TOL`` in barycentric
+            The face containing each point (within ``INSIDE_SAMPLE`` in barycentric
             coordinates), or for a point outside the triangulation the boundary face it
             was snapped to.
         snapped : (k,) int64
@@ -162,7 +160,7 @@ class RasterLocator:
             f = face[todo]
             b1, b2 = self._b12(x.take(todo), y.take(todo), f)
             b0 = 1.0 - b1 - b2
-            ok = (b0 >= -INSIDE_TOL) & (b1 >= -INSIDE_TOL) & (b2 >= -INSIDE_TOL)
+            ok = (b0 >= -INSIDE_SAMPLE) & (b1 >= -INSIDE_SAMPLE) & (b2 >= -INSIDE_SAMPLE)
             todo, f, b0, b1, b2 = todo[~ok], f[~ok], b0[~ok], b1[~ok], b2[~ok]
             # across the edge opposite the most negative coordinate
             worst = np.where(b0 <= b1, np.where(b0 <= b2, 0, 2), np.where(b1 <= b2, 1, 2))

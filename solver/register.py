@@ -22,7 +22,7 @@ from .errors import LandmarkError, MeshError, SolveError
 from .fit import FitSolver
 from .landmark_checks import check_landmark_pairs, explain_fold
 from .landmark_map import METHODS as LANDMARK_METHODS, iter_landmark_map
-from .landmarks import is_face_point, landmark_positions, match_landmarks, validate_landmarks
+from .landmarks import face_and_bary, is_face_point, landmark_positions, match_landmarks, validate_landmarks
 from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
 from .run_generator import run_generator
@@ -599,7 +599,7 @@ def _fixed(F_s, b_s):
     fixed[boundary_loop(F_s)] = True
     for lm in b_s:
         if is_face_point(lm):
-            fixed[F_s[int(lm.face if hasattr(lm, "face") else lm[0])]] = True
+            fixed[F_s[int(face_and_bary(lm)[0])]] = True
         else:
             fixed[int(lm)] = True
     return fixed

@@ -32,6 +32,10 @@ LANDMARK_DISK = 1e-9
 #: Point location: barycentric slack accepted as "inside" (points on an edge or at a vertex
 #: land in either neighbour; the clamped coordinates then agree to rounding).
 INSIDE = 1e-10
+#: ... and for the texture bake's samples (:class:`solver.raster_locator.RasterLocator`),
+#: whose clamped coordinates then differ from the exact ones by about this much, far below
+#: a texel.
+INSIDE_SAMPLE = 1e-9
 #: Coordinates up to this magnitude (and meshes at least ``MIN_EXTENT`` across) keep the
 #: squared areas the checks compute (coordinates to the fourth power) inside float64.
 MAX_COORDINATE = 1e50
