@@ -29,7 +29,7 @@ MAX_ZIP = 100 * 1024 * 1024
 
 # Tolerances, relative to the target's bounding-box diagonal (float32 storage in Blender).
 ON_SURFACE_REL = 2e-6
-LANDMARK_REL = 2e-6
+LANDMARK_REL_FLOAT32 = 2e-6
 UV_ABS = 1e-5
 MU_REL = 1e-3        # |mu| from float32 shape-key coordinates: 99.9% of faces agree to 3e-4
 MU_MEDIAN = 1e-5
@@ -361,7 +361,7 @@ def test_installed_register_outputs_match_the_target(installed_run):
     assert "LCD_Transfer" in lay["uv"] and lay["shape_keys"] == ["Basis", "LCD_Target"]
     assert {"lcd_mu_abs", "lcd_mu", "lcd_mu_color"} <= set(lay["attributes"])
     assert out["surface_dist_max_rel"] < ON_SURFACE_REL
-    assert max(out["landmark_err_rel"].values()) < LANDMARK_REL, out["landmark_err_rel"]
+    assert max(out["landmark_err_rel"].values()) < LANDMARK_REL_FLOAT32, out["landmark_err_rel"]
     assert max(out["uv_err"].values()) < UV_ABS, out["uv_err"]
     assert out["mu_diff_median"] < MU_MEDIAN and out["mu_close_share"] > 0.999
     # the summary counts the solver's folded triangles; lcd_mu_color paints their polygons
