@@ -304,6 +304,16 @@ def write_attribute(mesh, name, data_type, domain, values):
     _set(attr.data, field, values, width, dtype, f"attribute '{name}'")
 
 
+def group_vertex(obj, name):
+    """The first vertex of the vertex group ``name`` (lowest id), or None if the object has
+    no such group or it is empty."""
+    group = obj.vertex_groups.get(name)
+    if group is None:
+        return None
+    ids, _w = vertex_group_members(obj, [group.index])[group.index]
+    return int(ids.min()) if len(ids) else None
+
+
 def write_color_attribute(mesh, name, rgba, activate=False):
     """Create or overwrite a per-corner linear colour attribute ``name``, rgba (n_loops,4)."""
     write_attribute(mesh, name, "FLOAT_COLOR", "CORNER", rgba)

@@ -2,8 +2,8 @@
 
 import bpy
 
-from . import landmarks, mesh_data
-from .properties import BAKE_OPTIONS, FOLDED, REGISTER_OPTIONS, SHAPE_KEY, TRANSFER_REGISTRATION
+from . import landmarks, mesh_data, mesh_info
+from .properties import BAKE_OPTIONS, FOLDED, MU_COLOR, REGISTER_OPTIONS, SHAPE_KEY, TRANSFER_REGISTRATION
 
 
 class _LCDPanel:
@@ -29,6 +29,12 @@ class LCD_PT_main(_LCDPanel, bpy.types.Panel):
         if s.target is not None:
             layout.prop_search(s, "uv_map", s.target.data, "uv_layers", text="Target UVs")
         for role, obj in (("Source", s.source), ("Target", s.target)):
+            lines = mesh_info.mesh_lines(obj, s.landmark_prefix) if obj is not None else []
+            if lines:
+                box = layout.box().column(align=True)
+                box.label(text=f"{role}: {lines[0]}", icon="MESH_DATA")
+                for line in lines[1:]:
+                    box.label(text=line)
             shown = mesh_data.shown_shape_keys(obj, skip=(SHAPE_KEY,))
             if shown:
                 layout.label(text=f"{role} shows shape keys: its basis is registered", icon="INFO")
@@ -100,6 +106,13 @@ class LCD_PT_result(_LCDPanel, bpy.types.Panel):
                            f"{r.folded_faces} (red, {FOLDED})", icon="ERROR")
         else:
             col.label(text="No folds", icon="CHECKMARK")
+        if r.triangles and r.registered_faces < r.triangles:
+            col.label(text=f"Registered {r.registered_faces} of {r.triangles} triangles "
+                           f"(the rest carried, grey in {MU_COLOR})")
+        for role, text in (("Source", r.done_source), ("Target", r.done_target)):
+            if text:
+                for line in mesh_info.wrapped(f"{role}: {text}"):
+                    col.label(text=line)
         src = bpy.data.objects.get(r.source)
         keys = src.data.shape_keys if src is not None and src.type == "MESH" else None
         kb = keys.key_blocks.get(SHAPE_KEY) if keys is not None else None

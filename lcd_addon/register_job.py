@@ -15,10 +15,10 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from . import face_values, landmarks, last_registration, mesh_data
+from . import face_values, landmarks, last_registration, mesh_data, mesh_info
 from .errors import AddonError
-from .properties import (FOLDED, MU, MU_ABS, MU_COLOR, OWN_UV_MAPS, REGISTER_OPTIONS, SHAPE_KEY, UV_MAP,
-                         RegisterOptions, option_defaults)
+from .properties import (FOLDED, MU, MU_ABS, MU_COLOR, OUTER_GROUP, OWN_UV_MAPS, REGISTERED,
+                         REGISTER_OPTIONS, SHAPE_KEY, UV_MAP, RegisterOptions, option_defaults)
 from .stepped_job import SteppedJob
 
 
@@ -83,6 +83,7 @@ class _MeshInput:
         self.tris = mesh_data.loop_triangles(me)
         self.F = self.tris.F
         self.sizes = _sizes(me)
+        self.outer = mesh_data.group_vertex(obj, OUTER_GROUP)   # None: the longest loop
 
     def unchanged(self, role):
         """The object now, checked to be the mesh read (``role`` names it in the error)."""
@@ -138,7 +139,9 @@ class RegisterJob(SteppedJob):
         self.steps = api["iter_register"](
             self.src.V, self.src.F, self.tgt.V, self.tgt.F, self.lm_s, self.lm_t,
             uv_t=uv_t, method=opt.method.lower(), unmatched="free" if opt.free_unmatched else "keep",
-            workers=1)  # Blender's Python must not fork
+            workers=1,  # Blender's Python must not fork
+            uv_s=self._source_uvs(src) if opt.output_uv else None,
+            outer_s=self.src.outer, outer_t=self.tgt.outer)
         self.progress = None
         self.result = None
         self.solver_seconds = 0.0
@@ -158,6 +161,17 @@ class RegisterJob(SteppedJob):
             raise AddonError(f"source '{src.name}' already has {mesh_data.MAX_UV_MAPS} UV "
                              f"maps; remove one to make room for '{UV_MAP}'")
         return mesh_data.corner_uvs(tgt.data, uv_name)[self.tgt.tris.loops]
+
+    def _source_uvs(self, src):
+        """The source's own UVs per triangle corner (its carried pieces keep them in
+        ``LCD_Transfer``): its active UV map, or the first that is not ``LCD_Transfer``;
+        None if it has none."""
+        names = [l.name for l in src.data.uv_layers if l.name != UV_MAP]
+        active = mesh_data.uv_layer_name(src.data)
+        name = active if active in names else (names[0] if names else None)
+        if name is None:
+            return None
+        return mesh_data.corner_uvs(src.data, name)[self.src.tris.loops]
 
     def _read_landmarks(self, src, tgt, prefix):
         """The landmarks both meshes have (``names``, ``lm_s``, ``lm_t``), matched by name."""
@@ -237,17 +251,23 @@ class RegisterJob(SteppedJob):
         start, _total = mesh_data.polygon_loops(me)
         loop_vert = mesh_data.loop_vertices(me)
         first_edge = np.stack([loop_vert[start], loop_vert[start + 1]], axis=1)
-        poly_mu = face_values.polygon_mu(self.src.V, self.src.F, self.src.tris.polygon,
-                                         first_edge, mu, self.src.sizes[2])
-        mu_abs = np.abs(poly_mu)
+        poly_mu, registered = face_values.registered_polygon_mu(
+            self.src.V, self.src.F, self.src.tris.polygon, first_edge, mu, self._registered(),
+            self.src.sizes[2])
+        mu_abs = np.where(registered, np.abs(poly_mu), face_values.NOT_REGISTERED)
         folded = face_values.polygon_any(self.src.tris.polygon, self.result.folded, self.src.sizes[2])
-        colors = face_values.mu_colors(mu_abs, mu_color_max, folded)
+        colors = face_values.mu_colors(mu_abs, mu_color_max, folded, registered)
         return {"mu": np.stack([poly_mu.real, poly_mu.imag], axis=1), "mu_abs": mu_abs,
-                "mu_color": colors[mesh_data.loop_polygons(me)], "folded": folded}
+                "mu_color": colors[mesh_data.loop_polygons(me)], "registered": registered, "folded": folded}
+
+    def _registered(self):
+        """(m,) bool: the triangles the map places (the others are carried)."""
+        reg = getattr(self.result, "registered", None)
+        return np.ones(len(self.src.F), dtype=bool) if reg is None else np.asarray(reg, dtype=bool)
 
     def _summary(self, src, tgt):
         """The run's summary: the solver's own (world units: it registered the meshes in world
-        space), not recomputed here."""
+        space), not recomputed here, and what was done with each mesh."""
         s = self.result.summary
         folds = int(s["surface_folds"])
         if folds:
@@ -260,6 +280,9 @@ class RegisterJob(SteppedJob):
             landmark_error_relative=float(s["landmark_error_relative"]),
             mu_max=float(s["mu_max"]), mu_mean=float(s["mu_mean"]),
             flipped_faces=int(s["flipped_faces"]), folded_faces=folds,
+            registered_faces=int(np.count_nonzero(self._registered())), triangles=len(self.src.F),
+            done_source=mesh_info.done_text(s.get("source")),
+            done_target=mesh_info.done_text(s.get("target")),
         )
 
     def write(self, out):
@@ -271,6 +294,7 @@ class RegisterJob(SteppedJob):
         if "shape_key" in out:
             mesh_data.write_shape_key(src, SHAPE_KEY, out["shape_key"])
         if "mu" in out:
+            mesh_data.write_attribute(me, REGISTERED, "BOOLEAN", "FACE", out["registered"])
             mesh_data.write_attribute(me, MU_ABS, "FLOAT", "FACE", out["mu_abs"])
             mesh_data.write_attribute(me, MU, "FLOAT2", "FACE", out["mu"])
             mesh_data.write_attribute(me, FOLDED, "BOOLEAN", "FACE", out["folded"])

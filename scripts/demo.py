@@ -327,7 +327,7 @@ def _progress(p):
 
 
 def write_registration(out, reg):
-    write_outputs({out / "registration.npz": registration_bytes(reg, positions=True),
+    write_outputs({out / "registration.npz": registration_bytes(reg),
                    out / "summary.json": (json.dumps(reg.summary, indent=1) + "\n").encode()})
 
 

@@ -133,19 +133,60 @@ def test_face_index_out_of_range(case):
     assert_bad(case.register(bad), case.out, str(bad), "line 242", "vertex 999", "out of range")
 
 
-def test_closed_mesh(case):
-    from test_validate import octahedron
+def test_a_mesh_with_a_handle_is_refused(case):
+    from test_validate import torus
 
-    bad = write_obj(case.tmp / "closed.obj", *octahedron())
-    assert_bad(case.register(None, bad), case.out, str(bad), "closed")
+    bad = write_obj(case.tmp / "torus.obj", *torus())
+    bad_lm = case.tmp / "torus.json"
+    bad_lm.write_text(json.dumps({"a": 0, "b": 7, "c": 20, "d": 33}))
+    assert_bad(case.register(None, bad, None, bad_lm), case.out, str(bad), "handle")
 
 
-def test_several_boundary_loops(case):
+def test_an_opening_is_filled_and_every_vertex_written(case):
+    """A source with a hole (two boundary loops) registers; the npz has every vertex and face
+    of the file, and the summary says which loop became the circle."""
     from test_validate import compact
 
     keep = ~(case.F == 0).any(axis=1)
-    bad = write_obj(case.tmp / "annulus.obj", *compact(case.V, case.F[keep]))
-    assert_bad(case.register(bad), case.out, str(bad), "2 boundary loops", "sizes 30, 6")
+    V, F = compact(case.V, case.F[keep])
+    src = write_obj(case.tmp / "annulus.obj", V, F)
+    lm = case.tmp / "annulus.json"
+    lm.write_text(json.dumps({"a": 1, "b": 3, "c": 14, "d": 26}))  # vertex 0 is gone: ids shift by 1
+    summ = case.tmp / "out" / "S.json"
+    p = case.register(src, None, lm, None, "--summary", summ)
+    assert p.returncode == 0, p.stderr
+    z = np.load(case.out)
+    assert z["positions"].shape == (len(V), 3) and z["registered"].shape == (len(F),)
+    assert z["registered"].all() and z["registered_vertices"].all()
+    s = json.loads(summ.read_text())
+    assert s["source"]["openings"] == [6] and s["source"]["outer"]["vertices"] == 30
+    assert "opening(s) filled" in p.stderr
+
+
+def test_a_second_piece_is_carried_and_every_vertex_written(case):
+    """A source of two pieces: the disk and a small sphere above it (carried); landmarks on
+    both pieces are refused in one line naming the pieces."""
+    from helpers import sphere_mesh
+
+    Ve, Fe = sphere_mesh(1, 0.1, (0.2, 0.1, 0.3))
+    V, F = np.vstack([case.V, Ve]), np.vstack([case.F, Fe + len(case.V)])
+    src = write_obj(case.tmp / "two.obj", V, F)
+    p = case.register(src, None, None, None, "--outer-boundary", str(1 + 3 * 5 * 4))
+    assert p.returncode == 0, p.stderr
+    z = np.load(case.out)
+    assert z["positions"].shape == (len(V), 3) and np.isfinite(z["positions"]).all()
+    assert z["registered"].tolist() == [True] * len(case.F) + [False] * len(Fe)
+    assert np.isnan(z["mu"][len(case.F):]).all() and np.isnan(z["disk_map"][len(case.V):]).all()
+    assert z["target_face"].max() < len(case.F) and "1 other piece(s) carried (32 faces)" in p.stderr
+    case.out.unlink()
+    bad = case.tmp / "both.json"
+    bad.write_text(json.dumps({**GOOD_LM, "d": len(case.V) + 2}))
+    assert_bad(case.register(src, None, bad), case.out, str(bad), "2 pieces", "piece 1 (32 faces): landmark 'd'")
+
+
+def test_outer_boundary_must_be_on_a_loop(case):
+    p = case.register(None, None, None, None, "--outer-boundary", "0")
+    assert_bad(p, case.out, str(case.src), "vertex 0, which is on none of its boundary loops")
 
 
 def test_non_manifold_edge(case):

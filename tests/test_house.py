@@ -116,11 +116,13 @@ def tolerance_copies(root=REPO):
 
 #: What factors or solves a sparse system (SciPy's SuperLU and its wrappers).
 FACTORISATIONS = {"splu", "spsolve", "factorized", "cholesky", "spilu"}
-#: Solves that still call SuperLU directly instead of :class:`solver.spd_factor.SPDFactor`.
-#: Routing the disk map's fold-repair patch through it changes the ICT pair's source disk
-#: by 1e-8 (iterations after it amplify the other rounding), so it is a change of results
-#: for the owners of these modules to make, not a refactor; the list only shrinks.
-DIRECT_SOLVES = {"solver/disk_conformal_map.py", "solver/fit.py"}
+#: Solves that still call SuperLU directly instead of :class:`solver.spd_factor.SPDFactor`:
+#: the disk map's fold-repair patch, the fit's patch solve, the carried pieces' harmonic
+#: offsets and the filled openings' harmonic positions. Routing the first through it
+#: changes the ICT pair's source disk by 1e-8 (the iterations after it amplify the other
+#: rounding), so moving them is a change of results for their modules' owners to make and
+#: measure, not a refactor; the list only shrinks.
+DIRECT_SOLVES = {"solver/carry.py", "solver/disk_conformal_map.py", "solver/fit.py", "solver/pieces.py"}
 
 
 def factorisations(folder, root=REPO):

@@ -31,6 +31,11 @@ def test_the_readme_lists_every_summary_key(tmp_path, capsys):
     missing = sorted(set(summary) - listed)
     assert not missing, f"summary keys the README does not list: {missing}"
     nested = set(summary["seconds"]) | set(summary["unfold"]) | set(summary["moebius"])
+    for side in (summary["source"], summary["target"]):  # what each mesh is and what was done
+        nested |= set(side) | set(side["outer"])
+        for piece in side["carried"]:
+            nested |= set(piece)
+    nested |= set(summary["focus"]) | {"focus_faces"}  # (only when computed on fewer faces)
     for level in summary.get("fit_levels", []):
         nested |= set(level)
     unknown = sorted(listed - set(summary) - nested)

@@ -18,6 +18,7 @@ def fake_registration(n_s=5, m_s=4, n_t=6, uv=True):
         mu=rng.random(m_s) + 1j * rng.random(m_s), folded=rng.random(m_s) > 0.5,
         source_disk=rng.random((n_s, 2)), target_disk=rng.random((n_t, 2)),
         disk_map=rng.random((n_s, 2)), positions=rng.random((n_s, 3)),
+        registered=rng.random(m_s) > 0.2, registered_vertices=rng.random(n_s) > 0.2,
         uv=rng.random((m_s, 3, 2)) if uv else None)
 
 
@@ -33,8 +34,9 @@ def test_every_array_is_written_with_its_shape_and_type_and_read_back(tmp_path):
             assert np.array_equal(z[name], getattr(reg, name))
     back = read_registration(path, 5, 6, 3)
     assert list(back) == list(TRANSFER_ARRAYS) and all(np.array_equal(back[k], getattr(reg, k)) for k in back)
-    with np.load(io.BytesIO(registration_bytes(fake_registration(uv=False), positions=True))) as z:
-        assert "uv" not in z.files and z["positions"].shape == (5, 3)
+    for reg, with_uv in ((fake_registration(uv=False), True), (reg, False)):
+        with np.load(io.BytesIO(registration_bytes(reg, with_uv=with_uv))) as z:
+            assert z.files == list(REGISTRATION_ARRAYS)
     assert shape_text(("n_s",)) == "(n_s,)" and shape_text(("m_s", 3, 2)) == "(m_s,3,2)"
 
 

@@ -12,13 +12,16 @@ import numpy as np
 from ..errors import LCDError
 
 #: The arrays of a registration file, in order: ``name: (shape, dtype)``, the shape in
-#: ``n_s``, ``m_s`` (the source's vertices and faces) and ``n_t`` (the target's vertices).
-#: ``uv`` (m_s,3,2) follows when the target has UVs (and, when asked, ``positions`` (n_s,3)).
+#: ``n_s``, ``m_s`` (the source's vertices and faces) and ``n_t`` (the target's vertices);
+#: the README says what each holds. ``uv`` (m_s,3,2) follows when the target has UVs.
 REGISTRATION_ARRAYS = {
+    "positions": (("n_s", 3), np.float64),
     "target_face": (("n_s",), np.int64),
     "target_bary": (("n_s", 3), np.float64),
     "mu": (("m_s",), np.complex128),
     "folded": (("m_s",), bool),
+    "registered": (("m_s",), bool),
+    "registered_vertices": (("n_s",), bool),
     "source_disk": (("n_s", 2), np.float64),
     "target_disk": (("n_t", 2), np.float64),
     "disk_map": (("n_s", 2), np.float64),
@@ -39,14 +42,14 @@ def npz_bytes(arrays):
     return buf.getvalue()
 
 
-def registration_bytes(reg, *, positions=False):
+def registration_bytes(reg, *, with_uv=True):
     """The registration file of ``reg`` (a :class:`~solver.register.Registration`).
 
     Parameters
     ----------
     reg : Registration
-    positions : bool, optional
-        Add ``positions`` (n_s,3), the morphed source (the demo keeps it).
+    with_uv : bool, optional
+        Add ``uv`` when ``reg`` has UVs (False: leave them out, as when the target has none).
 
     Returns
     -------
@@ -54,10 +57,8 @@ def registration_bytes(reg, *, positions=False):
     """
     arrays = {name: np.asarray(getattr(reg, name), dtype=dtype)
               for name, (_shape, dtype) in REGISTRATION_ARRAYS.items()}
-    if reg.uv is not None:
+    if with_uv and reg.uv is not None:
         arrays["uv"] = np.asarray(reg.uv, dtype=np.float64)
-    if positions:
-        arrays["positions"] = np.asarray(reg.positions, dtype=np.float64)
     return npz_bytes(arrays)
 
 
