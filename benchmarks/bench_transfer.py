@@ -1,4 +1,4 @@
-"""Transfer benchmark (issue 13): bake speed and memory, shape-key speed and accuracy.
+"""Transfer benchmark (bake, shape keys): bake speed and memory, shape-key speed and accuracy.
 
     python benchmarks/bench_transfer.py [--repeat 5] [--skip-4096]
 

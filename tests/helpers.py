@@ -7,6 +7,7 @@ folder on ``sys.path``. The fixtures and the session setup are in ``conftest.py`
 
 import json
 from functools import lru_cache
+from types import SimpleNamespace
 from pathlib import Path
 
 import numpy as np
@@ -111,6 +112,11 @@ def landmarks7():
     """``../shared/data/landmarks7.json``: ``{set description: {name: vertex id}}`` (plus a 'convention' key)."""
     require_data()
     return json.loads((DATA / "landmarks7.json").read_text())
+
+
+#: Four landmarks on interior vertices of ``disk_mesh(5)`` (rings 0 to 3), for the
+#: command-line tests' landmark files.
+GOOD_LM = {"a": 0, "b": 4, "c": 15, "d": 27}
 
 
 def disk_mesh(n_rings=4, radius=1.0, z=None, jitter=0.0, seed=0):
@@ -239,3 +245,67 @@ def sphere_mesh(subdivisions=2, radius=1.0, centre=(0.0, 0.0, 0.0)):
         V, F = np.array(Vl), np.array(out)
     V = V / np.linalg.norm(V, axis=1, keepdims=True)
     return V * radius + np.asarray(centre, float), F.astype(np.int64)
+
+
+# ---------------------------------------------------------------- a modal run without a window
+
+
+class FakeTimer:
+    """What ``event_timer_add`` returns."""
+
+
+class FakeWindowManager:
+    """The window manager calls of a modal operator, recorded."""
+
+    def __init__(self):
+        self.added, self.removed, self.progress, self.handlers = [], [], [], []
+
+    def event_timer_add(self, step, window=None):
+        t = FakeTimer()
+        self.added.append(t)
+        return t
+
+    def event_timer_remove(self, timer):
+        self.removed.append(timer)
+
+    def progress_begin(self, lo, hi):
+        self.progress.append(("begin", lo, hi))
+
+    def progress_update(self, value):
+        self.progress.append(("update", value))
+
+    def progress_end(self):
+        self.progress.append(("end",))
+
+    def modal_handler_add(self, op):
+        self.handlers.append(op)
+        return True
+
+
+class FakeWorkspace:
+    """The status bar, recorded (``texts``)."""
+
+    def __init__(self):
+        self.texts = []
+
+    def status_text_set(self, text):
+        self.texts.append(text)
+
+
+def fake_modal_run(bpy, runner, props, **class_attrs):
+    """An operator of the add-on's ``runner`` class (``RegisterRunner``, ``TransferRunner``)
+    with the properties ``props`` and its reports in ``op.reports``, and a context whose
+    window manager and workspace record what a modal run does: ``(op, ctx)``, to drive
+    ``start_modal`` and ``modal`` by hand."""
+
+    def report(self, kind, message):
+        self.reports.append((set(kind), message))
+
+    op = type("FakeOperator", (runner,), {"report": report, **class_attrs})()
+    for k, v in props.items():
+        setattr(op, k, v)
+    op.reports = []
+    ctx = SimpleNamespace(window_manager=FakeWindowManager(), window=object(), workspace=FakeWorkspace(),
+                          scene=bpy.context.scene, preferences=bpy.context.preferences,
+                          active_object=None, selected_objects=[])
+    return op, ctx

@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from helpers import REPO, shared_landmarks, shared_mesh
+from helpers import REPO, FakeTimer, fake_modal_run, shared_landmarks, shared_mesh
 
 bpy = pytest.importorskip("bpy")
 
@@ -644,60 +644,11 @@ def test_disk_map_writes_a_disk_uv_map(fresh):
 
 # ---------------------------------------------------------------- the modal run
 
-class _Timer:
-    pass
-
-
-class _WindowManager:
-    def __init__(self):
-        self.added, self.removed, self.progress, self.handlers = [], [], [], []
-
-    def event_timer_add(self, step, window=None):
-        t = _Timer()
-        self.added.append(t)
-        return t
-
-    def event_timer_remove(self, timer):
-        self.removed.append(timer)
-
-    def progress_begin(self, lo, hi):
-        self.progress.append(("begin", lo, hi))
-
-    def progress_update(self, value):
-        self.progress.append(("update", value))
-
-    def progress_end(self):
-        self.progress.append(("end",))
-
-    def modal_handler_add(self, op):
-        self.handlers.append(op)
-        return True
-
-
-class _Workspace:
-    def __init__(self):
-        self.texts = []
-
-    def status_text_set(self, text):
-        self.texts.append(text)
-
-
 def _fake_run(addon, **props):
-    class FakeOperator(addon.operators.RegisterRunner):
-        def report(self, kind, message):
-            self.reports.append((set(kind), message))
-
-    op = FakeOperator()
     defaults = dict(source="Src", target="Tgt", method="TEICHMULLER", free_unmatched=True,
                     landmark_prefix="LM_", uv_map="", output_uv=True, output_shape_key=True, output_distortion=True,
                     activate=True)
-    for k, v in {**defaults, **props}.items():
-        setattr(op, k, v)
-    op.reports = []
-    ctx = SimpleNamespace(window_manager=_WindowManager(), window=object(), workspace=_Workspace(),
-                          scene=bpy.context.scene, preferences=bpy.context.preferences,
-                          active_object=None, selected_objects=[])
-    return op, ctx
+    return fake_modal_run(bpy, addon.operators.RegisterRunner, {**defaults, **props})
 
 
 def test_modal_run_cancels_with_esc_and_writes_nothing(fresh):
@@ -712,7 +663,7 @@ def test_modal_run_cancels_with_esc_and_writes_nothing(fresh):
         timer = wm.added[0]
         assert op.modal(ctx, SimpleNamespace(type="MOUSEMOVE", value="NOTHING", timer=None)) \
             == {"PASS_THROUGH"}
-        assert op.modal(ctx, SimpleNamespace(type="TIMER", value="NOTHING", timer=_Timer())) \
+        assert op.modal(ctx, SimpleNamespace(type="TIMER", value="NOTHING", timer=FakeTimer())) \
             == {"PASS_THROUGH"}                                  # someone else's timer
         assert op.modal(ctx, SimpleNamespace(type="TIMER", value="NOTHING", timer=timer)) \
             == {"RUNNING_MODAL"}

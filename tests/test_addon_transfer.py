@@ -7,12 +7,11 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from helpers import shared_landmarks, shared_mesh
+from helpers import fake_modal_run, shared_landmarks, shared_mesh
 
 bpy = pytest.importorskip("bpy")
 
-from test_addon import (_WindowManager, _Workspace, add_landmarks, addon, fresh,  # noqa: E402,F401
-                        layers, make_object, shape_key_co)
+from test_addon import add_landmarks, addon, fresh, layers, make_object, shape_key_co  # noqa: E402,F401
 
 PACKAGE = "bl_ext.lcd_pytest.lcd"
 
@@ -190,26 +189,11 @@ def test_bake_is_one_undo_step(mods):
 
 def _fake(mods, cls_name, **props):
     ops = mods.addon.operators
-
-    class Fake(ops.TransferRunner):
-        job_class = cls_name
-        job_options = (ops.TRANSFER_REGISTRATION + ops.BAKE_OPTIONS if cls_name == "BakeJob"
-                       else ops.TRANSFER_REGISTRATION)
-
-        def report(self, kind, message):
-            self.reports.append((set(kind), message))
-
-    op = Fake()
     defaults = dict(source="Src", target="Tgt", method="TEICHMULLER", free_unmatched=True,
                     landmark_prefix="LM_", uv_map="", source_uv_map="", image="", size=0,
                     margin=8, save="AUTO", show_material=True)
-    for k, v in {**defaults, **props}.items():
-        setattr(op, k, v)
-    op.reports = []
-    ctx = SimpleNamespace(window_manager=_WindowManager(), window=object(), workspace=_Workspace(),
-                          scene=bpy.context.scene, preferences=bpy.context.preferences,
-                          active_object=None, selected_objects=[])
-    return op, ctx
+    options = ops.TRANSFER_REGISTRATION + ops.BAKE_OPTIONS if cls_name == "BakeJob" else ops.TRANSFER_REGISTRATION
+    return fake_modal_run(bpy, ops.TransferRunner, {**defaults, **props}, job_class=cls_name, job_options=options)
 
 
 def test_modal_bake_cancels_with_esc_and_writes_nothing(mods):

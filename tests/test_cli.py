@@ -11,9 +11,8 @@ import time
 import numpy as np
 import pytest
 
-from helpers import REPO, disk_mesh, write_obj
+from helpers import GOOD_LM, REPO, disk_mesh, write_obj
 
-GOOD_LM = {"a": 0, "b": 4, "c": 15, "d": 27}  # interior vertices of disk_mesh(5) (ring <= 3)
 
 
 def run(*args, env=None):

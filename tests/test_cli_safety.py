@@ -15,13 +15,12 @@ import time
 import numpy as np
 import pytest
 
-from helpers import REPO, disk_mesh, write_obj
+from helpers import GOOD_LM, REPO, disk_mesh, write_obj
 
 from solver import cli
 from solver.io.read_mesh import read_mesh
 from solver.transfer import transfer_positions
 
-GOOD_LM = {"a": 0, "b": 4, "c": 15, "d": 27}
 
 
 @pytest.fixture

@@ -8,9 +8,8 @@ import sys
 
 import pytest
 
-from helpers import REPO, disk_mesh, write_obj
+from helpers import GOOD_LM, REPO, disk_mesh, write_obj
 
-GOOD_LM = {"a": 0, "b": 4, "c": 15, "d": 27}
 
 
 @pytest.mark.parametrize("module", ["solver"])

@@ -217,7 +217,7 @@ bpy.ops.ed.undo()
 A = bpy.data.objects["A"]
 out["undo_restored"] = snapshot(A) == before
 
-# The transfers (issue 13). B wears an image encoding its own UVs (R = u, G = v); baked into
+# The transfers: bake and shape keys. B wears an image encoding its own UVs (R = u, G = v); baked into
 # A's own UVs, each texel holds the target UV its point lands on, which at A's vertices is
 # what the registration wrote as LCD_Transfer (uv_a, read before the undo).
 B = bpy.data.objects["B"]

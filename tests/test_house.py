@@ -6,12 +6,14 @@
 - Settings defined once: the methods (``solver.register.METHODS``), the thresholds
   (``solver/tolerances.py``, which ``tests/tolerances.py`` imports), one landmark type
   (``FacePoint``) and one sparse factorisation (``solver/spd_factor.py``).
+- Code says what it means, not which issue asked for it (no issue numbers in comments).
 
 Each rule has a test that shows it sees a breach.
 """
 
 import ast
 import inspect
+import re
 
 import pytest
 
@@ -152,6 +154,20 @@ def face_point_types(folder, root=REPO):
     return found
 
 
+#: An issue number in code: the word issue (or issues) then a number, with or without #.
+ISSUE_NUMBER = re.compile(r"\bissues?\s*#?\d+", re.IGNORECASE)
+
+
+def issue_numbers(folder, root=REPO):
+    """``path:line`` of every line under ``root / folder`` that cites an issue by number."""
+    found = []
+    for path in sorted((root / folder).rglob("*.py")):
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            if ISSUE_NUMBER.search(line):
+                found.append(f"{path.relative_to(root).as_posix()}:{n}")
+    return found
+
+
 # ---------------------------------------------------------------- the rules
 
 
@@ -204,6 +220,11 @@ def test_one_landmark_type():
     assert len(found) == 1 and found[0].startswith("solver/landmarks.py:") and found[0].endswith(" FacePoint")
 
 
+@pytest.mark.parametrize("folder", CODE)
+def test_code_names_no_issue_numbers(folder):
+    assert issue_numbers(folder) == []
+
+
 # ---------------------------------------------------------------- the rules see breaches
 
 
@@ -226,9 +247,10 @@ def test_the_rules_see_borrowings_copies_and_second_types(tmp_path):
     (tmp_path / "tests").mkdir()
     (tmp_path / "solver" / "tolerances.py").write_text("BARY_SUM = 1e-6\n")
     (tmp_path / "tests" / "tolerances.py").write_text("from solver.tolerances import BARY_SUM\nFLOAT = 1e-12\n")
-    (tmp_path / "tests" / "test_x.py").write_text("FLOAT = 1e-9\n")
+    (tmp_path / "tests" / "test_x.py").write_text("FLOAT = 1e-9\n# as is" + "sue 12 asked\n")
     assert private_borrowings("pkg", root=tmp_path) == ["pkg/a.py:1 _helper", "pkg/a.py:4 c._state"]
     assert method_name_lists("pkg", root=tmp_path) == ["pkg/b.py:1"]
     assert tolerance_copies(root=tmp_path) == ["tests/test_x.py: FLOAT"]
     assert factorisations("pkg", root=tmp_path) == {"pkg/b.py"}
     assert face_point_types("pkg", root=tmp_path) == ["pkg/b.py:4 Where"]
+    assert issue_numbers("tests", root=tmp_path) == ["tests/test_x.py:2"]

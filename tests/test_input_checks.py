@@ -9,13 +9,12 @@ import warnings
 import numpy as np
 import pytest
 
-from helpers import disk_mesh, write_obj
+from helpers import GOOD_LM, disk_mesh, write_obj
 
 from solver import cli, register, validate_mesh
 from solver.errors import LandmarkError, MeshError
 from solver.landmarks import read_landmarks
 
-GOOD_LM = {"a": 0, "b": 4, "c": 15, "d": 27}
 
 
 def one_line(capsys, argv, *words):

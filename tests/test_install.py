@@ -20,9 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from helpers import REPO, disk_mesh, write_obj
+from helpers import GOOD_LM, REPO, disk_mesh, write_obj
 
-GOOD_LM = {"a": 0, "b": 4, "c": 15, "d": 27}
 COPY_SKIP = {".git", ".venv", ".venv-peers", "wheels", "out", "build", "dist", "__pycache__",
              ".pytest_cache"}
 

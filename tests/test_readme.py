@@ -4,11 +4,10 @@ every key listed is written (or is one of the nested ones the list explains)."""
 import json
 import re
 
-from helpers import REPO, disk_mesh, write_obj
+from helpers import GOOD_LM, REPO, disk_mesh, write_obj
 
 from solver import cli
 
-GOOD_LM = {"a": 0, "b": 4, "c": 15, "d": 27}
 
 
 def _listed():
