@@ -1,7 +1,10 @@
 """What a user gets without LCD: a similarity fit on the landmarks, then the closest point.
 
 Used by benchmarks/bench_register.py and tests/test_register.py as the bar the
-registration must meet. Not part of the solver.
+registration must meet. Not part of the solver, and it imports nothing from it
+(benchmarks/bench_peers.py runs it in the peers' environment, which has no solver): its
+similarity and closest point on a triangle are its own, and tests/test_closest_points.py
+checks the solver's closest point against this one.
 """
 
 import numpy as np
