@@ -15,6 +15,7 @@ from typing import NamedTuple, Tuple
 import numpy as np
 
 from .boundary_loop import boundary_edges
+from .closest_points import closest_point_barycentric
 from .errors import LandmarkError
 from .io.read_file import read_file
 from .tolerances import BARY_NEG, BARY_SUM, BARY_ZERO, SNAP_REL
@@ -43,7 +44,8 @@ def is_face_point(x):
     return isinstance(x, tuple) and len(x) == 2 and np.ndim(x[1]) == 1
 
 
-def _face_and_bary(x):
+def face_and_bary(x):
+    """``(face, bary)`` of a face point in any form :func:`is_face_point` accepts."""
     return (x.face, x.bary) if hasattr(x, "face") else x
 
 
@@ -74,7 +76,7 @@ def _parse_value(label, value, where):
     if isinstance(value, dict) and set(value) == {"face", "bary"}:
         return _parse_face_point(label, value["face"], value["bary"], where)
     if is_face_point(value):
-        return _parse_face_point(label, *_face_and_bary(value), where)
+        return _parse_face_point(label, *face_and_bary(value), where)
     if isinstance(value, dict):
         raise LandmarkError(
             f"{where}landmark {label} is an object with keys {sorted(value)}, "
@@ -365,7 +367,7 @@ def landmark_positions(landmarks, V, F):
     w = np.zeros((k, 3))
     for i, lm in enumerate(landmarks):
         if is_face_point(lm):
-            face, bary = _face_and_bary(lm)
+            face, bary = face_and_bary(lm)
             ids[i] = F[int(face)]
             w[i] = bary
         else:
@@ -422,7 +424,7 @@ def landmark_from_weights(V, F, ids, weights):
     faces = np.flatnonzero(touch[F].any(axis=1))
     if len(faces) == 0:
         raise LandmarkError(f"none of the vertices {ids.tolist()[:10]} belongs to a face")
-    bary = _closest_point_bary(p, V[F[faces, 0]], V[F[faces, 1]], V[F[faces, 2]])
+    bary = closest_point_barycentric(p, V[F[faces, 0]], V[F[faces, 1]], V[F[faces, 2]])
     q = np.einsum("fj,fjd->fd", bary, V[F[faces]])
     d2 = np.sum((q - p) ** 2, axis=1)
     best = int(np.argmin(d2))
@@ -437,48 +439,3 @@ def landmark_from_weights(V, F, ids, weights):
     b = np.clip(b, 0.0, None)
     b = b / b.sum()
     return FacePoint(f, tuple(float(x) for x in b))
-
-
-def _closest_point_bary(p, A, B, C):
-    """Barycentric coordinates (f,3) of the closest point to p on each triangle (A,B,C).
-
-    The Voronoi-region case analysis for the closest point on a triangle (vertex, edge
-    and interior regions), vectorised over triangles.
-    """
-    ab, ac, ap = B - A, C - A, p - A
-    d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
-    bp = p - B
-    d3, d4 = np.einsum("ij,ij->i", ab, bp), np.einsum("ij,ij->i", ac, bp)
-    cp = p - C
-    d5, d6 = np.einsum("ij,ij->i", ab, cp), np.einsum("ij,ij->i", ac, cp)
-    vc = d1 * d4 - d3 * d2
-    vb = d5 * d2 - d1 * d6
-    va = d3 * d6 - d5 * d4
-    one, zero = np.ones_like(d1), np.zeros_like(d1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_ab = d1 / (d1 - d3)
-        t_ac = d2 / (d2 - d6)
-        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        s = va + vb + vc
-        v_in, w_in = vb / s, vc / s
-    regions = [
-        (d1 <= 0) & (d2 <= 0),  # vertex A
-        (d3 >= 0) & (d4 <= d3),  # vertex B
-        (vc <= 0) & (d1 >= 0) & (d3 <= 0),  # edge AB
-        (d6 >= 0) & (d5 <= d6),  # vertex C
-        (vb <= 0) & (d2 >= 0) & (d6 <= 0),  # edge AC
-        (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0),  # edge BC
-    ]
-    choices = [
-        (one, zero, zero),
-        (zero, one, zero),
-        (1 - t_ab, t_ab, zero),
-        (zero, zero, one),
-        (1 - t_ac, zero, t_ac),
-        (zero, 1 - t_bc, t_bc),
-    ]
-    inside = (1 - v_in - w_in, v_in, w_in)
-    bary = np.column_stack(
-        [np.select(regions, [c[i] for c in choices], default=inside[i]) for i in range(3)]
-    )
-    return bary

@@ -67,10 +67,11 @@ def test_closest_points_match_brute_force_near_the_surface():
     face, bary, dist = closest_points(V, F, Q)
     P = np.einsum("ij,ijk->ik", bary, V[F[face]])
     assert np.allclose(np.linalg.norm(P - Q, axis=1), dist)
-    from solver.landmarks import _closest_point_bary
+    from solver.closest_points import closest_point_barycentric
 
-    best = np.array([np.min(np.linalg.norm(np.einsum("ij,ijk->ik", _closest_point_bary(q, *V[F].transpose(1, 0, 2)),
-                                                      V[F]) - q, axis=1)) for q in Q])
+    T = V[F]
+    best = np.array([np.min(np.linalg.norm(np.einsum("ij,ijk->ik", closest_point_barycentric(q, T[:, 0], T[:, 1], T[:, 2]),
+                                                      T) - q, axis=1)) for q in Q])
     assert np.allclose(dist, best, atol=1e-12)
 
 
