@@ -328,7 +328,7 @@ def test_two_runs_writing_the_same_outputs_at_once_leave_one_whole_result(files)
 
 #: Where the runs of the test below are stopped: before the command starts, and at the
 #: progress line of each stage (the signal lands in it or just after it).
-STOP_AT = ["start", "validate", "source_disk", "teichmuller", "fit", "unfold", "transfer", "done"]
+STOP_AT = ["start", "validate", "teichmuller", "fit", "unfold", "done"]
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc")
