@@ -32,6 +32,10 @@ LANDMARK_DISK = 1e-9
 #: Point location: barycentric slack accepted as "inside" (points on an edge or at a vertex
 #: land in either neighbour; the clamped coordinates then agree to rounding).
 INSIDE = 1e-10
+#: ... and for the texture bake's samples (:class:`solver.raster_locator.RasterLocator`),
+#: whose clamped coordinates then differ from the exact ones by about this much, far below
+#: a texel.
+INSIDE_SAMPLE = 1e-9
 #: Coordinates up to this magnitude (and meshes at least ``MIN_EXTENT`` across) keep the
 #: squared areas the checks compute (coordinates to the fourth power) inside float64.
 MAX_COORDINATE = 1e50
@@ -54,3 +58,10 @@ LANDMARK_NEAR_RATIO = 10.0
 #: A landmark inside a face of shape quality (4 sqrt(3) area / sum of squared edges, 1 for
 #: an equilateral triangle) below this is inside a sliver.
 LANDMARK_SLIVER = 1e-3
+#: A triangle of landmarks turning over between the disks with both its areas above this
+#: share of their set's spread squared (solver.landmark_checks.turned_triangles) cannot be
+#: placed: on the ICT pair the nose tip moved 30-40 % of the way to the chin turns triangles
+#: by up to 0.19 and is placed (max |mu| 0.94-0.95), moved past the mouth by 0.37 and the
+#: staged map gives up after 17-25 s; the benchmark pairs' 7 landmarks turn none, their 50
+#: shared ibug points (placed) up to 0.13.
+LANDMARK_TURN = 0.3

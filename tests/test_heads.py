@@ -119,7 +119,11 @@ def test_a_closed_head_onto_the_full_head():
     assert boundary_loops(F) == []
     reg = register(V, F, t.V, t.F, lm, lm_t, uv_t=t.uv)
     s = type("S", (), {"V": V, "F": F})
-    check_whole(reg, s, lm, t, lm_t)
+    # two triangles of the cut with all three corners on its boundary (5 surface folds before
+    # the unfold stage, and 5 after it with the boundary held) each span a reflex corner of
+    # the target's cut boundary (241 and 271 degrees) with no convex one within their
+    # neighbours' reach: no sliding of their corners unfolds them
+    check_whole(reg, s, lm, t, lm_t)       # its two folded ears of the cut carried
     assert reg.summary["source"]["outer"]["cut"]
     assert reg.registered.sum() == reg.summary["registered_faces"] < len(F)
 
