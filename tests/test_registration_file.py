@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from solver.errors import LCDError
-from solver.io.registration_file import (REGISTRATION_ARRAYS, TRANSFER_ARRAYS, read_registration,
-                                         registration_bytes, shape_text)
+from solver.io.registration_file import (OPTIONAL_TRANSFER_ARRAYS, REGISTRATION_ARRAYS, TRANSFER_ARRAYS,
+                                         read_registration, registration_bytes, shape_text)
 
 
 def fake_registration(n_s=5, m_s=4, n_t=6, uv=True):
@@ -19,6 +19,7 @@ def fake_registration(n_s=5, m_s=4, n_t=6, uv=True):
         source_disk=rng.random((n_s, 2)), target_disk=rng.random((n_t, 2)),
         disk_map=rng.random((n_s, 2)), positions=rng.random((n_s, 3)),
         registered=rng.random(m_s) > 0.2, registered_vertices=rng.random(n_s) > 0.2,
+        carried_by=rng.integers(0, 5, n_s).astype(np.int8),
         uv=rng.random((m_s, 3, 2)) if uv else None)
 
 
@@ -33,7 +34,11 @@ def test_every_array_is_written_with_its_shape_and_type_and_read_back(tmp_path):
             assert z[name].shape == tuple(sizes.get(d, d) for d in shape) and z[name].dtype == dtype
             assert np.array_equal(z[name], getattr(reg, name))
     back = read_registration(path, 5, 6, 3)
-    assert list(back) == list(TRANSFER_ARRAYS) and all(np.array_equal(back[k], getattr(reg, k)) for k in back)
+    assert list(back) == list(TRANSFER_ARRAYS + OPTIONAL_TRANSFER_ARRAYS)
+    assert all(np.array_equal(back[k], getattr(reg, k)) for k in back)
+    with np.load(path) as z:   # a file written before carried_by: read without it
+        np.savez(tmp_path / "old.npz", **{k: z[k] for k in z.files if k != "carried_by"})
+    assert list(read_registration(tmp_path / "old.npz", 5, 6, 3)) == list(TRANSFER_ARRAYS)
     for reg, with_uv in ((fake_registration(uv=False), True), (reg, False)):
         with np.load(io.BytesIO(registration_bytes(reg, with_uv=with_uv))) as z:
             assert z.files == list(REGISTRATION_ARRAYS)
