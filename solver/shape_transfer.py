@@ -26,7 +26,13 @@ triangles take the target triangles' key gradients, Poisson)    0.108   1.00
 nearest-point offsets after a similarity fit on the landmarks   0.074   0.69
 =============================================================  ======  =====
 
-(``benchmarks/bench_transfer.py`` prints this table.) Expression offsets are a property of
+(``benchmarks/bench_transfer.py`` prints this table.) On full heads (``F_s`` and
+``carried_by`` given, docs/math.md section 13) the pieces the registration carried by a
+similarity take the similarity of the key's offsets near them: ICT head onto an ICT face,
+that face's smile carried onto the head, the teeth 7.2 mm from their true (still) place
+against 8.7 mm read vertex by vertex at the landing of their nearest registered vertex,
+the mouth socket 2.7 against 7.0, the eyeballs 0.56 against 0.31; each piece keeps its
+shape (``benchmarks/bench_heads.py``). Expression offsets are a property of
 the motion, not of the local shape: frames that follow the two surfaces turn and stretch
 them by the difference in shape between two faces (a cheek rounder on one, a lip more
 everted), which is exactly what they should not follow; the registration's local frames
@@ -37,7 +43,9 @@ scale (:func:`fit_scale`: from the similarity fit of the landmarks).
 
 import numpy as np
 
+from .carry import PIECE, REGISTERED, piece_offsets
 from .errors import MeshError
+from .pieces import mesh_pieces
 from .similarity import similarity
 
 
@@ -86,7 +94,7 @@ def transfer_offsets(F_t, target_face, target_bary, D_t):
 
 
 def transfer_shape_keys(V_s, V_t, F_t, target_face, target_bary, keys, *, scale=1.0,
-                        relative=None):
+                        relative=None, F_s=None, carried_by=None):
     """Every target shape key as a source shape key on the source's own basis.
 
     Parameters
@@ -110,6 +118,15 @@ def transfer_shape_keys(V_s, V_t, F_t, target_face, target_bary, keys, *, scale=
         ``relative[name]`` is the key that ``name`` is relative to (default: the basis).
         The source key is then the transferred reference key plus the transferred offsets
         ``keys[name] - keys[relative[name]]``, so chains of relative keys stay chains.
+    F_s : (m_s,3) int64, optional
+    carried_by : (n_s,) int8, optional
+        The source's faces and ``Registration.carried_by``: given both, the vertices of a
+        piece the registration carried by a similarity (eyeballs, teeth onto a target
+        without them) take the similarity that best fits the key's offsets of the
+        registered vertices near the piece (:func:`solver.carry.piece_offsets`), as the
+        registration moved them: each piece keeps its shape and follows the surface
+        around it instead of taking, vertex by vertex, the offsets of whatever surface
+        point is nearest (see the module's description).
 
     Returns
     -------
@@ -147,12 +164,32 @@ def transfer_shape_keys(V_s, V_t, F_t, target_face, target_bary, keys, *, scale=
         ref = relative.get(name)
         D[i] = X - (V_t if ref is None else np.asarray(keys[ref], dtype=np.float64))
     D_s = scale * transfer_offsets(F_t, target_face, target_bary, D)
+    if carried_by is not None and F_s is not None:
+        _pieces_follow(V_s, F_s, carried_by, D_s)
     out = {}
     index = {name: i for i, name in enumerate(names)}
     for name in order:
         ref = relative.get(name)
         out[name] = (V_s if ref is None else out[ref]) + D_s[index[name]]
     return {name: out[name] for name in names}
+
+
+def _pieces_follow(V_s, F_s, carried_by, D_s):
+    """Replace, in place in ``D_s`` (k,n_s,3), the offsets of the vertices on pieces carried
+    by a similarity with those of :func:`solver.carry.piece_offsets`."""
+    how = np.asarray(carried_by)
+    if how.shape != (len(V_s),):
+        raise MeshError(f"carried_by must be (n_s,) = ({len(V_s)},), got shape {how.shape}")
+    moved = np.flatnonzero(how == PIECE)
+    reg = np.flatnonzero(how == REGISTERED)
+    if not len(moved) or not len(reg):
+        return
+    _, vp, _ = mesh_pieces(np.asarray(F_s, dtype=np.int64), len(V_s))
+    order = moved[np.argsort(vp[moved], kind="stable")]
+    _, starts = np.unique(vp[order], return_index=True)
+    groups = np.split(order, starts[1:])
+    for ids, off in zip(groups, piece_offsets(V_s, groups, V_s[reg], D_s[:, reg])):
+        D_s[:, ids] = off
 
 
 def fit_scale(P_s, P_t):
