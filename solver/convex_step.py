@@ -20,6 +20,7 @@ readable reference.
 import numpy as np
 
 from .errors import SolveError
+from .extremal_dual import DualRows, check_weights  # noqa: F401  (check_weights: re-exported)
 
 
 def _constraints(A, mu0):
@@ -109,22 +110,12 @@ def teichmuller_step(A, mu0, method="dual", start=None, weights=None):
     return nu if c is None else c * nu
 
 
-def check_weights(weights, m):
-    """``weights`` as an (m,) float64 array, or None; ValueError unless positive and finite."""
-    if weights is None:
-        return None
-    c = np.asarray(weights, dtype=np.float64)
-    if c.shape != (m,) or not np.all(np.isfinite(c)) or not np.all(c > 0):
-        raise ValueError(f"weights must be ({m},) positive and finite")
-    return c
-
-
-def teichmuller_dual(A, beta, start=None, weights=None):
+def teichmuller_dual(A, beta, start=None, weights=None, rows=None):
     """The extremal step through its dual, with the optimal multipliers.
 
     Dual: maximise `lambda . beta` subject to `sum_t |psi_t| <= 1`, `psi = lambda^T A`
     (lambda real). Equivalently minimise `g(lambda) = sum_t |psi_t|` on `lambda . beta = 1`,
-    then `k = 1/g*` and `mu_t = k conj(psi_t)/|psi_t|`.
+    then `k = 1/g*` and `mu_t = k conj(psi_t)/|psi_t|` (docs/math.md section 6).
 
     Parameters
     ----------
@@ -135,6 +126,9 @@ def teichmuller_dual(A, beta, start=None, weights=None):
         Multipliers to start Newton's method from.
     weights : (m,) float64, optional
         Per-triangle allowance, as in :func:`teichmuller_step`.
+    rows : DualRows, optional
+        ``DualRows(A, weights)`` made once for many steps with the same rows (as the
+        landmark map does); ``A`` and ``weights`` are then not read again.
 
     Returns
     -------
@@ -142,86 +136,9 @@ def teichmuller_dual(A, beta, start=None, weights=None):
     lam : (J,) float64
         Optimal multipliers, scaled so that `lam . beta = 1`.
     """
-    c = check_weights(weights, A.shape[1])
-    if c is not None:
-        nu, lam = _dual(A * c[None, :], beta, start, smooth=True)
-        return c * nu, lam
-    return _dual(A, beta, start)
-
-
-#: Smoothing of the weighted dual, relative to the mean |psi| at the start: the recovered
-#: coefficient is exactly feasible and its max exceeds the dual bound by about 1e-6
-#: relative (measured on the ICT pair; 1e-3 left 2e-5, and each stage of a continuation
-#: down to 1e-10 cost Newton steps that bought nothing).
-SMOOTHING = 1e-4
-
-
-def _dual(A, beta, start, smooth=False):
-    # smooth: minimise sum sqrt(|psi_t|^2 + eps^2) instead of sum |psi_t|. Weighted rows
-    # leave many psi_t near zero, where sum |psi_t| has kinks and plain Newton crawls (a
-    # hundred steps of forty halvings each on the ICT pair), and where the recovery
-    # conj(psi)/|psi| is wrong: there the optimum has |mu_t| below k. The smoothed
-    # optimum gives mu_t = conj(psi_t) / (r_t gamma), r_t = sqrt(|psi_t|^2 + eps^2),
-    # gamma = sum |psi_t|^2 / r_t, which meets Re A mu = beta exactly (its optimality
-    # condition) with |mu_t| <= 1/gamma, and 1/sum r_t <= k* <= max |mu| brackets the optimum.
-    nb = np.linalg.norm(beta)
-    if nb == 0:
-        return np.zeros(A.shape[1], dtype=np.complex128), np.zeros(len(beta))
-    lam0 = beta / nb ** 2
-    _, _, Vt = np.linalg.svd(beta[None, :])
-    N = Vt[1:].T  # (J, J-1): directions keeping lambda.beta = 1
-    y0 = np.zeros(N.shape[1])
-    if start is not None and start @ beta > 0:
-        y0 = N.T @ (start / (start @ beta) - lam0)
-
-    # psi = lam0 A + y (N^T A): the rows reduced once, so each evaluation is one product
-    Ar, Ai = np.ascontiguousarray(N.T @ A.real), np.ascontiguousarray(N.T @ A.imag)
-    p0r, p0i = lam0 @ A.real, lam0 @ A.imag
-
-    def smoothed(eps):
-        def value(y):
-            pr, pi = p0r + y @ Ar, p0i + y @ Ai
-            return np.sqrt(pr * pr + pi * pi + eps * eps).sum()
-
-        def fun_eps(y):
-            pr, pi = p0r + y @ Ar, p0i + y @ Ai
-            r = np.sqrt(pr * pr + pi * pi + eps * eps)
-            g = Ar @ (pr / r) + Ai @ (pi / r)
-            # Hessian of sqrt(x^2 + y^2 + eps^2) in (x, y): (r^2 I - v v^T) / r^3
-            S = Ai * pr - Ar * pi
-            r3 = r ** 3
-            H = (S / r3) @ S.T + eps * eps * ((Ar / r3) @ Ar.T + (Ai / r3) @ Ai.T)
-            return r.sum(), g, H
-        return fun_eps, value
-
-    def fun(y):
-        pr, pi = p0r + y @ Ar, p0i + y @ Ai
-        r = np.maximum(np.hypot(pr, pi), 1e-300)
-        ur, ui = pr / r, pi / r
-        # with u = psi/|psi|: d|psi|/dlambda_j = Re(conj(u) a_j), and the Hessian is
-        # sum_t Im(conj(u) a_j) Im(conj(u) a_l) / |psi|
-        g = Ar @ ur + Ai @ ui
-        S = Ai * ur - Ar * ui
-        return r.sum(), g, (S / r) @ S.T
-
-    eps = 0.0
-    if not N.shape[1]:
-        y = np.zeros(0)
-    elif smooth:
-        eps = SMOOTHING * float(np.mean(np.hypot(p0r + y0 @ Ar, p0i + y0 @ Ai)))
-        fun_eps, value = smoothed(eps)
-        y = _newton(fun_eps, y0, tol=1e-20, value=value)
-    else:
-        y = _newton(fun, y0)
-    lam = lam0 + N @ y
-    psi = lam @ A
-    if eps > 0:
-        a = np.abs(psi)
-        r = np.sqrt(a * a + eps * eps)
-        mu = np.conj(psi) / (r * ((a * a / r).sum()))
-    else:
-        mu = np.conj(psi) / (np.abs(psi).sum() * np.maximum(np.abs(psi), 1e-300))
-    return mu, lam
+    if rows is None:
+        rows = DualRows(A, weights)
+    return rows.solve(np.asarray(beta, dtype=np.float64), start)
 
 
 def _teichmuller_clarabel(A, beta):

@@ -16,7 +16,7 @@ import numpy as np
 from .beltrami_coefficient import (affine_coefficients, beltrami_coefficient, disk_map_problem, signed_areas,
                                    triangle_coordinates)
 from .boundary_loop import boundary_loop
-from .convex_step import check_weights, harmonic_step, teichmuller_dual, teichmuller_step
+from .convex_step import DualRows, check_weights, harmonic_step, teichmuller_dual, teichmuller_step
 from .errors import LandmarkError, SolveError
 from .landmarks import FacePoint, validate_landmark_list
 from .linear_beltrami_solver import LinearBeltramiSolver
@@ -276,6 +276,7 @@ class LandmarkMapSolver:
             self.area = signed_areas(self.uv, self.F)
             self.Z = triangle_coordinates(self.uv, self.F)  # for every f_z, f_zbar below
         self._lam = None  # the dual multipliers of the last extremal step
+        self._rows = None  # the dual's rows, split and weighted once (DualRows)
 
     def moebius_start(self):
         """The disk Moebius map that brings the landmarks closest to their targets, (n,2)."""
@@ -308,7 +309,9 @@ class LandmarkMapSolver:
         infinitesimally equivalent to ``mu``; with weights capped at ``_WEIGHTED_CAP``."""
         t0 = time.perf_counter()
         if self.method == "teichmuller" and self.convex == "dual":
-            nu, self._lam = teichmuller_dual(self.A, np.real(self.A @ mu), self._lam, self.weights)
+            if self._rows is None:
+                self._rows = DualRows(self.A, self.weights, exact=False)
+            nu, self._lam = teichmuller_dual(self.A, np.real(self.A @ mu), self._lam, rows=self._rows)
         elif self.method == "teichmuller":
             nu = teichmuller_step(self.A, mu, method=self.convex, weights=self.weights)
         else:

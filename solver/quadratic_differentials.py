@@ -44,16 +44,16 @@ def _pole_integrals(Z, D, p):
     # Log(zeta1/zeta0) = ln|zeta1| - ln|zeta0| + i atan2(Im, Re of conj(zeta0) zeta1), and
     # Im(conj(zeta0) zeta1) = Im(conj(zeta0) d) is the edge's coefficient itself.
     z0 = Z - p
-    z1 = np.roll(z0, -1, axis=1)
+    z1 = np.roll(z0, -1, axis=-1)
     x = np.conj(z0) * z1
     coef = x.imag
     ok = coef != 0
     with np.errstate(divide="ignore", invalid="ignore"):
         la = np.log(np.abs(z0))
-        lr = np.roll(la, -1, axis=1) - la
+        lr = np.roll(la, -1, axis=-1) - la
         logr = np.where(ok, lr, 0) + 1j * np.arctan2(coef, x.real)
         term = np.where(ok, coef / D * logr, 0)
-    return term.sum(axis=1)
+    return term.sum(axis=-1)
 
 
 def _far_pole_integrals(Z, q):
@@ -124,17 +124,45 @@ def quadratic_differential_rows(uv, F, p):
     Z = triangle_coordinates(uv, F)
     C = admissible_basis(p)
     m = len(F)
-    A = np.zeros((len(C), m), dtype=np.complex128)
-    D = np.roll(Z, -1, axis=1) - Z
-    for k, pk in enumerate(p):
-        Ik = _pole_integrals(Z, D, pk)
-        if abs(pk) > 1e-3:
-            Jk = _pole_integrals(Z, D, 1 / np.conj(pk))
-        else:
-            Jk = _far_pole_integrals(Z, 1 / np.conj(pk)) if pk != 0 else np.zeros(m, np.complex128)
-        w = np.conj(pk) ** 2
-        A += C[:, k, None] * Ik[None, :] - (np.conj(C[:, k]) * w)[:, None] * Jk[None, :]
+    if not len(C):
+        return np.zeros((0, m), dtype=np.complex128)
+    # phi_j = sum_k C_jk / (z - p_k) - conj(C_jk) conj(p_k)^2 / (z - 1/conj(p_k)): the rows
+    # are one product of the coefficients with the integrals of all 2k poles over every
+    # triangle, computed in one pass over the faces (chunks of them).
+    near = np.abs(p) > 1e-3
+    mirror = np.where(near, 1 / np.conj(np.where(near, p, 1)), np.inf)
+    B = np.concatenate([C, -np.conj(C) * (np.conj(p) ** 2)[None, :]], axis=1)  # (2k-3, 2k)
+    A = np.empty((len(C), m), dtype=np.complex128)
+    chunk = max(1, _PAIRS // (2 * len(p)))
+    for s in range(0, m, chunk):
+        Zs = Z[s:s + chunk]
+        I = _pole_integrals_many(Zs, p)
+        J = _pole_integrals_many(Zs, mirror[near]) if near.all() else _mirror_integrals(Zs, p, mirror, near)
+        A[:, s:s + chunk] = B @ np.concatenate([I, J])
     return A
+
+
+#: Pole-triangle pairs per chunk of :func:`quadratic_differential_rows` (about 100 MB of
+#: temporaries).
+_PAIRS = 1 << 20
+
+
+def _pole_integrals_many(Z, poles):
+    """`integral over t of dA / (z - p)` (len(poles), m) for every pole and triangle."""
+    D = np.roll(Z, -1, axis=1) - Z
+    return _pole_integrals(Z[None], D[None], np.asarray(poles, dtype=np.complex128)[:, None, None])
+
+
+def _mirror_integrals(Z, p, mirror, near):
+    """The mirror poles' integrals (k, m): exact, or from the far expansion for a landmark
+    within 1e-3 of the centre (none at all at the centre itself)."""
+    out = np.zeros((len(p), len(Z)), dtype=np.complex128)
+    if near.any():
+        out[near] = _pole_integrals_many(Z, mirror[near])
+    for k in np.flatnonzero(~near):
+        if p[k] != 0:
+            out[k] = _far_pole_integrals(Z, 1 / np.conj(p[k]))
+    return out
 
 
 def evaluate_differential(c, p, z):

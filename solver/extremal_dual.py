@@ -1,0 +1,251 @@
+"""The dual of the extremal step, solved by a Newton method that stays cheap per step
+(docs/math.md section 6).
+
+The dual minimises `g(lambda) = sum_t |psi_t|`, `psi = lambda^T A`, on the hyperplane
+`lambda . beta = 1`: `J = 2n - 3` unknowns against `m` triangles. It is smoothed,
+`sum_t sqrt(|psi_t|^2 + eps^2)`, with `eps` lowered along a ladder from a cold start.
+Forming the Hessian costs `J^2 m`; a product with it `4 J m`. So each Newton direction is
+found by conjugate gradients on the Hessian, preconditioned by the Cholesky factor of a
+Hessian formed earlier (in this solve or the last one, whose multipliers start this one);
+a Hessian is formed afresh only when that preconditioner has gone stale.
+"""
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+
+#: Smoothing of the dual at the end, relative to the mean |psi|: the recovered
+#: coefficient is exactly feasible and its max exceeds the dual bound by about 1e-6
+#: relative (measured on the ICT pair; 1e-3 left 2e-5).
+SMOOTHING = 1e-4
+
+#: The smoothings before it from a cold start, each Newton's start the last one's end
+#: (the last rung alone took 78 Newton steps with 584 line-search halvings for 150
+#: landmarks on 18.6K faces; the ladder 54 in all).
+SMOOTHING_LADDER = (1e-1, 1e-2, 1e-3)
+
+#: Newton steps at most per smoothing, and in the unsmoothed polish.
+NEWTON_STEPS = 60
+POLISH_STEPS = 6
+
+#: Conjugate-gradient steps per Newton direction before the preconditioner (a Hessian
+#: formed earlier) counts as stale and the Hessian is formed afresh; their relative
+#: residual.
+MAX_CG = 8
+CG_RTOL = 1e-3
+
+
+def check_weights(weights, m):
+    """``weights`` as an (m,) float64 array, or None; ValueError unless positive and finite."""
+    if weights is None:
+        return None
+    c = np.asarray(weights, dtype=np.float64)
+    if c.shape != (m,) or not np.all(np.isfinite(c)) or not np.all(c > 0):
+        raise ValueError(f"weights must be ({m},) positive and finite")
+    return c
+
+
+class DualRows:
+    """The rows of the extremal step's dual, split into real parts and weighted once.
+
+    Parameters
+    ----------
+    A : (J, m) complex128
+    weights : (m,) float64, optional
+        Positive allowance per triangle: the rows are ``A diag(weights)`` (see
+        :func:`solver.convex_step.teichmuller_step`).
+    exact : bool
+        Without weights, try a few unsmoothed Newton steps at the end and keep them when
+        they converge: the exact Teichmueller form `k conj(psi)/|psi|` (constant modulus).
+        The landmark map does without (the smoothed optimum is within 1e-6 of it).
+
+    Attributes
+    ----------
+    newton_steps, hessians, cg_steps : int
+        Work done so far: Newton directions, Hessians formed, conjugate-gradient steps.
+    """
+
+    def __init__(self, A, weights=None, exact=True):
+        A = np.asarray(A, dtype=np.complex128)
+        self.c = check_weights(weights, A.shape[1])
+        Ac = A if self.c is None else A * self.c[None, :]
+        self.Ar = np.ascontiguousarray(Ac.real)
+        self.Ai = np.ascontiguousarray(Ac.imag)
+        self.exact = exact and self.c is None
+        self._H = None  # the last Hessian formed, (J,J): the preconditioner
+        self.newton_steps = self.hessians = self.cg_steps = 0
+
+    def psi(self, lam):
+        """``(Re psi, Im psi)`` (m,) of the multipliers ``lam`` (J,)."""
+        return lam @ self.Ar, lam @ self.Ai
+
+    def solve(self, beta, start=None):
+        """The optimum ``(mu, lam)``: ``mu`` (m,) complex128, exactly feasible, and the
+        multipliers ``lam`` (J,) with `lam . beta = 1`, for right-hand sides ``beta``."""
+        J, m = self.Ar.shape
+        beta = np.asarray(beta, dtype=np.float64)
+        nb = np.linalg.norm(beta)
+        if nb == 0:
+            return np.zeros(m, dtype=np.complex128), np.zeros(J)
+        warm = start is not None and start @ beta > 0
+        lam = start / (start @ beta) if warm else beta / nb ** 2
+        eps = 0.0
+        if J > 1:
+            plane = _Hyperplane(beta)
+            for rel in (() if warm else SMOOTHING_LADDER) + (SMOOTHING,):
+                eps = rel * float(np.mean(np.hypot(*self.psi(lam))))
+                lam = self._newton(plane, lam, eps, NEWTON_STEPS)[0]
+            if self.exact:
+                polished, ok = self._newton(plane, lam, 0.0, POLISH_STEPS)
+                if ok:
+                    lam, eps = polished, 0.0
+        return self._recover(lam, eps), lam
+
+    def _recover(self, lam, eps):
+        """The primal optimum from the multipliers (docs/math.md section 6)."""
+        pr, pi = self.psi(lam)
+        psi = pr + 1j * pi
+        a = np.hypot(pr, pi)
+        if eps > 0:
+            r = np.sqrt(a * a + eps * eps)
+            nu = np.conj(psi) / (r * ((a * a / r).sum()))
+        else:
+            nu = np.conj(psi) / (a.sum() * np.maximum(a, 1e-300))
+        return nu if self.c is None else self.c * nu
+
+    def _curvature(self, pr, pi, r, eps):
+        """The Hessian of `sqrt(x^2 + y^2 + eps^2)` in `(x, y) = psi_t` per triangle:
+        `(r^2 I - v v^T) / r^3`, as its entries (d11, d12, d22) (m,)."""
+        r3 = r ** 3
+        e2 = eps * eps
+        return (pi * pi + e2) / r3, -pr * pi / r3, (pr * pr + e2) / r3
+
+    def _hessian(self, pr, pi, r, eps):
+        """The Hessian (J,J) of the smoothed dual: `1/r` across `psi_t`, `eps^2/r^3` along
+        it; the second only where it is not negligible (within 1e3 eps of zero)."""
+        self.hessians += 1
+        a = np.maximum(np.hypot(pr, pi), 1e-300)
+        S = (self.Ai * pr - self.Ar * pi) * (1.0 / (a * np.sqrt(r)))
+        H = S @ S.T
+        near = np.flatnonzero(r < 1e3 * eps) if eps > 0 else ()
+        if len(near):
+            C = (self.Ar[:, near] * pr[near] + self.Ai[:, near] * pi[near]) * (eps / (a[near] * r[near] ** 1.5))
+            H += C @ C.T
+        return H
+
+    def _hessian_times(self, d, u):
+        """The Hessian (curvature ``d`` per triangle) times ``u`` (J,)."""
+        xr, xi = u @ self.Ar, u @ self.Ai
+        return self.Ar @ (d[0] * xr + d[1] * xi) + self.Ai @ (d[1] * xr + d[2] * xi)
+
+    def _direction(self, plane, gn, pr, pi, r, eps):
+        """The Newton direction (J,) in the hyperplane: conjugate gradients preconditioned
+        by the last Hessian formed, or a Hessian formed afresh when that goes stale."""
+        if self._H is not None:
+            pre = plane.factor(self._H, self.hessians)
+            d = self._curvature(pr, pi, r, eps)
+            y, ok = _pcg(lambda x: plane.restrict(self._hessian_times(d, plane.expand(x))), -gn,
+                         lambda x: cho_solve(pre, x), CG_RTOL, MAX_CG)
+            self.cg_steps += ok[1]
+            if ok[0]:
+                return plane.expand(y)
+        self._H = self._hessian(pr, pi, r, eps)
+        return plane.expand(-cho_solve(plane.factor(self._H, self.hessians), gn))
+
+    def _newton(self, plane, lam, eps, max_steps):
+        """Newton's method for the dual smoothed by ``eps`` on the hyperplane from ``lam``;
+        returns the multipliers and whether the decrement fell below the tolerance
+        (relative 1e-24 of the value; 1e-20 when smoothed)."""
+        tol = 1e-20 if eps > 0 else 1e-24
+        e2 = eps * eps
+        pr, pi = self.psi(lam)
+        r = np.maximum(np.sqrt(pr * pr + pi * pi + e2), 1e-300)
+        f = float(r.sum())
+        for _ in range(max_steps):
+            g = self.Ar @ (pr / r) + self.Ai @ (pi / r)
+            step = self._direction(plane, plane.restrict(g), pr, pi, r, eps)
+            self.newton_steps += 1
+            dec = -g @ step
+            if dec <= tol * max(f, 1e-300):
+                return lam, True
+            if dec <= 1e-13 * f:
+                # below the rounding of f the line search cannot see the decrease: take
+                # the (tiny) full step, which polishes the gradient, and stop
+                return lam + step, True
+            t = 1.0
+            while True:
+                pr_n, pi_n = self.psi(lam + t * step)
+                r_n = np.maximum(np.sqrt(pr_n * pr_n + pi_n * pi_n + e2), 1e-300)
+                f_n = float(r_n.sum())
+                if f_n <= f - 0.25 * t * dec or t < 1e-12:
+                    break
+                t *= 0.5
+            if f_n > f:
+                return lam, False
+            lam, pr, pi, r, f = lam + t * step, pr_n, pi_n, r_n, f_n
+        return lam, False
+
+
+class _Hyperplane:
+    """Coordinates of the directions `d` with `beta . d = 0`: ``d = Q [0; y]`` with the
+    Householder reflection `Q` taking `e_1` to a multiple of `beta`. (Without weights the
+    dual's value is homogeneous in `lambda`, so its Hessian is singular along `lambda`;
+    a bordered solve would cancel digits.)"""
+
+    def __init__(self, beta):
+        v = beta.astype(np.float64).copy()
+        v[0] += np.copysign(np.linalg.norm(beta), beta[0] if beta[0] != 0 else 1.0)
+        self.v = v / np.linalg.norm(v)
+        self._factor = (None, None)
+
+    def factor(self, H, key):
+        """The Cholesky factor of ``reduce(H)``, kept for as long as ``key`` stays the same
+        (the number of Hessians formed: one factor serves every step it preconditions)."""
+        if self._factor[0] != key:
+            self._factor = (key, _factor(self.reduce(H)))
+        return self._factor[1]
+
+    def reduce(self, H):
+        """`(Q H Q)[1:, 1:]`, (J-1,J-1)."""
+        v = self.v
+        Hv = H @ v
+        QHQ = H - 2 * np.outer(v, Hv) - 2 * np.outer(Hv, v) + 4 * (v @ Hv) * np.outer(v, v)
+        return QHQ[1:, 1:]
+
+    def restrict(self, g):
+        """`(Q g)[1:]`, (J-1,)."""
+        return (g - 2 * self.v * (self.v @ g))[1:]
+
+    def expand(self, y):
+        """`Q [0; y]`, (J,)."""
+        d = np.r_[0.0, y]
+        return d - 2 * self.v * (self.v @ d)
+
+
+def _factor(Hn):
+    """Cholesky factor of ``Hn`` with a tiny ridge (relative 1e-14 of its diagonal)."""
+    scale = max(float(np.abs(np.diag(Hn)).max()), 1e-300)
+    return cho_factor(Hn + 1e-14 * scale * np.eye(len(Hn)), lower=True, check_finite=False)
+
+
+def _pcg(apply, b, prec, rtol, maxiter):
+    """Preconditioned conjugate gradients for ``apply(x) = b`` from zero: ``x`` and
+    ``(converged, steps)``."""
+    x = np.zeros_like(b)
+    r = b.copy()
+    nb = np.linalg.norm(b)
+    if nb == 0:
+        return x, (True, 0)
+    z = prec(r)
+    p = z.copy()
+    rz = r @ z
+    for k in range(1, maxiter + 1):
+        Ap = apply(p)
+        alpha = rz / (p @ Ap)
+        x += alpha * p
+        r -= alpha * Ap
+        if np.linalg.norm(r) <= rtol * nb:
+            return x, (True, k)
+        z = prec(r)
+        rz, rz_old = r @ z, rz
+        p = z + (rz / rz_old) * p
+    return x, (False, maxiter)
