@@ -64,13 +64,18 @@ class DualRows:
         Work done so far: Newton directions, Hessians formed, conjugate-gradient steps.
     """
 
-    def __init__(self, A, weights=None, exact=True):
+    def __init__(self, A, weights=None, exact=True, tol=1e-20):
         A = np.asarray(A, dtype=np.complex128)
         self.c = check_weights(weights, A.shape[1])
         Ac = A if self.c is None else A * self.c[None, :]
         self.Ar = np.ascontiguousarray(Ac.real)
         self.Ai = np.ascontiguousarray(Ac.imag)
+        # Single-precision copies for what only steers the Newton direction (the Hessian
+        # and its products in the conjugate gradients, to a relative 1e-3): half the
+        # memory traffic. Values, gradients and the recovery stay in double.
+        self._Ar32, self._Ai32 = self.Ar.astype(np.float32), self.Ai.astype(np.float32)
         self.exact = exact and self.c is None
+        self.tol = float(tol)
         self._H = None  # the last Hessian formed, (J,J): the preconditioner
         self.newton_steps = self.hessians = self.cg_steps = 0
 
@@ -78,20 +83,22 @@ class DualRows:
         """``(Re psi, Im psi)`` (m,) of the multipliers ``lam`` (J,)."""
         return lam @ self.Ar, lam @ self.Ai
 
-    def solve(self, beta, start=None):
+    def solve(self, beta, start=None, smoothing=SMOOTHING):
         """The optimum ``(mu, lam)``: ``mu`` (m,) complex128, exactly feasible, and the
-        multipliers ``lam`` (J,) with `lam . beta = 1`, for right-hand sides ``beta``."""
+        multipliers ``lam`` (J,) with `lam . beta = 1`, for right-hand sides ``beta``;
+        ``smoothing``: the last `eps` relative to the mean |psi| (the ladder stops above it)."""
         J, m = self.Ar.shape
         beta = np.asarray(beta, dtype=np.float64)
         nb = np.linalg.norm(beta)
         if nb == 0:
             return np.zeros(m, dtype=np.complex128), np.zeros(J)
         warm = start is not None and start @ beta > 0
-        lam = start / (start @ beta) if warm else beta / nb ** 2
+        lam = start / (start @ beta) if warm else self._cold_start(beta)
         eps = 0.0
         if J > 1:
             plane = _Hyperplane(beta)
-            for rel in (() if warm else SMOOTHING_LADDER) + (SMOOTHING,):
+            ladder = tuple(e for e in SMOOTHING_LADDER if e > smoothing and not warm)
+            for rel in ladder + (smoothing,):
                 eps = rel * float(np.mean(np.hypot(*self.psi(lam))))
                 lam = self._newton(plane, lam, eps, NEWTON_STEPS)[0]
             if self.exact:
@@ -99,6 +106,14 @@ class DualRows:
                 if ok:
                     lam, eps = polished, 0.0
         return self._recover(lam, eps), lam
+
+    def _cold_start(self, beta):
+        """The multipliers of least `sum_t |psi_t|^2` on `lambda . beta = 1` (the L2 proxy of
+        the dual's L1 norm): `G^-1 beta` scaled, `G = Re A A^H` the rows' Gram matrix."""
+        G = self.Ar @ self.Ar.T + self.Ai @ self.Ai.T
+        self._H = G  # a first preconditioner, of the right scale
+        x = cho_solve(_factor(G), beta)
+        return x / (x @ beta)
 
     def _recover(self, lam, eps):
         """The primal optimum from the multipliers (docs/math.md section 6)."""
@@ -124,18 +139,25 @@ class DualRows:
         it; the second only where it is not negligible (within 1e3 eps of zero)."""
         self.hessians += 1
         a = np.maximum(np.hypot(pr, pi), 1e-300)
-        S = (self.Ai * pr - self.Ar * pi) * (1.0 / (a * np.sqrt(r)))
-        H = S @ S.T
+        scale = 1.0 / np.abs(self.Ar).max()  # keeps the squares within single precision
+        ur, ui, w = (pr / a).astype(np.float32), (pi / a).astype(np.float32), scale / np.sqrt(r)
+        S = (self._Ai32 * ur - self._Ar32 * ui) * w.astype(np.float32)
+        H = (S @ S.T).astype(np.float64)
         near = np.flatnonzero(r < 1e3 * eps) if eps > 0 else ()
         if len(near):
-            C = (self.Ar[:, near] * pr[near] + self.Ai[:, near] * pi[near]) * (eps / (a[near] * r[near] ** 1.5))
+            C = (self.Ar[:, near] * pr[near] + self.Ai[:, near] * pi[near]) * (scale * eps / (a[near] * r[near] ** 1.5))
             H += C @ C.T
-        return H
+        return H / scale ** 2
 
     def _hessian_times(self, d, u):
         """The Hessian (curvature ``d`` per triangle) times ``u`` (J,)."""
-        xr, xi = u @ self.Ar, u @ self.Ai
-        return self.Ar @ (d[0] * xr + d[1] * xi) + self.Ai @ (d[1] * xr + d[2] * xi)
+        scale = float(np.abs(u).max()) or 1.0
+        u32 = (u / scale).astype(np.float32)
+        xr, xi = (u32 @ self._Ar32).astype(np.float64), (u32 @ self._Ai32).astype(np.float64)
+        yr, yi = (d[0] * xr + d[1] * xi), (d[1] * xr + d[2] * xi)
+        s2 = float(max(np.abs(yr).max(), np.abs(yi).max())) or 1.0
+        out = self._Ar32 @ (yr / s2).astype(np.float32) + self._Ai32 @ (yi / s2).astype(np.float32)
+        return out.astype(np.float64) * (scale * s2)
 
     def _direction(self, plane, gn, pr, pi, r, eps):
         """The Newton direction (J,) in the hyperplane: conjugate gradients preconditioned
@@ -155,7 +177,7 @@ class DualRows:
         """Newton's method for the dual smoothed by ``eps`` on the hyperplane from ``lam``;
         returns the multipliers and whether the decrement fell below the tolerance
         (relative 1e-24 of the value; 1e-20 when smoothed)."""
-        tol = 1e-20 if eps > 0 else 1e-24
+        tol = self.tol if eps > 0 else 1e-24
         e2 = eps * eps
         pr, pi = self.psi(lam)
         r = np.maximum(np.sqrt(pr * pr + pi * pi + e2), 1e-300)

@@ -35,6 +35,12 @@ METHODS = ("teichmuller", "harmonic")
 #: (298K faces: the landmark map 13.6 s against 17.1 s).
 CG_RTOL = 1e-6
 
+#: Smoothing of the extremal dual (relative to its mean |psi|, docs/math.md section 6) in
+#: the stages before the last, and in the last: the recovered coefficient is exactly
+#: feasible at any smoothing, and above the optimum by about the smoothing squared.
+STAGE_SMOOTHING = 1e-2
+FINAL_SMOOTHING = 1e-3
+
 #: Tangent-line rounds per Beltrami solve at most: more only while the map folds.
 SLIDE_ROUNDS = 3
 
@@ -277,6 +283,7 @@ class LandmarkMapSolver:
             self.Z = triangle_coordinates(self.uv, self.F)  # for every f_z, f_zbar below
         self._lam = None  # the dual multipliers of the last extremal step
         self._rows = None  # the dual's rows, split and weighted once (DualRows)
+        self.smoothing = FINAL_SMOOTHING  # of the extremal dual (staging sets it per stage)
 
     def moebius_start(self):
         """The disk Moebius map that brings the landmarks closest to their targets, (n,2)."""
@@ -311,7 +318,7 @@ class LandmarkMapSolver:
         if self.method == "teichmuller" and self.convex == "dual":
             if self._rows is None:
                 self._rows = DualRows(self.A, self.weights, exact=False)
-            nu, self._lam = teichmuller_dual(self.A, np.real(self.A @ mu), self._lam, rows=self._rows)
+            nu, self._lam = self._rows.solve(np.real(self.A @ mu), self._lam, self.smoothing)
         elif self.method == "teichmuller":
             nu = teichmuller_step(self.A, mu, method=self.convex, weights=self.weights)
         else:
@@ -512,6 +519,7 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         last = s_done >= 1.0 - 1e-12
         n_est = stage + int(np.ceil((1.0 - s_done) / step - 1e-9))
         rounds = max_iterations if last else 2
+        S.smoothing = FINAL_SMOOTHING if last else STAGE_SMOOTHING
         w, k, n, converged = yield from _stage(S, w, k, targets, (stage, n_est), rounds, last, tol, history)
         its += n
         step = min(1.0 / n_stages, 2 * step)
