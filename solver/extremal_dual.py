@@ -244,9 +244,15 @@ class _Hyperplane:
 
 
 def _factor(Hn):
-    """Cholesky factor of ``Hn`` with a tiny ridge (relative 1e-14 of its diagonal)."""
+    """Cholesky factor of ``Hn`` with a small ridge (relative 1e-10 of its largest diagonal
+    entry; 1e-6 if that is not enough: the Hessian is summed in single precision)."""
     scale = max(float(np.abs(np.diag(Hn)).max()), 1e-300)
-    return cho_factor(Hn + 1e-14 * scale * np.eye(len(Hn)), lower=True, check_finite=False)
+    for ridge in (1e-10, 1e-6, 1e-3):
+        try:
+            return cho_factor(Hn + ridge * scale * np.eye(len(Hn)), lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            continue
+    raise np.linalg.LinAlgError("the dual's Hessian is not positive definite")
 
 
 def _pcg(apply, b, prec, rtol, maxiter):

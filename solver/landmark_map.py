@@ -41,8 +41,18 @@ CG_RTOL = 1e-6
 STAGE_SMOOTHING = 1e-2
 FINAL_SMOOTHING = 1e-3
 
+#: Largest strain of the landmarks' configuration per stage (relative motion of neighbours
+#: over their distance).
+STAGE_STRAIN = 0.5
+
 #: Tangent-line rounds per Beltrami solve at most: more only while the map folds.
 SLIDE_ROUNDS = 3
+
+#: With per-triangle weights, no triangle is allowed more than this |mu|: where the weighted
+#: step asks for more, the triangle's allowance is lowered to what brings it here (a
+#: triangle at |mu| = 0.95 is 39 times longer than wide, and every stage's warp and damped
+#: step folded such ones: the 50 ibug points ICT and SFM share).
+ALLOWANCE_CAP = 0.8
 
 #: With per-triangle weights, a step's |mu| is capped here (a triangle of large weight
 #: could otherwise be asked for |mu| >= 1, a fold).
@@ -225,14 +235,37 @@ def _fold_free(w, F, bnd):
 
 
 def _n_stages(p, q):
-    # Move each landmark at most a fraction of its room (distance to the other landmarks
-    # and to the circle) per stage.
-    d = np.abs(q - p)
-    room = 1 - np.abs(p)
-    if len(p) > 1:
-        sep = np.abs(p[:, None] - p[None, :]) + 10 * np.eye(len(p))
-        room = np.minimum(room, sep.min(axis=1))
-    return int(max(1, np.ceil(np.max(d / (0.5 * room)))))
+    """Stages enough that in each the landmarks' motion strains their configuration by
+    at most ``STAGE_STRAIN`` (the relative motion of neighbours in the Delaunay
+    triangulation of ``p``, over their distance) and moves none towards the circle by
+    more than half its distance to it (docs/math.md section 8). A common translation or
+    rotation strains nothing; motion along the circle is the boundary's to take."""
+    d = q - p
+    radial = np.abs(np.real(d * np.conj(p) / np.maximum(np.abs(p), 1e-300)))
+    n = float(np.max(radial / (0.5 * (1 - np.abs(p)))))
+    e = _neighbour_pairs(p)
+    if len(e):
+        strain = np.abs(d[e[:, 0]] - d[e[:, 1]]) / np.abs(p[e[:, 0]] - p[e[:, 1]])
+        n = max(n, float(strain.max()) / STAGE_STRAIN)
+    return int(max(1, np.ceil(n)))
+
+
+def _neighbour_pairs(p):
+    """Pairs (e,2) of landmarks that are neighbours: the edges of the Delaunay
+    triangulation of ``p`` (every pair when fewer than four, or all on a line)."""
+    k = len(p)
+    if k < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    if k >= 4:
+        from scipy.spatial import Delaunay, QhullError
+
+        try:
+            tri = Delaunay(np.column_stack([p.real, p.imag])).simplices
+            return np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+        except QhullError:
+            pass
+    i, j = np.triu_indices(k, 1)
+    return np.column_stack([i, j])
 
 
 class LandmarkMapSolver:
@@ -283,6 +316,7 @@ class LandmarkMapSolver:
             self.Z = triangle_coordinates(self.uv, self.F)  # for every f_z, f_zbar below
         self._lam = None  # the dual multipliers of the last extremal step
         self._rows = None  # the dual's rows, split and weighted once (DualRows)
+        self._allowance = self.weights  # the weights, lowered where they ask for |mu| > ALLOWANCE_CAP
         self.smoothing = FINAL_SMOOTHING  # of the extremal dual (staging sets it per stage)
 
     def moebius_start(self):
@@ -317,8 +351,10 @@ class LandmarkMapSolver:
         t0 = time.perf_counter()
         if self.method == "teichmuller" and self.convex == "dual":
             if self._rows is None:
-                self._rows = DualRows(self.A, self.weights, exact=False)
+                self._rows = DualRows(self.A, self._allowance, exact=False)
             nu, self._lam = self._rows.solve(np.real(self.A @ mu), self._lam, self.smoothing)
+            if self.weights is not None:
+                self._lower_allowance(nu)
         elif self.method == "teichmuller":
             nu = teichmuller_step(self.A, mu, method=self.convex, weights=self.weights)
         else:
@@ -329,6 +365,16 @@ class LandmarkMapSolver:
             nu = np.where(a > _WEIGHTED_CAP, nu * (_WEIGHTED_CAP / np.maximum(a, 1e-300)), nu)
         self.seconds["convex"] += time.perf_counter() - t0
         return nu
+
+    def _lower_allowance(self, nu):
+        """Lower the allowance of the triangles that the weighted step asks for more than
+        ``ALLOWANCE_CAP``, to what takes them to it at this step's optimum (docs/math.md
+        section 9); the next step solves with it (new rows when it changed)."""
+        k = float((np.abs(nu) / self._allowance).max())
+        allow = np.minimum(self.weights, np.maximum(ALLOWANCE_CAP / max(k, 1e-300), 1.0))
+        if np.max(np.abs(allow - self._allowance) / self._allowance) > 0.01:
+            self._allowance = allow
+            self._rows = None
 
     def beltrami(self, nu, targets, w):
         """The map with coefficient ``nu``, landmarks at ``targets`` (k,2), boundary sliding
@@ -528,28 +574,38 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
 
 def _warp(w, L, targets):
     """Compose the map with a smooth deformation of the disk taking its landmark images to
-    `targets`: Gaussian bumps centred on the landmarks, damped by `1 - |w|^2` so that the
-    circle stays fixed. (A Dirichlet solve would instead pull single vertices and fold
-    their fans on fine meshes.) Vertex landmarks land exactly; points inside faces nearly,
-    and the next Beltrami solve puts them exactly."""
+    `targets` (docs/math.md section 8): `z + (1 - |z|^2) D(z)`, `D` the thin-plate spline
+    (affine part and `r^2 log r` kernels at the landmarks) through the displacements
+    divided by `1 - |a|^2`, so that the circle stays fixed. It has no length scale: a
+    common motion of the landmarks moves the disk around them as one, and only their
+    relative motion bends it. (A Dirichlet solve would instead pull single vertices and
+    fold their fans on fine meshes; Gaussian bumps as wide as the closest pair folded the
+    long thin triangles of freed hole fans once landmarks were dense.) Vertex landmarks
+    land exactly; points inside faces nearly, and the next Beltrami solve puts them
+    exactly."""
     z = w[:, 0] + 1j * w[:, 1]
     a = L.image(z)
     q = targets[:, 0] + 1j * targets[:, 1]
     k = len(a)
-    sep = np.abs(a[:, None] - a[None, :]) + 10 * np.eye(k)
-    sigma = min(0.5, float(sep.min()))
-
-    def basis(x):
-        return np.exp(-np.abs(x[:, None] - a[None, :]) ** 2 / sigma ** 2) * (1 - np.abs(x[:, None]) ** 2)
-
-    G = basis(a)
-    c = np.linalg.solve(G + 1e-12 * np.eye(k), q - a)
+    M = np.zeros((k + 3, k + 3), dtype=np.complex128)
+    M[:k, :k] = _tps_kernel(a, a)
+    M[:k, k:] = np.column_stack([np.ones(k), a, np.conj(a)])
+    M[k:, :k] = M[:k, k:].T
+    coef = np.linalg.lstsq(M, np.r_[(q - a) / (1 - np.abs(a) ** 2), np.zeros(3)], rcond=None)[0]
+    c, aff = coef[:k], coef[k:]
     out = z.copy()
-    chunk = 200000
+    chunk = max(1, 4_000_000 // k)
     for s in range(0, len(z), chunk):
-        out[s:s + chunk] = z[s:s + chunk] + basis(z[s:s + chunk]) @ c
-    out = np.column_stack([out.real, out.imag])
-    return L.pin(out, targets)
+        x = z[s:s + chunk]
+        D = _tps_kernel(x, a) @ c + aff[0] + aff[1] * x + aff[2] * np.conj(x)
+        out[s:s + chunk] = x + (1 - np.abs(x) ** 2) * D
+    return L.pin(np.column_stack([out.real, out.imag]), targets)
+
+
+def _tps_kernel(x, a):
+    """The thin-plate kernel `r^2 log r` between points ``x`` (p,) and centres ``a`` (k,)."""
+    r2 = np.abs(x[:, None] - a[None, :]) ** 2
+    return 0.5 * r2 * np.log(np.where(r2 > 0, r2, 1.0))
 
 
 def landmark_map(uv, F, b, bc, method="teichmuller", callback=None, **options):
