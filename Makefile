@@ -31,6 +31,7 @@ bench: $(VENV)/.runtime
 	$(PY) benchmarks/bench_disk_conformal_map.py
 	$(PY) benchmarks/bench_landmark_map.py
 	$(PY) benchmarks/bench_register.py
+	$(PY) benchmarks/bench_dense_landmarks.py
 	$(PY) benchmarks/bench_validate.py
 	$(PY) benchmarks/bench_transfer.py
 
