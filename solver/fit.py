@@ -1,0 +1,642 @@
+"""The fit method: the landmark map bent towards the target surface (docs/math.md section 11).
+
+The Teichmueller map knows the landmarks and the two conformal structures, not where the
+target surface is between the landmarks. The registration ``phi_T^-1 o f o phi_S`` always
+lands on the target surface, so what decides its accuracy is which target point each
+source point goes to. The fit takes that from a free template, as non-rigid ICP does, and
+keeps the map itself in the space the paper models:
+
+1. **Template** (a viscoelastic non-rigid ICP, after MeshMonk, White et al., Sci. Rep. 9,
+   2019): the source, similarity-aligned on the landmarks, is pulled towards the target by
+   a force field (each template point towards the affinity-weighted average of its nearest
+   target points in position and normal, weighted by how well the normals agree) that is
+   smoothed by repeated neighbour averaging, and its accumulated displacement is smoothed
+   the same way ("viscous" and "elastic" smoothing). The number of averaging rounds, the
+   stiffness, decreases geometrically over the iterations, and the template is fitted in
+   layers of growing resolution (voxel subsets of the source, the displacement carried to
+   the rest by inverse-distance weights), each layer's displacement measured from where
+   the previous layer left the template. After every update a smooth correction (Gaussian
+   bumps centred on the landmarks) puts the template's landmarks exactly on the target's.
+2. **Projection** (after each layer): each template vertex's closest target point gives
+   a target-disk position `t_i`; the disk map follows them by the linear Beltrami solve
+   of the Teichmueller coefficient with a pull `sum c_i |f_i - t_i|^2`
+   (:meth:`LinearBeltramiSolver.solve`, landmarks exact, boundary sliding on the circle),
+   where the confidence `c_i` is 0 for parts with no counterpart: template vertices far
+   from the target (``DATA_DISTANCE``), those whose closest point is on the target's
+   boundary or in its hole fans, the source's own hole fans, and the corners of triangles
+   the `t_i` fold. Where that map folds or its coefficient exceeds ``MAX_MU``, patches
+   around those faces are solved again by the linear Beltrami system for the capped
+   coefficient (the hole fans filled conformally), the rest held (the idea of Lam and Lui's
+   quasi-conformal hybrid registration, SIAM J. Imaging Sci. 7(4), 2014: move the
+   coefficient, rebuild the map). A level's map is kept only if it is fold-free,
+   landmark-exact, within ``MAX_MU + MU_SLACK`` and folds over on the target surface no
+   more often than the start; a fold-free PL map is the linear Beltrami solution for its
+   own coefficient (docs/math.md section 11), so every kept map is in the paper's space.
+
+Tried and measured on benchmarks/pairs.py (error in target outer-eye distances, mean over
+the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; Teichmueller
+0.083 / 0.042 / 0.061 / 0.023 / 0.052, closest point 0.120 / 0.038 / 0.065 / 0.028 / 0.050):
+
+- Gauss-Newton on the disk map for the membrane energy of the 3D displacement from the
+  aligned source (the map on the surface by construction): steps fold the disk map in the
+  small triangles long before the energy is low; with the mu-projection it crawls (ict_smile
+  0.083 -> 0.070 in 5 rounds), and that energy's minimum is not the true correspondence
+  (ICT smile: 55 at error 0.060 against 84 at the truth).
+- Point-to-plane non-rigid ICP with membrane or bending stiffness on the template
+  (annealed 30 -> 0.1): ict_smile 0.088 from the aligned source, 0.060 from the Teichmueller
+  map; 0.022 only after a whole-surface similarity ICP, which in turn hurts ict_identity
+  (0.066) and ict_sfm. Coupling the template to the Teichmueller map, 0.035-0.05.
+- The viscoelastic template (above), full resolution, no layers: 0.050 / - / 0.049;
+  layers (50/75/100 % of the vertices) make the smoothing act at large scale first:
+  0.030 / 0.039 / 0.018 / 0.011 / 0.043 with 90 iterations, 0.032 / 0.039 / 0.018 / 0.013 /
+  0.043 with 60. Smoothing by an implicit heat step instead of averaging rounds:
+  0.033 / 0.042 / 0.020 / 0.019 / 0.044. Landmarks as a force instead of the exact
+  correction: ict_sfm 0.031-0.037 depending on the weight (an over-relaxed pull, unstable
+  above 10), the others no better. Symmetric (target-to-template) correspondences and
+  inlier weights: no gain; zero force at the source's unmatched parts and the target's
+  boundary: worse on the homologous pairs (ict_smile 0.033 -> 0.040).
+- The projection: smoothing mu (Laplacian, weight 0.5) moves the rebuilt map far from the
+  fit where |mu| is large (sfm_ict 0.043 -> 0.064-0.085); capping alone costs little. The
+  current coefficient as the pull's regulariser (instead of the Teichmueller one) drifts
+  level by level (sfm_ict 0.044 -> 0.058). A global rebuild from the capped coefficient,
+  damped towards the current one where it folds: the same errors, 3-5x the time (74K faces,
+  15 s of projection), and at 74K more surface folds than the start.
+- Chosen (this module): 0.029 / 0.042 / 0.018 / 0.012 / 0.044, surface folds 14 / 16 / 3 /
+  1 / 19 (Teichmueller 15 / 16 / 9 / 3 / 21). On ict_sfm no level is kept: each folds over
+  on the target more often than the Teichmueller map (25 against 16, about half of them in
+  the hole fans); without that rule it reaches 0.030.
+"""
+
+import time
+from dataclasses import dataclass, field
+from typing import NamedTuple, Optional
+
+import numpy as np
+import scipy.sparse as sp
+
+from .beltrami_coefficient import beltrami_coefficient, signed_areas
+from .boundary_loop import boundary_loop
+from .closest_points import ClosestPoints
+from .landmark_map import _Landmarks, _fold_free
+from .landmarks import landmark_positions
+from .linear_beltrami_solver import LinearBeltramiSolver
+from .locate_points import PointLocator
+from .run_generator import run_generator
+from .tolerances import LANDMARK_DISK
+from .unmatched import hole_fans, similarity
+
+#: Share of the source vertices in each template layer; of ``MAX_LAYER_POINTS`` when the
+#: source has more (the rest then follow the finest layer by interpolation, and the
+#: smoothing, counted in neighbour rounds, keeps its extent on the surface).
+LAYERS = (0.3, 0.6, 1.0)
+MAX_LAYER_POINTS = 12000
+#: A coarse layer's displacement carried to the other vertices is smoothed by this many
+#: rounds of one-ring averaging (inverse-distance weights alone leave it piecewise flat).
+CARRY_ROUNDS = 10
+#: A coarse layer searches its correspondences with normals averaged over 6 neighbours
+#: (measured: without, ict_smile 0.029 -> 0.030, ict_sfm 0.031 -> 0.035; the identity
+#: then drifts by 2.7e-4 of the diagonal, see tests/test_register.py).
+SMOOTH_NORMALS = True
+#: Template iterations over all layers, and the averaging rounds of the first (decreasing
+#: geometrically to 1 at the last).
+ITERATIONS = 60
+SMOOTHING_START = 60
+#: Neighbours averaged by the smoothing, and target points averaged into a correspondence.
+NEIGHBOURS = 10
+CORRESPONDENCE_NEIGHBOURS = 3
+#: Relative slack of the nearest-neighbour search (an approximate search is faster).
+SEARCH_EPS = 0.2
+#: Nearest target vertices whose faces the projection searches for closest points.
+CLOSEST_K = 1
+#: Normals enter the correspondence search scaled by this fraction of the RMS radius of the
+#: target's landmarks (a unit normal is then worth that length).
+NORMAL_SCALE = 0.3
+#: Radius of the landmark correction's Gaussian bumps, in units of the smallest distance
+#: between two landmarks.
+LANDMARK_RADIUS = 0.5
+#: The projection trusts a template vertex closer to the target than this many times the
+#: median distance (and at least ``DATA_FLOOR`` of the landmarks' RMS radius).
+DATA_DISTANCE = 5.0
+DATA_FLOOR = 0.01
+#: Weight of the pull towards the template's disk positions, per vertex, against the
+#: Beltrami energy (resolution independent: both are O(1) per vertex).
+PULL = 1.0
+#: Bound on |mu| of the fitted maps.
+MAX_MU = 0.95
+#: The faces of the pulled map that fold or exceed ``MAX_MU`` are re-solved on patches
+#: grown by these many rings of faces in turn (the rest of the map held); a coefficient
+#: re-solved on a patch may exceed the bound by ``MU_SLACK`` (the discrete solve follows
+#: its coefficient only that closely). Where that fails the pull is dropped around the
+#: trouble (``REPAIR_RINGS``) and the map pulled again, ``EASES`` times; after the blends
+#: below the level keeps the previous map.
+UNTANGLE_RINGS = (2, 4, 8, 16)
+MU_SLACK = 0.02
+EASES = 2
+REPAIR_RINGS = 2
+#: ... and then the maps part of the way (these shares) from the current map to the
+#: pulled one are tried.
+BLENDS = (0.5, 0.25)
+#: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation
+#: (74K faces: 25 steps, 3 factorisations and 133 steps in all, 7.0 s; 60 steps, 1 and 377,
+#: 8.3 s).
+CG_RTOL = 1e-6
+MAX_CG = 25
+#: Tangent-line rounds of each sliding-boundary solve.
+SLIDE_ROUNDS = 2
+
+
+class FitState(NamedTuple):
+    """What :func:`iter_fit` reports after each template iteration.
+
+    Attributes
+    ----------
+    level : int
+        Template layer, 1-based.
+    n_levels : int
+    iteration, n_iterations : int
+        Template iteration (over all layers) and their number.
+    smoothing : int
+        Averaging rounds of this iteration (the stiffness).
+    template_distance : float
+        Mean distance from the template to its correspondences (target units).
+    w : (n,2) float64
+        The current disk map: fold-free, landmark-exact (it changes after each layer).
+    message : str
+    """
+
+    level: int
+    n_levels: int
+    iteration: int
+    n_iterations: int
+    smoothing: int
+    template_distance: float
+    w: np.ndarray
+    message: str = ""
+
+
+@dataclass
+class Fit:
+    """Result of :func:`fit`.
+
+    Attributes
+    ----------
+    w : (n,2) float64
+        The fitted disk map (source disk -> target disk): fold-free, landmark-exact,
+        boundary on the unit circle.
+    mu : (m,) complex128
+        Its Beltrami coefficient, `|mu| <= MAX_MU`.
+    template : (n,3) float64
+        The final template (target coordinates).
+    levels : list of dict
+        One per layer: ``level``, ``points`` (template vertices), ``smoothing`` (averaging
+        rounds at its start), ``residual`` (mean distance from the registration to the
+        template over the trusted vertices, target units), ``template_distance`` (mean
+        distance from the template to the target), ``trusted`` (share of vertices pulled),
+        ``mu_mean``, ``mu_max`` (of the level's map), ``accepted`` (False: no fold-free
+        landmark-exact map near the template with no more surface folds than the start was
+        found, and the level kept the previous map), ``surface_folds``.
+    seconds : dict
+        'setup', 'template', 'projection', 'total'.
+    """
+
+    w: np.ndarray
+    mu: np.ndarray
+    template: np.ndarray
+    levels: list = field(default_factory=list)
+    seconds: dict = field(default_factory=dict)
+
+
+class _Layer(NamedTuple):
+    idx: np.ndarray  # (K,) source vertices of the layer
+    avg: sp.csr_matrix  # (K,K) neighbour averaging
+    normals_avg: Optional[sp.csr_matrix]  # (K,K) normal smoothing of a coarse layer, or None
+    lm_pos: np.ndarray  # (k,3) rows of idx holding each landmark's corners
+
+
+class FitSolver:
+    """The fit of a source surface onto a target through a landmark-exact disk map.
+
+    Parameters
+    ----------
+    V_s : (n,3) float64
+    F_s : (m,3) int64
+        Source mesh.
+    V_t : (n_t,3) float64
+    F_t : (m_t,3) int64
+        Target mesh.
+    uv_s : (n,2) float64
+        Source disk map (the domain of the disk map `f`), boundary on the circle.
+    uv_t : (n_t,2) float64
+        Target disk map.
+    b_s, b_t : sequence of int or FacePoint
+        Matched landmarks of the source and the target, in the same order.
+    w0 : (n,2) float64
+        Starting disk map (the Teichmueller map): fold-free, the source landmarks on the
+        target landmarks' disk positions.
+
+    Notes
+    -----
+    Build once (the set-up is about a tenth of the run), then step :meth:`iterate` or call
+    :func:`fit`.
+    """
+
+    def __init__(self, V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0):
+        t0 = time.perf_counter()
+        self.V_s, self.F_s = np.asarray(V_s, np.float64), np.asarray(F_s, np.int64)
+        self.V_t, self.F_t = np.asarray(V_t, np.float64), np.asarray(F_t, np.int64)
+        self.uv_s, self.uv_t = np.asarray(uv_s, np.float64), np.asarray(uv_t, np.float64)
+        self.w0 = np.asarray(w0, np.float64)
+        if self.w0.shape != self.uv_s.shape:
+            raise ValueError(f"w0 must be {self.uv_s.shape}, got shape {self.w0.shape}")
+        self.bnd = boundary_loop(self.F_s)
+        self.lm = _Landmarks(self.uv_s, self.F_s, list(b_s), self.bnd)
+        self.q = landmark_positions(list(b_t), self.uv_t, self.F_t)
+        self.lm_target = landmark_positions(list(b_t), self.V_t, self.F_t)
+        P = landmark_positions(list(b_s), self.V_s, self.F_s)
+        self.radius = _rms_radius(self.lm_target, self.V_t)
+        if len(P) >= 3:
+            s, R, t = similarity(P, self.lm_target)
+            self.X = s * self.V_s @ R.T + t
+        else:
+            self.X = self.V_s + (self.lm_target.mean(axis=0) - P.mean(axis=0))
+        self._setup_target()
+        self._setup_source()
+        self.layers = [self._layer(share) for share in LAYERS]
+        self.solver = LinearBeltramiSolver(self.uv_s, self.F_s, rtol=CG_RTOL, max_cg=MAX_CG)
+        self.locator = PointLocator(self.uv_t, self.F_t)
+        self._ring = None
+        self.start_folds = int(self._surface_folds(self.w0)[0].sum())
+        self.mu0 = beltrami_coefficient(self.uv_s, self.F_s, self.w0)
+        self.setup_seconds = time.perf_counter() - t0
+
+    def _setup_target(self):
+        from scipy.spatial import cKDTree  # slow to import; only the fit needs it
+
+        self.N_t = _vertex_normals(self.V_t, self.F_t)
+        self.normal_scale = NORMAL_SCALE * self.radius
+        self.tree6 = cKDTree(np.column_stack([self.V_t, self.normal_scale * self.N_t]))
+        self.closest = ClosestPoints(self.V_t, self.F_t, k=CLOSEST_K)
+        # target faces that are no surface to land on: hole fans and faces at the boundary
+        on_bnd = np.zeros(len(self.V_t), bool)
+        on_bnd[boundary_loop(self.F_t)] = True
+        self.no_surface_t = hole_fans(self.V_t, self.F_t) | on_bnd[self.F_t].any(axis=1)
+
+    def _setup_source(self):
+        n, m = len(self.V_s), len(self.F_s)
+        self.fan_v = np.zeros(n, bool)
+        self.fans = hole_fans(self.V_s, self.F_s)
+        self.fan_v[self.F_s[self.fans].ravel()] = True
+        self.incidence = sp.csr_matrix((np.ones(3 * m), (self.F_s.ravel(), np.repeat(np.arange(m), 3))),
+                                       shape=(n, m))
+        corners, bary = [], []
+        for kind in self.lm.kind:  # a vertex landmark is its vertex three times
+            corners.append([kind[1]] * 3 if kind[0] == "v" else list(self.F_s[kind[1]]))
+            bary.append([1.0, 0.0, 0.0] if kind[0] == "v" else list(kind[2]))
+        self.lm_corners = np.array(corners, dtype=np.int64).reshape(-1, 3)
+        self.lm_bary = np.array(bary, dtype=np.float64).reshape(-1, 3)
+
+    def _layer(self, share):
+        """A template layer of about ``share`` of the source vertices, with the landmarks' corners."""
+        from scipy.spatial import cKDTree
+
+        n = len(self.X)
+        k = int(round(share * min(n, MAX_LAYER_POINTS)))
+        idx = np.arange(n) if k >= n else _voxel_subsample(self.X, k)
+        idx = np.union1d(idx, self.lm_corners.ravel())
+        K = len(idx)
+        nb = np.asarray(cKDTree(self.X[idx]).query(self.X[idx], k=min(NEIGHBOURS, K))[1]).reshape(K, -1)
+        rows = np.repeat(np.arange(K), nb.shape[1])
+        avg = sp.csr_matrix((np.full(nb.size, 1.0 / nb.shape[1]), (rows, nb.ravel())), shape=(K, K))
+        normals_avg = None
+        if K < n and SMOOTH_NORMALS:  # a coarse layer sees the surface at its own scale: normals over 6 neighbours
+            nb6 = nb[:, :min(6, nb.shape[1])]
+            normals_avg = sp.csr_matrix((np.ones(nb6.size), (np.repeat(np.arange(K), nb6.shape[1]), nb6.ravel())),
+                                        shape=(K, K))
+        return _Layer(idx, avg, normals_avg, np.searchsorted(idx, self.lm_corners))
+
+    # --- the iteration -----------------------------------------------------------------
+    def smoothing_schedule(self):
+        """Averaging rounds of every template iteration: ``SMOOTHING_START`` down to 1."""
+        rate = (1.0 / SMOOTHING_START) ** (1.0 / max(ITERATIONS - 1, 1))
+        return [max(1, int(round(SMOOTHING_START * rate ** i))) for i in range(ITERATIONS)]
+
+    def iterate(self):
+        """Generator: yields a :class:`FitState` per template iteration, returns the :class:`Fit`."""
+        t_start = time.perf_counter()
+        seconds = {"setup": self.setup_seconds, "template": 0.0, "projection": 0.0}
+        w = self.w0.copy()
+        mu = beltrami_coefficient(self.uv_s, self.F_s, w)
+        template = self.X.copy()
+        rounds = self.smoothing_schedule()
+        per = int(np.ceil(ITERATIONS / len(self.layers)))
+        levels, it = [], 0
+        for li, layer in enumerate(self.layers):
+            t0 = time.perf_counter()
+            spread = self._spread(layer, template)
+            base = template
+            D = np.zeros((len(layer.idx), 3))
+            bumps = self._landmark_bumps(layer, base)
+            start_rounds = rounds[min(it, ITERATIONS - 1)]
+            for _ in range(per if li < len(self.layers) - 1 else ITERATIONS - it):
+                D, dist = self._template_step(layer, base, D, spread, bumps, rounds[it])
+                it += 1
+                yield FitState(li + 1, len(self.layers), it, ITERATIONS, rounds[it - 1], dist, w,
+                               f"fit: level {li + 1}/{len(self.layers)}, iteration {it}/{ITERATIONS}")
+            template = base + self._carry(spread @ D, layer)
+            seconds["template"] += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            w, mu, info = self._project(template, w, mu)
+            seconds["projection"] += time.perf_counter() - t0
+            info.update(level=li + 1, points=int(len(layer.idx)), smoothing=int(start_rounds))
+            levels.append(info)
+            yield FitState(li + 1, len(self.layers), it, ITERATIONS, rounds[it - 1], info["template_distance"], w,
+                           f"fit: level {li + 1}/{len(self.layers)} projected, residual {info['residual']:.3g}")
+        seconds["total"] = time.perf_counter() - t_start + self.setup_seconds
+        return Fit(w=w, mu=mu, template=template, levels=levels, seconds=seconds)
+
+    def _spread(self, layer, V):
+        """(n,K) weights that carry a layer's displacement to every vertex (exact on the layer).
+
+        A vertex off the layer takes the inverse-square-distance average of its 3 nearest
+        layer vertices, each weighted by how well their normals agree (``(1 + cos) / 2``).
+        """
+        from scipy.spatial import cKDTree
+
+        n, idx = len(V), layer.idx
+        K = len(idx)
+        if K == n:
+            return sp.identity(n, format="csr")
+        off = np.setdiff1d(np.arange(n), idx)
+        Nv = _vertex_normals(V, self.F_s, self.incidence)
+        d, j = cKDTree(V[idx]).query(V[off], k=3)
+        w = (np.einsum("ij,ikj->ik", Nv[off], Nv[idx][j]) / 2 + 0.5) / np.maximum(d ** 2, 1e-300)
+        w = np.maximum(w, 1e-12 * w.max(axis=1, keepdims=True))
+        w /= w.sum(axis=1, keepdims=True)
+        rows = np.r_[np.repeat(off, 3), idx]
+        cols = np.r_[j.ravel(), np.arange(K)]
+        return sp.csr_matrix((np.r_[w.ravel(), np.ones(K)], (rows, cols)), shape=(n, K))
+
+    def _carry(self, D, layer):
+        """The layer's displacement carried to every vertex (n,3): on a layer of fewer
+        vertices than the mesh, the interpolated field smoothed by ``CARRY_ROUNDS`` rounds
+        of one-ring averaging (inverse-distance weights alone leave it piecewise flat, and
+        the closest points of such a template fold), the layer's own vertices kept."""
+        if len(layer.idx) == len(D) or CARRY_ROUNDS == 0:
+            return D
+        if self._ring is None:
+            n = len(D)
+            E = np.concatenate([self.F_s[:, [0, 1]], self.F_s[:, [1, 2]], self.F_s[:, [2, 0]]])
+            A = sp.csr_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n))
+            A = (A > 0).astype(np.float64) + sp.identity(n, format="csr")
+            self._ring = (sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A).tocsr()
+        keep = D[layer.idx].copy()
+        for _ in range(CARRY_ROUNDS):
+            D = self._ring @ D
+            D[layer.idx] = keep
+        return D
+
+    def _landmark_bumps(self, layer, base):
+        """Gaussian bumps (K,k) centred on the landmarks and the (k,k) system that makes the
+        template's landmarks exact: ``D += G @ solve(Phi, residual)``."""
+        X = base[layer.idx]
+        P = np.einsum("kc,kcj->kj", self.lm_bary, X[layer.lm_pos])
+        k = len(P)
+        if k > 1:
+            sep = np.where(np.eye(k, dtype=bool), np.inf, np.linalg.norm(P[:, None] - P[None], axis=2))
+            sigma = LANDMARK_RADIUS * float(sep.min())
+        else:
+            sigma = LANDMARK_RADIUS * self.radius if self.radius > 0 else float(np.ptp(X, axis=0).max()) / 4
+        G = np.exp(-((X[:, None, :] - P[None]) ** 2).sum(axis=2) / sigma ** 2)
+        Phi = np.einsum("kc,kcj->kj", self.lm_bary, G[layer.lm_pos])
+        return G, np.linalg.inv(Phi + 1e-12 * np.eye(k)), P
+
+    def _template_step(self, layer, base, D, spread, bumps, rounds):
+        """One viscoelastic update of the layer's displacement ``D`` (K,3); returns it and
+        the mean distance from the template to its correspondences."""
+        idx = layer.idx
+        full = base + spread @ D
+        nv = _vertex_normals(full, self.F_s, self.incidence)[idx]
+        if layer.normals_avg is not None:
+            nv = _unit(layer.normals_avg @ nv)
+        v = base[idx] + D
+        y, ny = self._correspondences(v, nv)
+        weight = np.einsum("ij,ij->i", nv, ny) / 2 + 0.5
+        force = _smooth(layer.avg, weight[:, None] * (y - v), rounds)  # viscous
+        D = _smooth(layer.avg, D + force, rounds)  # elastic
+        G, Phi_inv, P = bumps
+        residual = self.lm_target - np.einsum("kc,kcj->kj", self.lm_bary, base[idx][layer.lm_pos] + D[layer.lm_pos])
+        D = D + G @ (Phi_inv @ residual)
+        return D, float(np.linalg.norm(y - v, axis=1).mean())
+
+    def _correspondences(self, v, nv):
+        """Affinity-weighted average (K,3) of the nearest target points in position and
+        normal, and their averaged unit normal (K,3)."""
+        d, j = self.tree6.query(np.column_stack([v, self.normal_scale * nv]), k=CORRESPONDENCE_NEIGHBOURS,
+                                eps=SEARCH_EPS)
+        d, j = np.asarray(d).reshape(len(v), -1), np.asarray(j).reshape(len(v), -1)
+        aff = (np.einsum("ij,ikj->ik", nv, self.N_t[j]) / 2 + 0.5) / np.maximum(d ** 2, 1e-300)
+        aff = np.maximum(aff, 1e-12 * aff.max(axis=1, keepdims=True))
+        aff /= aff.sum(axis=1, keepdims=True)
+        return np.einsum("ik,ikj->ij", aff, self.V_t[j]), _unit(np.einsum("ik,ikj->ij", aff, self.N_t[j]))
+
+    # --- the projection onto landmark-exact disk maps -----------------------------------
+    def _project(self, template, w, mu, pull=PULL):
+        """The fold-free, landmark-exact disk map nearest the template (see the module
+        docstring); returns ``(w, mu, info)`` (``w, mu`` unchanged if none was found)."""
+        face, bary, dist = self.closest.query(template)
+        t = np.einsum("ij,ijk->ik", bary, self.uv_t[self.F_t[face]])
+        limit = max(DATA_DISTANCE * float(np.median(dist)), DATA_FLOOR * self.radius)
+        trusted = (dist <= limit) & ~self.no_surface_t[face] & ~self.fan_v
+        trusted[self.F_s[signed_areas(t, self.F_s) <= 0].ravel()] = False
+        b, bc, ties = self.lm.constraints(self.q)
+        weights = pull * trusted
+        moved, seen = False, None
+        for attempt in range(1 + EASES + len(BLENDS)):
+            if attempt <= EASES:
+                pulled = w if attempt == 0 else pulled  # a re-pull starts from the last pull
+                for _ in range(SLIDE_ROUNDS if attempt == 0 else 1):
+                    pulled, _ = self.solver.slide_step(self.mu0, b, bc, pulled, self.bnd, ties=ties,
+                                                       pull=(weights, t))
+                pulled = self.lm.pin(pulled, self.q)
+                candidate = pulled
+            else:  # part of the way from the current map to the last pulled one
+                candidate = w + BLENDS[attempt - EASES - 1] * (pulled - w)
+            fixed, trouble = self._untangle(candidate, mu)
+            if fixed is not None:
+                folds, x_face = self._surface_folds(fixed, face)
+                if folds.sum() <= self.start_folds:
+                    w, moved, seen = fixed, True, (folds, x_face)
+                    break
+                trouble = folds  # the map folds over on the target surface there
+            if attempt < EASES:  # where the map cannot follow the template: no pull there
+                weights[self.F_s[_dilate(trouble, self.F_s, 2 * REPAIR_RINGS)].ravel()] = 0.0
+        mu = beltrami_coefficient(self.uv_s, self.F_s, w)
+        folds, (x, _) = seen if seen is not None else self._surface_folds(w, face)
+        ok = np.flatnonzero(trusted)
+        info = {"residual": float(np.linalg.norm(x[ok] - template[ok], axis=1).mean()) if len(ok) else 0.0,
+                "template_distance": float(dist.mean()), "trusted": float(trusted.mean()),
+                "mu_mean": float(np.abs(mu).mean()), "mu_max": float(np.abs(mu).max()), "accepted": moved,
+                "surface_folds": int(folds.sum())}
+        return w, mu, info
+
+    def _untangle(self, w, mu_prev):
+        """``w`` with the faces that fold or exceed ``MAX_MU`` (and rings of faces around
+        them) re-solved by the linear Beltrami solver for the capped coefficient (the
+        current one where ``w`` folds), the rest held. Returns the fold-free map and None,
+        or None and the faces still in trouble."""
+        nu = beltrami_coefficient(self.uv_s, self.F_s, w)
+        folded = signed_areas(w, self.F_s) <= 0
+        bad = folded | (np.abs(nu) > MAX_MU)
+        trial = np.where(folded, mu_prev, _cap(nu, MAX_MU))
+        if self.fans.any():
+            # the fans closing holes are no surface: filled conformally from their rims
+            trial = np.where(self.fans, 0, trial)
+            w = self._patch_solve(w, trial, self.fans)
+            folded = signed_areas(w, self.F_s) <= 0
+            nu = beltrami_coefficient(self.uv_s, self.F_s, w)
+            bad = folded | (np.abs(nu) > MAX_MU)
+            trial = np.where(folded & ~self.fans, mu_prev, np.where(self.fans, 0, _cap(nu, MAX_MU)))
+        seen = bad.copy()
+        for rings in UNTANGLE_RINGS:
+            if not bad.any():
+                break
+            w = self._patch_solve(w, trial, _dilate(seen, self.F_s, rings))
+            folded = signed_areas(w, self.F_s) <= 0
+            nu = beltrami_coefficient(self.uv_s, self.F_s, w)
+            bad = folded | (np.abs(nu) > MAX_MU + MU_SLACK)
+            # faces still in trouble ask for less: the current coefficient where they fold,
+            # a tenth less distortion where they exceed the bound
+            trial = np.where(folded, mu_prev, np.where(bad, 0.9 * _cap(trial, MAX_MU), trial))
+            seen |= bad
+        exact = np.abs(self.lm.image(w[:, 0] + 1j * w[:, 1]) - (self.q[:, 0] + 1j * self.q[:, 1])).max() <= LANDMARK_DISK
+        if bad.any() or not exact or not _fold_free(w, self.F_s, self.bnd):
+            return None, bad
+        return w, None
+
+    def _patch_solve(self, w, mu, patch):
+        """``w`` re-solved on the faces ``patch`` for the coefficient ``mu``: the linear
+        Beltrami system on the patch's inner vertices, the others (the patch's rim, the
+        circle, the landmarks' corners) held where ``w`` has them."""
+        from scipy.sparse.linalg import splu
+
+        inner = np.zeros(len(w), bool)
+        inner[self.F_s[patch].ravel()] = True
+        inner[self.F_s[~patch].ravel()] = False
+        inner[self.bnd] = False
+        inner[self.lm_corners.ravel()] = False
+        free = np.flatnonzero(inner)
+        if not len(free):
+            return w
+        K = self.solver.stiffness(mu, faces=np.flatnonzero(patch))
+        Kf = K[free]
+        held = w.copy()
+        held[free] = 0.0
+        rhs = -(Kf @ held)
+        lu = splu(Kf[:, free].tocsc())
+        out = w.copy()
+        out[free] = np.column_stack([lu.solve(rhs[:, 0]), lu.solve(rhs[:, 1])])
+        return out
+
+    def _positions(self, w, hint_faces):
+        """The registration at every source vertex (``w`` located in the target disk), and
+        the target face each lands in."""
+        from .transfer import transfer_positions
+
+        face, bary, _ = self.locator.locate(w, hint=None if hint_faces is None else hint_faces[:, None])
+        return transfer_positions(self.V_t, self.F_t, face, bary), face
+
+    def _surface_folds(self, w, hint_faces=None):
+        """(m,) bool: source faces the registration through ``w`` folds over on the target
+        surface (as :func:`solver.register.register` counts them, ``summary['surface_folds']``),
+        and ``(positions, target faces)`` of the registration."""
+        from .register import _surface_folds  # register imports this module
+
+        x, face = self._positions(w, hint_faces)
+        return _surface_folds(self.F_s, self.V_t, self.F_t, x, w, face, self.locator), (x, face)
+
+
+def iter_fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0):
+    """Fit the landmark map ``w0`` to the surfaces (docs/math.md section 11).
+
+    A generator: yields a :class:`FitState` after every template iteration and returns the
+    :class:`Fit` (as ``StopIteration.value``); :func:`fit` runs it to the end. Parameters
+    are those of :class:`FitSolver`.
+    """
+    solver = FitSolver(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0)
+    return (yield from solver.iterate())
+
+
+def fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0, callback=None):
+    """Run :func:`iter_fit` to the end; ``callback(state)`` after every iteration.
+
+    Returns
+    -------
+    Fit
+    """
+    return run_generator(iter_fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0), callback)
+
+
+def _dilate(faces, F, rings):
+    """The (m,) face mask grown by ``rings`` rings of faces sharing a vertex."""
+    out = faces.copy()
+    for _ in range(rings):
+        v = np.zeros(int(F.max()) + 1, bool)
+        v[F[out].ravel()] = True
+        out = v[F].any(axis=1)
+    return out
+
+
+def _smooth(avg, X, rounds):
+    for _ in range(rounds):
+        X = avg @ X
+    return X
+
+
+def _unit(N):
+    return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+
+
+def _cap(mu, bound):
+    a = np.abs(mu)
+    return np.where(a > bound, mu * (bound / np.maximum(a, 1e-300)), mu)
+
+
+def _vertex_normals(V, F, incidence=None):
+    """Area-weighted unit vertex normals (n,3)."""
+    if incidence is None:
+        m = len(F)
+        incidence = sp.csr_matrix((np.ones(3 * m), (F.ravel(), np.repeat(np.arange(m), 3))), shape=(len(V), m))
+    return _unit(incidence @ np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]))
+
+
+def _rms_radius(P, V):
+    """RMS distance of the landmarks from their centroid; a tenth of the mesh's diagonal for one."""
+    if len(P) > 1:
+        r = float(np.sqrt(((P - P.mean(axis=0)) ** 2).sum(axis=1).mean()))
+        if r > 0:
+            return r
+    return 0.1 * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+
+
+def _voxel_subsample(X, k):
+    """About ``k`` of the points X (n,3), one per cell of a cubic grid (the one nearest the
+    cell's centre), the cell size found by bisection; sorted indices."""
+    lo = X.min(axis=0)
+    span = float(np.ptp(X, axis=0).max()) or 1.0
+
+    def cells(h):
+        c = np.floor((X - lo) / h).astype(np.int64)
+        return c, (c[:, 0] * 2_000_003 + c[:, 1]) * 2_000_003 + c[:, 2]
+
+    small, large = span * 1e-4, span
+    for _ in range(30):
+        h = np.sqrt(small * large)
+        if len(np.unique(cells(h)[1])) > k:
+            small = h
+        else:
+            large = h
+    c, key = cells(large)
+    off = np.linalg.norm((X - lo) / large - (c + 0.5), axis=1)
+    order = np.lexsort((off, key))
+    first = order[np.r_[True, key[order][1:] != key[order][:-1]]]
+    return np.sort(first)
