@@ -2,9 +2,11 @@
 
     python benchmarks/bench_dense_landmarks.py [--repeat 3] [--cases ibug50,ibug68,fps150]
 
-Cases, each `register` in process (default options, one process: ``workers=1``), landmark
+Cases, each `register` in process (one process: ``workers=1``), landmark
 exactness and folds checked, seconds median of ``--repeat`` with the CPU seconds beside
 (the machine may be shared):
+
+Each with ``--method`` (default teichmuller, the landmark map itself):
 
 - ``ibug50``: ICT neutral onto the SFM mean face through the 50 ibug points both define
   (``ict_sfm_ibug_common.json``);
@@ -70,20 +72,21 @@ def case(name):
     raise ValueError(f"unknown case {name!r}")
 
 
-def run(name, repeat):
+def run(name, repeat, method="teichmuller"):
     src, tgt, Ls, Lt = case(name)
     s, t = read_mesh(DATA / src), read_mesh(DATA / tgt)
     wall, cpu = [], []
     for _ in range(repeat):
         t0, c0 = time.perf_counter(), time.process_time()
-        reg = register(s.V, s.F, t.V, t.F, Ls, Lt, workers=1)
+        reg = register(s.V, s.F, t.V, t.F, Ls, Lt, method=method, workers=1)
         wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
     sm = reg.summary
     lm = sm["landmark_map_seconds"]
+    stage = sm["seconds"].get(method, sm["seconds"].get("teichmuller", float("nan")))
     ok = sm["landmark_error_disk"] < 1e-9 and sm["flipped_faces"] == 0
-    print(f"{name:7s} {len(Ls):4d} landmarks, {len(s.F)} faces: {np.median(wall):6.2f} s (cpu {np.median(cpu):6.2f} s; "
-          f"bar {BARS[name]:.0f} s)  landmark map {sm['seconds']['teichmuller']:.2f} s = rows {lm['rows']:.2f} + convex "
+    print(f"{name:7s} {method} {len(Ls):4d} landmarks, {len(s.F)} faces: {np.median(wall):6.2f} s (cpu {np.median(cpu):6.2f} s; "
+          f"bar {BARS[name]:.0f} s)  landmark map {stage:.2f} s = rows {lm['rows']:.2f} + convex "
           f"{lm['convex']:.2f} + beltrami {lm['beltrami']:.2f};  {sm['iterations']} rounds, converged {sm['converged']}, "
           f"disk landmark error {sm['landmark_error_disk']:.1e}, flipped {sm['flipped_faces']}, max |mu| {sm['mu_max']:.3f}"
           f"{'' if ok else '  FAILED'}", flush=True)
@@ -94,11 +97,12 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--cases", default="ibug50,ibug68,fps150")
+    ap.add_argument("--method", default="teichmuller", help="register's method (teichmuller, fit, harmonic)")
     args = ap.parse_args()
     if not DATA.is_dir():
         print(f"shared data not found at {DATA}")
         return 1
-    ok = [run(c, args.repeat) for c in args.cases.split(",")]
+    ok = [run(c, args.repeat, args.method) for c in args.cases.split(",")]
     return 0 if all(ok) else 1
 
 

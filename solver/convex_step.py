@@ -19,6 +19,7 @@ readable reference.
 
 import numpy as np
 
+from .blas_threads import single_blas_thread
 from .errors import SolveError
 from .extremal_dual import DualRows, check_weights  # noqa: F401  (check_weights: re-exported)
 
@@ -138,7 +139,8 @@ def teichmuller_dual(A, beta, start=None, weights=None, rows=None):
     """
     if rows is None:
         rows = DualRows(A, weights)
-    return rows.solve(np.asarray(beta, dtype=np.float64), start)
+    with single_blas_thread():
+        return rows.solve(np.asarray(beta, dtype=np.float64), start)
 
 
 def _teichmuller_clarabel(A, beta):

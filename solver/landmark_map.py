@@ -15,6 +15,7 @@ import numpy as np
 
 from .beltrami_coefficient import (affine_coefficients, beltrami_coefficient, disk_map_problem, signed_areas,
                                    triangle_coordinates)
+from .blas_threads import single_blas_thread
 from .boundary_loop import boundary_loop
 from .convex_step import DualRows, check_weights, harmonic_step, teichmuller_dual, teichmuller_step
 from .errors import LandmarkError, SolveError
@@ -352,7 +353,8 @@ class LandmarkMapSolver:
         if self.method == "teichmuller" and self.convex == "dual":
             if self._rows is None:
                 self._rows = DualRows(self.A, self._allowance, exact=False)
-            nu, self._lam = self._rows.solve(np.real(self.A @ mu), self._lam, self.smoothing)
+            with single_blas_thread():
+                nu, self._lam = self._rows.solve(np.real(self.A @ mu), self._lam, self.smoothing)
             if self.weights is not None:
                 self._lower_allowance(nu)
         elif self.method == "teichmuller":

@@ -79,7 +79,7 @@ def test_68_ibug_points_between_two_ict_identities():
     ids = json.loads((DATA / "ict" / "ict_landmarks.json").read_text())["landmarks68_multipie_0based"]
     L = {str(i): v for i, v in enumerate(ids)}
     s, t = shared_mesh("ict/ict_neutral_face.obj"), shared_mesh("ict/ict_random01_seed2024.obj")
-    reg = register(s.V, s.F, t.V, t.F, L, L, workers=1)
+    reg = register(s.V, s.F, t.V, t.F, L, L, method="teichmuller", workers=1)
     sm = reg.summary
     assert sm["landmark_error_disk"] < 1e-9
     assert sm["flipped_faces"] == 0

@@ -1,0 +1,22 @@
+"""One BLAS thread for the extremal dual's many small dense products (docs/math.md section 6).
+
+Each Newton step of the dual makes a few dozen products of a (J, m) matrix with a vector
+and factors a (J, J) matrix: calls of a few milliseconds, where a second BLAS thread buys
+little and costs a hand-over per call. On a machine whose cores are busy those hand-overs
+wait for a time slice: measured on the project's 2-core machine at load 4-5, 150
+landmarks on a 2.4K-face disk took 16.5 s in the convex step with OpenBLAS's two threads
+and 3.1 s with one. ``threadpoolctl`` sets the count for the block and restores it; where
+it is not installed nothing changes.
+"""
+
+from contextlib import nullcontext
+
+
+def single_blas_thread():
+    """A context manager that limits the BLAS libraries loaded to one thread (a no-op
+    without ``threadpoolctl``)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
