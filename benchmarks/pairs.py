@@ -157,7 +157,7 @@ def _bary3(P, T):
 def flipped_triangles(F_s, V_t, F_t, uv_t, face, bary, positions):
     """Morphed triangles facing against the target surface where they land.
 
-    The judgement of ``solver.register._surface_folds``, for a result that need not lie on
+    The judgement of ``solver.unfold.surface_folds``, for a result that need not lie on
     the target: a morphed triangle (straight between its corners' images) is compared with
     the target faces holding its corners' closest target points (``face``); where all three
     face normals agree with its own (positive dot products) it is not flipped, otherwise it
