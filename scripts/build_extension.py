@@ -4,8 +4,8 @@
 
 1. Downloads (``pip download --only-binary=:all: --no-deps``) the wheels the solver needs at
    run time for CPython 3.11 on each platform into ``./wheels`` (git-ignored, a cache: a
-   rebuild with the same pins needs no network). The set is scipy, clarabel, cvxpy and
-   threadpoolctl (pinned in requirements.txt) plus their run-time dependencies found in the wheels'
+   rebuild with the same pins needs no network). The set is scipy, clarabel, cvxpy,
+   threadpoolctl and cholespy (pinned in requirements.txt) plus their run-time dependencies found in the wheels'
    METADATA, recursively, at the versions installed in this environment (the ones the tests
    run with). Never numpy (Blender ships it) nor setuptools (osqp lists it, but uses it
    only to compile generated code, never when solving).
@@ -36,7 +36,7 @@ INDEX = WHEELS / "index.json"
 MAX_ZIP_BYTES = 100 * 1024 * 1024
 PYTHON_VERSION = "3.11"
 
-ROOTS = ("scipy", "clarabel", "cvxpy", "threadpoolctl")
+ROOTS = ("scipy", "clarabel", "cvxpy", "threadpoolctl", "cholespy")
 EXCLUDED = {
     "numpy": "Blender ships numpy",
     "setuptools": "osqp needs it only to compile generated C code, never to solve",

@@ -43,7 +43,6 @@ flip-free), else on the whole interior. The final map is checked;
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as sla
 
 from .beltrami_coefficient import disk_map_problem, signed_areas
 from .boundary_loop import boundary_loop
@@ -261,7 +260,8 @@ def _patch_solve(w, F, Lp, is_b, seed, rings):
     rest[R] = False
     rows = Lp[R]
     out = w.copy()
-    out[R] = sla.spsolve(rows[:, R].tocsc(), -(rows[:, np.flatnonzero(rest)] @ w[rest]))
+    # the patch's block of a positive-weight Laplacian: symmetric positive definite
+    out[R] = SPDFactor(rows[:, R], what="patch system").solve(-(rows[:, np.flatnonzero(rest)] @ w[rest]))
     return out
 
 

@@ -4,12 +4,13 @@ The one building block behind every SPD system of the solver: the interior Lapla
 the disk conformal map and the linear Beltrami systems (docs/math.md section 3). A
 :class:`SPDFactor` factors a matrix in a given elimination order (or the backend's own),
 refactors a new matrix with the same pattern in the same order, and solves real and
-complex right-hand sides. The factoring itself is a backend's: :class:`SuperLU` is the
-default; another (a sparse Cholesky such as CHOLMOD) needs only the three methods of
-:class:`SuperLU` to be slotted in.
+complex right-hand sides. The factoring itself is a backend's: :class:`Cholmod` (CHOLMOD's
+sparse Cholesky, through the ``cholespy`` package) where that is installed, else
+:class:`SuperLU`; :data:`DEFAULT_BACKEND` is the one chosen.
 """
 
 import numpy as np
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .errors import SolveError
@@ -46,6 +47,54 @@ class SuperLU:
         return np.argsort(factor.perm_c)
 
 
+class Cholmod:
+    """The sparse Cholesky of CHOLMOD (``cholespy``): only `L` is stored, the fill-reducing
+    order is its own (each factorisation analyses the pattern again, a small part of the
+    cost), and a solve is about three times faster than SuperLU's on the same matrix
+    (the 148K-unknown interior Laplacian of the 298K-face ICT face: factor 1.44 s against
+    1.16 s plus 0.5 s of nested dissection, a solve 17 ms against 48 ms)."""
+
+    orders_itself = True
+
+    @staticmethod
+    def factor(A, ordered):
+        """Factor the CSC matrix ``A`` (whole, symmetric); ``ordered`` changes nothing."""
+        from cholespy import CholeskySolverD, MatrixType
+
+        A = sp.csc_matrix(A)
+        try:
+            return CholeskySolverD(A.shape[0], A.indptr.astype(np.int32), A.indices.astype(np.int32),
+                                   np.ascontiguousarray(A.data, dtype=np.float64), MatrixType.CSC)
+        except Exception as e:  # cholespy reports a matrix that is not positive definite
+            raise RuntimeError(str(e) or type(e).__name__) from e
+
+    @staticmethod
+    def solve(factor, b):
+        """Solve with a factor of :meth:`factor` for real ``b`` (N,) or (N,k)."""
+        b = np.ascontiguousarray(b, dtype=np.float64)
+        x = np.empty_like(b)
+        factor.solve(b, x)
+        return x
+
+    @staticmethod
+    def order(factor):
+        """None: CHOLMOD orders each factorisation itself."""
+        return None
+
+
+def _default_backend():
+    try:
+        import cholespy  # noqa: F401
+    except ImportError:
+        return SuperLU
+    return Cholmod
+
+
+#: The backend :class:`SPDFactor` uses unless told: :class:`Cholmod` where ``cholespy`` is
+#: installed (it is bundled in every platform's extension zip), else :class:`SuperLU`.
+DEFAULT_BACKEND = _default_backend()
+
+
 class SPDFactor:
     """A sparse symmetric positive-definite matrix, factored for repeated solves.
 
@@ -59,8 +108,9 @@ class SPDFactor:
     what : str, optional
         The system, as error messages name it.
     backend : optional
-        Who factors (default :class:`SuperLU`): an object with ``factor(A_csc, ordered)``,
-        ``solve(factor, b)`` for real ``b`` and ``order(factor)``.
+        Who factors (default :data:`DEFAULT_BACKEND`): an object with
+        ``factor(A_csc, ordered)``, ``solve(factor, b)`` for real ``b`` and
+        ``order(factor)`` (None when it orders every factorisation itself).
 
     Raises
     ------
@@ -68,7 +118,8 @@ class SPDFactor:
         If the matrix cannot be factored (numerically singular).
     """
 
-    def __init__(self, A, order=None, *, what="system", backend=SuperLU):
+    def __init__(self, A, order=None, *, what="system", backend=None):
+        backend = DEFAULT_BACKEND if backend is None else backend
         self.order = order
         self.what = what
         self.backend = backend
@@ -85,7 +136,7 @@ class SPDFactor:
         """A factor of ``A`` (same size and pattern, new values) in this factor's order.
 
         The order is reused, not computed again: the given one, or the one the backend
-        chose for this factor.
+        chose for this factor (a backend that orders every factorisation itself does so).
         """
         order = self.order if self.order is not None else self.backend.order(self._factor)
         return type(self)(A, order, what=self.what, backend=self.backend)
@@ -135,10 +186,11 @@ def geometric_order(A, pos, *, copies=1):
     Returns
     -------
     order : (M,) int64 or None
-        None below :data:`MIN_UNKNOWNS` unknowns, where the backend's own order is as good.
+        None below :data:`MIN_UNKNOWNS` unknowns, where the backend's own order is as good,
+        and whenever the default backend orders itself (CHOLMOD).
     """
     N, total = len(pos), A.shape[0]
-    if total < MIN_UNKNOWNS:
+    if total < MIN_UNKNOWNS or getattr(DEFAULT_BACKEND, "orders_itself", False):
         return None
     q = nested_dissection(A.tocsr()[:N, :N], pos)
     return np.concatenate([c * N + q for c in range(copies)] + [np.arange(copies * N, total)])

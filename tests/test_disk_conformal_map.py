@@ -211,14 +211,15 @@ def test_folds_are_repaired_on_a_patch_without_a_second_factorisation(monkeypatc
 
     class Counting(real):  # its refactor() makes Counting factors too
         def __init__(self, *a, **k):
-            made.append(1)
+            made.append(k.get("what"))
             super().__init__(*a, **k)
 
     monkeypatch.setattr(dcm, "SPDFactor", Counting)
     m = shared_mesh("ict/ict_neutral_face.obj")
     uv = disk_conformal_map(m.V, m.F)
     _check_disk_map(uv, m.F)
-    assert len(made) == 2
+    assert [w for w in made if w != "patch system"] == ["interior system"] * 2
+    assert "patch system" in made  # the patch is solved by a factor of its own block
     assert np.abs(beltrami_coefficient(m.V, m.F, uv)).mean() < 0.0306
 
 

@@ -23,7 +23,7 @@ SITE = Path(sys.prefix) / "lib" / f"python{sys.version_info[0]}.{sys.version_inf
 BLENDER_OWN = ["bpy", "numpy", "numpy.libs", "requests", "certifi", "charset_normalizer", "idna",
                "urllib3", "zstandard", "Cython", "cython.py", "pyximport"]
 BUNDLED = {"scipy", "clarabel", "cvxpy", "osqp", "scs", "cffi", "pycparser", "jinja2",
-           "markupsafe", "joblib", "cloudpickle", "threadpoolctl"}
+           "markupsafe", "joblib", "cloudpickle", "threadpoolctl", "cholespy"}
 ZIP_TOP_LEVEL = {"__init__.py", "blender_manifest.toml", "lcd_addon", "solver", "wheels"}
 MAX_ZIP = 100 * 1024 * 1024
 

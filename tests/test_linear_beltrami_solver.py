@@ -132,6 +132,7 @@ def test_nested_dissection_order_of_large_systems_gives_the_same_map(disk, monke
     # sliding unknowns); lower the threshold so that this small disk takes that path.
     import solver.spd_factor as spd_factor
 
+    monkeypatch.setattr(spd_factor, "DEFAULT_BACKEND", spd_factor.SuperLU)  # CHOLMOD orders itself
     uv, F, bnd = disk
     rng = np.random.default_rng(3)
     mu = 0.4 * rng.uniform(size=len(F)) * np.exp(2j * np.pi * rng.uniform(size=len(F)))

@@ -1,6 +1,8 @@
 """The SPD factor every stiffness system goes through: it solves what it factored, in the
 order it was given or its backend's, refactors in the same order, solves complex
-right-hand sides as two real ones, names a singular system, and takes another backend."""
+right-hand sides as two real ones, names a singular system, and takes another backend.
+Every test runs with SuperLU and, where ``cholespy`` is installed, with CHOLMOD; without
+it the default falls back to SuperLU."""
 
 import numpy as np
 import pytest
@@ -9,7 +11,21 @@ import scipy.sparse as sp
 from disk_meshes import planar_disk
 from solver.errors import SolveError
 from solver.linear_beltrami_solver import LinearBeltramiSolver
-from solver.spd_factor import SPDFactor, geometric_order
+import solver.spd_factor as spd_factor
+from solver.spd_factor import Cholmod, SPDFactor, SuperLU, geometric_order
+
+try:
+    import cholespy  # noqa: F401
+    BACKENDS = [SuperLU, Cholmod]
+except ImportError:
+    BACKENDS = [SuperLU]
+
+
+@pytest.fixture(params=BACKENDS, ids=lambda b: b.__name__)
+def backend(request, monkeypatch):
+    """Each backend in turn, as the default every SPDFactor of the test uses."""
+    monkeypatch.setattr(spd_factor, "DEFAULT_BACKEND", request.param)
+    return request.param
 
 
 def _system(seed=0, shift=1e-3):
@@ -22,7 +38,7 @@ def _residual(A, x, b):
     return np.abs(A @ x - b).max() / np.abs(b).max()
 
 
-def test_solves_real_and_complex_right_hand_sides():
+def test_solves_real_and_complex_right_hand_sides(backend):
     A, _ = _system()
     rng = np.random.default_rng(0)
     f = SPDFactor(A)
@@ -40,7 +56,7 @@ def test_solves_real_and_complex_right_hand_sides():
     assert f.solve(Z).shape == Z.shape and _residual(A, f.solve(Z), Z) < 1e-10
 
 
-def test_a_given_order_and_a_refactor_in_it_solve_exactly():
+def test_a_given_order_and_a_refactor_in_it_solve_exactly(backend):
     A, uv = _system()
     order = np.random.default_rng(1).permutation(A.shape[0])
     f = SPDFactor(A, order)
@@ -51,16 +67,19 @@ def test_a_given_order_and_a_refactor_in_it_solve_exactly():
     assert g.order is order  # the order is reused, not recomputed
     assert _residual(A2, g.solve(b), b) < 1e-10
     # a factor in the backend's own order refactors in that order
+    # (CHOLMOD orders every factorisation itself: no order to keep)
     h = SPDFactor(A)
     assert h.order is None
     r = h.refactor(A2)
-    assert r.order is not None and np.array_equal(np.sort(r.order), np.arange(A.shape[0]))
+    if backend is SuperLU:
+        assert r.order is not None and np.array_equal(np.sort(r.order), np.arange(A.shape[0]))
+    else:
+        assert r.order is None
     assert _residual(A2, r.solve(b), b) < 1e-10
 
 
 def test_geometric_order_orders_every_copy_alike_and_the_tail_last(monkeypatch):
-    import solver.spd_factor as spd_factor
-
+    monkeypatch.setattr(spd_factor, "DEFAULT_BACKEND", SuperLU)
     A, uv = _system()
     N = A.shape[0]
     assert geometric_order(A, uv) is None  # below the threshold the backend orders
@@ -70,9 +89,20 @@ def test_geometric_order_orders_every_copy_alike_and_the_tail_last(monkeypatch):
     assert np.array_equal(np.sort(order), np.arange(2 * N + 5))
     assert np.array_equal(order[N:2 * N], order[:N] + N)
     assert np.array_equal(order[2 * N:], np.arange(2 * N, 2 * N + 5))
+    monkeypatch.setattr(spd_factor, "DEFAULT_BACKEND", Cholmod)
+    assert geometric_order(B, uv, copies=2) is None  # CHOLMOD orders every system itself
 
 
-def test_a_singular_system_is_named():
+def test_without_cholespy_the_default_is_superlu(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "cholespy", None)  # import cholespy raises ImportError
+    assert spd_factor._default_backend() is SuperLU
+    monkeypatch.undo()
+    assert spd_factor.DEFAULT_BACKEND is (Cholmod if Cholmod in BACKENDS else SuperLU)
+
+
+def test_a_singular_system_is_named(backend):
     A, _ = _system(shift=0.0)  # a stiffness matrix: constants in its kernel
     A = A.tolil()
     A[0, :] = 0
