@@ -9,6 +9,8 @@ from .validate import coerce_mesh
 
 # Points in a grid cell listing more faces than this go to the k-d tree instead.
 _GRID_CAP = 48
+#: Point-face pairs tested at once for the points of crowded cells.
+_CROWDED_PAIRS = 2_000_000
 
 
 class PointLocator:
@@ -53,6 +55,7 @@ class PointLocator:
         self._centroid = (A + uv[F[:, 1]] + uv[F[:, 2]]) / 3.0
         self._tree = None
         self._edges = None
+        self._snapper = None
         # Uniform grid: the faces whose bounding box meets each cell (CSR by cell).
         T = uv[F]
         lo = T.min(axis=(0, 1))
@@ -121,6 +124,29 @@ class PointLocator:
                 face[dense[ok]] = self._sub_ids[sf[ok]]
                 bary[dense[ok]] = sb[ok]
         pid = np.flatnonzero((cnt > 0) & (cnt <= _GRID_CAP) & on_grid)
+        self._cells(P, pid, pcell, cnt, face, bary)
+
+    def _crowded(self, P, todo, face, bary):
+        """Points ``todo`` in crowded grid cells that neither a finer grid nor the k-d
+        candidates placed (a large face beside many small ones): every face of their cell,
+        in chunks; returns those still not placed. (Else they fell through to a search of
+        all faces: the unfold stage at 298K faces, 6K such points, 40 s.)"""
+        pc = np.floor((P[todo] - self._lo) / self._h).astype(np.int64)
+        on_grid = np.all((pc >= 0) & (pc < self._g), axis=1)
+        pc = np.clip(pc, 0, self._g - 1)
+        pcell = np.zeros(len(P), dtype=np.int64)
+        pcell[todo] = pc[:, 0] * self._g[1] + pc[:, 1]
+        cnt = np.zeros(len(P), dtype=np.int64)
+        cnt[todo] = np.where(on_grid, self._counts[pcell[todo]], 0)
+        dense = todo[cnt[todo] > _GRID_CAP]
+        dense = dense[np.argsort(cnt[dense], kind="stable")]
+        per = np.cumsum(cnt[dense]) // _CROWDED_PAIRS
+        for chunk in np.split(dense, np.flatnonzero(np.diff(per)) + 1) if len(dense) else []:
+            self._cells(P, chunk, pcell, cnt, face, bary)
+        return todo[face[todo] < 0]
+
+    def _cells(self, P, pid, pcell, cnt, face, bary):
+        """Place the points ``pid`` in the first face of their grid cell that holds them."""
         c = cnt[pid]
         pair_pt = np.repeat(pid, c)
         off = np.arange(len(pair_pt)) - np.repeat(np.cumsum(c) - c, c)
@@ -175,6 +201,8 @@ class PointLocator:
             _, cand = self._tree.query(P[todo], k=min(k, m))
             todo = self._try(P, todo, np.asarray(cand).reshape(len(todo), -1), face, bary)
         if len(todo):
+            todo = self._crowded(P, todo, face, bary)
+        if len(todo):
             self._outside(P, todo, face, bary, dist)
         bary = np.clip(bary, 0.0, None)
         bary /= bary.sum(axis=1, keepdims=True)
@@ -208,7 +236,9 @@ class PointLocator:
             raise MeshError(
                 f"{len(todo)} points lie outside a triangulation without boundary, e.g. point "
                 f"{int(todo[0])} at {P[todo[0]].tolist()}")
-        fo, bo, do, outward = _snap_to_boundary(uv, F, E, P[todo])
+        if self._snapper is None:
+            self._snapper = _BoundarySnap(uv, F, E)
+        fo, bo, do, outward = self._snapper.snap(P[todo])
         inner = todo[(do > 0) & ~outward]
         for kk in sorted({min(64, m), min(512, m)}):
             if len(inner):
@@ -269,69 +299,89 @@ def _snap_to_boundary(uv, F, E, Q):
 
     Returns (face, bary, distance, outward): ``outward`` tells whether the point lies on the
     outer side of the boundary there (sign against the edge normal, or at a corner against
-    the sum of the two edge normals), i.e. outside the triangulation.
+    the sum of the two edge normals), i.e. outside the triangulation. One-off form of
+    :class:`_BoundarySnap`.
     """
-    # Face owning each directed boundary edge, and the corners of the edge in it.
-    m = len(F)
-    n = int(F.max()) + 1
-    ekey = np.concatenate([F[:, 0] * n + F[:, 1], F[:, 1] * n + F[:, 2], F[:, 2] * n + F[:, 0]])
-    order = np.argsort(ekey)
-    pos = order[np.searchsorted(ekey, E[:, 0] * n + E[:, 1], sorter=order)]
-    efaces = pos % m
-    ecorner = pos // m  # edge (c, c+1 mod 3) of the face
-    a = uv[E[:, 0]]
-    d = uv[E[:, 1]] - a
-    L2 = np.einsum("ij,ij->i", d, d)
-    L2[L2 == 0] = 1.0
-    # Candidate edges: nearest by midpoint, exact segment distance; enough candidates that
-    # an edge whose midpoint is farther than (best distance + half the longest edge) cannot win.
-    mid = a + 0.5 * d
-    half = 0.5 * float(np.sqrt(L2.max()))
-    from scipy.spatial import cKDTree  # imported here: scipy.spatial is slow to import
+    return _BoundarySnap(uv, F, E).snap(Q)
 
-    tree = cKDTree(mid)
-    k = min(8, len(E))
-    todo = np.arange(len(Q))
-    best_e = np.zeros(len(Q), dtype=np.int64)
-    best_t = np.zeros(len(Q))
-    best_d = np.full(len(Q), np.inf)
-    while len(todo):
-        dk, cand = tree.query(Q[todo], k=k)
-        dk = np.asarray(dk).reshape(len(todo), -1)
-        cand = np.asarray(cand).reshape(len(todo), -1)
-        t = np.einsum("qcj,qcj->qc", Q[todo][:, None, :] - a[cand], d[cand]) / L2[cand]
-        t = np.clip(t, 0.0, 1.0)
-        cp = a[cand] + t[..., None] * d[cand]
-        dd = np.linalg.norm(Q[todo][:, None, :] - cp, axis=2)
-        j = np.argmin(dd, axis=1)
-        rows = np.arange(len(todo))
-        best_e[todo] = cand[rows, j]
-        best_t[todo] = t[rows, j]
-        best_d[todo] = dd[rows, j]
-        if k >= len(E):
-            break
-        unsure = dk[:, -1] <= best_d[todo] + half
-        todo = todo[unsure]
-        k = min(k * 4, len(E))
-    face = efaces[best_e]
-    c = ecorner[best_e]
-    bary = np.zeros((len(Q), 3))
-    rows = np.arange(len(Q))
-    bary[rows, c] = 1.0 - best_t
-    bary[rows, (c + 1) % 3] = best_t
-    # Outward normals (the mesh is on the left of each edge), summed at corners.
-    nrm = np.c_[d[:, 1], -d[:, 0]] / np.sqrt(L2)[:, None]
-    by_end = np.full(n, -1, dtype=np.int64)
-    by_end[E[:, 1]] = np.arange(len(E))
-    by_start = np.full(n, -1, dtype=np.int64)
-    by_start[E[:, 0]] = np.arange(len(E))
-    N = nrm[best_e].copy()
-    at0 = best_t <= 0.0
-    at1 = best_t >= 1.0
-    prev = by_end[E[best_e[at0], 0]]
-    N[at0] += np.where((prev >= 0)[:, None], nrm[np.maximum(prev, 0)], 0.0)
-    nxt = by_start[E[best_e[at1], 1]]
-    N[at1] += np.where((nxt >= 0)[:, None], nrm[np.maximum(nxt, 0)], 0.0)
-    cp = a[best_e] + best_t[:, None] * d[best_e]
-    outward = np.einsum("ij,ij->i", Q - cp, N) > 0
-    return face, bary, best_d, outward
+
+class _BoundarySnap:
+    """The boundary edges E (k,2) of a planar triangulation, ready to snap points to:
+    the face and corner owning each edge, a k-d tree of the edge midpoints and the outward
+    normals, built once (a locator snaps again and again: the unfold stage calls it
+    hundreds of times, each a sort of all 3m face edges when it was built per call)."""
+
+    def __init__(self, uv, F, E):
+        m = len(F)
+        n = int(F.max()) + 1
+        ekey = np.concatenate([F[:, 0] * n + F[:, 1], F[:, 1] * n + F[:, 2], F[:, 2] * n + F[:, 0]])
+        order = np.argsort(ekey)
+        pos = order[np.searchsorted(ekey, E[:, 0] * n + E[:, 1], sorter=order)]
+        self.E = E
+        self.efaces = pos % m
+        self.ecorner = pos // m  # edge (c, c+1 mod 3) of the face
+        self.a = uv[E[:, 0]]
+        self.d = uv[E[:, 1]] - self.a
+        L2 = np.einsum("ij,ij->i", self.d, self.d)
+        L2[L2 == 0] = 1.0
+        self.L2 = L2
+        # Candidate edges: nearest by midpoint, exact segment distance; enough candidates that
+        # an edge whose midpoint is farther than (best distance + half the longest edge) cannot win.
+        self.half = 0.5 * float(np.sqrt(L2.max()))
+        from scipy.spatial import cKDTree  # imported here: scipy.spatial is slow to import
+
+        self.tree = cKDTree(self.a + 0.5 * self.d)
+        # Outward normals (the mesh is on the left of each edge), summed at corners.
+        self.nrm = np.c_[self.d[:, 1], -self.d[:, 0]] / np.sqrt(L2)[:, None]
+        self.by_end = np.full(n, -1, dtype=np.int64)
+        self.by_end[E[:, 1]] = np.arange(len(E))
+        self.by_start = np.full(n, -1, dtype=np.int64)
+        self.by_start[E[:, 0]] = np.arange(len(E))
+
+    def snap(self, Q):
+        """(face, bary, distance, outward) of the closest boundary point to each of Q (q,2)."""
+        best_e, best_t, best_d = self._closest(Q)
+        E, a, d, nrm = self.E, self.a, self.d, self.nrm
+        face = self.efaces[best_e]
+        c = self.ecorner[best_e]
+        bary = np.zeros((len(Q), 3))
+        rows = np.arange(len(Q))
+        bary[rows, c] = 1.0 - best_t
+        bary[rows, (c + 1) % 3] = best_t
+        N = nrm[best_e].copy()
+        at0 = best_t <= 0.0
+        at1 = best_t >= 1.0
+        prev = self.by_end[E[best_e[at0], 0]]
+        N[at0] += np.where((prev >= 0)[:, None], nrm[np.maximum(prev, 0)], 0.0)
+        nxt = self.by_start[E[best_e[at1], 1]]
+        N[at1] += np.where((nxt >= 0)[:, None], nrm[np.maximum(nxt, 0)], 0.0)
+        cp = a[best_e] + best_t[:, None] * d[best_e]
+        outward = np.einsum("ij,ij->i", Q - cp, N) > 0
+        return face, bary, best_d, outward
+
+    def _closest(self, Q):
+        a, d, L2, nE = self.a, self.d, self.L2, len(self.E)
+        k = min(8, nE)
+        todo = np.arange(len(Q))
+        best_e = np.zeros(len(Q), dtype=np.int64)
+        best_t = np.zeros(len(Q))
+        best_d = np.full(len(Q), np.inf)
+        while len(todo):
+            dk, cand = self.tree.query(Q[todo], k=k)
+            dk = np.asarray(dk).reshape(len(todo), -1)
+            cand = np.asarray(cand).reshape(len(todo), -1)
+            t = np.einsum("qcj,qcj->qc", Q[todo][:, None, :] - a[cand], d[cand]) / L2[cand]
+            t = np.clip(t, 0.0, 1.0)
+            cp = a[cand] + t[..., None] * d[cand]
+            dd = np.linalg.norm(Q[todo][:, None, :] - cp, axis=2)
+            j = np.argmin(dd, axis=1)
+            rows = np.arange(len(todo))
+            best_e[todo] = cand[rows, j]
+            best_t[todo] = t[rows, j]
+            best_d[todo] = dd[rows, j]
+            if k >= nE:
+                break
+            unsure = dk[:, -1] <= best_d[todo] + self.half
+            todo = todo[unsure]
+            k = min(k * 4, nE)
+        return best_e, best_t, best_d
