@@ -9,6 +9,8 @@ sparse Cholesky, through the ``cholespy`` package) where that is installed, else
 :class:`SuperLU`; :data:`DEFAULT_BACKEND` is the one chosen.
 """
 
+import importlib.util
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -83,11 +85,12 @@ class Cholmod:
 
 
 def _default_backend():
+    # Found, not imported: the import (tens of ms) waits for the first factorisation.
     try:
-        import cholespy  # noqa: F401
-    except ImportError:
-        return SuperLU
-    return Cholmod
+        found = importlib.util.find_spec("cholespy") is not None
+    except (ImportError, ValueError):
+        found = False
+    return Cholmod if found else SuperLU
 
 
 #: The backend :class:`SPDFactor` uses unless told: :class:`Cholmod` where ``cholespy`` is
