@@ -1,6 +1,7 @@
 """Registration benchmark: accuracy against the closest-point baseline, and speed.
 
-    python benchmarks/bench_register.py [--repeat 5] [--skip-298k] [--no-cli]
+    python benchmarks/bench_register.py [--repeat 5] [--sizes 18k,74k,298k,1.2m]
+        [--methods fit,teichmuller] [--skip-298k] [--no-cli] [--no-accuracy]
 
 Accuracy (each against the bar printed beside it):
 - ICT neutral -> ICT smiling identity (same triangulation, vertex i is vertex i): mean
@@ -10,14 +11,18 @@ Accuracy (each against the bar printed beside it):
 - ICT -> Surrey face and back (7 landmarks constrained): error on the other shared ibug
   points, relative to the target's outer-eye distance, ours and the baseline.
 
-Speed: the ICT pair, then the same surfaces 1-to-4 midpoint subdivided (original vertex
-ids kept, so the landmarks stay valid) to 74K and 298K faces: seconds per stage (median of
-``--repeat`` in-process runs, at most 3 at 298K) and the whole command
-``python -m solver register ...`` from process start to exit.
+Speed, per method (the default fit, and the Teichmueller map alone): the ICT pair, then the
+same surfaces 1-to-4 midpoint subdivided (original vertex ids kept, so the landmarks stay
+valid) to 74K, 298K and 1.2M faces: seconds per stage and the process's CPU time (median of
+``--repeat`` in-process runs, at most 3 at 298K and 1 at 1.2M), the whole command
+``python -m solver register ...`` from process start to exit (wall time, its CPU time and
+peak RSS), max and median |mu|, and the growth of each per 4x faces. On a shared machine
+the CPU time is the steadier figure.
 """
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -37,6 +42,7 @@ from solver.io.read_mesh import read_mesh  # noqa: E402
 from solver.subdivide import subdivide  # noqa: E402
 from solver.io.write_obj import write_obj  # noqa: E402
 from solver.register import register  # noqa: E402
+from solver import spd_factor  # noqa: E402
 
 
 def ict_pair():
@@ -102,32 +108,112 @@ def accuracy_cross(source="ict/ict_neutral_face.obj", target="sfm/sfm_mean.obj")
     return ours.mean(), theirs.mean()
 
 
-def time_stages(V_s, F_s, V_t, F_t, L, uv_t, repeat):
-    rows = []
+def time_stages(V_s, F_s, V_t, F_t, L, uv_t, method, repeat):
+    """Median seconds per stage over ``repeat`` in-process runs, the median CPU time, the last result."""
+    rows, cpu = [], []
     for _ in range(repeat):
-        reg = register(V_s, F_s, V_t, F_t, L, L, uv_t=uv_t)
+        c0 = time.process_time()
+        reg = register(V_s, F_s, V_t, F_t, L, L, uv_t=uv_t, method=method)
+        cpu.append(time.process_time() - c0)
         rows.append(reg.summary["seconds"])
     keys = list(rows[0])
-    return {k: float(np.median([r[k] for r in rows])) for k in keys}, reg
+    return {k: float(np.median([r[k] for r in rows])) for k in keys}, float(np.median(cpu)), reg
 
 
-def time_cli(src, tgt, lm, out, repeat):
+def time_cli(src, tgt, lm, out, method, repeat):
+    """Median (wall s, CPU s, peak RSS MiB) of ``python -m solver register`` from start to exit.
+
+    CPU time and peak RSS are the command process's own, from ``wait4`` (the forked
+    target-disk worker shares its pages at the fork; its own CPU is counted too, since the
+    command waits for it)."""
     cmd = [sys.executable, "-m", "solver", "register", str(src), str(tgt), "--source-landmarks", str(lm),
-           "--target-landmarks", str(lm), "--out", str(out), "--quiet"]
-    ts = []
+           "--target-landmarks", str(lm), "--method", method, "--out", str(out), "--quiet"]
+    runs = []
     for _ in range(repeat):
         t0 = time.perf_counter()
-        r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
-        ts.append(time.perf_counter() - t0)
-        if r.returncode != 0:
-            return None, r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"status {r.returncode}"
-    return float(np.median(ts)), None
+        with tempfile.TemporaryFile("w+") as err:
+            p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=err)
+            _, status, ru = os.wait4(p.pid, 0)
+            wall = time.perf_counter() - t0
+            p.returncode = os.waitstatus_to_exitcode(status)
+            if p.returncode != 0:
+                err.seek(0)
+                text = err.read().strip()
+                return None, text.splitlines()[-1] if text else f"status {p.returncode}"
+        runs.append((wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024))
+    return tuple(float(np.median([r[k] for r in runs])) for k in range(3)), None
+
+
+def ict_levels(n):
+    """The ICT pair and its 1-to-4 midpoint subdivisions, ``n`` meshes: 18.6K, 74K, 298K, 1.2M faces."""
+    s, t, L = ict_pair()
+    meshes = [(s.V, s.F, t.V, t.F, t.uv)]
+    for _ in range(n - 1):
+        Vs, Fs, Vt, Ft, uvt = meshes[-1]
+        a = subdivide(Vs, Fs)
+        b = subdivide(Vt, Ft, uvt)
+        meshes.append((a[0], a[1], b[0], b[1], b[2]))
+    return meshes, L
+
+
+def speed(levels, methods, repeat, cli):
+    """Per method: one row per mesh size (stages, in-process total and CPU, the command's
+    wall time, CPU time and peak RSS, |mu| and exactness), then the growth per 4x faces."""
+    meshes, L = ict_levels(max(levels) + 1)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        lm = tmp / "landmarks.json"
+        lm.write_text(json.dumps(L))
+        for method in methods:
+            print(f"method {method}")
+            results = []
+            for lev in levels:
+                Vs, Fs, Vt, Ft, uvt = meshes[lev]
+                rep = repeat if lev < 2 else min(repeat, 3 if lev == 2 else 1)  # 1.2M: minutes a run
+                sec, cpu, reg = time_stages(Vs, Fs, Vt, Ft, L, uvt, method, rep)
+                com = err = None
+                if cli:
+                    src, tgt = tmp / f"s{lev}.obj", tmp / f"t{lev}.obj"
+                    if lev == 0:
+                        src, tgt = DATA / "ict" / "ict_neutral_face.obj", DATA / "ict" / "ict_random00_seed2024_smile.obj"
+                    elif not src.exists():
+                        write_obj(src, Vs, Fs)
+                        write_obj(tgt, Vt, Ft, uvt)
+                    com, err = time_cli(src, tgt, lm, tmp / "r.npz", method, rep)
+                results.append((len(Fs), sec, cpu, com))
+                _print_row(len(Fs), rep, sec, cpu, com, err, reg)
+            _print_growth(results)
+
+
+def _print_row(faces, rep, sec, cpu, com, err, reg):
+    sm = reg.summary
+    mu = np.abs(reg.mu)
+    stages = ", ".join(f"{k} {v:.2f}" for k, v in sec.items() if k != "total")
+    line = (f"{faces:8d} faces ({'median of ' + str(rep) if rep > 1 else '1 run'}): {stages}; "
+            f"total {sec['total']:.2f} s in process ({cpu:.2f} s CPU)")
+    if com:
+        line += f"; command {com[0]:.2f} s start to exit ({com[1]:.2f} s CPU, peak RSS {com[2]:.0f} MiB)"
+    elif err:
+        line += f"; command failed: {err}"
+    print(line + f"  [max |mu| {mu.max():.4f}, median {np.median(mu):.4f}, flipped {sm['flipped_faces']}, "
+          f"landmark err {sm['landmark_error_relative']:.1g}, iterations {sm['iterations']}]", flush=True)
+
+
+def _print_growth(results):
+    for (f0, s0, c0, m0), (f1, s1, c1, m1) in zip(results, results[1:]):
+        line = f"  growth {f0} -> {f1} faces: in process {s1['total'] / s0['total']:.2f}x (CPU {c1 / c0:.2f}x)"
+        if m0 and m1:
+            line += f", command {m1[0] / m0[0]:.2f}x (CPU {m1[1] / m0[1]:.2f}x, peak RSS {m1[2] / m0[2]:.2f}x)"
+        print(line + "  (bar: at most 4.3x)")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--skip-298k", action="store_true")
+    ap.add_argument("--sizes", default="18k,74k,298k,1.2m",
+                    help="comma-separated among 18k, 74k, 298k, 1.2m (default: all four)")
+    ap.add_argument("--methods", default="fit,teichmuller", help="comma-separated (default: fit,teichmuller)")
+    ap.add_argument("--skip-298k", action="store_true", help="only 18k and 74k")
     ap.add_argument("--no-cli", action="store_true")
     ap.add_argument("--no-accuracy", action="store_true")
     args = ap.parse_args()
@@ -141,44 +227,13 @@ def main():
         accuracy_cross("sfm/sfm_mean.obj", "ict/ict_neutral_face.obj")
         accuracy_cross("sfm/sfm_random00_seed2024.obj", "ict/ict_random01_seed2024.obj")
         print()
-
-    s, t, L = ict_pair()
-    levels = [0, 1] if args.skip_298k else [0, 1, 2]
-    meshes = [(s.V, s.F, t.V, t.F, t.uv)]
-    for _ in range(max(levels)):
-        Vs, Fs, Vt, Ft, uvt = meshes[-1]
-        a = subdivide(Vs, Fs)
-        b = subdivide(Vt, Ft, uvt)
-        meshes.append((a[0], a[1], b[0], b[1], b[2]))
-    results = []
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        lm = tmp / "landmarks.json"
-        lm.write_text(json.dumps(L))
-        for lev in levels:
-            Vs, Fs, Vt, Ft, uvt = meshes[lev]
-            rep = args.repeat if lev < 2 else min(args.repeat, 3)  # a 298K run takes about a minute with its command
-            sec, reg = time_stages(Vs, Fs, Vt, Ft, L, uvt, rep)
-            cli = err = None
-            if not args.no_cli:
-                src, tgt = tmp / f"s{lev}.obj", tmp / f"t{lev}.obj"
-                if lev == 0:
-                    src, tgt = DATA / "ict" / "ict_neutral_face.obj", DATA / "ict" / "ict_random00_seed2024_smile.obj"
-                else:
-                    write_obj(src, Vs, Fs)
-                    write_obj(tgt, Vt, Ft, uvt)
-                cli, err = time_cli(src, tgt, lm, tmp / "r.npz", rep)
-            results.append((len(Fs), rep, sec, cli, err, reg.summary))
-            stages = ", ".join(f"{k} {v:.3f}" for k, v in sec.items() if k not in ("total",))
-            print(f"{len(Fs):7d} faces ({'median of ' + str(rep) if rep > 1 else '1 run'}): {stages}; "
-                  f"total {sec['total']:.2f} s in process"
-                  + ("" if args.no_cli else (f"; command {cli:.2f} s start to exit" if cli else f"; command failed: {err}"))
-                  + f"  [flipped {reg.summary['flipped_faces']}, landmark err {reg.summary['landmark_error_relative']:.1g},"
-                    f" iterations {reg.summary['iterations']}]", flush=True)
-    for (f0, _, s0, c0, _, _), (f1, _, s1, c1, _, _) in zip(results, results[1:]):
-        g = s1["total"] / s0["total"]
-        gc = f", command {c1 / c0:.2f}x" if c0 and c1 else ""
-        print(f"growth {f0} -> {f1} faces: in process {g:.2f}x{gc} (bar ~4.6x)")
+    names = ["18k", "74k", "298k", "1.2m"]
+    sizes = ["18k", "74k"] if args.skip_298k else args.sizes.split(",")
+    bad = [x for x in sizes if x not in names]
+    if bad:
+        ap.error(f"--sizes: unknown size {bad[0]!r} (choose among {', '.join(names)})")
+    print(f"SPD backend: {spd_factor.DEFAULT_BACKEND.__name__}; load average {os.getloadavg()[0]:.1f} at the start")
+    speed(sorted(names.index(x) for x in sizes), args.methods.split(","), args.repeat, not args.no_cli)
     return 0
 
 
