@@ -1,7 +1,7 @@
 """Registration benchmark: accuracy against the closest-point baseline, and speed.
 
     python benchmarks/bench_register.py [--repeat 5] [--sizes 18k,74k,298k,1.2m]
-        [--methods fit,teichmuller] [--skip-298k] [--no-cli] [--no-accuracy]
+        [--methods fit,teichmuller] [--skip-298k] [--no-accuracy]
 
 Accuracy (each against the bar printed beside it):
 - ICT neutral -> ICT smiling identity (same triangulation, vertex i is vertex i): mean
@@ -13,10 +13,10 @@ Accuracy (each against the bar printed beside it):
 
 Speed, per method (the default fit, and the Teichmueller map alone): the ICT pair, then the
 same surfaces 1-to-4 midpoint subdivided (original vertex ids kept, so the landmarks stay
-valid) to 74K, 298K and 1.2M faces: seconds per stage and the process's CPU time (median of
-``--repeat`` in-process runs, at most 3 at 298K and 1 at 1.2M), the whole command
-``python -m solver register ...`` from process start to exit (wall time, its CPU time and
-peak RSS), max and median |mu|, and the growth of each per 4x faces. On a shared machine
+valid) to 74K, 298K and 1.2M faces: the command ``python -m solver register ...`` from
+process start to exit (wall time, its CPU time and peak RSS; median of ``--repeat`` runs,
+at most 3 at 298K and 1 at 1.2M), its seconds per stage (from its ``--summary``), max and
+median |mu|, folds and landmark error, and the growth per 4x faces. On a shared machine
 the CPU time is the steadier figure.
 """
 
@@ -108,27 +108,18 @@ def accuracy_cross(source="ict/ict_neutral_face.obj", target="sfm/sfm_mean.obj")
     return ours.mean(), theirs.mean()
 
 
-def time_stages(V_s, F_s, V_t, F_t, L, uv_t, method, repeat):
-    """Median seconds per stage over ``repeat`` in-process runs, the median CPU time, the last result."""
-    rows, cpu = [], []
-    for _ in range(repeat):
-        c0 = time.process_time()
-        reg = register(V_s, F_s, V_t, F_t, L, L, uv_t=uv_t, method=method)
-        cpu.append(time.process_time() - c0)
-        rows.append(reg.summary["seconds"])
-    keys = list(rows[0])
-    return {k: float(np.median([r[k] for r in rows])) for k in keys}, float(np.median(cpu)), reg
+def time_cli(src, tgt, lm, tmp, method, repeat):
+    """``python -m solver register`` from start to exit, ``repeat`` times.
 
-
-def time_cli(src, tgt, lm, out, method, repeat):
-    """Median (wall s, CPU s, peak RSS MiB) of ``python -m solver register`` from start to exit.
-
-    CPU time and peak RSS are the command process's own, from ``wait4`` (the forked
-    target-disk worker shares its pages at the fork; its own CPU is counted too, since the
-    command waits for it)."""
+    Returns ({stage: median seconds, from its --summary}, (wall s, CPU s, peak RSS MiB)
+    medians, the last summary with ``mu_median`` from its RESULT.npz), or (None, error
+    line, None). CPU time and peak RSS are the command process's own, from ``wait4``: its
+    CPU time includes the forked target-disk worker's (the command waits for it); the
+    worker's pages, shared at the fork, are not in the peak RSS."""
+    out, summ = tmp / "r.npz", tmp / "r.json"
     cmd = [sys.executable, "-m", "solver", "register", str(src), str(tgt), "--source-landmarks", str(lm),
-           "--target-landmarks", str(lm), "--method", method, "--out", str(out), "--quiet"]
-    runs = []
+           "--target-landmarks", str(lm), "--method", method, "--out", str(out), "--summary", str(summ), "--quiet"]
+    runs, stages = [], []
     for _ in range(repeat):
         t0 = time.perf_counter()
         with tempfile.TemporaryFile("w+") as err:
@@ -139,9 +130,13 @@ def time_cli(src, tgt, lm, out, method, repeat):
             if p.returncode != 0:
                 err.seek(0)
                 text = err.read().strip()
-                return None, text.splitlines()[-1] if text else f"status {p.returncode}"
+                return None, text.splitlines()[-1] if text else f"status {p.returncode}", None
         runs.append((wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024))
-    return tuple(float(np.median([r[k] for r in runs])) for k in range(3)), None
+        summary = json.loads(summ.read_text())
+        stages.append(summary["seconds"])
+    summary["mu_median"] = float(np.median(np.abs(np.load(out)["mu"])))
+    sec = {k: float(np.median([r[k] for r in stages])) for k in stages[0]}
+    return sec, tuple(float(np.median([r[k] for r in runs])) for k in range(3)), summary
 
 
 def ict_levels(n):
@@ -156,9 +151,9 @@ def ict_levels(n):
     return meshes, L
 
 
-def speed(levels, methods, repeat, cli):
-    """Per method: one row per mesh size (stages, in-process total and CPU, the command's
-    wall time, CPU time and peak RSS, |mu| and exactness), then the growth per 4x faces."""
+def speed(levels, methods, repeat):
+    """Per method: one row per mesh size (the command's stages, wall time, CPU time and peak
+    RSS, |mu| and exactness), then the growth per 4x faces."""
     meshes, L = ict_levels(max(levels) + 1)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -170,41 +165,33 @@ def speed(levels, methods, repeat, cli):
             for lev in levels:
                 Vs, Fs, Vt, Ft, uvt = meshes[lev]
                 rep = repeat if lev < 2 else min(repeat, 3 if lev == 2 else 1)  # 1.2M: minutes a run
-                sec, cpu, reg = time_stages(Vs, Fs, Vt, Ft, L, uvt, method, rep)
-                com = err = None
-                if cli:
-                    src, tgt = tmp / f"s{lev}.obj", tmp / f"t{lev}.obj"
-                    if lev == 0:
-                        src, tgt = DATA / "ict" / "ict_neutral_face.obj", DATA / "ict" / "ict_random00_seed2024_smile.obj"
-                    elif not src.exists():
-                        write_obj(src, Vs, Fs)
-                        write_obj(tgt, Vt, Ft, uvt)
-                    com, err = time_cli(src, tgt, lm, tmp / "r.npz", method, rep)
-                results.append((len(Fs), sec, cpu, com))
-                _print_row(len(Fs), rep, sec, cpu, com, err, reg)
+                src, tgt = tmp / f"s{lev}.obj", tmp / f"t{lev}.obj"
+                if lev == 0:
+                    src, tgt = DATA / "ict" / "ict_neutral_face.obj", DATA / "ict" / "ict_random00_seed2024_smile.obj"
+                elif not src.exists():
+                    write_obj(src, Vs, Fs)
+                    write_obj(tgt, Vt, Ft, uvt)
+                sec, com, sm = time_cli(src, tgt, lm, tmp, method, rep)
+                if sec is None:
+                    print(f"{len(Fs):8d} faces: command failed: {com}", flush=True)
+                    continue
+                results.append((len(Fs), com))
+                _print_row(len(Fs), rep, sec, com, sm)
             _print_growth(results)
 
 
-def _print_row(faces, rep, sec, cpu, com, err, reg):
-    sm = reg.summary
-    mu = np.abs(reg.mu)
+def _print_row(faces, rep, sec, com, sm):
     stages = ", ".join(f"{k} {v:.2f}" for k, v in sec.items() if k != "total")
-    line = (f"{faces:8d} faces ({'median of ' + str(rep) if rep > 1 else '1 run'}): {stages}; "
-            f"total {sec['total']:.2f} s in process ({cpu:.2f} s CPU)")
-    if com:
-        line += f"; command {com[0]:.2f} s start to exit ({com[1]:.2f} s CPU, peak RSS {com[2]:.0f} MiB)"
-    elif err:
-        line += f"; command failed: {err}"
-    print(line + f"  [max |mu| {mu.max():.4f}, median {np.median(mu):.4f}, flipped {sm['flipped_faces']}, "
-          f"landmark err {sm['landmark_error_relative']:.1g}, iterations {sm['iterations']}]", flush=True)
+    print(f"{faces:8d} faces ({'median of ' + str(rep) if rep > 1 else '1 run'}): command {com[0]:.2f} s start to exit "
+          f"({com[1]:.2f} s CPU, peak RSS {com[2]:.0f} MiB); stages: {stages}; total {sec['total']:.2f} s "
+          f"[max |mu| {sm['mu_max']:.4f}, median {sm['mu_median']:.4f}, flipped {sm['flipped_faces']}, "
+          f"surface folds {sm['surface_folds']}, landmark err {sm['landmark_error_relative']:.1g}]", flush=True)
 
 
 def _print_growth(results):
-    for (f0, s0, c0, m0), (f1, s1, c1, m1) in zip(results, results[1:]):
-        line = f"  growth {f0} -> {f1} faces: in process {s1['total'] / s0['total']:.2f}x (CPU {c1 / c0:.2f}x)"
-        if m0 and m1:
-            line += f", command {m1[0] / m0[0]:.2f}x (CPU {m1[1] / m0[1]:.2f}x, peak RSS {m1[2] / m0[2]:.2f}x)"
-        print(line + "  (bar: at most 4.3x)")
+    for (f0, m0), (f1, m1) in zip(results, results[1:]):
+        print(f"  growth {f0} -> {f1} faces: command {m1[0] / m0[0]:.2f}x (CPU {m1[1] / m0[1]:.2f}x, "
+              f"peak RSS {m1[2] / m0[2]:.2f}x)  (bar: at most 4.3x)")
 
 
 def main():
@@ -214,7 +201,6 @@ def main():
                     help="comma-separated among 18k, 74k, 298k, 1.2m (default: all four)")
     ap.add_argument("--methods", default="fit,teichmuller", help="comma-separated (default: fit,teichmuller)")
     ap.add_argument("--skip-298k", action="store_true", help="only 18k and 74k")
-    ap.add_argument("--no-cli", action="store_true")
     ap.add_argument("--no-accuracy", action="store_true")
     args = ap.parse_args()
     if not DATA.is_dir():
@@ -233,7 +219,7 @@ def main():
     if bad:
         ap.error(f"--sizes: unknown size {bad[0]!r} (choose among {', '.join(names)})")
     print(f"SPD backend: {spd_factor.DEFAULT_BACKEND.__name__}; load average {os.getloadavg()[0]:.1f} at the start")
-    speed(sorted(names.index(x) for x in sizes), args.methods.split(","), args.repeat, not args.no_cli)
+    speed(sorted(names.index(x) for x in sizes), args.methods.split(","), args.repeat)
     return 0
 
 
