@@ -108,30 +108,42 @@ def accuracy_cross(source="ict/ict_neutral_face.obj", target="sfm/sfm_mean.obj")
     return ours.mean(), theirs.mean()
 
 
+# Runs argv[1:] in a forked child and prints [exit status, wall s, CPU s, peak RSS KiB] (wait4).
+# A small launcher forks it, because Linux carries the peak RSS of the process that
+# starts a command across exec (this benchmark holds every mesh: 384 MiB at the start).
+_LAUNCH = """import json, os, sys, time
+t0 = time.perf_counter()
+pid = os.fork()
+if pid == 0:
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 1)
+    os.execv(sys.argv[1], sys.argv[1:])
+_, st, ru = os.wait4(pid, 0)
+print(json.dumps([os.waitstatus_to_exitcode(st), time.perf_counter() - t0, ru.ru_utime + ru.ru_stime,
+                  ru.ru_maxrss]))
+"""
+
+
 def time_cli(src, tgt, lm, tmp, method, repeat):
     """``python -m solver register`` from start to exit, ``repeat`` times.
 
     Returns ({stage: median seconds, from its --summary}, (wall s, CPU s, peak RSS MiB)
     medians, the last summary with ``mu_median`` from its RESULT.npz), or (None, error
-    line, None). CPU time and peak RSS are the command process's own, from ``wait4``: its
-    CPU time includes the forked target-disk worker's (the command waits for it); the
-    worker's pages, shared at the fork, are not in the peak RSS."""
+    line, None). CPU time and peak RSS are the command process's own, from ``wait4`` in a
+    launcher (``_LAUNCH``): its CPU time includes the forked target-disk worker's (the
+    command waits for it); the peak RSS is the command's (a launcher of 10-20 MiB is its
+    floor)."""
     out, summ = tmp / "r.npz", tmp / "r.json"
     cmd = [sys.executable, "-m", "solver", "register", str(src), str(tgt), "--source-landmarks", str(lm),
            "--target-landmarks", str(lm), "--method", method, "--out", str(out), "--summary", str(summ), "--quiet"]
     runs, stages = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        with tempfile.TemporaryFile("w+") as err:
-            p = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=err)
-            _, status, ru = os.wait4(p.pid, 0)
-            wall = time.perf_counter() - t0
-            p.returncode = os.waitstatus_to_exitcode(status)
-            if p.returncode != 0:
-                err.seek(0)
-                text = err.read().strip()
-                return None, text.splitlines()[-1] if text else f"status {p.returncode}", None
-        runs.append((wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024))
+        r = subprocess.run([sys.executable, "-c", _LAUNCH, *cmd], cwd=REPO, capture_output=True, text=True)
+        status, wall, cpu, rss = json.loads(r.stdout.strip().splitlines()[-1])
+        if status != 0:
+            text = r.stderr.strip()
+            return None, text.splitlines()[-1] if text else f"status {status}", None
+        runs.append((wall, cpu, rss / 1024))
         summary = json.loads(summ.read_text())
         stages.append(summary["seconds"])
     summary["mu_median"] = float(np.median(np.abs(np.load(out)["mu"])))
