@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test bench bench-peers clean
+.PHONY: demo test bench bench-peers fit-picture clean
 
 $(VENV)/.runtime: requirements.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -23,6 +23,11 @@ $(VENV)/.test: $(VENV)/.blender requirements-test.txt
 demo: $(VENV)/.blender
 	$(PY) scripts/demo.py --out out/demo --docs docs/images
 	$(PY) scripts/demo_blender.py --demo out/demo --docs docs/images
+
+# The README's fit picture (docs/images/fit_vs_teichmuller.jpg): ICT's neutral face wearing the
+# Surrey face's UV grid through the Teichmueller map and through the fit (needs ../shared/data).
+fit-picture: $(VENV)/.blender
+	$(PY) scripts/fit_picture.py --docs docs/images
 
 test: $(VENV)/.test
 	$(PY) -m pytest -q tests
