@@ -12,8 +12,9 @@ Runs in the project's environment. For every pair of ``benchmarks/pairs.py``:
 and prints one table: the error at the scored points (mean, median, 90th percentile, in
 units of the target's outer-eye distance: ``pairs.score``), flipped and degenerate
 triangles and the share of the target covered twice or more (``pairs.quality``), the
-landmark error relative to the target's diagonal, and wall-clock seconds (ours and the
-baseline: median of ``--repeat`` runs here; the peers: median of theirs). The two pairs the
+landmark error relative to the target's diagonal, and seconds, wall clock and CPU (ours and
+the baseline: medians of ``--repeat`` runs here; the peers: medians of theirs; CPU time
+counts every thread and the registration's worker process, ``pairs.timed``). The two pairs the
 methods are tuned on are marked ``tuned``, the others ``held out``. The table also goes to
 ``out/bench/fit.json``.
 
@@ -24,9 +25,7 @@ Usage: ``make bench-peers`` (peers first, then this), or alone::
 
 import argparse
 import json
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -42,31 +41,22 @@ from solver.register import METHODS  # noqa: E402
 
 PEERS_DIR = pairs.REPO / "out" / "bench" / "peers"
 PEER_ORDER = ("meshmonk", "meshmonk_rigid", "meshmonk_face", "amberg", "sumner")
-COLUMNS = ("mean", "median", "p90", "flipped", "degenerate", "covered2", "landmark", "seconds")
-
-
-def timed(fn, repeat):
-    """(result of the last run, median wall-clock seconds of ``repeat`` runs)."""
-    runs = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        runs.append(time.perf_counter() - t0)
-    return out, statistics.median(runs)
+COLUMNS = ("mean", "median", "p90", "flipped", "degenerate", "covered2", "landmark", "seconds", "cpu_seconds")
 
 
 def results(pair, repeat):
-    """(name, positions, seconds, extra) for every method measured on a loaded pair."""
+    """(name, positions, clock, extra) for every method measured on a loaded pair; clock:
+    ``seconds`` and ``cpu_seconds`` (medians, :func:`pairs.timed`)."""
     s, t = pair.source, pair.target
     for method in METHODS:
-        reg, sec = timed(lambda: solver.register(s.V, s.F, t.V, t.F, pair.landmarks_s, pair.landmarks_t,
-                                                 method=method), repeat)
-        yield method, reg.positions, sec, {"surface_folds": reg.summary["surface_folds"]}
+        reg, clock = pairs.timed(lambda: solver.register(s.V, s.F, t.V, t.F, pair.landmarks_s,
+                                                         pair.landmarks_t, method=method), repeat)
+        yield method, reg.positions, clock, {"surface_folds": reg.summary["surface_folds"]}
     names = sorted(set(pair.landmarks_s) & set(pair.landmarks_t))
     lm_s = s.V[[pair.landmarks_s[n] for n in names]]
     lm_t = t.V[[pair.landmarks_t[n] for n in names]]
-    P, sec = timed(lambda: closest_point_baseline(s.V, t.V, t.F, lm_s, lm_t), repeat)
-    yield "baseline", P, sec, {}
+    P, clock = pairs.timed(lambda: closest_point_baseline(s.V, t.V, t.F, lm_s, lm_t), repeat)
+    yield "baseline", P, clock, {}
     for peer in PEER_ORDER:
         path = PEERS_DIR / f"{pair.name}_{peer}.npz"
         if not path.exists():
@@ -74,20 +64,23 @@ def results(pair, repeat):
         with np.load(path) as d:
             if d["faces"].shape != s.F.shape or not np.array_equal(d["faces"], s.F):
                 raise SystemExit(f"{path}: its source faces are not those of pair {pair.name}; rerun bench_peers.py")
-            yield peer, np.asarray(d["positions"], dtype=np.float64), float(d["seconds"]), {}
+            clock = {"seconds": float(d["seconds"]),
+                     "cpu_seconds": float(d["cpu_seconds"]) if "cpu_seconds" in d else float("nan")}
+            yield peer, np.asarray(d["positions"], dtype=np.float64), clock, {}
 
 
 def measure(name, repeat):
     pair = pairs.load_pair(name)
     uv_t = solver.disk_conformal_map(pair.target.V, pair.target.F)
     rows = []
-    for method, P, sec, extra in results(pair, repeat):
+    for method, P, clock, extra in results(pair, repeat):
         e, q = pairs.score(pair, P), pairs.quality(pair, P, uv_t)
         if "surface_folds" in extra and extra["surface_folds"] != q["flipped"]:
             print(f"  note: {method} summary surface_folds {extra['surface_folds']} != measured {q['flipped']}")
         rows.append({"method": method, "mean": e["mean"], "median": e["median"], "p90": e["p90"],
                      "flipped": q["flipped"], "degenerate": q["degenerate"], "covered2": q["covered_twice"],
-                     "landmark": q["landmark_error"], "off_surface": q["off_surface"], "seconds": sec})
+                     "landmark": q["landmark_error"], "off_surface": q["off_surface"],
+                     "seconds": clock["seconds"], "cpu_seconds": clock["cpu_seconds"]})
     return pair, rows
 
 
@@ -97,10 +90,11 @@ def print_table(pair, rows):
     print(f"\n{pair.name} ({kind}): {p.source} -> {p.target}, {len(pair.source.F)} -> {len(pair.target.F)} faces, "
           f"{len(pair.scored_s)} scored points ({p.scored}); errors in outer-eye units")
     print(f"{'method':15s} {'mean':>7s} {'median':>7s} {'p90':>7s} {'flipped':>8s} {'degen':>6s} "
-          f"{'cover2':>7s} {'landmark':>9s} {'seconds':>8s}")
+          f"{'cover2':>7s} {'landmark':>9s} {'seconds':>8s} {'cpu':>7s}")
     for r in rows:
         print(f"{r['method']:15s} {r['mean']:7.3f} {r['median']:7.3f} {r['p90']:7.3f} {r['flipped']:8d} "
-              f"{r['degenerate']:6d} {100 * r['covered2']:6.2f}% {r['landmark']:9.1e} {r['seconds']:8.2f}")
+              f"{r['degenerate']:6d} {100 * r['covered2']:6.2f}% {r['landmark']:9.1e} {r['seconds']:8.2f} "
+              f"{r['cpu_seconds']:7.2f}")
 
 
 def main(argv=None):
@@ -121,7 +115,7 @@ def main(argv=None):
     tmp.write_text(json.dumps(table, indent=1))
     tmp.replace(out)
     print(f"\n(cover2: share of the target's area covered twice or more; landmark: largest landmark error "
-          f"over the target's diagonal; seconds: median wall clock)  -> {out.relative_to(pairs.REPO)}")
+          f"over the target's diagonal; seconds, cpu: medians of wall clock and CPU time)  -> {out.relative_to(pairs.REPO)}")
 
 
 if __name__ == "__main__":

@@ -5,9 +5,9 @@ MeshMonk and trimesh, never dependencies of the project), so it imports nothing 
 ``solver/``: meshes are read with trimesh (vertex and face order kept as in the file),
 pairs and landmarks come from ``benchmarks/pairs.py``. For every pair of ``pairs.PAIRS``
 and every peer it writes ``out/bench/peers/<pair>_<peer>.npz`` with ``positions`` (n_s,3),
-where each source vertex lands in the target's coordinates, ``seconds`` (the median of
-``--repeat`` wall-clock runs, reading excluded), ``runs`` (every run's seconds) and the
-source's ``faces``; ``benchmarks/bench_fit.py`` scores them beside ours.
+where each source vertex lands in the target's coordinates, ``seconds`` and ``cpu_seconds``
+(the medians of ``--repeat`` runs' wall clock and CPU time, every thread counted, reading
+excluded: ``pairs.timed``), ``runs`` (every run's pair) and the source's ``faces``; ``benchmarks/bench_fit.py`` scores them beside ours.
 
 The peers, each as its authors recommend for faces, started from the similarity that
 brings the source's landmarks onto the target's (Umeyama), the initialisation both
@@ -34,9 +34,7 @@ Usage (normally through ``make bench-peers``)::
 """
 
 import argparse
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -127,17 +125,14 @@ def main(argv=None):
         (V_s, F_s), (V_t, F_t) = read_obj(pair.source), read_obj(pair.target)
         L_s, L_t = pairs.landmarks_of(pair.source), pairs.landmarks_of(pair.target)
         for peer in args.peers:
-            runs = []
-            for _ in range(args.repeat):
-                t0 = time.perf_counter()
-                P = run(peer, V_s, F_s, V_t, F_t, L_s, L_t)
-                runs.append(time.perf_counter() - t0)
+            P, clock = pairs.timed(lambda: run(peer, V_s, F_s, V_t, F_t, L_s, L_t), args.repeat)
             path = OUT / f"{name}_{peer}.npz"
             tmp = path.with_name(path.stem + ".tmp.npz")
-            np.savez(tmp, positions=P, seconds=statistics.median(runs), runs=np.array(runs), faces=F_s)
+            np.savez(tmp, positions=P, seconds=clock["seconds"], cpu_seconds=clock["cpu_seconds"],
+                     runs=np.array(clock["runs"]), faces=F_s)
             tmp.replace(path)
-            print(f"{name:13s} {peer:15s} {statistics.median(runs):7.2f} s  -> {path.relative_to(pairs.REPO)}",
-                  flush=True)
+            print(f"{name:13s} {peer:15s} {clock['seconds']:7.2f} s (CPU {clock['cpu_seconds']:6.2f} s)  -> "
+                  f"{path.relative_to(pairs.REPO)}", flush=True)
 
 
 if __name__ == "__main__":

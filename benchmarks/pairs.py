@@ -10,8 +10,8 @@ points whose true partners are known:
 - ``vertices``: the two meshes share their triangulation (ICT identities and
   expressions, SFM identities), so source vertex i's true partner is target vertex i;
   every vertex is scored.
-- ``ibug``: ICT and SFM faces, scored on the ibug points defined on both
-  (``ict_sfm_ibug_common.json``) that are not constrained as landmarks.
+- ``ibug``: faces of different models (ICT, SFM, MediaPipe), scored on the ibug 68 points
+  defined on both (:func:`ibug_points`) that are not constrained as landmarks.
 
 Errors are distances in units of the target's outer-eye distance (the sets use different
 units and scales).
@@ -21,15 +21,27 @@ to the surfaces, from nothing but where each source vertex lands: flipped triang
 (:func:`flipped_triangles`, the judgement of the registration's ``surface_folds``),
 degenerate triangles (:func:`degenerate_triangles`), the share of the target covered twice
 or more (:func:`covered_twice`) and the landmark error (:func:`landmark_error`).
+:func:`timed` is every benchmark's clock (wall and CPU).
 
-The MediaPipe face is not a pair: besides the seven landmarks, the only point it names
-with a partner on ICT or SFM is the chin (``mediapipe_landmarks.json``: ``chin`` 152,
-ICT's 966, SFM's 33; its ``forehead_top`` has none), and that lies on the MediaPipe
-mesh's boundary, where every method's answer is decided by how it treats the boundary:
-one such point cannot rank methods.
+The MediaPipe face (vertex i is MediaPipe's face landmark i) names no ibug points, but its
+lip contours (MediaPipe's ``face_mesh_connections.py``: outer lips 61, 185, 40, 39, 37, 0,
+267, ..., 291, ..., 17, ...; inner lips 78, 191, 80, 81, 82, 13, 312, ..., 308, ..., 14,
+...) define six of them exactly: where each contour crosses the midline (0, 17, 13, 14:
+ibug 52, 58, 63, 67, the top and bottom of the lips and the inner edges of both lips) and
+the inner contour's corners (78, 308: ibug 61, 65; its outer corners 61, 291 are the
+landmarks). Those six are :data:`MEDIAPIPE_IBUG`. Its other named points do not serve:
+the chin (152, ibug 9) and ``forehead_top`` lie on its boundary, where every method's
+answer is decided by how it treats the boundary, and the nose base (2, "noseBottom") sits
+between the columella's foot and the philtrum (ICT's ibug 34 is the deepest point between
+nose and lip, MediaPipe's 164), half a centimetre apart, as large as the errors ranked.
+Six points along the lips make a narrow score: the pair ranks how methods place the lips,
+nothing else.
 """
 
 import json
+import os
+import statistics
+import time
 from pathlib import Path
 from typing import NamedTuple
 
@@ -52,7 +64,14 @@ PAIRS = {
     "ict_identity": Pair("ict/ict_neutral_face.obj", "ict/ict_random01_seed2024.obj", "vertices", True),
     "sfm_identity": Pair("sfm/sfm_random00_seed2024.obj", "sfm/sfm_mean.obj", "vertices", True),
     "sfm_ict": Pair("sfm/sfm_mean.obj", "ict/ict_random00_seed2024.obj", "ibug", True),
+    "ict_mediapipe": Pair("ict/ict_neutral_face.obj", "mediapipe/canonical_face_model.obj", "ibug", True),
 }
+
+#: ibug 68 number (1-based) -> MediaPipe face vertex, from MediaPipe's lip contours (above).
+MEDIAPIPE_IBUG = {52: 0, 58: 17, 61: 78, 63: 13, 65: 308, 67: 14}
+#: Where the shared data keeps each face set's ibug points: (file, key).
+IBUG_FILES = {"ict": ("ict/ict_landmarks.json", "landmarks68_multipie_0based"),
+              "sfm": ("sfm/sfm_landmarks.json", "ibug68_to_sfm_vertex_0based")}
 
 
 class LoadedPair(NamedTuple):
@@ -83,14 +102,51 @@ def load_pair(name):
             raise ValueError(f"pair {name}: 'vertices' needs one triangulation, got {len(s.V)} and {len(t.V)}")
         ps = pt = np.arange(len(s.V))
     else:
-        sa, sb = pair.source.split("/")[0], pair.target.split("/")[0]  # 'ict' or 'sfm'
-        common = json.loads((DATA / "ict_sfm_ibug_common.json").read_text())["pairs"]
-        fixed = set(L_s.values())
-        kept = [(v[sa], v[sb]) for _, v in sorted(common.items(), key=lambda kv: int(kv[0])) if v[sa] not in fixed]
-        ps = np.array([a for a, _ in kept])
-        pt = np.array([b for _, b in kept])
+        ps, pt = ibug_partners(pair.source, pair.target, L_s)
     eye = float(np.linalg.norm(t.V[L_t["right_eye_outer"]] - t.V[L_t["left_eye_outer"]]))
     return LoadedPair(name, s, t, L_s, L_t, ps, pt, eye)
+
+
+def ibug_points(rel):
+    """``{ibug number (1-based): vertex id}`` of a shared face (any file of the ICT, SFM or
+    MediaPipe sets, by its folder); ``{}`` for other meshes."""
+    which = Path(rel).parts[0] if not Path(rel).is_absolute() else None
+    if which == "mediapipe":
+        return dict(MEDIAPIPE_IBUG)
+    if which not in IBUG_FILES:
+        return {}
+    path, key = IBUG_FILES[which]
+    ids = json.loads((DATA / path).read_text())[key]
+    if isinstance(ids, list):
+        return {i + 1: int(v) for i, v in enumerate(ids)}
+    return {int(k): int(v) for k, v in ids.items()}
+
+
+def ibug_partners(rel_s, rel_t, landmarks_s):
+    """The ibug points both faces have, but for the source's landmarks: (k,) source vertex
+    ids and (k,) their partners on the target, in ibug order."""
+    a, b = ibug_points(rel_s), ibug_points(rel_t)
+    fixed = set(landmarks_s.values())
+    kept = [(a[k], b[k]) for k in sorted(set(a) & set(b)) if a[k] not in fixed]
+    return np.array([v for v, _ in kept], dtype=np.int64), np.array([v for _, v in kept], dtype=np.int64)
+
+
+def timed(fn, repeat):
+    """Run ``fn`` ``repeat`` times: (its last result, a dict of ``seconds`` and ``cpu_seconds``,
+    the medians of the runs' wall clock and CPU time, and ``runs``: every run's pair).
+
+    CPU time is this process's user and system time and that of the child processes it has
+    waited for (the registration's forked worker), summed over all threads: on a machine
+    others share it is the steadier of the two.
+    """
+    runs = []
+    for _ in range(repeat):
+        c0, t0 = os.times(), time.perf_counter()
+        out = fn()
+        t1, c1 = time.perf_counter(), os.times()
+        runs.append((t1 - t0, sum(c1[:4]) - sum(c0[:4])))
+    return out, {"seconds": statistics.median(r[0] for r in runs),
+                 "cpu_seconds": statistics.median(r[1] for r in runs), "runs": runs}
 
 
 def score(pair, positions):

@@ -6,10 +6,11 @@ Teichmueller map and through the fit, side by side, with the mouth and nose zoom
 
 Meshes are paths, or paths under ``../shared/data``; each has its ``<mesh>.landmarks.json``
 beside it, and the target has UVs. The texture is ``scripts/demo.py``'s checkerboard in the
-target's UVs (a coloured dot at each landmark) with, when the target is an ICT or Surrey
-face, the target's own ibug contours drawn into it in red: its lip line, nostril base, eyes,
-brows and nose bridge. Through a registration that follows the surfaces those red lines
-land on the source's own lips, nostrils and eyes.
+target's UVs with, when the target is a shared ICT or Surrey face, the target's own ibug
+contours (``benchmarks/pairs.py``'s ``ibug_points``) drawn into it in red: its lip line,
+nostril base, eyes, brows and nose bridge. Through a registration that follows the surfaces
+those red lines land on the source's own lips, nostrils and eyes, which are drawn over the
+source's panels in yellow when the source is such a face too.
 
 In the ``bpy`` module with the add-on enabled from this checkout: the target and two copies
 of the source are imported, ``bpy.ops.lcd.register`` maps one copy with
@@ -34,11 +35,13 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO.parent / "shared" / "data"
+sys.path.insert(0, str(REPO / "benchmarks"))
 sys.path.insert(0, str(REPO / "scripts"))
 sys.path.insert(0, str(REPO))
 
 import demo  # noqa: E402  (scripts/demo.py: the checkerboard, save_png)
 import demo_blender  # noqa: E402  (import_face, textured_material, soft_lights, cycles_settings, docs_copy)
+import pairs  # noqa: E402  (benchmarks/pairs.py: the shared faces' ibug points)
 from enable_addon import enable_addon  # noqa: E402
 from solver.io.read_mesh import read_mesh  # noqa: E402
 from solver.io.write_outputs import write_outputs  # noqa: E402
@@ -49,9 +52,6 @@ METHODS = (("TEICHMULLER", "Teichmueller map"), ("FIT", "fit (the default)"))
 IBUG_CONTOURS = (list(range(18, 23)), list(range(23, 28)), list(range(28, 32)), list(range(32, 37)),
                  list(range(37, 43)) + [37], list(range(43, 49)) + [43], list(range(49, 61)) + [49],
                  list(range(61, 69)) + [61])
-#: Where the shared data keeps the ibug points of a face set: (file, key).
-IBUG_FILES = {"ict": ("ict/ict_landmarks.json", "landmarks68_multipie_0based"),
-              "sfm": ("sfm/sfm_landmarks.json", "ibug68_to_sfm_vertex_0based")}
 SKETCH_RGB = (0.86, 0.05, 0.08)
 OUTLINE_RGB = (1.0, 0.84, 0.0)
 #: The camera looks up at the faces by this angle (radians), so the nostrils show.
@@ -75,19 +75,18 @@ def read_face(path):
     return read_mesh(path), json.loads(lm.read_text())
 
 
-def ibug_vertices(path):
-    """{ibug number: vertex id} of a shared ICT or Surrey face, else {}."""
+def shared_name(path):
+    """The path of a mesh under the shared data folder, or None."""
     try:
-        which = path.resolve().relative_to(DATA.resolve()).parts[0]
+        return str(path.resolve().relative_to(DATA.resolve()))
     except ValueError:
-        return {}
-    if which not in IBUG_FILES:
-        return {}
-    rel, key = IBUG_FILES[which]
-    ids = json.loads((DATA / rel).read_text())[key]
-    if isinstance(ids, list):
-        return {i + 1: int(v) for i, v in enumerate(ids)}
-    return {int(k): int(v) for k, v in ids.items()}
+        return None
+
+
+def ibug_vertices(path):
+    """{ibug number: vertex id} of a shared ICT, Surrey or MediaPipe face, else {}."""
+    rel = shared_name(path)
+    return pairs.ibug_points(rel) if rel else {}
 
 
 def vertex_uv(mesh):
@@ -117,13 +116,14 @@ def grid_texture(mesh, ibug, size=2048, squares=24):
 
 def ibug_scores(src_path, tgt_path, L_s, V_t, L_t, positions):
     """Mean distance (target outer-eye units) from the source's ibug points' images to the
-    target's, at the ibug points both faces have that are not landmarks; None if none."""
-    a, b = ibug_vertices(src_path), ibug_vertices(tgt_path)
-    fixed = set(L_s.values())
-    common = [(a[k], b[k]) for k in sorted(set(a) & set(b)) if a[k] not in fixed]
-    if not common:
+    target's, at the ibug points both faces have that are not landmarks (as
+    ``benchmarks/pairs.py`` scores its pairs); None if there are none."""
+    rel_s, rel_t = shared_name(src_path), shared_name(tgt_path)
+    if not rel_s or not rel_t:
         return None
-    s, t = np.array(common).T
+    s, t = pairs.ibug_partners(rel_s, rel_t, L_s)
+    if not len(s):
+        return None
     eye = np.linalg.norm(V_t[L_t["right_eye_outer"]] - V_t[L_t["left_eye_outer"]])
     d = np.linalg.norm(positions[s] - V_t[t], axis=1) / eye
     return {"points": len(d), "mean": float(d.mean())}
@@ -207,8 +207,11 @@ def render_to(path):
     return path
 
 
-def blender_panels(args, src_path, tgt_path, texture_png, out):
-    """Register, dress, render; returns (panel PNG paths, scores, seconds)."""
+def register_both(src_path, tgt_path, texture_png):
+    """Import the target and a copy of the source per method, register each copy with its
+    method (``lcd.register``) and dress all in the texture: the copies through their
+    ``LCD_Transfer`` UVs, the target through its own. Returns (target, {method: copy},
+    {method: seconds})."""
     import bpy
 
     bpy.ops.wm.read_homefile(use_empty=True)
@@ -278,9 +281,14 @@ def shoot(args, tgt, copies, L_s, L_t, out):
 
 
 def contours(ibug, xy):
-    """The ibug contours through the points ``xy`` (n,2) of their vertices: a list of (k,2)."""
+    """The ibug contours through the points ``xy`` (n,2) of their vertices: a list of (k,2).
+
+    A contour is drawn through the points the face has when it has at least three in four
+    of them (the Surrey face lacks the inner mouth corners); with fewer its line would not
+    follow the feature (the MediaPipe face's six lip points).
+    """
     lines = [[ibug[k] for k in c if k in ibug] for c in IBUG_CONTOURS]
-    return [xy[ids] for ids in lines if len(ids) > 1]
+    return [xy[ids] for ids, c in zip(lines, IBUG_CONTOURS) if len(ids) > 1 and len(ids) >= 0.75 * len(c)]
 
 
 # --- the picture -----------------------------------------------------------------------
@@ -372,7 +380,7 @@ def main(argv=None):
 
     with tempfile.TemporaryDirectory() as tmp:
         enable_addon(tmp, "lcd_fit_picture")
-        tgt, copies, seconds = blender_panels(args, src_path, tgt_path, texture_png, out)
+        tgt, copies, seconds = register_both(src_path, tgt_path, texture_png)
         # the shape keys hold the morph in the source's mesh coordinates: the files' axes, as mt.V
         scores = {m: ibug_scores(src_path, tgt_path, L_s, mt.V, L_t, morphed(o)) for m, o in copies.items()}
         t1, c1 = time.perf_counter(), time.process_time()

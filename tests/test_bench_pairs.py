@@ -105,3 +105,28 @@ def test_closest_points_with_a_few_long_fan_faces_match_brute_force():
     assert np.allclose(dist, d.min(axis=1), atol=1e-12)
     assert np.allclose(np.linalg.norm(P - Q, axis=1), dist, atol=1e-12)
     assert np.any(face >= len(F) - len(rim) + 1)  # some points are closest to the fan
+
+
+@needs_data
+def test_ibug_points_of_each_face_set_and_the_mediapipe_pair():
+    import json
+
+    common = json.loads((DATA / "ict_sfm_ibug_common.json").read_text())["pairs"]
+    ict, sfm = pairs.ibug_points("ict/ict_neutral_face.obj"), pairs.ibug_points("sfm/sfm_mean.obj")
+    assert len(ict) == 68 and len(sfm) == 50 and sorted(set(ict) & set(sfm)) == sorted(map(int, common))
+    assert all(ict[int(k)] == v["ict"] and sfm[int(k)] == v["sfm"] for k, v in common.items())
+    assert pairs.ibug_points("scans/lps_face_R2.5.obj") == {}
+    # MediaPipe's six lip points: the four midline ones on its mirror plane, from top to
+    # bottom upper lip, its inner edge, the lower lip's inner edge, the lower lip; the inner
+    # corners mirrored, inside the outer corners (the landmarks) and on the mouth's line.
+    pair = pairs.load_pair("ict_mediapipe")
+    mp, L = pair.target.V, pair.landmarks_t
+    ids = pairs.MEDIAPIPE_IBUG
+    mid = mp[[ids[52], ids[63], ids[67], ids[58]]]
+    assert np.all(mid[:, 0] == 0.0) and np.all(np.diff(mid[:, 1]) < 0)
+    right, left = mp[ids[61]], mp[ids[65]]
+    assert right[0] == -left[0] and mp[L["mouth_right"]][0] < right[0] < 0
+    assert abs(right[1] - mp[L["mouth_right"]][1]) < 0.2 * abs(mid[0, 1] - mid[3, 1])
+    # scored: the six, less none (none is a landmark), against ICT's same six
+    assert len(pair.scored_t) == 6 and set(pair.scored_t) == set(ids.values())
+    assert list(pair.scored_s) == [ict[k] for k in sorted(ids)]
