@@ -50,9 +50,11 @@ $(PEERS_VENV)/.peers: benchmarks/requirements-peers.txt
 	$(PEERS_VENV)/bin/python -m pip install --quiet -r benchmarks/requirements-peers.txt
 	@touch $@
 
+# BENCH_ARGS goes to both, e.g. make bench-peers BENCH_ARGS="--pairs ict_smile --repeat 1".
+BENCH_ARGS ?=
 bench-peers: $(PEERS_VENV)/.peers $(VENV)/.runtime
-	$(PEERS_VENV)/bin/python benchmarks/bench_peers.py
-	$(PY) benchmarks/bench_fit.py
+	$(PEERS_VENV)/bin/python benchmarks/bench_peers.py $(BENCH_ARGS)
+	$(PY) benchmarks/bench_fit.py $(BENCH_ARGS)
 
 clean:
 	rm -rf out build dist
