@@ -97,6 +97,34 @@ def print_table(pair, rows):
               f"{r['cpu_seconds']:7.2f}")
 
 
+def summary_tables(table):
+    """The tables of benchmarks/README.md as Markdown lines: one row per method, one column
+    per pair; ``mean (flipped / covered twice)``, then ``landmark error; degenerate``, then
+    ``wall / CPU`` seconds."""
+    names = list(table)
+    methods = list(dict.fromkeys(r["method"] for t in table.values() for r in t["rows"]))
+    cell = {(n, r["method"]): r for n in names for r in table[n]["rows"]}
+    head = "| method | " + " | ".join(f"{n} ({'held out' if table[n]['held_out'] else 'tuned'})"
+                                     for n in names) + " |"
+    rule = "|---" * (len(names) + 1) + "|"
+
+    def err(r):
+        return f"{r['mean']:.3f} ({r['flipped']} / {100 * r['covered2']:.1f}%)"
+
+    def marks(r):
+        return f"{r['landmark']:.0e}; {r['degenerate']}"
+
+    def sec(r):
+        return f"{r['seconds']:.1f} / {r['cpu_seconds']:.1f}"
+
+    lines = []
+    for fmt in (err, marks, sec):
+        lines += ["", head, rule]
+        lines += ["| " + m + " | " + " | ".join(fmt(cell[n, m]) if (n, m) in cell else "" for n in names) + " |"
+                  for m in methods]
+    return lines
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--pairs", nargs="+", default=list(pairs.PAIRS), choices=list(pairs.PAIRS))
@@ -114,6 +142,7 @@ def main(argv=None):
     tmp = out.with_suffix(".tmp")
     tmp.write_text(json.dumps(table, indent=1))
     tmp.replace(out)
+    print("\n".join(summary_tables(table)))
     print(f"\n(cover2: share of the target's area covered twice or more; landmark: largest landmark error "
           f"over the target's diagonal; seconds, cpu: medians of wall clock and CPU time)  -> {out.relative_to(pairs.REPO)}")
 
