@@ -23,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from .landmarks import _closest_point_bary
+from .closest_points import closest_point_barycentric
 
 #: Registered vertices within this many times (gap + piece radius) of a carried piece's
 #: centre fit its motion (gap: the piece's distance to the registered surface).
@@ -211,7 +211,7 @@ def closest_points(V, F, Q, k=1):
     f = cand.ravel()
     A, B, C = V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]
     q = np.repeat(Q, width, axis=0)
-    bary = _closest_point_bary(q, A, B, C)
+    bary = closest_point_barycentric(q, A, B, C)
     P = bary[:, :1] * A + bary[:, 1:2] * B + bary[:, 2:] * C
     d2 = ((P - q) ** 2).sum(axis=1).reshape(len(Q), width)
     best = np.argmin(d2, axis=1)

@@ -38,6 +38,7 @@ scale (:func:`fit_scale`: from the similarity fit of the landmarks).
 import numpy as np
 
 from .errors import MeshError
+from .similarity import similarity
 
 
 def transfer_offsets(F_t, target_face, target_bary, D_t):
@@ -133,7 +134,7 @@ def transfer_shape_keys(V_s, V_t, F_t, target_face, target_bary, keys, *, scale=
         raise MeshError(f"scale must be a positive number, got {scale}")
     relative = dict(relative or {})
     names = list(keys)
-    order = _relative_order(names, relative)
+    order = relative_order(names, relative)
     D = np.empty((len(names), len(V_t), 3))
     for i, name in enumerate(names):
         X = np.asarray(keys[name], dtype=np.float64)
@@ -147,14 +148,16 @@ def transfer_shape_keys(V_s, V_t, F_t, target_face, target_bary, keys, *, scale=
         D[i] = X - (V_t if ref is None else np.asarray(keys[ref], dtype=np.float64))
     D_s = scale * transfer_offsets(F_t, target_face, target_bary, D)
     out = {}
-    for i in order:
-        ref = relative.get(names[i])
-        out[names[i]] = (V_s if ref is None else out[ref]) + D_s[i]
+    index = {name: i for i, name in enumerate(names)}
+    for name in order:
+        ref = relative.get(name)
+        out[name] = (V_s if ref is None else out[ref]) + D_s[index[name]]
     return {name: out[name] for name in names}
 
 
 def fit_scale(P_s, P_t):
-    """Scale of the least-squares similarity taking points ``P_s`` onto ``P_t`` (Umeyama 1991).
+    """Scale of the least-squares similarity taking points ``P_s`` onto ``P_t``
+    (:func:`solver.similarity.similarity`, Umeyama 1991).
 
     The ``scale`` to give :func:`transfer_shape_keys` when the two meshes are in different
     units: ``1 / fit_scale(landmarks_s, landmarks_t)`` source units per target unit.
@@ -173,25 +176,35 @@ def fit_scale(P_s, P_t):
     if P_s.shape != P_t.shape or P_s.ndim != 2 or P_s.shape[1] != 3 or len(P_s) < 2:
         raise MeshError(f"matching points must be two (k,3) arrays with k >= 2, got shapes "
                         f"{P_s.shape} and {P_t.shape}")
-    xs = P_s - P_s.mean(axis=0)
-    xt = P_t - P_t.mean(axis=0)
-    var = float((xs ** 2).sum())
-    if var <= 0:
+    if not np.any(P_s != P_s[0]):
         raise MeshError("the matching points all coincide; no scale can be fitted")
-    U, S, Vt = np.linalg.svd(xt.T @ xs)
-    d = np.ones(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        d[2] = -1.0
-    return float((S * d).sum() / var)
+    return similarity(P_s, P_t)[0]
 
 
-def _relative_order(names, relative):
-    """Indices of ``names`` ordered so that every key comes after the key it is relative to."""
-    index = {n: i for i, n in enumerate(names)}
+def relative_order(names, relative):
+    """``names`` ordered so that every key comes after the key it is relative to (the order
+    to compute, or to create, relative shape keys in).
+
+    Parameters
+    ----------
+    names : sequence of str
+    relative : dict of str -> str or None
+        ``relative[name]``: the key ``name`` is relative to (None or absent: the basis).
+
+    Returns
+    -------
+    list of str
+
+    Raises
+    ------
+    MeshError
+        A relative key for an unknown name, to an unknown key, or a cycle.
+    """
+    known = set(names)
     for name, ref in relative.items():
-        if name not in index:
+        if name not in known:
             raise MeshError(f"relative key given for '{name}', which is not among the keys")
-        if ref is not None and ref not in index:
+        if ref is not None and ref not in known:
             raise MeshError(f"key '{name}' is relative to '{ref}', which is not among the keys "
                             f"(give the basis as None)")
     order, state = [], {}
@@ -206,5 +219,5 @@ def _relative_order(names, relative):
             raise MeshError(f"relative keys form a cycle through '{node}'")
         for n in reversed(chain):
             state[n] = "done"
-            order.append(index[n])
+            order.append(n)
     return order
