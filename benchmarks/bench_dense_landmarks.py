@@ -1,4 +1,4 @@
-"""Dense landmark sets: registrations with tens to hundreds of landmarks (issue 14).
+"""Dense landmark sets: registrations with tens to hundreds of landmarks, as face detectors give.
 
     python benchmarks/bench_dense_landmarks.py [--repeat 3] [--cases ibug50,ibug68,fps150]
 
@@ -15,7 +15,7 @@ Each with ``--method`` (default teichmuller, the landmark map itself):
 - ``fps150``: the same pair through 150 vertices spread over the face by farthest-point
   sampling (Euclidean, from the nose tip; boundary vertices and hole-fan hubs excluded).
 
-Bars (issue 14): ibug50 and ibug68 under 3 s, fps150 under 10 s.
+Bars: ibug50 and ibug68 under 3 s, fps150 under 10 s.
 """
 
 import argparse

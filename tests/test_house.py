@@ -124,7 +124,7 @@ FACTORISATIONS = {"splu", "spsolve", "factorized", "cholesky", "spilu"}
 #: changes the ICT pair's source disk by 1e-8 (the iterations after it amplify the other
 #: rounding), so moving them is a change of results for their modules' owners to make and
 #: measure, not a refactor; the list only shrinks.
-DIRECT_SOLVES = {"solver/carry.py", "solver/disk_conformal_map.py", "solver/fit.py", "solver/pieces.py"}
+DIRECT_SOLVES = {"solver/carry.py", "solver/fit.py", "solver/pieces.py"}
 
 
 def factorisations(folder, root=REPO):
