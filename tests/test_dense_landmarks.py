@@ -11,7 +11,7 @@ from disk_meshes import planar_disk
 from helpers import DATA, shared_mesh
 from solver.beltrami_coefficient import signed_areas
 from solver.boundary_loop import boundary_loop
-from solver.landmark_map import _Landmarks, _n_stages, _warp, landmark_map
+from solver.landmark_map import LandmarkConstraints, _n_stages, _warp, landmark_map
 from solver.register import register
 from tolerances import CIRCLE, FLOAT
 
@@ -36,7 +36,7 @@ def test_warp_moves_close_landmarks_as_one_without_folding():
     z = uv[:, 0] + 1j * uv[:, 1]
     grid = (np.arange(8)[:, None] * 0.03 + 1j * np.arange(5)[None, :] * 0.03).ravel() - 0.1 - 0.06j
     b = np.array([int(np.argmin(np.abs(z - g))) for g in grid])
-    L = _Landmarks(uv, F, b, boundary_loop(F))
+    L = LandmarkConstraints(uv, F, b, boundary_loop(F))
     q = z[b] + 0.06
     out = _warp(uv, L, np.c_[q.real, q.imag])
     assert np.all(signed_areas(out, F) > 0)
