@@ -74,10 +74,10 @@ from typing import NamedTuple, Optional
 import numpy as np
 import scipy.sparse as sp
 
-from .beltrami_coefficient import beltrami_coefficient, signed_areas
+from .beltrami_coefficient import beltrami_coefficient, disk_map_problem, signed_areas
 from .boundary_loop import boundary_loop
 from .closest_points import ClosestPoints
-from .landmark_map import _Landmarks, _fold_free
+from .landmark_map import LandmarkConstraints
 from .landmarks import landmark_positions
 from .linear_beltrami_solver import LinearBeltramiSolver
 from .locate_points import PointLocator
@@ -249,7 +249,7 @@ class FitSolver:
         if self.w0.shape != self.uv_s.shape:
             raise ValueError(f"w0 must be {self.uv_s.shape}, got shape {self.w0.shape}")
         self.bnd = boundary_loop(self.F_s)
-        self.lm = _Landmarks(self.uv_s, self.F_s, list(b_s), self.bnd)
+        self.lm = LandmarkConstraints(self.uv_s, self.F_s, list(b_s), self.bnd)
         self.q = landmark_positions(list(b_t), self.uv_t, self.F_t)
         self.lm_target = landmark_positions(list(b_t), self.V_t, self.F_t)
         P = landmark_positions(list(b_s), self.V_s, self.F_s)
@@ -509,7 +509,7 @@ class FitSolver:
             trial = np.where(folded, mu_prev, np.where(bad, 0.9 * _cap(trial, MAX_MU), trial))
             seen |= bad
         exact = np.abs(self.lm.image(w[:, 0] + 1j * w[:, 1]) - (self.q[:, 0] + 1j * self.q[:, 1])).max() <= LANDMARK_DISK
-        if bad.any() or not exact or not _fold_free(w, self.F_s, self.bnd):
+        if bad.any() or not exact or disk_map_problem(w, self.F_s, self.bnd) is not None:
             return None, bad
         return w, None
 

@@ -94,8 +94,8 @@ class LandmarkMap:
     converged: bool = True
 
 
-class _Landmarks:
-    """Landmarks as constraints of the Beltrami solve.
+class LandmarkConstraints:
+    """Landmarks as constraints of the Beltrami solve (shared by the landmark map and the fit).
 
     A vertex landmark is a Dirichlet vertex. A point inside a face is held exactly by
     tying one corner of its face to the other two (`w_e = (q - b_1 w_1 - b_2 w_2) / b_e`),
@@ -244,7 +244,7 @@ class LandmarkMapSolver:
 
     Attributes
     ----------
-    landmarks : _Landmarks
+    landmarks : LandmarkConstraints
         The landmark constraints (``image(z)`` gives their images under a map ``z``).
     q : (k,) complex128
         The targets.
@@ -263,7 +263,7 @@ class LandmarkMapSolver:
         self.uv, self.F, bc = _check_inputs(uv, F, b, bc)
         self.bc = bc
         self.bnd = boundary_loop(self.F)
-        self.landmarks = _Landmarks(self.uv, self.F, b, self.bnd)
+        self.landmarks = LandmarkConstraints(self.uv, self.F, b, self.bnd)
         self.q = bc[:, 0] + 1j * bc[:, 1]
         _distinct(self.landmarks.p, "landmarks")
         _distinct(self.q, "targets")
