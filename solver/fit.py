@@ -7,18 +7,22 @@ source point goes to. The fit takes that from a free template, as non-rigid ICP 
 keeps the map itself in the space the paper models:
 
 1. **Template** (a viscoelastic non-rigid ICP, after MeshMonk, White et al., Sci. Rep. 9,
-   2019): the source, similarity-aligned on the landmarks, is pulled towards the target by
-   a force field (each template point towards the affinity-weighted average of its nearest
-   target points in position and normal, weighted by how well the normals agree) that is
-   smoothed by repeated neighbour averaging, and its accumulated displacement is smoothed
-   the same way ("viscous" and "elastic" smoothing). The number of averaging rounds, the
-   stiffness, decreases geometrically over the iterations, and the template is fitted in
-   layers of growing resolution (voxel subsets of the source, the displacement carried to
-   the rest by inverse-distance weights), each layer's displacement measured from where
-   the previous layer left the template. After every update a smooth correction (Gaussian
+   2019): the source, similarity-aligned on the landmarks, is pulled towards the target,
+   each template point towards the affinity-weighted average of its nearest target points
+   in position and normal (the source's rim towards the closest point of the target's
+   rim), weighted by how well the normals agree and by an inlier weight that falls with
+   the distance as the iterations go on. The pulls first move a global affine part of the
+   displacement (a weighted least-squares affine step, as affine ICP takes); the rest of
+   each pull is smoothed by repeated neighbour averaging and added to the rest of the
+   displacement, which is smoothed the same way ("viscous" and "elastic" smoothing), so
+   the smoothing resists bending only. The number of averaging rounds, the stiffness,
+   decreases geometrically over the iterations, and the template is fitted in layers of
+   growing resolution (voxel subsets of the source, the displacement carried to the rest
+   by inverse-distance weights), each layer's displacement measured from where the
+   previous layer left the template. After every update a smooth correction (Gaussian
    bumps centred on the landmarks) puts the template's landmarks exactly on the target's.
 2. **Projection** (after each layer): each template vertex's closest target point gives
-   a target-disk position `t_i`; the disk map follows them by the linear Beltrami solve
+   a target-disk position `t_i`; the map pulled towards them is the linear Beltrami solve
    of the Teichmueller coefficient with a pull `sum c_i |f_i - t_i|^2`
    (:meth:`LinearBeltramiSolver.solve`, landmarks exact, boundary sliding on the circle),
    where the confidence `c_i` is 0 for parts with no counterpart: template vertices far
@@ -28,10 +32,13 @@ keeps the map itself in the space the paper models:
    around those faces are solved again by the linear Beltrami system for the capped
    coefficient (the hole fans filled conformally), the rest held (the idea of Lam and Lui's
    quasi-conformal hybrid registration, SIAM J. Imaging Sci. 7(4), 2014: move the
-   coefficient, rebuild the map). A level's map is kept only if it is fold-free,
-   landmark-exact, within ``MAX_MU + MU_SLACK`` and folds over on the target surface no
-   more often than the start; a fold-free PL map is the linear Beltrami solution for its
-   own coefficient (docs/math.md section 11), so every kept map is in the paper's space.
+   coefficient, rebuild the map). The level's map then moves from the current one towards
+   that map along the straight path between them (the boundary along the circle) as far
+   as it stays valid: fold-free, landmark-exact, within ``MAX_MU + MU_SLACK``, folding
+   over on the target surface no more often than the start; where it stops short, the
+   pull is dropped around the faces that stopped it and the map pulled again. Every map
+   passed through is valid; a fold-free PL map is the linear Beltrami solution for its
+   own coefficient (docs/math.md section 11), so every one is in the paper's space.
 
 Tried and measured on benchmarks/pairs.py (error in target outer-eye distances, mean over
 the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; Teichmueller
@@ -61,10 +68,24 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   level by level (sfm_ict 0.044 -> 0.058). A global rebuild from the capped coefficient,
   damped towards the current one where it folds: the same errors, 3-5x the time (74K faces,
   15 s of projection), and at 74K more surface folds than the start.
-- Chosen (this module): 0.029 / 0.042 / 0.018 / 0.012 / 0.044, surface folds 14 / 16 / 3 /
-  1 / 19 (Teichmueller 15 / 16 / 9 / 3 / 21). On ict_sfm no level is kept: each folds over
-  on the target more often than the Teichmueller map (25 against 16, about half of them in
-  the hole fans); without that rule it reaches 0.030.
+- The previous version of this module (smoothing of the whole displacement, a level kept
+  whole or not at all): 0.029 / 0.042 / 0.018 / 0.012 / 0.044; on ict_sfm no level was
+  kept (each folded over on the target more often than the Teichmueller map). Tried since,
+  on the two tuned pairs: the affine part of the displacement left out of the elastic
+  smoothing (ict_smile 0.029 -> 0.018) but accumulated as the smoothing's own, so that the
+  shear the landmarks ask for reaches the rim (a bumpy disk whose rim stays put: 0.65 mean
+  edges off, the Teichmueller map's error); as its own affine ICP step instead: 0.014 and
+  0.21 edges. Inlier weights from the median distance alone (``k = 4`` throughout): ict_sfm
+  0.032, ict_smile 0.045 (its periphery starts far off); MeshMonk's flags (no pull to the
+  target's rim), normalised (weighted-average) force smoothing, inlier weights from a
+  fixed share of the landmarks' radius or the local median: each worse on one of the two.
+  The projection: a level kept only whole, or taken back to the previous map around new
+  folds (ramped over a few rings): ict_sfm 0.035, levels 2-3 still failing, their pulled
+  maps folding where the ICT neck and nostrils, which SFM lacks, meet trusted points; the
+  straight-path line search above: 0.027-0.029, every level moving.
+- Chosen (this module): 0.014 / 0.029 / 0.014 / 0.012 / 0.043 (held-out pairs as they
+  came), surface folds before the unfold stage 9 / 16 / 9 / 1 / 18 (Teichmueller 15 / 16 /
+  9 / 3 / 21).
 """
 
 import time
@@ -126,16 +147,23 @@ MAX_MU = 0.95
 #: The faces of the pulled map that fold or exceed ``MAX_MU`` are re-solved on patches
 #: grown by these many rings of faces in turn (the rest of the map held); a coefficient
 #: re-solved on a patch may exceed the bound by ``MU_SLACK`` (the discrete solve follows
-#: its coefficient only that closely). Where that fails the pull is dropped around the
-#: trouble (``REPAIR_RINGS``) and the map pulled again, ``EASES`` times; after the blends
-#: below the level keeps the previous map.
+#: its coefficient only that closely).
 UNTANGLE_RINGS = (2, 4, 8, 16)
 MU_SLACK = 0.02
-EASES = 2
-REPAIR_RINGS = 2
-#: ... and then the maps part of the way (these shares) from the current map to the
-#: pulled one are tried.
-BLENDS = (0.5, 0.25)
+#: Inlier weights of the correspondences: ``exp(-d^2 / (2 k median(d^2)))`` with ``k``
+#: falling geometrically from ``INLIER_START`` to ``INLIER_END`` over the iterations: at
+#: first every point pulls (the template has to travel), at the end a point much farther
+#: from its correspondence than the rest (a neck, ears, a nostril the target lacks) barely
+#: pulls (measured: ict_sfm template 0.050 -> 0.036, ict_smile unchanged; a constant
+#: ``k = 4`` gives ict_sfm 0.032 but leaves the periphery of ict_smile behind, 0.050).
+INLIER_START = 1000.0
+INLIER_END = 4.0
+#: The projection's steps: at most ``DESCENT_ROUNDS`` pulls, each followed as far along
+#: the straight path from the current map as these shares allow (the first that gives a
+#: valid map), the pull dropped within ``DESCENT_RINGS`` rings of the faces that stopped it.
+DESCENT_ROUNDS = 4
+LINE_STEPS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.12, 0.06)
+DESCENT_RINGS = 2
 #: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation
 #: (74K faces: 25 steps, 3 factorisations and 133 steps in all, 7.0 s; 60 steps, 1 and 377,
 #: 8.3 s).
@@ -211,6 +239,7 @@ class _Layer(NamedTuple):
     avg: sp.csr_matrix  # (K,K) neighbour averaging
     normals_avg: Optional[sp.csr_matrix]  # (K,K) normal smoothing of a coarse layer, or None
     lm_pos: np.ndarray  # (k,3) rows of idx holding each landmark's corners
+    rim: np.ndarray  # (r,) rows of idx on the source's boundary
 
 
 class FitSolver:
@@ -280,6 +309,10 @@ class FitSolver:
         on_bnd = np.zeros(len(self.V_t), bool)
         on_bnd[boundary_loop(self.F_t)] = True
         self.no_surface_t = hole_fans(self.V_t, self.F_t) | on_bnd[self.F_t].any(axis=1)
+        loop = boundary_loop(self.F_t)
+        self.rim_a, self.rim_b = self.V_t[loop], self.V_t[np.roll(loop, -1)]
+        self.rim_na, self.rim_nb = self.N_t[loop], self.N_t[np.roll(loop, -1)]
+        self.rim_tree = cKDTree((self.rim_a + self.rim_b) / 2)
 
     def _setup_source(self):
         n, m = len(self.V_s), len(self.F_s)
@@ -312,7 +345,8 @@ class FitSolver:
             nb6 = nb[:, :min(6, nb.shape[1])]
             normals_avg = sp.csr_matrix((np.ones(nb6.size), (np.repeat(np.arange(K), nb6.shape[1]), nb6.ravel())),
                                         shape=(K, K))
-        return _Layer(idx, avg, normals_avg, np.searchsorted(idx, self.lm_corners))
+        rim = np.flatnonzero(np.isin(idx, self.bnd))
+        return _Layer(idx, avg, normals_avg, np.searchsorted(idx, self.lm_corners), rim)
 
     # --- the iteration -----------------------------------------------------------------
     def smoothing_schedule(self):
@@ -335,10 +369,12 @@ class FitSolver:
             spread = self._spread(layer, template)
             base = template
             D = np.zeros((len(layer.idx), 3))
+            self._affine = np.zeros_like(D)
             bumps = self._landmark_bumps(layer, base)
             start_rounds = rounds[min(it, ITERATIONS - 1)]
             for _ in range(per if li < len(self.layers) - 1 else ITERATIONS - it):
-                D, dist = self._template_step(layer, base, D, spread, bumps, rounds[it])
+                D, dist = self._template_step(layer, base, D, spread, bumps, rounds[it],
+                                              it / max(ITERATIONS - 1, 1))
                 it += 1
                 yield FitState(li + 1, len(self.layers), it, ITERATIONS, rounds[it - 1], dist, w,
                                f"fit: level {li + 1}/{len(self.layers)}, iteration {it}/{ITERATIONS}")
@@ -410,9 +446,21 @@ class FitSolver:
         Phi = np.einsum("kc,kcj->kj", self.lm_bary, G[layer.lm_pos])
         return G, np.linalg.inv(Phi + 1e-12 * np.eye(k)), P
 
-    def _template_step(self, layer, base, D, spread, bumps, rounds):
-        """One viscoelastic update of the layer's displacement ``D`` (K,3); returns it and
-        the mean distance from the template to its correspondences."""
+    def _template_step(self, layer, base, D, spread, bumps, rounds, progress):
+        """One update of the layer's displacement ``D`` (K,3) at ``progress`` (0 at the
+        first iteration, 1 at the last); returns it and the mean distance from the
+        template to its correspondences.
+
+        The displacement is an affine part ``self._affine`` (K,3) plus a viscoelastic rest.
+        Each point's pull (towards its correspondence, weighted by normal agreement and
+        the inlier weight) first moves the affine part by the weighted least-squares affine
+        map of the pulls (a step of affine ICP); what the affine map does not explain is
+        smoothed by ``rounds`` rounds of neighbour averaging and added to the rest, which
+        is then smoothed the same way ("viscous" and "elastic"). The smoothing so resists
+        bending only, never a global change of size, shear or position (which a one-sided
+        average at the mesh's rim would pull back every round), and it keeps what only the
+        landmarks ask for local (measured: ict_smile 0.029 -> 0.014).
+        """
         idx = layer.idx
         full = base + spread @ D
         nv = _vertex_normals(full, self.F_s, self.incidence)[idx]
@@ -420,9 +468,19 @@ class FitSolver:
             nv = _unit(layer.normals_avg @ nv)
         v = base[idx] + D
         y, ny = self._correspondences(v, nv)
-        weight = np.einsum("ij,ij->i", nv, ny) / 2 + 0.5
-        force = _smooth(layer.avg, weight[:, None] * (y - v), rounds)  # viscous
-        D = _smooth(layer.avg, D + force, rounds)  # elastic
+        d2 = ((y - v) ** 2).sum(axis=1)
+        k = INLIER_START * (INLIER_END / INLIER_START) ** progress
+        inlier = np.exp(-d2 / (2 * k * max(float(np.median(d2)), 1e-300)))
+        if len(layer.rim):  # the rim follows the target's rim, near or far
+            y[layer.rim], ny[layer.rim] = self._rim_points(v[layer.rim])
+            inlier[layer.rim] = 1.0
+        weight = (np.einsum("ij,ij->i", nv, ny) / 2 + 0.5) * inlier
+        H = np.column_stack([base[idx], np.ones(len(idx))])
+        sw = np.sqrt(weight)[:, None] + 1e-6
+        step = H @ np.linalg.lstsq(sw * H, sw * (y - v), rcond=None)[0]
+        rest = D - self._affine + _smooth(layer.avg, weight[:, None] * (y - v - step), rounds)  # viscous
+        self._affine = self._affine + step
+        D = self._affine + _smooth(layer.avg, rest, rounds)  # elastic
         G, Phi_inv, P = bumps
         residual = self.lm_target - np.einsum("kc,kcj->kj", self.lm_bary, base[idx][layer.lm_pos] + D[layer.lm_pos])
         D = D + G @ (Phi_inv @ residual)
@@ -439,37 +497,33 @@ class FitSolver:
         aff /= aff.sum(axis=1, keepdims=True)
         return np.einsum("ik,ikj->ij", aff, self.V_t[j]), _unit(np.einsum("ik,ikj->ij", aff, self.N_t[j]))
 
+    def _rim_points(self, Q):
+        """Closest points (r,3) of the target's boundary curve to the points Q (r,3), and
+        the target's unit normals there (r,3)."""
+        k = min(4, len(self.rim_a))
+        _, j = self.rim_tree.query(Q, k=k)
+        j = np.asarray(j).reshape(len(Q), k)
+        A, B = self.rim_a[j], self.rim_b[j]
+        AB = B - A
+        s = np.clip(np.einsum("ikj,ikj->ik", Q[:, None] - A, AB) / np.maximum((AB ** 2).sum(axis=2), 1e-300), 0, 1)
+        P = A + s[..., None] * AB
+        best = np.argmin(((P - Q[:, None]) ** 2).sum(axis=2), axis=1)
+        r = np.arange(len(Q))
+        sb = s[r, best][:, None]
+        N = (1 - sb) * self.rim_na[j[r, best]] + sb * self.rim_nb[j[r, best]]
+        return P[r, best], _unit(N)
+
     # --- the projection onto landmark-exact disk maps -----------------------------------
     def _project(self, template, w, mu, pull=PULL):
-        """The fold-free, landmark-exact disk map nearest the template (see the module
-        docstring); returns ``(w, mu, info)`` (``w, mu`` unchanged if none was found)."""
+        """The fold-free, landmark-exact disk map moved from ``w`` towards the template as
+        far as it stays valid (see the module docstring and :meth:`_descend`); returns
+        ``(w, mu, info)`` (``w, mu`` unchanged if no step was valid)."""
         face, bary, dist = self.closest.query(template)
         t = np.einsum("ij,ijk->ik", bary, self.uv_t[self.F_t[face]])
         limit = max(DATA_DISTANCE * float(np.median(dist)), DATA_FLOOR * self.radius)
         trusted = (dist <= limit) & ~self.no_surface_t[face] & ~self.fan_v
         trusted[self.F_s[signed_areas(t, self.F_s) <= 0].ravel()] = False
-        b, bc, ties = self.lm.constraints(self.q)
-        weights = pull * trusted
-        moved, seen = False, None
-        for attempt in range(1 + EASES + len(BLENDS)):
-            if attempt <= EASES:
-                pulled = w if attempt == 0 else pulled  # a re-pull starts from the last pull
-                for _ in range(SLIDE_ROUNDS if attempt == 0 else 1):
-                    pulled, _ = self.solver.slide_step(self.mu0, b, bc, pulled, self.bnd, ties=ties,
-                                                       pull=(weights, t))
-                pulled = self.lm.pin(pulled, self.q)
-                candidate = pulled
-            else:  # part of the way from the current map to the last pulled one
-                candidate = w + BLENDS[attempt - EASES - 1] * (pulled - w)
-            fixed, trouble = self._untangle(candidate, mu)
-            if fixed is not None:
-                folds, x_face = self._surface_folds(fixed, face)
-                if folds.sum() <= self.start_folds:
-                    w, moved, seen = fixed, True, (folds, x_face)
-                    break
-                trouble = folds  # the map folds over on the target surface there
-            if attempt < EASES:  # where the map cannot follow the template: no pull there
-                weights[self.F_s[_dilate(trouble, self.F_s, 2 * REPAIR_RINGS)].ravel()] = 0.0
+        w, moved, seen = self._descend(w, mu, pull * trusted, t, face)
         mu = beltrami_coefficient(self.uv_s, self.F_s, w)
         folds, (x, _) = seen if seen is not None else self._surface_folds(w, face)
         ok = np.flatnonzero(trusted)
@@ -478,6 +532,75 @@ class FitSolver:
                 "mu_mean": float(np.abs(mu).mean()), "mu_max": float(np.abs(mu).max()), "accepted": moved,
                 "surface_folds": int(folds.sum())}
         return w, mu, info
+
+    def _descend(self, w, mu, weights, t, face):
+        """Steps from ``w`` towards the map pulled to the targets ``t`` (per-vertex
+        ``weights``): the pulled linear Beltrami solve of the Teichmueller coefficient,
+        untangled where it folds (:meth:`_untangle`), then followed along the straight
+        path from the current map (boundary along the circle) as far as the map stays
+        valid (:meth:`_line_search`); where a step stops short, the pull is dropped
+        around the faces that stopped it and the map pulled again. Every map passed
+        through is valid, so the level can only gain on the start it was given.
+
+        Returns ``(w, moved, (folds, (positions, faces)) or None)``.
+        """
+        b, bc, ties = self.lm.constraints(self.q)
+        weights = weights.copy()
+        cur, seen, prev_folds = w, None, None
+        for _ in range(DESCENT_ROUNDS):
+            pulled = cur
+            for _ in range(SLIDE_ROUNDS):
+                pulled, _ = self.solver.slide_step(self.mu0, b, bc, pulled, self.bnd, ties=ties,
+                                                   pull=(weights, t))
+            pulled = self.lm.pin(pulled, self.q)
+            fixed, _ = self._untangle(pulled, mu)
+            if prev_folds is None:
+                prev_folds = self._surface_folds(cur, face)[0]
+            alpha, blockers, got = self._line_search(cur, pulled if fixed is None else fixed, prev_folds, face)
+            if got is not None:
+                cur, seen = got[0], got[1:]
+                prev_folds = seen[0]
+                mu = beltrami_coefficient(self.uv_s, self.F_s, cur)
+            if alpha >= 1.0:
+                break
+            weights[self.F_s[_dilate(blockers, self.F_s, DESCENT_RINGS)].ravel()] = 0.0
+        return cur, seen is not None, seen
+
+    def _between(self, a, b, alpha):
+        """The map ``a + alpha (b - a)``, boundary vertices moved by angle along the circle."""
+        out = a + alpha * (b - a)
+        za = a[self.bnd, 0] + 1j * a[self.bnd, 1]
+        zb = b[self.bnd, 0] + 1j * b[self.bnd, 1]
+        ang = np.angle(za) + alpha * np.angle(zb / za)
+        out[self.bnd] = np.column_stack([np.cos(ang), np.sin(ang)])
+        return out
+
+    def _line_search(self, a, b, prev_folds, face):
+        """The largest share in ``LINE_STEPS`` of the way from the valid map ``a`` to ``b``
+        whose map is valid: fold-free with the boundary once around the circle, landmarks
+        exact, ``|mu| <= MAX_MU + MU_SLACK``, and no more surface folds than the start.
+
+        Returns ``(alpha, blockers, (w, folds, (positions, faces)) or None)``: alpha 0 and
+        None if no share is valid; blockers (m,) bool, the faces that failed at the share
+        tried first (None if it passed), new surface folds where there are such.
+        """
+        blockers = None
+        qz = self.q[:, 0] + 1j * self.q[:, 1]
+        for alpha in LINE_STEPS:
+            x = self._between(a, b, alpha)
+            nu = beltrami_coefficient(self.uv_s, self.F_s, x)
+            bad = (signed_areas(x, self.F_s) <= 0) | (np.abs(nu) > MAX_MU + MU_SLACK)
+            exact = np.abs(self.lm.image(x[:, 0] + 1j * x[:, 1]) - qz).max() <= LANDMARK_DISK
+            if not bad.any() and exact and disk_map_problem(x, self.F_s, self.bnd) is None:
+                folds, where = self._surface_folds(x, face)
+                if folds.sum() <= self.start_folds:
+                    return alpha, blockers, (x, folds, where)
+                bad = folds & ~prev_folds
+                if not bad.any():
+                    bad = folds
+            if blockers is None:
+                blockers = bad
+        return 0.0, blockers, None
 
     def _untangle(self, w, mu_prev):
         """``w`` with the faces that fold or exceed ``MAX_MU`` (and rings of faces around
