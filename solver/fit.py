@@ -303,12 +303,17 @@ class FitSolver:
 
         self.N_t = _vertex_normals(self.V_t, self.F_t)
         self.normal_scale = NORMAL_SCALE * self.radius
-        self.tree6 = cKDTree(np.column_stack([self.V_t, self.normal_scale * self.N_t]))
+        fans_t = hole_fans(self.V_t, self.F_t)
+        # correspondences among the target's surface vertices: not those inside the fans
+        # closing its holes (a refined fan has many, and they would draw lips and eyelids in)
+        self.surface_t = np.flatnonzero(~_inside(fans_t, self.F_t, len(self.V_t)))
+        self.S_t, self.SN_t = self.V_t[self.surface_t], self.N_t[self.surface_t]
+        self.tree6 = cKDTree(np.column_stack([self.S_t, self.normal_scale * self.SN_t]))
         self.closest = ClosestPoints(self.V_t, self.F_t, k=CLOSEST_K)
         # target faces that are no surface to land on: hole fans and faces at the boundary
         on_bnd = np.zeros(len(self.V_t), bool)
         on_bnd[boundary_loop(self.F_t)] = True
-        self.no_surface_t = hole_fans(self.V_t, self.F_t) | on_bnd[self.F_t].any(axis=1)
+        self.no_surface_t = fans_t | on_bnd[self.F_t].any(axis=1)
         loop = boundary_loop(self.F_t)
         self.rim_a, self.rim_b = self.V_t[loop], self.V_t[np.roll(loop, -1)]
         self.rim_na, self.rim_nb = self.N_t[loop], self.N_t[np.roll(loop, -1)]
@@ -319,6 +324,7 @@ class FitSolver:
         self.fan_v = np.zeros(n, bool)
         self.fans = hole_fans(self.V_s, self.F_s)
         self.fan_v[self.F_s[self.fans].ravel()] = True
+        self.fan_inside = _inside(self.fans, self.F_s, n)
         self.incidence = sp.csr_matrix((np.ones(3 * m), (self.F_s.ravel(), np.repeat(np.arange(m), 3))),
                                        shape=(n, m))
         corners, bary = [], []
@@ -474,7 +480,7 @@ class FitSolver:
         if len(layer.rim):  # the rim follows the target's rim, near or far
             y[layer.rim], ny[layer.rim] = self._rim_points(v[layer.rim])
             inlier[layer.rim] = 1.0
-        weight = (np.einsum("ij,ij->i", nv, ny) / 2 + 0.5) * inlier
+        weight = (np.einsum("ij,ij->i", nv, ny) / 2 + 0.5) * inlier * ~self.fan_inside[idx]
         H = np.column_stack([base[idx], np.ones(len(idx))])
         sw = np.sqrt(weight)[:, None] + 1e-6
         step = H @ np.linalg.lstsq(sw * H, sw * (y - v), rcond=None)[0]
@@ -492,10 +498,10 @@ class FitSolver:
         d, j = self.tree6.query(np.column_stack([v, self.normal_scale * nv]), k=CORRESPONDENCE_NEIGHBOURS,
                                 eps=SEARCH_EPS)
         d, j = np.asarray(d).reshape(len(v), -1), np.asarray(j).reshape(len(v), -1)
-        aff = (np.einsum("ij,ikj->ik", nv, self.N_t[j]) / 2 + 0.5) / np.maximum(d ** 2, 1e-300)
+        aff = (np.einsum("ij,ikj->ik", nv, self.SN_t[j]) / 2 + 0.5) / np.maximum(d ** 2, 1e-300)
         aff = np.maximum(aff, 1e-12 * aff.max(axis=1, keepdims=True))
         aff /= aff.sum(axis=1, keepdims=True)
-        return np.einsum("ik,ikj->ij", aff, self.V_t[j]), _unit(np.einsum("ik,ikj->ij", aff, self.N_t[j]))
+        return np.einsum("ik,ikj->ij", aff, self.S_t[j]), _unit(np.einsum("ik,ikj->ij", aff, self.SN_t[j]))
 
     def _rim_points(self, Q):
         """Closest points (r,3) of the target's boundary curve to the points Q (r,3), and
@@ -699,6 +705,13 @@ def fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0, callback=None):
     return run_generator(iter_fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0), callback)
 
 
+def _inside(faces, F, n):
+    """(n,) bool: the vertices every face of which is in the (m,) mask ``faces``."""
+    total = np.bincount(F.ravel(), minlength=n)
+    inside = np.bincount(F[faces].ravel(), minlength=n)
+    return (inside == total) & (total > 0)
+
+
 def _dilate(faces, F, rings):
     """The (m,) face mask grown by ``rings`` rings of faces sharing a vertex."""
     out = faces.copy()
@@ -763,3 +776,4 @@ def _voxel_subsample(X, k):
     order = np.lexsort((off, key))
     first = order[np.r_[True, key[order][1:] != key[order][:-1]]]
     return np.sort(first)
+
