@@ -15,10 +15,11 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from . import face_values, landmarks, last_registration, mesh_data
+from . import face_values, landmarks, last_registration, mesh_data, mesh_info
 from .errors import AddonError
-from .properties import (FOLDED, MU, MU_ABS, MU_COLOR, OWN_UV_MAPS, REGISTER_OPTIONS, SHAPE_KEY, UV_MAP,
-                         register_option_defaults)
+from .properties import (FOLDED, MU, MU_ABS, MU_COLOR, OUTER_GROUP, OWN_UV_MAPS, REGISTERED,
+                         REGISTER_OPTIONS, SHAPE_KEY, UV_MAP, RegisterOptions, option_defaults)
+from .stepped_job import SteppedJob
 
 
 def solver_api():
@@ -82,6 +83,17 @@ class _MeshInput:
         self.tris = mesh_data.loop_triangles(me)
         self.F = self.tris.F
         self.sizes = _sizes(me)
+        self.outer = mesh_data.group_vertex(obj, OUTER_GROUP)   # None: the longest loop
+
+    def unchanged(self, role):
+        """The object now, checked to be the mesh read (``role`` names it in the error)."""
+        import bpy
+
+        obj = bpy.data.objects.get(self.name)
+        if obj is None or obj.type != "MESH" or _sizes(obj.data) != self.sizes:
+            raise AddonError(f"{role} '{self.name}' was deleted or edited during the run; "
+                             f"nothing written")
+        return obj
 
 
 def _sizes(me):
@@ -89,7 +101,7 @@ def _sizes(me):
     return (len(me.vertices), len(me.loops), len(me.polygons))
 
 
-class RegisterJob:
+class RegisterJob(SteppedJob):
     """Read inputs now, step the solver, then compute and write every output at once.
 
     Parameters mirror ``bpy.ops.lcd.register``: ``source``, ``target``, ``activate`` and the
@@ -105,7 +117,7 @@ class RegisterJob:
         if unknown:
             raise TypeError(f"RegisterJob got unknown options {', '.join(unknown)}; "
                             f"it takes {', '.join(REGISTER_OPTIONS)}")
-        opt = SimpleNamespace(**{**register_option_defaults(), **options})
+        opt = SimpleNamespace(**{**option_defaults(RegisterOptions), **options})
         api = self.api = solver_api()        # first call imports the solver: not mesh I/O
         t0 = time.perf_counter()
         src, tgt = resolve_objects(context, source, target)
@@ -124,10 +136,12 @@ class RegisterJob:
         self._warn_shown_keys(src, tgt)
         self.read_seconds = time.perf_counter() - t0
 
-        self._gen = api["iter_register"](
+        self.steps = api["iter_register"](
             self.src.V, self.src.F, self.tgt.V, self.tgt.F, self.lm_s, self.lm_t,
             uv_t=uv_t, method=opt.method.lower(), unmatched="free" if opt.free_unmatched else "keep",
-            workers=1)  # Blender's Python must not fork
+            workers=1,  # Blender's Python must not fork
+            uv_s=self._source_uvs(src) if opt.output_uv else None,
+            outer_s=self.src.outer, outer_t=self.tgt.outer)
         self.progress = None
         self.result = None
         self.solver_seconds = 0.0
@@ -147,6 +161,17 @@ class RegisterJob:
             raise AddonError(f"source '{src.name}' already has {mesh_data.MAX_UV_MAPS} UV "
                              f"maps; remove one to make room for '{UV_MAP}'")
         return mesh_data.corner_uvs(tgt.data, uv_name)[self.tgt.tris.loops]
+
+    def _source_uvs(self, src):
+        """The source's own UVs per triangle corner (its carried pieces keep them in
+        ``LCD_Transfer``): its active UV map, or the first that is not ``LCD_Transfer``;
+        None if it has none."""
+        names = [l.name for l in src.data.uv_layers if l.name != UV_MAP]
+        active = mesh_data.uv_layer_name(src.data)
+        name = active if active in names else (names[0] if names else None)
+        if name is None:
+            return None
+        return mesh_data.corner_uvs(src.data, name)[self.src.tris.loops]
 
     def _read_landmarks(self, src, tgt, prefix):
         """The landmarks both meshes have (``names``, ``lm_s``, ``lm_t``), matched by name."""
@@ -184,68 +209,14 @@ class RegisterJob:
         return last_registration.fingerprint(self.src.V, self.src.F, self.tgt.V, self.tgt.F,
                                              self.lm_s, self.lm_t, self.method, self.free_unmatched)
 
-    # ---------------------------------------------------------------- solving
-
-    def step(self, budget=0.05):
-        """Advance the solver for about ``budget`` seconds; True once it has finished."""
-        if self.result is not None:
-            return True
-        t0 = time.perf_counter()
-        end = t0 + budget
-        try:
-            while True:
-                try:
-                    self.progress = next(self._gen)
-                except StopIteration as stop:
-                    self.result = stop.value
-                    return True
-                if time.perf_counter() >= end:
-                    return False
-        finally:
-            self.solver_seconds += time.perf_counter() - t0
-
-    def close(self):
-        """Stop the solver's generator (cancel): nothing was written, nothing is."""
-        self._gen.close()
-
-    @property
-    def fraction(self):
-        p = self.progress
-        return 0.0 if p is None else float(np.clip(getattr(p, "fraction", 0.0) or 0.0, 0.0, 1.0))
-
-    @property
-    def stage_text(self):
-        p = self.progress
-        if p is None:
-            return "LCD: starting"
-        msg = getattr(p, "message", "") or ""
-        return f"LCD: {p.stage} {100 * self.fraction:.0f}%" + (f" - {msg}" if msg else "")
-
-    def run(self, log=None):
-        """Run the solver to the end, calling ``log(line)`` when the stage or 10% changes."""
-        last = None
-        while not self.step(0.0):          # one solver yield at a time
-            if log is not None and self.progress is not None:
-                key = (self.progress.stage, int(10 * self.fraction))
-                if key != last:
-                    last = key
-                    log(self.stage_text)
-
     # ---------------------------------------------------------------- outputs
 
     def compute_outputs(self, mu_color_max=0.5):
         """Every array to write, and the summary, from the finished registration (no writes)."""
-        import bpy
-
         R = self.result
         if R is None:
             raise AddonError("the registration has not finished")
-        src = bpy.data.objects.get(self.src.name)
-        tgt = bpy.data.objects.get(self.tgt.name)
-        for obj, inp, role in ((src, self.src, "source"), (tgt, self.tgt, "target")):
-            if obj is None or obj.type != "MESH" or _sizes(obj.data) != inp.sizes:
-                raise AddonError(f"{role} '{inp.name}' was deleted or edited during the run; "
-                                 f"nothing written")
+        src, tgt = self.src.unchanged("source"), self.tgt.unchanged("target")
         me = src.data
         n, n_loops, n_polys = self.src.sizes
         P = np.asarray(R.positions, dtype=np.float64)
@@ -280,17 +251,23 @@ class RegisterJob:
         start, _total = mesh_data.polygon_loops(me)
         loop_vert = mesh_data.loop_vertices(me)
         first_edge = np.stack([loop_vert[start], loop_vert[start + 1]], axis=1)
-        poly_mu = face_values.polygon_mu(self.src.V, self.src.F, self.src.tris.polygon,
-                                         first_edge, mu, self.src.sizes[2])
-        mu_abs = np.abs(poly_mu)
+        poly_mu, registered = face_values.registered_polygon_mu(
+            self.src.V, self.src.F, self.src.tris.polygon, first_edge, mu, self._registered(),
+            self.src.sizes[2])
+        mu_abs = np.where(registered, np.abs(poly_mu), face_values.NOT_REGISTERED)
         folded = face_values.polygon_any(self.src.tris.polygon, self.result.folded, self.src.sizes[2])
-        colors = face_values.mu_colors(mu_abs, mu_color_max, folded)
+        colors = face_values.mu_colors(mu_abs, mu_color_max, folded, registered)
         return {"mu": np.stack([poly_mu.real, poly_mu.imag], axis=1), "mu_abs": mu_abs,
-                "mu_color": colors[mesh_data.loop_polygons(me)], "folded": folded}
+                "mu_color": colors[mesh_data.loop_polygons(me)], "registered": registered, "folded": folded}
+
+    def _registered(self):
+        """(m,) bool: the triangles the map places (the others are carried)."""
+        reg = getattr(self.result, "registered", None)
+        return np.ones(len(self.src.F), dtype=bool) if reg is None else np.asarray(reg, dtype=bool)
 
     def _summary(self, src, tgt):
         """The run's summary: the solver's own (world units: it registered the meshes in world
-        space), not recomputed here."""
+        space), not recomputed here, and what was done with each mesh."""
         s = self.result.summary
         folds = int(s["surface_folds"])
         if folds:
@@ -303,6 +280,9 @@ class RegisterJob:
             landmark_error_relative=float(s["landmark_error_relative"]),
             mu_max=float(s["mu_max"]), mu_mean=float(s["mu_mean"]),
             flipped_faces=int(s["flipped_faces"]), folded_faces=folds,
+            registered_faces=int(np.count_nonzero(self._registered())), triangles=len(self.src.F),
+            done_source=mesh_info.done_text(s.get("source")),
+            done_target=mesh_info.done_text(s.get("target")),
         )
 
     def write(self, out):
@@ -314,6 +294,7 @@ class RegisterJob:
         if "shape_key" in out:
             mesh_data.write_shape_key(src, SHAPE_KEY, out["shape_key"])
         if "mu" in out:
+            mesh_data.write_attribute(me, REGISTERED, "BOOLEAN", "FACE", out["registered"])
             mesh_data.write_attribute(me, MU_ABS, "FLOAT", "FACE", out["mu_abs"])
             mesh_data.write_attribute(me, MU, "FLOAT2", "FACE", out["mu"])
             mesh_data.write_attribute(me, FOLDED, "BOOLEAN", "FACE", out["folded"])

@@ -21,6 +21,7 @@ from .io import Mesh, read_mesh, write_obj
 from .landmarks import (FacePoint, landmark_from_weights, landmark_positions, match_landmarks, read_landmarks,
                         validate_landmarks)
 from .validate import validate_mesh
+from .pieces import mesh_pieces, what_it_is
 
 # 2. disk conformal map
 from .disk_conformal_map import disk_conformal_map
@@ -42,7 +43,7 @@ from .register import Progress, Registration, iter_register, register
 
 # 8. transfer: morph, UVs, texture bake, shape keys
 from .bake import BakeResult, bake_texture, iter_bake_texture
-from .shape_transfer import transfer_offsets, transfer_shape_keys
+from .shape_transfer import relative_order, transfer_offsets, transfer_shape_keys
 from .transfer import transfer_corner_uvs, transfer_positions
 
 __all__ = [
@@ -50,7 +51,8 @@ __all__ = [
     "LCDError", "LandmarkError", "MeshError", "SolveError",
     # 1. mesh and landmark input, checks
     "FacePoint", "Mesh", "boundary_loop", "landmark_from_weights", "landmark_positions", "match_landmarks",
-    "read_landmarks", "read_mesh", "validate_landmarks", "validate_mesh", "write_obj",
+    "mesh_pieces", "read_landmarks", "read_mesh", "validate_landmarks", "validate_mesh", "what_it_is",
+    "write_obj",
     # 2. disk conformal map
     "disk_conformal_map",
     # 3. alignment
@@ -63,6 +65,6 @@ __all__ = [
     "Fit", "FitSolver", "FitState", "PointLocator", "Progress", "Registration", "fit", "iter_fit", "iter_register",
     "locate_points", "register",
     # 8. transfer
-    "BakeResult", "bake_texture", "iter_bake_texture", "transfer_corner_uvs", "transfer_offsets",
-    "transfer_positions", "transfer_shape_keys",
+    "BakeResult", "bake_texture", "iter_bake_texture", "relative_order", "transfer_corner_uvs",
+    "transfer_offsets", "transfer_positions", "transfer_shape_keys",
 ]

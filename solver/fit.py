@@ -95,7 +95,7 @@ from typing import NamedTuple, Optional
 import numpy as np
 import scipy.sparse as sp
 
-from .beltrami_coefficient import beltrami_coefficient, disk_map_problem, signed_areas
+from .beltrami_coefficient import beltrami_coefficient, fold_free, signed_areas
 from .boundary_loop import boundary_loop
 from .closest_points import ClosestPoints
 from .landmark_map import LandmarkConstraints
@@ -103,8 +103,9 @@ from .landmarks import landmark_positions
 from .linear_beltrami_solver import LinearBeltramiSolver
 from .locate_points import PointLocator
 from .run_generator import run_generator
+from .similarity import similarity
 from .tolerances import LANDMARK_DISK
-from .unmatched import hole_fans, similarity
+from .unmatched import hole_fans
 
 #: Share of the source vertices in each template layer; of ``MAX_LAYER_POINTS`` when the
 #: source has more (the rest then follow the finest layer by interpolation, and the
@@ -597,7 +598,7 @@ class FitSolver:
             nu = beltrami_coefficient(self.uv_s, self.F_s, x)
             bad = (signed_areas(x, self.F_s) <= 0) | (np.abs(nu) > MAX_MU + MU_SLACK)
             exact = np.abs(self.lm.image(x[:, 0] + 1j * x[:, 1]) - qz).max() <= LANDMARK_DISK
-            if not bad.any() and exact and disk_map_problem(x, self.F_s, self.bnd) is None:
+            if not bad.any() and exact and fold_free(x, self.F_s, self.bnd):
                 folds, where = self._surface_folds(x, face)
                 if folds.sum() <= self.start_folds:
                     return alpha, blockers, (x, folds, where)
@@ -638,7 +639,7 @@ class FitSolver:
             trial = np.where(folded, mu_prev, np.where(bad, 0.9 * _cap(trial, MAX_MU), trial))
             seen |= bad
         exact = np.abs(self.lm.image(w[:, 0] + 1j * w[:, 1]) - (self.q[:, 0] + 1j * self.q[:, 1])).max() <= LANDMARK_DISK
-        if bad.any() or not exact or disk_map_problem(w, self.F_s, self.bnd) is not None:
+        if bad.any() or not exact or not fold_free(w, self.F_s, self.bnd):
             return None, bad
         return w, None
 

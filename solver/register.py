@@ -20,18 +20,19 @@ from .boundary_loop import boundary_loop
 from .disk_conformal_map import disk_conformal_map
 from .errors import LandmarkError, MeshError, SolveError
 from .fit import FitSolver
-from .landmark_checks import check_landmark_pairs, explain_fold
+from .landmark_checks import check_landmark_pairs, check_turns, explain_fold
 from .landmark_map import METHODS as LANDMARK_METHODS, iter_landmark_map
-from .landmarks import is_face_point, landmark_positions, match_landmarks, validate_landmarks
+from .landmarks import face_and_bary, is_face_point, landmark_positions, match_landmarks, validate_landmarks
 from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
 from .run_generator import run_generator
-from .transfer import transfer_corner_uvs, transfer_positions
+from .transfer import transfer_positions
 from .tolerances import LANDMARK_DISK
 from .unfold import relax_folds
 from .unmatched import hole_fans, unmatched_faces
-from .validate import validate_mesh
-from . import worker
+from .validate import coerce_mesh
+from . import focus, pieces, worker
+from .whole_mesh import whole_mesh
 
 #: The methods of :func:`register`: 'fit' (the default) is the Teichmueller map fitted to
 #: the surfaces between the landmarks (:mod:`solver.fit`).
@@ -57,14 +58,18 @@ REVERSE_SHARE = 2.0
 # share is taken from the landmark map's when the method is 'fit').
 _WEIGHTS = {
     "validate": 0.02,
-    "source_disk": 0.10,
-    "target_disk": 0.10,
+    "topology": 0.02,
+    "focus": 0.01,
+    "source_disk": 0.09,
+    "target_disk": 0.09,
+    "refocus": 0.05,
     "align": 0.01,
-    "landmark_map": 0.67,
+    "landmark_map": 0.59,
     "fit": 0.0,
     "correspondence": 0.05,
     "unfold": 0.01,
-    "transfer": 0.04,
+    "transfer": 0.03,
+    "carry": 0.03,
 }
 _FIT_SHARE = 0.55
 
@@ -75,9 +80,10 @@ class Progress(NamedTuple):
     Attributes
     ----------
     stage : str
-        'validate', 'source_disk', 'target_disk', 'align', the landmark map's method
+        'validate', 'topology', 'focus' (where to compute; for two whole heads after the
+        disk maps too), 'source_disk', 'target_disk', 'align', the landmark map's method
         ('teichmuller' or 'harmonic'), 'fit' (method 'fit'), 'correspondence', 'unfold',
-        'transfer' or 'done'.
+        'transfer', 'carry' or 'done'.
     fraction : float
         Estimated share of the whole run done so far, in [0, 1].
     message : str
@@ -96,41 +102,55 @@ class Progress(NamedTuple):
 
 
 class Registration(NamedTuple):
-    """Result of :func:`register`.
+    """Result of :func:`register`, for every vertex, corner and face of the meshes given.
+
+    The map is computed on one disk per side (docs/math.md section 12): the registered
+    piece (the one with the landmarks), its openings filled, a closed piece opened, and,
+    where one surface is a whole head, the part that corresponds (``summary['source']``,
+    ``summary['target']`` say what was done). The rest of the source (its other pieces,
+    what was cut away) is carried along the registered surface. ``registered`` and
+    ``registered_vertices`` say which faces and vertices the map itself places.
 
     Attributes
     ----------
     source_disk : (n_s,2) float64
         Source disk map, already Moebius-aligned to the target (the domain of `f`); not
         aligned when the map was made target onto source and inverted (``summary['inverted']``).
+        NaN at vertices not registered.
     target_disk : (n_t,2) float64
-        Target disk map.
+        Target disk map; NaN at target vertices off its disk.
     disk_map : (n_s,2) float64
-        `f` at every source vertex: where it lands in the target disk.
+        `f` at every registered source vertex: where it lands in the target disk (NaN at the
+        others).
     target_face : (n_s,) int64
-        Target face each source vertex lands in.
+        Target face each source vertex lands in (the target's own face ids). A registered
+        vertex that lands in a fill of a target opening, and every vertex not registered,
+        get the target face closest to its position (``positions``), which is where its UV
+        and shape keys are read.
     target_bary : (n_s,3) float64
         Its barycentric coordinates there (>= 0, rows sum to 1).
     positions : (n_s,3) float64
-        The morph: each source vertex's position on the target surface, in target
-        coordinates.
+        The morph of every source vertex in target coordinates: registered vertices on the
+        target surface (on a fill where they land in one), the others carried
+        (:mod:`solver.carry`).
     uv : (m_s,3,2) float64 or None
-        Per source face corner, the target's UV where that corner's vertex lands (None when
-        the target has no UVs).
+        Per source face corner, the target's UV at ``target_face``, ``target_bary`` of the
+        corner's vertex; faces of the source's other pieces keep their own UVs when
+        ``uv_s`` is given (None when the target has no UVs).
     mu : (m_s,) complex128
         Beltrami coefficient of the registration (source surface -> target surface, the PL
-        map taking source vertices to ``positions``) per source face, as
+        map taking source vertices to ``positions``) per registered source face, as
         :func:`~solver.beltrami_coefficient.beltrami_coefficient` gives it: each image triangle
         is laid flat positively oriented, so `|mu| < 1` unless degenerate (folds on the surface
         are in ``folded``). `|mu|` is frame free;
         `arg mu` is measured in each source face's own frame: the face laid flat with its
         corner 0 at the origin and the edge from corner 0 to corner 1 along the positive real
-        axis (the target triangle's frame does not affect `mu`).
+        axis (the target triangle's frame does not affect `mu`). NaN on faces not registered.
     landmark_names : list of str
         Names of the matched landmarks, in the order used everywhere.
     folded : (m_s,) bool
-        Source faces whose morphed triangle faces away from the target surface where it lands
-        (folded over on the target; `mu` cannot show these); their count is
+        Registered source faces whose morphed triangle faces away from the target surface
+        where it lands (folded over on the target; `mu` cannot show these); their count is
         ``summary['surface_folds']``.
     summary : dict
         ``landmark_error`` (max distance between the registration's image of a source
@@ -140,20 +160,29 @@ class Registration(NamedTuple):
         ``surface_folds`` (morphed faces facing away from the target surface
         where they land; `mu` cannot show these, see above), ``unfold`` (``folds_before``: the
         surface folds before the last stage, :func:`solver.unfold.relax_folds`, laid them
-        along the target; ``vertices_moved``), ``mu_max``, ``mu_mean`` (of ``|mu|``, weighted
-        by the source faces' areas), ``disk_mu_max``, ``disk_mu_mean`` (of `f`, the same
-        way), ``iterations``, ``converged``
+        along the target; ``vertices_moved``), ``mu_max``, ``mu_mean`` (of ``|mu|`` on the
+        registered faces, weighted by their areas), ``disk_mu_max``, ``disk_mu_mean`` (of `f`,
+        the same way), ``iterations``, ``converged``
         (the landmark map met its stopping test; see :class:`solver.landmark_map.LandmarkMap`),
         ``unmatched_faces`` (freed with ``unmatched='free'``), ``unmatched_target_faces`` and
         ``inverted`` (the map made target onto source and inverted), ``method``,
         ``outside_points`` (source vertices snapped onto the target disk's boundary polygon;
-        when inverted, onto that of the target mesh laid in the source's disk), ``seconds`` (per
+        when inverted, onto that of the target mesh laid in the source's disk), ``source``
+        and ``target`` (what each mesh is and what was done with it: pieces, the registered
+        piece, its outer loop, the openings filled, a closed piece opened, the faces cut away
+        and carried, the carried pieces and their faces), ``focus`` (where the map was
+        computed, docs/math.md section 12), ``registered_faces``, ``landed_in_fill``,
+        ``warnings`` (a list of sentences), ``seconds`` (per
         stage, plus ``total`` and ``teichmuller``: the landmark map stage, whichever method),
         and with method 'fit' ``fit_levels`` (per level of the fit: ``level``, ``points``,
         ``smoothing`` (its stiffness: averaging rounds), ``residual`` (mean distance from the
         registration to the fitted template over the vertices it follows, target units),
         ``template_distance``, ``trusted``, ``mu_mean``, ``mu_max``, ``accepted``; see
         :class:`solver.fit.Fit`).
+    registered : (m_s,) bool
+        Source faces placed by the map itself (the others are carried).
+    registered_vertices : (n_s,) bool
+        Source vertices placed by the map itself.
     """
 
     source_disk: np.ndarray
@@ -167,24 +196,33 @@ class Registration(NamedTuple):
     landmark_names: list
     summary: dict
     folded: np.ndarray
+    registered: Optional[np.ndarray] = None
+    registered_vertices: Optional[np.ndarray] = None
 
 
 def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method="fit",
-             unmatched="free", workers="auto", callback=None):
+             unmatched="free", workers="auto", callback=None, uv_s=None, outer_s=None, outer_t=None):
     """Register a source surface onto a target surface with matching landmarks.
+
+    The meshes are taken as they come (docs/math.md section 12): several connected pieces
+    (the one that holds the landmarks is registered, the others are carried along), a piece
+    with openings (every boundary loop but the outer one is filled for the computation), a
+    closed piece (opened far from the landmarks). A piece with handles, or not a manifold,
+    is refused.
 
     Parameters
     ----------
     V_s : (n_s,3) float64
         Source vertices.
     F_s : (m_s,3) int64
-        Source faces (disk topology).
+        Source faces.
     V_t : (n_t,3) float64
         Target vertices.
     F_t : (m_t,3) int64
-        Target faces (disk topology).
+        Target faces.
     landmarks_s, landmarks_t : dict of str -> int or FacePoint
-        Landmarks by name (a vertex id, or a point inside a face); matched by name.
+        Landmarks by name (a vertex id, or a point inside a face); matched by name. All on
+        one piece of each mesh, none on its outer loop (on the rim of an opening is fine).
     uv_t : (m_t,3,2) float64, optional
         Target UVs per face corner, transferred to the source.
     method : {'fit', 'teichmuller', 'harmonic'}
@@ -218,6 +256,12 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         the serial map.
     callback : callable, optional
         Called with each :class:`Progress`.
+    uv_s : (m_s,3,2) float64, optional
+        The source's own UVs per face corner: the faces of its carried pieces keep them in
+        ``Registration.uv`` (without them, they read the target's UVs where they land).
+    outer_s, outer_t : int, optional
+        A vertex on the boundary loop of the registered piece that becomes the circle of
+        the disk map (default: the longest loop in 3D).
 
     Returns
     -------
@@ -231,75 +275,154 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         If no fold-free landmark-matching map was found.
     """
     return run_generator(iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t=uv_t, method=method,
-                                       unmatched=unmatched, workers=workers), callback)
+                                       unmatched=unmatched, workers=workers, uv_s=uv_s, outer_s=outer_s,
+                                       outer_t=outer_t), callback)
 
 
 def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
-                  method="fit", unmatched="free", workers="auto"):
+                  method="fit", unmatched="free", workers="auto", uv_s=None, outer_s=None,
+                  outer_t=None):
     """Generator form of :func:`register`.
 
     Yields a :class:`Progress` at the start of every stage and once per landmark map
     iteration; returns the :class:`Registration` (as ``StopIteration.value``).
     Parameters are those of :func:`register`. The stages, in order, are the functions
-    below it: the checks, the two disk conformal maps, the unmatched parts, the landmark
+    below it: the checks, the pieces and openings (:mod:`solver.pieces`), where to compute
+    (:mod:`solver.focus`), the two disk conformal maps, the unmatched parts, the landmark
     map between the disks (and with method 'fit' its fit to the surfaces), the dense
-    correspondence, the unfold stage (every method ends with it: :mod:`solver.unfold`), and
-    the transfers with the summary.
+    correspondence, the unfold stage (every method ends with it, on the computation disk:
+    :mod:`solver.unfold`), the transfers with the summary, and the whole mesh
+    (:mod:`solver.carry`, :mod:`solver.whole_mesh`).
     """
     _check_options(method, unmatched, workers)
     clock = _Clock()
     yield Progress("validate", _done_before("validate"), "checking meshes and landmarks")
-    V_s, F_s, V_t, F_t, names, b_s, b_t, uv_t = _validated_input(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t)
+    V_s, F_s, V_t, F_t, names, lm_s, lm_t, uv_t, uv_s = _validated_input(
+        V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, uv_s)
     clock.lap("validate")
-    uv_s, uv_td = yield from _disk_maps(V_s, F_s, V_t, F_t, workers, clock)
+    yield Progress("topology", _done_before("topology"), "pieces, openings and outer loops")
+    src = pieces.prepare(V_s, F_s, lm_s, outer_s, "source")
+    tgt = pieces.prepare(V_t, F_t, lm_t, outer_t, "target")
+    clock.lap("topology")
+    yield Progress("focus", _done_before("focus"), "where the surfaces correspond")
+    chosen = focus.choose(src, tgt, names)
+    src, tgt = _restricted(src, tgt, chosen.keep_s, chosen.keep_t)
+    clock.lap("focus")
+    uv_sd, uv_td = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, clock)
+    if chosen.rule == "conformal":
+        src, tgt, uv_sd, uv_td = yield from _conformal_focus(src, tgt, uv_sd, uv_td, names, workers, clock)
+    b_s = [src.landmarks[k] for k in names]
+    b_t = [tgt.landmarks[k] for k in names]
     yield Progress("align", _done_before("align"), f"Moebius alignment of {len(names)} landmarks")
     lm_method = "teichmuller" if method == "fit" else method
-    free = _unmatched_parts(V_s, F_s, V_t, F_t, b_s, b_t, unmatched, lm_method)
+    free = _unmatched_parts(src, tgt, b_s, b_t, unmatched, lm_method)
     clock.lap("align")
-    disk = yield from _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, lm_method, free, names, method)
+    disk = yield from _landmark_disk_map(uv_sd, src.F, uv_td, tgt.F, b_s, b_t, lm_method, free, names, method)
     clock.lap(lm_method)
     clock.seconds["teichmuller"] = clock.seconds[lm_method]
     fitted = None
     if method == "fit":
-        disk, fitted = yield from _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk)
+        disk, fitted = yield from _fitted_disk_map(src.V, src.F, tgt.V, tgt.F, b_s, b_t, uv_td, disk)
         clock.lap("fit")
     yield Progress("correspondence", _done_before("correspondence"),
-                   f"locating {len(V_s)} source vertices in the target disk")
-    locator, (face, bary, dist) = _correspondence(uv_td, F_t, disk)
+                   f"locating {len(src.V)} source vertices in the target disk")
+    locator, (face, bary, dist) = _correspondence(uv_td, tgt.F, disk)
     clock.lap("correspondence")
     yield Progress("unfold", _done_before("unfold"), "laying folded triangles along the target")
-    relaxed = relax_folds(V_s, F_s, V_t, F_t, uv_td, disk.disk_map, face, bary, _fixed(F_s, b_s), locator)
-    disk, face, bary, positions, folded = _after_unfold(disk, F_s, relaxed)
+    relaxed = relax_folds(src.V, src.F, tgt.V, tgt.F, uv_td, disk.disk_map, face, bary, dist,
+                          _fixed(src.F, b_s), locator)
+    disk, face, bary, positions, folded = _after_unfold(disk, src.F, relaxed)
     clock.lap("unfold")
-    yield Progress("transfer", _done_before("transfer"), "morph, UVs and distortion")
-    uv = None if uv_t is None else transfer_corner_uvs(uv_t, F_s, face, bary)
-    mu = beltrami_coefficient(V_s, F_s, positions)
-    summary = _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, dist,
+    yield Progress("transfer", _done_before("transfer"), "morph and distortion")
+    mu = beltrami_coefficient(src.V, src.F, positions)
+    summary = _summary(src.V, src.F, tgt.V, tgt.F, b_s, b_t, names, uv_td, disk, locator, folded, mu, free,
                        method, relaxed)
     clock.lap("transfer")
+    yield Progress("carry", _done_before("carry"), "carrying the other pieces, writing every vertex")
+    whole = whole_mesh(src, tgt, V_s, F_s, V_t, F_t, uv_s, uv_t, _DiskResult(
+        disk.source_disk, uv_td, disk.disk_map, face, bary, positions, mu, folded))
+    _whole_summary(summary, src, tgt, whole, chosen, V_s, F_s)
+    clock.lap("carry")
     clock.seconds["total"] = time.perf_counter() - clock.start
     summary["seconds"] = clock.seconds
     summary["landmark_map_seconds"] = {k: float(v) for k, v in disk.lm.seconds.items()}
     if fitted is not None:
         summary["fit_levels"] = fitted.levels
         summary["fit_seconds"] = {k: float(v) for k, v in fitted.seconds.items()}
-    reg = Registration(
-        source_disk=disk.source_disk,
-        target_disk=np.asarray(uv_td, dtype=np.float64),
-        disk_map=disk.disk_map,
-        target_face=face,
-        target_bary=bary,
-        positions=positions,
-        uv=uv,
-        mu=np.asarray(mu, dtype=np.complex128),
-        landmark_names=names,
-        summary=summary,
-        folded=folded,
-    )
+    reg = _registration(whole, names, summary)
     yield Progress("done", 1.0,
                    f"done in {clock.seconds['total']:.2f} s: max |mu| {summary['mu_max']:.3f}, "
                    f"landmark error {summary['landmark_error']:.3g}")
     return reg
+
+
+def _registration(whole, names, summary):
+    """The :class:`Registration` of the whole meshes (:func:`solver.whole_mesh.whole_mesh`)."""
+    return Registration(
+        source_disk=whole.source_disk, target_disk=whole.target_disk, disk_map=whole.disk_map,
+        target_face=whole.target_face, target_bary=whole.target_bary, positions=whole.positions,
+        uv=whole.uv, mu=whole.mu, landmark_names=names, summary=summary, folded=whole.folded,
+        registered=whole.registered, registered_vertices=whole.registered_vertices)
+
+
+class _DiskResult(NamedTuple):
+    """The registration between the computation disks, as :func:`solver.whole_mesh.whole_mesh` reads it."""
+
+    source_disk: np.ndarray
+    target_disk: np.ndarray
+    disk_map: np.ndarray
+    face: np.ndarray
+    bary: np.ndarray
+    positions: np.ndarray
+    mu: np.ndarray
+    folded: np.ndarray
+
+
+def _restricted(src, tgt, keep_s, keep_t):
+    """The disks cut down to the faces ``keep_s``, ``keep_t`` (None: whole)."""
+    if keep_s is not None:
+        src = pieces.restrict(src, keep_s, "source")
+    if keep_t is not None:
+        tgt = pieces.restrict(tgt, keep_t, "target")
+    return src, tgt
+
+
+def _conformal_focus(src, tgt, uv_s, uv_t, names, workers, clock):
+    """Stage 'focus' for two whole heads (:func:`solver.focus.conformal_keep`): each disk cut
+    to the conformal disk around its landmarks and mapped again. Returns ``src, tgt, uv_s,
+    uv_t``."""
+    yield Progress("focus", _done_before("refocus"), "the conformal disks around the landmarks")
+    keep_s, _ = focus.conformal_keep(src, uv_s, names)
+    keep_t, _ = focus.conformal_keep(tgt, uv_t, names)
+    src, tgt = _restricted(src, tgt, keep_s, keep_t)
+    uv_s, uv_t = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, _Clock())
+    clock.lap("focus")
+    return src, tgt, uv_s, uv_t
+
+
+def _whole_summary(summary, src, tgt, whole, chosen, V_s, F_s):
+    """The summary's whole-mesh entries; |mu| and folds counted on the user's faces."""
+    reg = whole.registered
+    amu = np.abs(whole.mu[reg])
+    summary["mu_max"] = float(amu.max()) if len(amu) else 0.0
+    summary["mu_mean"] = area_weighted_mean(amu, V_s, F_s[reg]) if len(amu) else 0.0
+    summary["surface_folds"] = int(np.count_nonzero(whole.folded))
+    summary["registered_faces"] = int(np.count_nonzero(reg))
+    summary["landed_in_fill"] = whole.report["landed_in_fill"]
+    side = dict(src.report, cut_faces=whole.report["cut_faces"],
+                carried_vertices=whole.report["carried_vertices"])
+    summary["source"] = side
+    summary["target"] = dict(tgt.report)
+    summary["focus"] = {"rule": chosen.rule, "isoperimetric_source": chosen.ratio_s,
+                        "isoperimetric_target": chosen.ratio_t}
+    warnings = []
+    if summary["surface_folds"]:
+        warnings.append(f"{summary['surface_folds']} registered faces fold over on the target "
+                        "surface (the map between the disks is fold-free; see folded)")
+    if whole.report["landed_in_fill"]:
+        warnings.append(f"{whole.report['landed_in_fill']} source vertices land in a fill of a "
+                        "target opening: on the fill, with the UV of the closest target face")
+    summary["warnings"] = warnings
 
 
 class _Clock:
@@ -311,7 +434,7 @@ class _Clock:
 
     def lap(self, stage):
         now = time.perf_counter()
-        self.seconds[stage] = now - self.last
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + now - self.last
         self.last = now
 
 
@@ -344,10 +467,11 @@ def _check_options(method, unmatched, workers):
         raise ValueError(f"workers must be 'auto', 1 or 2, got {workers!r}")
 
 
-def _validated_input(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t):
-    """Stage 'validate': both meshes and landmark sets checked, the landmarks matched by
-    name, the target UVs checked. Returns ``V_s, F_s, V_t, F_t, names, b_s, b_t, uv_t``
-    (``b_s``, ``b_t`` the matched landmarks in the order of ``names``)."""
+def _validated_input(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, uv_s):
+    """Stage 'validate': both meshes coerced, both landmark sets checked on them (range,
+    duplicates; the boundary is checked on the disks) and matched by name, the UVs checked.
+    Returns ``V_s, F_s, V_t, F_t, names, lm_s, lm_t, uv_t, uv_s`` (``lm_s``, ``lm_t`` the
+    matched landmarks by name, in the order of ``names``)."""
     V_s, F_s = _validated(V_s, F_s, "source")
     V_t, F_t = _validated(V_t, F_t, "target")
     landmarks_s = _validated_landmarks(landmarks_s, V_s, F_s, "source")
@@ -355,18 +479,26 @@ def _validated_input(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t):
     names = list(match_landmarks(landmarks_s, landmarks_t, "source", "target"))
     if not names:
         raise LandmarkError("source and target share no landmark name")
-    if uv_t is not None:
-        uv_t = np.asarray(uv_t, dtype=np.float64)
-        if uv_t.shape != (len(F_t), 3, 2):
-            raise MeshError(
-                f"target UVs must be (m_t,3,2) = ({len(F_t)}, 3, 2), got shape {uv_t.shape}")
-        if not np.all(np.isfinite(uv_t)):
-            bad = int(np.argmax(~np.all(np.isfinite(uv_t), axis=(1, 2))))
-            raise MeshError(f"target UVs of face {bad} are not finite: {uv_t[bad].tolist()}")
-    b_s = [landmarks_s[nm] for nm in names]
-    b_t = [landmarks_t[nm] for nm in names]
-    check_landmark_pairs(names, b_s, b_t, V_s, F_s, V_t, F_t)  # the mistakes users make
-    return V_s, F_s, V_t, F_t, names, b_s, b_t, uv_t
+    uv_t = _checked_uvs(uv_t, F_t, "target")
+    uv_s = _checked_uvs(uv_s, F_s, "source")
+    check_landmark_pairs(names, [landmarks_s[k] for k in names], [landmarks_t[k] for k in names],
+                         V_s, F_s, V_t, F_t)  # the mistakes users make
+    return (V_s, F_s, V_t, F_t, names, {k: landmarks_s[k] for k in names},
+            {k: landmarks_t[k] for k in names}, uv_t, uv_s)
+
+
+def _checked_uvs(uv, F, which):
+    if uv is None:
+        return None
+    uv = np.asarray(uv, dtype=np.float64)
+    sym = which[0]
+    if uv.shape != (len(F), 3, 2):
+        raise MeshError(
+            f"{which} UVs must be (m_{sym},3,2) = ({len(F)}, 3, 2), got shape {uv.shape}")
+    if not np.all(np.isfinite(uv)):
+        bad = int(np.argmax(~np.all(np.isfinite(uv), axis=(1, 2))))
+        raise MeshError(f"{which} UVs of face {bad} are not finite: {uv[bad].tolist()}")
+    return uv
 
 
 def _disk_maps(V_s, F_s, V_t, F_t, workers, clock):
@@ -400,19 +532,22 @@ class _Unmatched(NamedTuple):
     n_t: int
 
 
-def _unmatched_parts(V_s, F_s, V_t, F_t, b_s, b_t, unmatched, method):
-    """Stage 'align': the parts of either surface with no counterpart, as an :class:`_Unmatched`.
+def _unmatched_parts(src, tgt, b_s, b_t, unmatched, method):
+    """Stage 'align': the parts of either disk with no counterpart, as an :class:`_Unmatched`.
 
-    When the target has most of the unmatched surface (a bare face onto one with a neck),
-    its parts are the ones to free: the map is made the other way (target onto source,
-    those parts weighted) and inverted. Source landmarks inside faces would not stay exact
-    through the inversion, so they keep the forward map.
+    The fills of openings count as unmatched together with faces the distance test finds,
+    as hole fans do (docs/math.md sections 9 and 12). When the target has
+    most of the unmatched surface (a bare face onto one with a neck), its parts are the
+    ones to free: the map is made the other way (target onto source, those parts weighted)
+    and inverted. Source landmarks inside faces would not stay exact through the
+    inversion, so they keep the forward map.
     """
     if unmatched != "free" or method != "teichmuller":
         return _Unmatched(None, None, 0, 0)
+    V_s, F_s, V_t, F_t = src.V, src.F, tgt.V, tgt.F
     P3, Q3 = landmark_positions(b_s, V_s, F_s), landmark_positions(b_t, V_t, F_t)
-    far = unmatched_faces(V_s, F_s, V_t, F_t, P3, Q3, fans=False)
-    far_t = unmatched_faces(V_t, F_t, V_s, F_s, Q3, P3, fans=False)
+    far = _with_fills(unmatched_faces(V_s, F_s, V_t, F_t, P3, Q3, fans=False), src.fill)
+    far_t = _with_fills(unmatched_faces(V_t, F_t, V_s, F_s, Q3, P3, fans=False), tgt.fill)
     share_s, share_t = _area_share(V_s, F_s, far), _area_share(V_t, F_t, far_t)
     if share_t > REVERSE_SHARE * share_s and not any(is_face_point(x) for x in b_s):
         far_t |= hole_fans(V_t, F_t)
@@ -421,6 +556,13 @@ def _unmatched_parts(V_s, F_s, V_t, F_t, b_s, b_t, unmatched, method):
         far |= hole_fans(V_s, F_s)
         return _Unmatched(np.where(far, UNMATCHED_WEIGHT, 1.0), None, int(np.count_nonzero(far)), 0)
     return _Unmatched(None, None, 0, 0)
+
+
+def _with_fills(far, fill):
+    """The unmatched faces and, when there are any, the fills: alone, the fills would soak
+    up the whole mismatch (ICT head onto the SFM face, on the ibug points: 1.27x the
+    closest-point baseline with them freed alone, 1.12x without)."""
+    return far | fill if far.any() else far
 
 
 class _DiskMap(NamedTuple):
@@ -492,8 +634,7 @@ def _correspondence(uv_td, F_t, disk):
     return locator, (disk.located if disk.located is not None else locator.locate(disk.disk_map))
 
 
-def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, dist, method,
-             relaxed):
+def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, mu, free, method, relaxed):
     """Stage 'transfer': the summary of :class:`Registration` (but for the seconds)."""
     # The registration at each landmark: f at the source landmark, then phi_T^{-1}.
     f_p = landmark_positions(b_s, disk.disk_map, F_s)
@@ -521,14 +662,16 @@ def _summary(V_s, F_s, V_t, F_t, b_s, b_t, names, uv_td, disk, locator, folded, 
         "unmatched_faces": free.n,
         "unmatched_target_faces": free.n_t if disk.inverted else 0,
         "inverted": disk.inverted,
-        "outside_points": int(np.count_nonzero((dist > 0) & ~relaxed.moved)),
+        "outside_points": int(np.count_nonzero(relaxed.dist > 0)),
         "moebius": {"a": [float(np.real(disk.M.a)), float(np.imag(disk.M.a))], "theta": float(disk.M.theta)},
     }
 
 
 def _disk_map_between(uv, F, b, targets, method, weights, done, w0, names):
     """Run the landmark map of ``uv`` (``b`` to ``targets``), yielding Progress over the
-    share ``w0`` of the run; returns it. (``names`` name the landmarks when it gives up.)"""
+    share ``w0`` of the run; returns it. (``names`` name the landmarks when it gives up, or
+    before it starts when a triangle of them turns over too far to be placed.)"""
+    check_turns(names, landmark_positions(b, uv, F) @ np.array([1, 1j]), np.asarray(targets) @ np.array([1, 1j]))
     gen = iter_landmark_map(uv, F, b, targets, method=method, weights=weights)
     frac_max = 0.0
     while True:
@@ -593,13 +736,13 @@ def area_weighted_mean(x, V, F):
 
 
 def _fixed(F_s, b_s):
-    """(n_s,) bool: the source vertices the unfold stage must not move: the boundary, the
-    landmark vertices and the corners of every face holding a landmark."""
+    """(n_s,) bool: the source vertices the unfold stage must not move: the landmark
+    vertices and the corners of every face holding a landmark (boundary vertices slide
+    along the circle)."""
     fixed = np.zeros(int(F_s.max()) + 1, dtype=bool)
-    fixed[boundary_loop(F_s)] = True
     for lm in b_s:
         if is_face_point(lm):
-            fixed[F_s[int(lm.face if hasattr(lm, "face") else lm[0])]] = True
+            fixed[F_s[int(face_and_bary(lm)[0])]] = True
         else:
             fixed[int(lm)] = True
     return fixed
@@ -616,8 +759,9 @@ def _after_unfold(disk, F_s, relaxed):
 
 
 def _validated(V, F, which):
+    """The mesh coerced; the registered piece is checked as a disk later (solver.pieces)."""
     try:
-        return validate_mesh(V, F)
+        return coerce_mesh(V, F)
     except MeshError as e:
         raise MeshError(f"{which} mesh: {e}") from None
 
@@ -627,4 +771,4 @@ def _validated_landmarks(landmarks, V, F, which):
         raise LandmarkError(
             f"{which} landmarks must be a dict name -> vertex id or FacePoint, got "
             f"{type(landmarks).__name__}")
-    return validate_landmarks(landmarks, V, F, source=f"{which} landmarks")
+    return validate_landmarks(landmarks, V, F, source=f"{which} landmarks", boundary=())

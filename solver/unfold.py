@@ -9,7 +9,10 @@ Beltrami coefficient, measured on the triangle laid flat, cannot show.
 :func:`surface_folds` finds them; :func:`relax_folds` moves the few free vertices of the
 folded triangles along the target surface (in the target's disk, so every vertex stays on
 the surface and the disk map stays one-to-one) until none is left, keeping the landmarks
-where they are. Every registration method ends with it.
+where they are; a boundary vertex moves along the circle, so its image slides along the
+target's boundary (a boundary triangle whose straight image cuts across a reflex corner
+of the target's boundary folds, and only its boundary corners can undo that). Every
+registration method ends with it.
 """
 
 from typing import NamedTuple
@@ -26,15 +29,28 @@ RELAX_ROUNDS = 12
 #: whether a move may raise the map's largest |mu|). The last pass trades distortion for
 #: the folds that are left.
 PASSES = ((0, True), (1, True), (2, False))
+#: Rounds of distortion-lowering moves where the unfolding raised |mu| above the map's largest.
+SMOOTH_ROUNDS = 6
 #: A moved vertex keeps every disk triangle around it at least this share of the area it had.
 MIN_AREA_SHARE = 0.05
 #: Steps towards (positive) and away from (negative) each neighbour tried for a vertex, as
 #: shares of the distance to that neighbour in the disk.
 STEPS = (0.1, 0.25, 0.4, 0.55, -0.15, -0.3)
+#: Steps of a boundary vertex along the circle towards each of its two boundary neighbours,
+#: as shares of the angle to it (farther than inside: a boundary triangle across a reflex
+#: corner of the target's boundary may have to reach past the next corner).
+BOUNDARY_STEPS = (0.1, 0.25, 0.4, 0.55, 0.7, 0.85)
 #: The target vertices nearest to a vertex's image are tried too (where a crease runs).
 NEAR_TARGET_VERTICES = 24
+#: Candidates at a target vertex stop this share of the way short of it.
+VERTEX_SHORT = 1e-3
 #: Candidate faces the point locator tries for a point its grid leaves (hole fans).
 NEAR_FACES = 96
+
+
+def _turn(a):
+    """Angles (radians) wrapped into (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(a, dtype=np.float64), 2 * np.pi)
 
 
 def face_normals(V, F):
@@ -86,8 +102,11 @@ def _cosines(F_s, n_t, positions, disk_map, face, locator):
     cos = np.ones(len(F_s))
     unsure = np.flatnonzero(np.any(dots < 0, axis=1))
     if len(unsure):
-        c = disk_map[F_s[unsure]].mean(axis=1)
-        tf, _, _ = locator.locate(c, hint=corner_faces[unsure])
+        # the centroid of where the corners land in the target's disk (a boundary vertex's
+        # point on the circle snapped onto the polygon, as its image is)
+        cf, cb, _ = locator.locate(disk_map[F_s[unsure]].reshape(-1, 2), hint=corner_faces[unsure].reshape(-1, 1))
+        landed = np.einsum("ij,ijk->ik", cb, locator.uv[locator.F[cf]]).reshape(-1, 3, 2)
+        tf, _, _ = locator.locate(landed.mean(axis=1), hint=corner_faces[unsure])
         a, b = n_t[tf], n_s[unsure]
         norm = np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
         cos[unsure] = np.einsum("ij,ij->i", a, b) / np.where(norm > 0, norm, 1.0)
@@ -104,9 +123,10 @@ class Relaxed(NamedTuple):
     folded: np.ndarray  # (m_s,) bool
     folds_before: int
     moved: np.ndarray  # (n_s,) bool: the vertices moved
+    dist: np.ndarray  # (n_s,) distance each vertex was snapped onto the target's disk polygon
 
 
-def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator):
+def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, locator):
     """Move the free corners of folded faces along the target surface until none folds.
 
     Each round visits the free corners of the folded faces; for each it tries points of the
@@ -114,9 +134,13 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator):
     target vertices within reach) that keep every source triangle around it positively
     oriented in the disk, with at least ``MIN_AREA_SHARE`` of its area, and takes the one
     that folds the fewest faces around it, then the one with the least angle distortion
-    ``max |mu|`` there (ties keep the vertex where it is). The correspondence stays one to
-    one and on the surface; fixed vertices (landmarks, the corners of a face holding a
-    landmark, the boundary) never move.
+    ``max |mu|`` there (ties keep the vertex where it is). A boundary vertex is tried only
+    on the circle, strictly between its two neighbours along the boundary (steps towards
+    each, and the angles of the target's boundary vertices between them); its image is its
+    snap onto the target's boundary, as in the correspondence. The correspondence stays one
+    to one (every triangle positive in the disk, the boundary once around the circle in
+    order) and on the surface; fixed vertices (landmarks, the corners of a face holding a
+    landmark) never move.
 
     Parameters
     ----------
@@ -128,8 +152,8 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator):
         The target's disk map.
     disk_map : (n_s,2) float64
         Where each source vertex lands in the target's disk.
-    face : (n_s,) int64, bary : (n_s,3) float64
-        Its target face and barycentric coordinates there.
+    face : (n_s,) int64, bary : (n_s,3) float64, dist : (n_s,) float64
+        Its target face, barycentric coordinates there and snap distance (``locator.locate``).
     fixed : (n_s,) bool
         Vertices that must not move.
     locator : PointLocator
@@ -141,13 +165,13 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator):
     """
     n_t = face_normals(V_t, F_t)
     W = np.array(disk_map, dtype=np.float64)
-    face, bary = np.array(face), np.array(bary)
+    face, bary, dist = np.array(face), np.array(bary), np.array(dist, dtype=np.float64)
     P = np.einsum("ij,ijk->ik", bary, V_t[F_t[face]])
     folded = _cosines(F_s, n_t, P, W, face, locator) < 0
     before = int(np.count_nonzero(folded))
     if not before:
-        return Relaxed(W, face, bary, P, folded, 0, np.zeros(len(V_s), dtype=bool))
-    ctx = _Context(V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P)
+        return Relaxed(W, face, bary, P, folded, 0, np.zeros(len(V_s), dtype=bool), dist)
+    ctx = _Context(V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P, dist)
     moved = np.zeros(len(V_s), dtype=bool)
     for grow, capped in PASSES:
         for _ in range(RELAX_ROUNDS):
@@ -165,16 +189,36 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, fixed, locator):
                 break
         if not folded.any():
             break
-    return Relaxed(ctx.W, ctx.face, ctx.bary, ctx.P, folded, before, moved)
+    _smooth(ctx, moved, fixed)
+    folded = _cosines(F_s, n_t, ctx.P, ctx.W, ctx.face, locator) < 0
+    return Relaxed(ctx.W, ctx.face, ctx.bary, ctx.P, folded, before, moved, ctx.dist)
+
+
+def _smooth(ctx, moved, fixed):
+    """Rounds of moves that only lower the largest ``|mu|`` around a vertex (never folding
+    a face there), over the moved vertices of the faces the unfolding left above the map's
+    own largest ``|mu|`` (the last pass may force a few triangles so far)."""
+    for _ in range(SMOOTH_ROUNDS):
+        over = np.abs(beltrami_coefficient(ctx.V_s, ctx.F_s, ctx.P)) > ctx.mu_cap
+        todo = np.zeros(len(moved), dtype=bool)
+        todo[ctx.F_s[over]] = True
+        todo &= moved & ~fixed
+        changed = False
+        for v in np.flatnonzero(todo).tolist():
+            if ctx.improve(v, capped=False):
+                changed = True
+        if not changed:
+            break
 
 
 class _Context:
     """The state :func:`relax_folds` moves vertices in, with the source's vertex-face rings."""
 
-    def __init__(self, V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P):
+    def __init__(self, V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P, dist):
         self.V_s, self.F_s, self.V_t, self.F_t, self.uv_t = V_s, F_s, V_t, F_t, uv_t
         self.n_t, self.locator = n_t, locator
-        self.W, self.face, self.bary, self.P = W, face, bary, P
+        self.W, self.face, self.bary, self.P, self.dist = W, face, bary, P, dist
+        self.S = np.einsum("ij,ijk->ik", bary, uv_t[F_t[face]])  # where W lands (snapped onto the polygon)
         order = np.argsort(F_s.ravel(), kind="stable")
         self._ring_faces = order // 3
         self._ring_start = np.searchsorted(F_s.ravel()[order], np.arange(len(V_s) + 1))
@@ -193,6 +237,12 @@ class _Context:
         ang = np.angle(uv_t[loop, 0] + 1j * uv_t[loop, 1])
         step = np.abs(np.angle(np.exp(1j * (np.roll(ang, -1) - ang))))
         self.r_in = float(np.cos(step.max() / 2) * np.linalg.norm(uv_t[loop], axis=1).min())
+        self.t_angles = np.sort(ang)
+        # the source's boundary: each vertex's neighbours along it (-1: not on it)
+        loop_s = boundary_loop(F_s)
+        self.prev = np.full(len(V_s), -1, dtype=np.int64)
+        self.next = np.full(len(V_s), -1, dtype=np.int64)
+        self.prev[loop_s], self.next[loop_s] = np.roll(loop_s, 1), np.roll(loop_s, -1)
 
     def locate(self, Q, near):
         """:meth:`PointLocator.locate` for a few points near the target faces ``near``: tried
@@ -242,23 +292,45 @@ class _Context:
 
             self._tree = cKDTree(self.uv_t)
         dist, near = self._tree.query(w, k=NEAR_TARGET_VERTICES, distance_upper_bound=0.6 * reach)
-        C.append(self.uv_t[near[np.isfinite(dist)]][None])
+        # a hair short of each (exactly at a target vertex, the face it lands in, and with it
+        # the judgement of the triangles around, would be a tie between the vertex's faces)
+        at = self.uv_t[near[np.isfinite(dist)]]
+        C.append((at + VERTEX_SHORT * (w - at))[None])
         return np.concatenate([c.reshape(-1, 2) for c in C])
+
+    def boundary_candidates(self, v):
+        """(c,2) points on the circle through ``W[v]`` strictly between the boundary
+        neighbours of boundary vertex ``v``: steps towards each, and the angles of the
+        target's boundary vertices between them (where the target's boundary turns)."""
+        w = self.W[v]
+        r, a = float(np.hypot(w[0], w[1])), float(np.arctan2(w[1], w[0]))
+        lo = _turn(np.arctan2(self.W[self.prev[v], 1], self.W[self.prev[v], 0]) - a)  # < 0
+        hi = _turn(np.arctan2(self.W[self.next[v], 1], self.W[self.next[v], 0]) - a)  # > 0
+        steps = np.asarray(BOUNDARY_STEPS)
+        d = _turn(self.t_angles - a)
+        d = d[(d > 0.9 * lo) & (d < 0.9 * hi) & (d != 0)]
+        t = a + np.concatenate([steps * lo, steps * hi, (1 - VERTEX_SHORT) * d])
+        return r * np.stack([np.cos(t), np.sin(t)], axis=1)
 
     def improve(self, v, capped=True):
         """Move vertex ``v`` to its best candidate; True when it moved."""
         faces = self.ring(v)
-        C = self.candidates(v, faces)
-        # inside the disk polygon for sure (no boundary snapping), and one-to-one
-        C = C[(np.einsum("ij,ij->i", C, C) < self.r_in ** 2) & self._keeps_orientation(v, faces, C)]
+        on_boundary = self.next[v] >= 0
+        if on_boundary:
+            C = self.boundary_candidates(v)
+        else:  # inside the disk polygon for sure (no boundary snapping)
+            C = self.candidates(v, faces)
+            C = C[np.einsum("ij,ij->i", C, C) < self.r_in ** 2]
+        C = C[self._keeps_orientation(v, faces, C)]  # one-to-one
         if not len(C):
             return False
         Fr = self.F_s[faces]
         cf, cb, dist = self.locate(C, self.face[Fr].ravel())
-        inside = dist == 0
-        C = np.vstack([self.W[v][None], C[inside]])
-        cf = np.r_[self.face[v], cf[inside]]
-        cb = np.vstack([self.bary[v][None], cb[inside]])
+        keep = np.ones(len(C), dtype=bool) if on_boundary else dist == 0
+        C = np.vstack([self.W[v][None], C[keep]])
+        cf = np.r_[self.face[v], cf[keep]]
+        cb = np.vstack([self.bary[v][None], cb[keep]])
+        cd = np.r_[self.dist[v], dist[keep]]
         folds, mu = self._scores(v, Fr, C, cf, cb)
         # never above the map's own largest distortion (or the ring's, if above it already)
         if capped:
@@ -267,8 +339,9 @@ class _Context:
         best = int(np.lexsort((np.arange(len(C)), np.round(mu, 6), folds))[0])
         if best == 0:
             return False
-        self.W[v], self.face[v], self.bary[v] = C[best], cf[best], cb[best]
+        self.W[v], self.face[v], self.bary[v], self.dist[v] = C[best], cf[best], cb[best], cd[best]
         self.P[v] = cb[best] @ self.V_t[self.F_t[cf[best]]]
+        self.S[v] = cb[best] @ self.uv_t[self.F_t[cf[best]]]
         return True
 
     def _scores(self, v, Fr, C, cf, cb):
@@ -278,7 +351,8 @@ class _Context:
         at_v = (Fr == v)[None, :, :, None]  # (1,k,3,1)
         Pc = np.einsum("ij,ijk->ik", cb, self.V_t[self.F_t[cf]])
         P = np.where(at_v, Pc[:, None, None, :], self.P[Fr][None])  # (c,k,3,3)
-        Wc = np.where(at_v, C[:, None, None, :], self.W[Fr][None])  # (c,k,3,2)
+        Sc = np.einsum("ij,ijk->ik", cb, self.uv_t[self.F_t[cf]])  # where v lands in the disk
+        Wc = np.where(at_v, Sc[:, None, None, :], self.S[Fr][None])  # (c,k,3,2)
         faces = np.where(at_v[..., 0], cf[:, None, None], self.face[Fr][None])  # (c,k,3)
         n_s = np.cross(P[:, :, 1] - P[:, :, 0], P[:, :, 2] - P[:, :, 0])  # (c,k,3)
         dots = np.einsum("cktj,ckj->ckt", self.n_t[faces], n_s)
@@ -286,11 +360,8 @@ class _Context:
         unsure = np.any(dots < 0, axis=2)
         if unsure.any():
             ci, ki = np.nonzero(unsure)
-            cen = Wc[ci, ki].mean(axis=1)
-            # (a centroid beyond the polygon is judged at the polygon's edge: no boundary snap)
-            r = np.linalg.norm(cen, axis=1, keepdims=True)
-            cen *= np.minimum(1.0, self.r_in * (1 - 1e-9) / np.maximum(r, 1e-300))
-            tf, _, _ = self.locate(cen, faces[ci, ki].ravel())
+            # the centroid of where the corners land (inside the convex disk polygon)
+            tf, _, _ = self.locate(Wc[ci, ki].mean(axis=1), faces[ci, ki].ravel())
             folded[ci, ki] = np.einsum("ij,ij->i", self.n_t[tf], n_s[ci, ki]) < 0
         Z = triangle_coordinates(self.V_s, Fr)
         Wz = triangle_coordinates(P.reshape(-1, 3), np.arange(3 * c * k).reshape(-1, 3))

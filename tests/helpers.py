@@ -7,6 +7,7 @@ folder on ``sys.path``. The fixtures and the session setup are in ``conftest.py`
 
 import json
 from functools import lru_cache
+from types import SimpleNamespace
 from pathlib import Path
 
 import numpy as np
@@ -113,6 +114,11 @@ def landmarks7():
     return json.loads((DATA / "landmarks7.json").read_text())
 
 
+#: Four landmarks on interior vertices of ``disk_mesh(5)`` (rings 0 to 3), for the
+#: command-line tests' landmark files.
+GOOD_LM = {"a": 0, "b": 4, "c": 15, "d": 27}
+
+
 def disk_mesh(n_rings=4, radius=1.0, z=None, jitter=0.0, seed=0):
     """A planar hexagonal disk: a centre vertex and rings of 6r vertices.
 
@@ -191,3 +197,115 @@ def write_obj(path, V, F, uv=None, Fuv=None):
         lines += ["f " + " ".join(str(int(v) + 1) for v in f) for f in F]
     Path(path).write_text("\n".join(lines) + "\n")
     return Path(path)
+
+
+def holed_disk(n_rings=8, holes=((-0.35, 0.2, 0.16), (0.35, 0.2, 0.16)), z=None, jitter=0.0, seed=0):
+    """A :func:`disk_mesh` with round openings cut in it (faces whose centroid lies within
+    ``(x, y, r)`` of a hole centre removed), vertices renumbered in their order.
+
+    Returns
+    -------
+    V : (n,3) float64
+    F : (m,3) int64
+    old : (n,) int64
+        The :func:`disk_mesh` vertex id of every vertex (to place landmarks).
+    """
+    V, F = disk_mesh(n_rings, z=z, jitter=jitter, seed=seed)
+    c = V[F].mean(axis=1)
+    keep = np.ones(len(F), dtype=bool)
+    for x, y, r in holes:
+        keep &= np.hypot(c[:, 0] - x, c[:, 1] - y) > r
+    F = F[keep]
+    old = np.unique(F)
+    new = np.full(len(V), -1)
+    new[old] = np.arange(len(old))
+    return V[old], new[F], old
+
+
+def sphere_mesh(subdivisions=2, radius=1.0, centre=(0.0, 0.0, 0.0)):
+    """A closed triangulated sphere (a subdivided octahedron pushed onto the sphere),
+    outward oriented: 4^s * 8 faces."""
+    V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    F = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+    for _ in range(subdivisions):
+        edges = {}
+        Vl = list(V)
+
+        def mid(a, b):
+            key = (min(a, b), max(a, b))
+            if key not in edges:
+                edges[key] = len(Vl)
+                Vl.append((Vl[a] + Vl[b]) / 2)
+            return edges[key]
+
+        out = []
+        for a, b, c in F:
+            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            out += [[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]
+        V, F = np.array(Vl), np.array(out)
+    V = V / np.linalg.norm(V, axis=1, keepdims=True)
+    return V * radius + np.asarray(centre, float), F.astype(np.int64)
+
+
+# ---------------------------------------------------------------- a modal run without a window
+
+
+class FakeTimer:
+    """What ``event_timer_add`` returns."""
+
+
+class FakeWindowManager:
+    """The window manager calls of a modal operator, recorded."""
+
+    def __init__(self):
+        self.added, self.removed, self.progress, self.handlers = [], [], [], []
+
+    def event_timer_add(self, step, window=None):
+        t = FakeTimer()
+        self.added.append(t)
+        return t
+
+    def event_timer_remove(self, timer):
+        self.removed.append(timer)
+
+    def progress_begin(self, lo, hi):
+        self.progress.append(("begin", lo, hi))
+
+    def progress_update(self, value):
+        self.progress.append(("update", value))
+
+    def progress_end(self):
+        self.progress.append(("end",))
+
+    def modal_handler_add(self, op):
+        self.handlers.append(op)
+        return True
+
+
+class FakeWorkspace:
+    """The status bar, recorded (``texts``)."""
+
+    def __init__(self):
+        self.texts = []
+
+    def status_text_set(self, text):
+        self.texts.append(text)
+
+
+def fake_modal_run(bpy, runner, props, **class_attrs):
+    """An operator of the add-on's ``runner`` class (``RegisterRunner``, ``TransferRunner``)
+    with the properties ``props`` and its reports in ``op.reports``, and a context whose
+    window manager and workspace record what a modal run does: ``(op, ctx)``, to drive
+    ``start_modal`` and ``modal`` by hand."""
+
+    def report(self, kind, message):
+        self.reports.append((set(kind), message))
+
+    op = type("FakeOperator", (runner,), {"report": report, **class_attrs})()
+    for k, v in props.items():
+        setattr(op, k, v)
+    op.reports = []
+    ctx = SimpleNamespace(window_manager=FakeWindowManager(), window=object(), workspace=FakeWorkspace(),
+                          scene=bpy.context.scene, preferences=bpy.context.preferences,
+                          active_object=None, selected_objects=[])
+    return op, ctx
