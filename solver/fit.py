@@ -165,13 +165,13 @@ INLIER_END = 4.0
 DESCENT_ROUNDS = 4
 LINE_STEPS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.12, 0.06)
 DESCENT_RINGS = 2
-#: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation
-#: (74K faces: 25 steps, 3 factorisations and 133 steps in all, 7.0 s; 60 steps, 1 and 377,
-#: 8.3 s).
-CG_RTOL = 1e-6
+#: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation,
+#: and tangent-line rounds of each sliding-boundary solve: a pulled map only proposes a
+#: step that the line search then checks, so it need not be exact (1e-6 and 2 rounds: the
+#: same errors on the tuned pairs, twice the solves).
+CG_RTOL = 1e-4
 MAX_CG = 25
-#: Tangent-line rounds of each sliding-boundary solve.
-SLIDE_ROUNDS = 2
+SLIDE_ROUNDS = 1
 
 
 class FitState(NamedTuple):
@@ -374,13 +374,14 @@ class FitSolver:
         for li, layer in enumerate(self.layers):
             t0 = time.perf_counter()
             spread = self._spread(layer, template)
+            local = self._local(layer, spread)
             base = template
             D = np.zeros((len(layer.idx), 3))
             self._affine = np.zeros_like(D)
             bumps = self._landmark_bumps(layer, base)
             start_rounds = rounds[min(it, ITERATIONS - 1)]
             for _ in range(per if li < len(self.layers) - 1 else ITERATIONS - it):
-                D, dist = self._template_step(layer, base, D, spread, bumps, rounds[it],
+                D, dist = self._template_step(layer, base, D, local, bumps, rounds[it],
                                               it / max(ITERATIONS - 1, 1))
                 it += 1
                 yield FitState(li + 1, len(self.layers), it, ITERATIONS, rounds[it - 1], dist, w,
@@ -419,6 +420,16 @@ class FitSolver:
         cols = np.r_[j.ravel(), np.arange(K)]
         return sp.csr_matrix((np.r_[w.ravel(), np.ones(K)], (rows, cols)), shape=(n, K))
 
+    def _local(self, layer, spread):
+        """What the template's normals at the layer's vertices need: the vertices ``U`` of
+        the faces around them, ``spread`` at those rows, those faces (numbered in ``U``) and
+        the (K, faces) incidence of the layer's vertices."""
+        faces = np.flatnonzero(np.asarray(self.incidence[layer.idx].sum(axis=0)).ravel() > 0)
+        U, F_loc = np.unique(self.F_s[faces], return_inverse=True)
+        F_loc = F_loc.reshape(-1, 3)
+        inc = self.incidence[layer.idx][:, faces].tocsr()
+        return U, spread[U].tocsr(), F_loc, inc
+
     def _carry(self, D, layer):
         """The layer's displacement carried to every vertex (n,3): on a layer of fewer
         vertices than the mesh, the interpolated field smoothed by ``CARRY_ROUNDS`` rounds
@@ -453,7 +464,7 @@ class FitSolver:
         Phi = np.einsum("kc,kcj->kj", self.lm_bary, G[layer.lm_pos])
         return G, np.linalg.inv(Phi + 1e-12 * np.eye(k)), P
 
-    def _template_step(self, layer, base, D, spread, bumps, rounds, progress):
+    def _template_step(self, layer, base, D, local, bumps, rounds, progress):
         """One update of the layer's displacement ``D`` (K,3) at ``progress`` (0 at the
         first iteration, 1 at the last); returns it and the mean distance from the
         template to its correspondences.
@@ -469,8 +480,9 @@ class FitSolver:
         landmarks ask for local (measured: ict_smile 0.029 -> 0.014).
         """
         idx = layer.idx
-        full = base + spread @ D
-        nv = _vertex_normals(full, self.F_s, self.incidence)[idx]
+        U, spread_U, F_loc, inc_loc = local
+        P = base[U] + spread_U @ D
+        nv = _unit(inc_loc @ np.cross(P[F_loc[:, 1]] - P[F_loc[:, 0]], P[F_loc[:, 2]] - P[F_loc[:, 0]]))
         if layer.normals_avg is not None:
             nv = _unit(layer.normals_avg @ nv)
         v = base[idx] + D
