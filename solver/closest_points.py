@@ -113,3 +113,77 @@ class ClosestPoints:
         order = np.lexsort((dist, owner))
         first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
         return cand[first], bary[first], dist[first]
+
+
+class ClosestLoopPoints:
+    """Closest points on a closed polygon (a mesh's boundary loop), built once, queried often.
+
+    Every edge is sampled at spacing at most the median edge length ``h``; a query point's
+    candidate edges are those of its ``k`` nearest samples, and of every sample within
+    ``d + h / 2`` when those do not reach that far (``d`` the distance found): the edge
+    holding the closest point has a sample within ``h / 2`` of it, so the answer is exact.
+
+    Parameters
+    ----------
+    V : (n,3) float64
+    loop : (l,) int64
+        The polygon's vertices in order (edge ``i`` joins ``loop[i]`` and ``loop[i + 1]``,
+        the last the first).
+    k : int
+        Nearest samples tried first.
+    """
+
+    def __init__(self, V, loop, k=6):
+        from scipy.spatial import cKDTree
+
+        V = np.asarray(V, dtype=np.float64)
+        self.loop = np.asarray(loop, dtype=np.int64)
+        if len(self.loop) < 2:
+            raise MeshError(f"a loop needs at least 2 vertices, got {len(self.loop)}")
+        self.A, self.B = V[self.loop], V[np.roll(self.loop, -1)]
+        length = np.linalg.norm(self.B - self.A, axis=1)
+        self.h = float(np.median(length)) or float(length.max()) or 1.0
+        pieces = np.maximum(np.ceil(length / self.h).astype(np.int64), 1)
+        self.owner = np.repeat(np.arange(len(length)), pieces)
+        t = (np.arange(pieces.sum()) - np.repeat(np.cumsum(pieces) - pieces, pieces) + 0.5) / pieces[self.owner]
+        self.tree = cKDTree(self.A[self.owner] + t[:, None] * (self.B - self.A)[self.owner])
+        self.k = min(int(k), len(self.owner))
+
+    def _best(self, Q, qi, edges):
+        """For query rows ``qi`` and candidate edges ``edges`` (pairs), the best per row."""
+        A, AB = self.A[edges], self.B[edges] - self.A[edges]
+        s = np.clip(np.einsum("ij,ij->i", Q[qi] - A, AB) / np.maximum((AB ** 2).sum(axis=1), 1e-300), 0, 1)
+        P = A + s[:, None] * AB
+        d = np.linalg.norm(P - Q[qi], axis=1)
+        order = np.lexsort((d, qi))
+        first = order[np.r_[True, qi[order][1:] != qi[order][:-1]]]
+        return qi[first], edges[first], s[first], P[first], d[first]
+
+    def query(self, Q):
+        """Edge, position along it and the closest point of every query point.
+
+        Parameters
+        ----------
+        Q : (q,3) float64
+
+        Returns
+        -------
+        edge : (q,) int64
+            Index into ``loop`` of the edge's first vertex.
+        s : (q,) float64
+            In [0, 1]: the closest point is ``(1 - s) V[loop[edge]] + s V[loop[edge + 1]]``.
+        point : (q,3) float64
+        """
+        Q = np.asarray(Q, dtype=np.float64)
+        dk, j = self.tree.query(Q, k=self.k)
+        dk, j = np.asarray(dk).reshape(len(Q), -1), np.asarray(j).reshape(len(Q), -1)
+        qi = np.repeat(np.arange(len(Q)), j.shape[1])
+        _, edge, s, P, d = self._best(Q, qi, self.owner[j.ravel()])
+        short = np.flatnonzero(dk[:, -1] < d + self.h / 2)  # a nearer edge may lie beyond the k samples
+        if len(short):
+            near = self.tree.query_ball_point(Q[short], d[short] + self.h / 2)
+            rows = np.repeat(short, [len(x) for x in near])
+            cand = self.owner[np.concatenate([np.asarray(x, dtype=np.int64) for x in near])]
+            r, e2, s2, P2, _ = self._best(Q, np.r_[rows, short], np.r_[cand, edge[short]])
+            edge[r], s[r], P[r] = e2, s2, P2
+        return edge, s, P

@@ -97,7 +97,7 @@ import scipy.sparse as sp
 
 from .beltrami_coefficient import beltrami_coefficient, fold_free, signed_areas
 from .boundary_loop import boundary_loop
-from .closest_points import ClosestPoints
+from .closest_points import ClosestLoopPoints, ClosestPoints
 from .landmark_map import LandmarkConstraints
 from .landmarks import landmark_positions
 from .linear_beltrami_solver import LinearBeltramiSolver
@@ -315,10 +315,7 @@ class FitSolver:
         on_bnd = np.zeros(len(self.V_t), bool)
         on_bnd[boundary_loop(self.F_t)] = True
         self.no_surface_t = fans_t | on_bnd[self.F_t].any(axis=1)
-        loop = boundary_loop(self.F_t)
-        self.rim_a, self.rim_b = self.V_t[loop], self.V_t[np.roll(loop, -1)]
-        self.rim_na, self.rim_nb = self.N_t[loop], self.N_t[np.roll(loop, -1)]
-        self.rim_tree = cKDTree((self.rim_a + self.rim_b) / 2)
+        self.rim_t = ClosestLoopPoints(self.V_t, boundary_loop(self.F_t))
 
     def _setup_source(self):
         n, m = len(self.V_s), len(self.F_s)
@@ -517,20 +514,12 @@ class FitSolver:
         return np.einsum("ik,ikj->ij", aff, self.S_t[j]), _unit(np.einsum("ik,ikj->ij", aff, self.SN_t[j]))
 
     def _rim_points(self, Q):
-        """Closest points (r,3) of the target's boundary curve to the points Q (r,3), and
+        """Closest points (r,3) of the target's boundary loop to the points Q (r,3), and
         the target's unit normals there (r,3)."""
-        k = min(4, len(self.rim_a))
-        _, j = self.rim_tree.query(Q, k=k)
-        j = np.asarray(j).reshape(len(Q), k)
-        A, B = self.rim_a[j], self.rim_b[j]
-        AB = B - A
-        s = np.clip(np.einsum("ikj,ikj->ik", Q[:, None] - A, AB) / np.maximum((AB ** 2).sum(axis=2), 1e-300), 0, 1)
-        P = A + s[..., None] * AB
-        best = np.argmin(((P - Q[:, None]) ** 2).sum(axis=2), axis=1)
-        r = np.arange(len(Q))
-        sb = s[r, best][:, None]
-        N = (1 - sb) * self.rim_na[j[r, best]] + sb * self.rim_nb[j[r, best]]
-        return P[r, best], _unit(N)
+        edge, t, P = self.rim_t.query(Q)
+        loop = self.rim_t.loop
+        N = (1 - t)[:, None] * self.N_t[loop[edge]] + t[:, None] * self.N_t[loop[(edge + 1) % len(loop)]]
+        return P, _unit(N)
 
     # --- the projection onto landmark-exact disk maps -----------------------------------
     def _project(self, template, w, mu, pull=PULL):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from disk_meshes import planar_disk
-from tolerances import FIT_GAIN, FIT_RECOVERY, LANDMARK_REL
+from tolerances import FIT_AFFINE, FIT_GAIN, FIT_RECOVERY, LANDMARK_REL
 
 from solver.beltrami_coefficient import signed_areas
 from solver.boundary_loop import boundary_loop
@@ -66,6 +66,18 @@ def test_fit_recovers_a_known_smooth_deformation_the_teichmueller_map_misses():
     assert s["method"] == "fit" and s["flipped_faces"] == 0
     assert s["landmark_error_relative"] <= LANDMARK_REL
     assert s["surface_folds"] <= _registration("teichmuller").summary["surface_folds"]
+
+
+def test_fit_follows_an_affine_change_of_the_whole_surface():
+    # the template's smoothing resists bending, not a global stretch and shear: the rim of
+    # the disk lands where the affine map sends it, far from the landmarks
+    V_s, _, F, L = bumpy_pair()
+    A = np.array([[1.5, 0.3, 0.0], [-0.1, 0.8, 0.05], [0.0, 0.1, 1.2]])
+    V_t = V_s @ A.T + np.array([0.3, -0.2, 0.1])
+    h = _mean_edge(V_s, F)
+    err = {m: float(np.linalg.norm(register(V_s, F, V_t, F, L, L, method=m).positions - V_t, axis=1).mean()) / h
+           for m in ("fit", "teichmuller")}
+    assert err["fit"] <= FIT_AFFINE and err["fit"] <= 0.25 * err["teichmuller"], err
 
 
 def test_summary_reports_every_level_of_the_fit():

@@ -35,8 +35,12 @@ CONVEX_AGREE = 1e-5
 
 # --- the fit method ---
 #: A known smooth deformation of a bumpy disk: the fit's mean error, in mean edge lengths,
-#: is at most this (measured 0.19 at 1.5K faces) ...
+#: is at most this (measured 0.21 at 1.5K faces) ...
 FIT_RECOVERY = 0.35
-#: ... and at most this share of the Teichmueller map's (measured 0.30; the Teichmueller
+#: ... and at most this share of the Teichmueller map's (measured 0.32; the Teichmueller
 #: map is 0.65 edge lengths off).
 FIT_GAIN = 0.5
+#: The bumpy disk moved by an affine map: the fit's mean error in mean edge lengths
+#: (measured 0.39; a template whose smoothing resists the affine part, 0.96; the
+#: Teichmueller map 2.7).
+FIT_AFFINE = 0.55
