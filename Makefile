@@ -29,8 +29,10 @@ demo: $(VENV)/.blender
 fit-picture: $(VENV)/.blender
 	$(PY) scripts/fit_picture.py --docs docs/images
 
+# On every core (pytest-xdist), at most 4; a test file stays on one worker (--dist loadfile),
+# so its module fixtures (the extension zips, the installed run, the demo) are made once.
 test: $(VENV)/.test
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q -n auto --maxprocesses 4 --dist loadfile tests
 
 bench: $(VENV)/.runtime
 	$(PY) benchmarks/bench_disk_conformal_map.py

@@ -14,6 +14,11 @@ _BLENDER_USER = tempfile.mkdtemp(prefix="lcd-tests-blender-user-")
 os.environ["BLENDER_USER_RESOURCES"] = _BLENDER_USER
 atexit.register(shutil.rmtree, _BLENDER_USER, ignore_errors=True)
 
+# Under pytest-xdist (make test) every core runs a test process: one BLAS thread each, set
+# before numpy loads, instead of two per process contending for the same two cores.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 from helpers import disk_mesh, require_data  # noqa: E402  (after the environment is set)
 
 
