@@ -129,7 +129,6 @@ ball.name = "Ball"          # a closed mesh is opened; one with a handle is refu
 for i, k in enumerate(lm_b):
     ball.vertex_groups.new(name="LM_" + k).add([40 + 3 * i], 1.0, "REPLACE")
 bpy.context.view_layer.update()
-bpy.ops.wm.save_as_mainfile(filepath=SCENE, copy=True)      # for the headless command test
 
 before = snapshot(A)
 try:
@@ -342,6 +341,20 @@ head["key_eyes_teeth_max"] = float(dk[(vp >= 2) & (vp <= 37)].max())
 bpy.ops.ed.undo()
 head["keys_undone"] = bpy.data.objects["Head"].data.shape_keys is None
 out["head"] = head
+
+# The scene for the README's headless command (HEADLESS, in a fresh process): what it checks
+# (the installed extension enabled from the saved preferences, the operator run, the file
+# saved) does not depend on the size, so two MediaPipe faces (468 vertices), A onto B, B a
+# bent copy in another place.
+bpy.ops.wm.read_homefile(use_empty=True)
+A, _ = load("mediapipe/canonical_face_model.obj", "A", (1, 2, 3), (0.2, 0.1, -0.3), 2.0)
+B, _ = load("mediapipe/canonical_face_model.obj", "B", (-40, 5, 10), (0.5, -0.4, 0.2), 0.7)
+co = arr(B.data.vertices, "co", 3)
+co = np.c_[1.1 * co[:, 0], 0.9 * co[:, 1], co[:, 2] + 0.3 * np.sin(co[:, 0] / 4)]
+B.data.vertices.foreach_set("co", co.astype(np.float32).ravel())
+B.data.update()
+bpy.context.view_layer.update()
+bpy.ops.wm.save_as_mainfile(filepath=SCENE, copy=True)
 bpy.ops.wm.save_userpref()          # as `blender --command extension install-file -e` does
 print("RESULT:" + json.dumps(out))
 '''
