@@ -93,6 +93,18 @@ def _demo_registration(method="teichmuller"):
     return reg, states
 
 
+@lru_cache(maxsize=None)
+def _plain_extremal(source, target):
+    """The plain extremal map (unmatched="keep", method="teichmuller") of two shared meshes on
+    their landmarks, made once for the tests that read it (do not modify its arrays)."""
+    from helpers import shared_landmarks
+    from solver.register import register
+
+    s, t = shared_mesh(source), shared_mesh(target)
+    return register(s.V, s.F, t.V, t.F, shared_landmarks(source), shared_landmarks(target),
+                    unmatched="keep", method="teichmuller")
+
+
 def _diag(V):
     return float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
 
@@ -326,15 +338,11 @@ def test_registration_and_its_reverse_have_the_same_dilatation():
     # maxima differ: local spikes at the hole fans), from two different triangulations.
     # unmatched="keep" (the default, said here because it matters): the plain extremal map.
     require_data()
-    from helpers import shared_landmarks
-    from solver.register import register
-
-    a, b = shared_mesh("ict/ict_neutral_face.obj"), shared_mesh("sfm/sfm_mean.obj")
-    La, Lb = shared_landmarks("ict/ict_neutral_face.obj"), shared_landmarks("sfm/sfm_mean.obj")
+    ict, sfm = "ict/ict_neutral_face.obj", "sfm/sfm_mean.obj"
     medians = []
-    for (s, Ls, t, Lt) in ((a, La, b, Lb), (b, Lb, a, La)):
-        reg = register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched="keep", method="teichmuller")
-        mu = np.abs(beltrami_coefficient(reg.source_disk, s.F, reg.disk_map))
+    for source, target in ((ict, sfm), (sfm, ict)):
+        reg = _plain_extremal(source, target)
+        mu = np.abs(beltrami_coefficient(reg.source_disk, shared_mesh(source).F, reg.disk_map))
         medians.append(float(np.median(mu)))
     assert medians[0] > 0.1  # a far from conformal pair, so the check means something
     assert abs(medians[0] - medians[1]) <= 0.02 * medians[0], medians
@@ -359,7 +367,8 @@ def test_unmatched_parts_take_the_distortion_and_the_face_lines_up_better():
     baseline = float(np.linalg.norm(base - t.V[pt], axis=1).mean() / eye)
     errors = {}
     for mode in ("keep", "free"):
-        reg = register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched=mode, method="teichmuller")
+        reg = (_plain_extremal("ict/ict_neutral_face.obj", "sfm/sfm_mean.obj") if mode == "keep" else
+               register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched=mode, method="teichmuller"))
         assert reg.summary["flipped_faces"] == 0
         assert reg.summary["landmark_error_relative"] <= LANDMARK_REL
         errors[mode] = float(np.linalg.norm(reg.positions[ps] - t.V[pt], axis=1).mean() / eye)
@@ -434,7 +443,7 @@ def test_bare_face_onto_one_with_a_neck_is_mapped_back_and_inverted(monkeypatch)
     assert sm["inverted"] and sm["unmatched_faces"] == 0 and sm["unmatched_target_faces"] > 0.1 * len(t.F)
     assert sm["flipped_faces"] == 0 and sm["landmark_error_relative"] <= LANDMARK_REL and sm["converged"]
     ours, baseline = _ibug_error(reg, s, t, "sfm", "ict", Ls, Lt)
-    plain = reg_mod.register(s.V, s.F, t.V, t.F, Ls, Lt, unmatched="keep", method="teichmuller")
+    plain = _plain_extremal("sfm/sfm_mean.obj", "ict/ict_neutral_face.obj")
     assert not plain.summary["inverted"]
     assert ours <= 1.25 * baseline and ours < 0.7 * _ibug_error(plain, s, t, "sfm", "ict", Ls, Lt)[0]
     # had the inverse folded a source triangle, the forward map is made instead, freeing

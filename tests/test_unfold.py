@@ -10,6 +10,7 @@ boundary in order on the circle and every vertex still on the target surface.
 
 import importlib
 import sys
+from functools import lru_cache
 
 import numpy as np
 import pytest
@@ -28,22 +29,32 @@ import pairs  # noqa: E402
 
 def _register(source, target, monkeypatch=None):
     """register() on two shared meshes with their landmarks; with ``monkeypatch``, the
-    unfold stage left out (the map as it was before it), returning what it was given too."""
+    unfold stage left out (the map as it was before it), returning what it was given too.
+    Without it the registration is made once per pair for the tests that read it."""
+    if monkeypatch is None:
+        return _registered(source, target)
     reg_module = importlib.import_module("solver.register")  # (solver.register is also the function)
 
     given = {}
-    if monkeypatch is not None:
-        real = reg_module.relax_folds
+    real = reg_module.relax_folds
 
-        def skip(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, locator):
-            given.update(fixed=fixed.copy())
-            return real(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, np.ones_like(fixed), locator)
+    def skip(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, locator):
+        given.update(fixed=fixed.copy())
+        return real(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, np.ones_like(fixed), locator)
 
-        monkeypatch.setattr(reg_module, "relax_folds", skip)
+    monkeypatch.setattr(reg_module, "relax_folds", skip)
     s, t = shared_mesh(source), shared_mesh(target)
     reg = reg_module.register(s.V, s.F, t.V, t.F, shared_landmarks(source), shared_landmarks(target),
                               workers=1)
     return s, t, reg, given
+
+
+@lru_cache(maxsize=None)
+def _registered(source, target):
+    s, t = shared_mesh(source), shared_mesh(target)
+    reg = importlib.import_module("solver.register").register(
+        s.V, s.F, t.V, t.F, shared_landmarks(source), shared_landmarks(target), workers=1)
+    return s, t, reg, {}
 
 
 def _check_boundary_in_order(W, loop):
