@@ -30,8 +30,8 @@ nearest-point offsets after a similarity fit on the landmarks   0.074   0.69
 ``carried_by`` given, docs/math.md section 13) the pieces the registration carried by a
 similarity take the similarity of the key's offsets near them: ICT head onto an ICT face,
 that face's smile carried onto the head, the teeth 7.2 mm from their true (still) place
-against 8.7 mm read vertex by vertex at the landing of their nearest registered vertex,
-the mouth socket 2.7 against 7.0, the eyeballs 0.56 against 0.31; each piece keeps its
+against 8.3 mm read vertex by vertex at the landing of their nearest registered vertex,
+the mouth socket 2.7 against 6.4, the eyeballs 0.51 against 0.24; each piece keeps its
 shape (``benchmarks/bench_heads.py``). Expression offsets are a property of
 the motion, not of the local shape: frames that follow the two surfaces turn and stretch
 them by the difference in shape between two faces (a cheek rounder on one, a lip more
