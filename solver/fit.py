@@ -165,13 +165,14 @@ INLIER_END = 4.0
 DESCENT_ROUNDS = 4
 LINE_STEPS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.12, 0.06)
 DESCENT_RINGS = 2
-#: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation,
-#: and tangent-line rounds of each sliding-boundary solve: a pulled map only proposes a
-#: step that the line search then checks, so it need not be exact (1e-6 and 2 rounds: the
-#: same errors on the tuned pairs, twice the solves).
-CG_RTOL = 1e-4
+#: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation
+#: (74K faces: 25 steps, 3 factorisations and 133 steps in all, 7.0 s; 60 steps, 1 and 377,
+#: 8.3 s), and tangent-line rounds of each sliding-boundary solve (at 298K faces a pulled map
+#: solved to 1e-4 in one round folds thousands of the disk's smallest triangles, and the
+#: line search barely moves: ict_smile 0.072 against 0.020).
+CG_RTOL = 1e-6
 MAX_CG = 25
-SLIDE_ROUNDS = 1
+SLIDE_ROUNDS = 2
 
 
 class FitState(NamedTuple):
