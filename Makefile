@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test bench bench-peers clean
+.PHONY: demo test bench bench-peers fit-picture clean
 
 $(VENV)/.runtime: requirements.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -24,6 +24,11 @@ demo: $(VENV)/.blender
 	$(PY) scripts/demo.py --out out/demo --docs docs/images
 	$(PY) scripts/demo_blender.py --demo out/demo --docs docs/images
 
+# The README's fit picture (docs/images/fit_vs_teichmuller.jpg): ICT's neutral face wearing the
+# Surrey face's UV grid through the Teichmueller map and through the fit (needs ../shared/data).
+fit-picture: $(VENV)/.blender
+	$(PY) scripts/fit_picture.py --docs docs/images
+
 test: $(VENV)/.test
 	$(PY) -m pytest -q tests
 
@@ -31,6 +36,7 @@ bench: $(VENV)/.runtime
 	$(PY) benchmarks/bench_disk_conformal_map.py
 	$(PY) benchmarks/bench_landmark_map.py
 	$(PY) benchmarks/bench_register.py
+	$(PY) benchmarks/bench_dense_landmarks.py
 	$(PY) benchmarks/bench_validate.py
 	$(PY) benchmarks/bench_transfer.py
 	$(PY) benchmarks/bench_heads.py
@@ -46,9 +52,11 @@ $(PEERS_VENV)/.peers: benchmarks/requirements-peers.txt
 	$(PEERS_VENV)/bin/python -m pip install --quiet -r benchmarks/requirements-peers.txt
 	@touch $@
 
+# BENCH_ARGS goes to both, e.g. make bench-peers BENCH_ARGS="--pairs ict_smile --repeat 1".
+BENCH_ARGS ?=
 bench-peers: $(PEERS_VENV)/.peers $(VENV)/.runtime
-	$(PEERS_VENV)/bin/python benchmarks/bench_peers.py
-	$(PY) benchmarks/bench_fit.py
+	$(PEERS_VENV)/bin/python benchmarks/bench_peers.py $(BENCH_ARGS)
+	$(PY) benchmarks/bench_fit.py $(BENCH_ARGS)
 
 clean:
 	rm -rf out build dist

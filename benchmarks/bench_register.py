@@ -1,6 +1,7 @@
 """Registration benchmark: accuracy against the closest-point baseline, and speed.
 
-    python benchmarks/bench_register.py [--repeat 5] [--skip-298k] [--no-cli]
+    python benchmarks/bench_register.py [--repeat 5] [--sizes 18k,74k,298k,1.2m]
+        [--methods fit,teichmuller] [--skip-298k] [--no-accuracy]
 
 Accuracy (each against the bar printed beside it):
 - ICT neutral -> ICT smiling identity (same triangulation, vertex i is vertex i): mean
@@ -10,14 +11,18 @@ Accuracy (each against the bar printed beside it):
 - ICT -> Surrey face and back (7 landmarks constrained): error on the other shared ibug
   points, relative to the target's outer-eye distance, ours and the baseline.
 
-Speed: the ICT pair, then the same surfaces 1-to-4 midpoint subdivided (original vertex
-ids kept, so the landmarks stay valid) to 74K and 298K faces: seconds per stage (median of
-``--repeat`` in-process runs, at most 3 at 298K) and the whole command
-``python -m solver register ...`` from process start to exit.
+Speed, per method (the default fit, and the Teichmueller map alone): the ICT pair, then the
+same surfaces 1-to-4 midpoint subdivided (original vertex ids kept, so the landmarks stay
+valid) to 74K, 298K and 1.2M faces: the command ``python -m solver register ...`` from
+process start to exit (wall time, its CPU time and peak RSS; median of ``--repeat`` runs,
+at most 3 at 298K and 1 at 1.2M), its seconds per stage (from its ``--summary``), max and
+median |mu|, folds and landmark error, and the growth per 4x faces. On a shared machine
+the CPU time is the steadier figure.
 """
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -37,6 +42,7 @@ from solver.io.read_mesh import read_mesh  # noqa: E402
 from solver.subdivide import subdivide  # noqa: E402
 from solver.io.write_obj import write_obj  # noqa: E402
 from solver.register import register  # noqa: E402
+from solver import spd_factor  # noqa: E402
 
 
 def ict_pair():
@@ -102,33 +108,111 @@ def accuracy_cross(source="ict/ict_neutral_face.obj", target="sfm/sfm_mean.obj")
     return ours.mean(), theirs.mean()
 
 
-def time_stages(V_s, F_s, V_t, F_t, L, uv_t, repeat):
-    rows = []
-    for _ in range(repeat):
-        reg = register(V_s, F_s, V_t, F_t, L, L, uv_t=uv_t)
-        rows.append(reg.summary["seconds"])
-    keys = list(rows[0])
-    return {k: float(np.median([r[k] for r in rows])) for k in keys}, reg
+# Runs argv[1:] in a forked child and prints [exit status, wall s, CPU s, peak RSS KiB] (wait4).
+# A small launcher forks it, because Linux carries the peak RSS of the process that
+# starts a command across exec (this benchmark holds every mesh: 384 MiB at the start).
+_LAUNCH = """import json, os, sys, time
+t0 = time.perf_counter()
+pid = os.fork()
+if pid == 0:
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 1)
+    os.execv(sys.argv[1], sys.argv[1:])
+_, st, ru = os.wait4(pid, 0)
+print(json.dumps([os.waitstatus_to_exitcode(st), time.perf_counter() - t0, ru.ru_utime + ru.ru_stime,
+                  ru.ru_maxrss]))
+"""
 
 
-def time_cli(src, tgt, lm, out, repeat):
+def time_cli(src, tgt, lm, tmp, method, repeat):
+    """``python -m solver register`` from start to exit, ``repeat`` times.
+
+    Returns ({stage: median seconds, from its --summary}, (wall s, CPU s, peak RSS MiB)
+    medians, the last summary with ``mu_median`` from its RESULT.npz), or (None, error
+    line, None). CPU time and peak RSS are the command process's own, from ``wait4`` in a
+    launcher (``_LAUNCH``): its CPU time includes the forked target-disk worker's (the
+    command waits for it); the peak RSS is the command's (a launcher of 10-20 MiB is its
+    floor)."""
+    out, summ = tmp / "r.npz", tmp / "r.json"
     cmd = [sys.executable, "-m", "solver", "register", str(src), str(tgt), "--source-landmarks", str(lm),
-           "--target-landmarks", str(lm), "--out", str(out), "--quiet"]
-    ts = []
+           "--target-landmarks", str(lm), "--method", method, "--out", str(out), "--summary", str(summ), "--quiet"]
+    runs, stages = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        r = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
-        ts.append(time.perf_counter() - t0)
-        if r.returncode != 0:
-            return None, r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"status {r.returncode}"
-    return float(np.median(ts)), None
+        r = subprocess.run([sys.executable, "-c", _LAUNCH, *cmd], cwd=REPO, capture_output=True, text=True)
+        status, wall, cpu, rss = json.loads(r.stdout.strip().splitlines()[-1])
+        if status != 0:
+            text = r.stderr.strip()
+            return None, text.splitlines()[-1] if text else f"status {status}", None
+        runs.append((wall, cpu, rss / 1024))
+        summary = json.loads(summ.read_text())
+        stages.append(summary["seconds"])
+    summary["mu_median"] = float(np.median(np.abs(np.load(out)["mu"])))
+    sec = {k: float(np.median([r[k] for r in stages])) for k in stages[0]}
+    return sec, tuple(float(np.median([r[k] for r in runs])) for k in range(3)), summary
+
+
+def ict_levels(n):
+    """The ICT pair and its 1-to-4 midpoint subdivisions, ``n`` meshes: 18.6K, 74K, 298K, 1.2M faces."""
+    s, t, L = ict_pair()
+    meshes = [(s.V, s.F, t.V, t.F, t.uv)]
+    for _ in range(n - 1):
+        Vs, Fs, Vt, Ft, uvt = meshes[-1]
+        a = subdivide(Vs, Fs)
+        b = subdivide(Vt, Ft, uvt)
+        meshes.append((a[0], a[1], b[0], b[1], b[2]))
+    return meshes, L
+
+
+def speed(levels, methods, repeat):
+    """Per method: one row per mesh size (the command's stages, wall time, CPU time and peak
+    RSS, |mu| and exactness), then the growth per 4x faces."""
+    meshes, L = ict_levels(max(levels) + 1)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        lm = tmp / "landmarks.json"
+        lm.write_text(json.dumps(L))
+        for method in methods:
+            print(f"method {method}")
+            results = []
+            for lev in levels:
+                Vs, Fs, Vt, Ft, uvt = meshes[lev]
+                rep = repeat if lev < 2 else min(repeat, 3 if lev == 2 else 1)  # 1.2M: minutes a run
+                src, tgt = tmp / f"s{lev}.obj", tmp / f"t{lev}.obj"
+                if lev == 0:
+                    src, tgt = DATA / "ict" / "ict_neutral_face.obj", DATA / "ict" / "ict_random00_seed2024_smile.obj"
+                elif not src.exists():
+                    write_obj(src, Vs, Fs)
+                    write_obj(tgt, Vt, Ft, uvt)
+                sec, com, sm = time_cli(src, tgt, lm, tmp, method, rep)
+                if sec is None:
+                    print(f"{len(Fs):8d} faces: command failed: {com}", flush=True)
+                    continue
+                results.append((len(Fs), com))
+                _print_row(len(Fs), rep, sec, com, sm)
+            _print_growth(results)
+
+
+def _print_row(faces, rep, sec, com, sm):
+    stages = ", ".join(f"{k} {v:.2f}" for k, v in sec.items() if k != "total")
+    print(f"{faces:8d} faces ({'median of ' + str(rep) if rep > 1 else '1 run'}): command {com[0]:.2f} s start to exit "
+          f"({com[1]:.2f} s CPU, peak RSS {com[2]:.0f} MiB); stages: {stages}; total {sec['total']:.2f} s "
+          f"[max |mu| {sm['mu_max']:.4f}, median {sm['mu_median']:.4f}, flipped {sm['flipped_faces']}, "
+          f"surface folds {sm['surface_folds']}, landmark err {sm['landmark_error_relative']:.1g}]", flush=True)
+
+
+def _print_growth(results):
+    for (f0, m0), (f1, m1) in zip(results, results[1:]):
+        print(f"  growth {f0} -> {f1} faces: command {m1[0] / m0[0]:.2f}x (CPU {m1[1] / m0[1]:.2f}x, "
+              f"peak RSS {m1[2] / m0[2]:.2f}x)  (bar: at most 4.3x)")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--skip-298k", action="store_true")
-    ap.add_argument("--no-cli", action="store_true")
+    ap.add_argument("--sizes", default="18k,74k,298k,1.2m",
+                    help="comma-separated among 18k, 74k, 298k, 1.2m (default: all four)")
+    ap.add_argument("--methods", default="fit,teichmuller", help="comma-separated (default: fit,teichmuller)")
+    ap.add_argument("--skip-298k", action="store_true", help="only 18k and 74k")
     ap.add_argument("--no-accuracy", action="store_true")
     args = ap.parse_args()
     if not DATA.is_dir():
@@ -141,44 +225,13 @@ def main():
         accuracy_cross("sfm/sfm_mean.obj", "ict/ict_neutral_face.obj")
         accuracy_cross("sfm/sfm_random00_seed2024.obj", "ict/ict_random01_seed2024.obj")
         print()
-
-    s, t, L = ict_pair()
-    levels = [0, 1] if args.skip_298k else [0, 1, 2]
-    meshes = [(s.V, s.F, t.V, t.F, t.uv)]
-    for _ in range(max(levels)):
-        Vs, Fs, Vt, Ft, uvt = meshes[-1]
-        a = subdivide(Vs, Fs)
-        b = subdivide(Vt, Ft, uvt)
-        meshes.append((a[0], a[1], b[0], b[1], b[2]))
-    results = []
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        lm = tmp / "landmarks.json"
-        lm.write_text(json.dumps(L))
-        for lev in levels:
-            Vs, Fs, Vt, Ft, uvt = meshes[lev]
-            rep = args.repeat if lev < 2 else min(args.repeat, 3)  # a 298K run takes about a minute with its command
-            sec, reg = time_stages(Vs, Fs, Vt, Ft, L, uvt, rep)
-            cli = err = None
-            if not args.no_cli:
-                src, tgt = tmp / f"s{lev}.obj", tmp / f"t{lev}.obj"
-                if lev == 0:
-                    src, tgt = DATA / "ict" / "ict_neutral_face.obj", DATA / "ict" / "ict_random00_seed2024_smile.obj"
-                else:
-                    write_obj(src, Vs, Fs)
-                    write_obj(tgt, Vt, Ft, uvt)
-                cli, err = time_cli(src, tgt, lm, tmp / "r.npz", rep)
-            results.append((len(Fs), rep, sec, cli, err, reg.summary))
-            stages = ", ".join(f"{k} {v:.3f}" for k, v in sec.items() if k not in ("total",))
-            print(f"{len(Fs):7d} faces ({'median of ' + str(rep) if rep > 1 else '1 run'}): {stages}; "
-                  f"total {sec['total']:.2f} s in process"
-                  + ("" if args.no_cli else (f"; command {cli:.2f} s start to exit" if cli else f"; command failed: {err}"))
-                  + f"  [flipped {reg.summary['flipped_faces']}, landmark err {reg.summary['landmark_error_relative']:.1g},"
-                    f" iterations {reg.summary['iterations']}]", flush=True)
-    for (f0, _, s0, c0, _, _), (f1, _, s1, c1, _, _) in zip(results, results[1:]):
-        g = s1["total"] / s0["total"]
-        gc = f", command {c1 / c0:.2f}x" if c0 and c1 else ""
-        print(f"growth {f0} -> {f1} faces: in process {g:.2f}x{gc} (bar ~4.6x)")
+    names = ["18k", "74k", "298k", "1.2m"]
+    sizes = ["18k", "74k"] if args.skip_298k else args.sizes.split(",")
+    bad = [x for x in sizes if x not in names]
+    if bad:
+        ap.error(f"--sizes: unknown size {bad[0]!r} (choose among {', '.join(names)})")
+    print(f"SPD backend: {spd_factor.DEFAULT_BACKEND.__name__}; load average {os.getloadavg()[0]:.1f} at the start")
+    speed(sorted(names.index(x) for x in sizes), args.methods.split(","), args.repeat)
     return 0
 
 

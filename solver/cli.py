@@ -509,7 +509,7 @@ def _shape_files(args, src_mesh, V_s, V_t, F_t, reg, keys):
     from .io.write_obj import obj_bytes, obj_with_positions
 
     shapes = transfer_shape_keys(V_s, V_t, F_t, reg["target_face"], reg["target_bary"], keys,
-                                 scale=args.shape_scale)
+                                 scale=args.shape_scale, F_s=src_mesh.F, carried_by=reg.get("carried_by"))
     original = Path(args.source).read_bytes() if Path(args.source).suffix.lower() == ".obj" else None
     out = {}
     for name, X in shapes.items():

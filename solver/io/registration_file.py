@@ -22,12 +22,16 @@ REGISTRATION_ARRAYS = {
     "folded": (("m_s",), bool),
     "registered": (("m_s",), bool),
     "registered_vertices": (("n_s",), bool),
+    "carried_by": (("n_s",), np.int8),
     "source_disk": (("n_s", 2), np.float64),
     "target_disk": (("n_t", 2), np.float64),
     "disk_map": (("n_s", 2), np.float64),
 }
 #: The arrays the transfers (bake, shape keys) read.
 TRANSFER_ARRAYS = ("disk_map", "target_disk", "target_face", "target_bary")
+#: ... and read when present (how each vertex was placed: carried pieces follow a key as
+#: they followed the registration; a file without it transfers every vertex alike).
+OPTIONAL_TRANSFER_ARRAYS = ("carried_by",)
 
 
 def shape_text(shape):
@@ -76,7 +80,8 @@ def read_registration(path, n_s, n_t, m_t):
     Returns
     -------
     dict
-        The :data:`TRANSFER_ARRAYS` by name.
+        The :data:`TRANSFER_ARRAYS` by name, and those of :data:`OPTIONAL_TRANSFER_ARRAYS`
+        the file has.
 
     Raises
     ------
@@ -90,13 +95,13 @@ def read_registration(path, n_s, n_t, m_t):
             if missing:
                 raise LCDError(f"{path}: not a registration written by `register` (no "
                                f"{', '.join(missing)})")
-            reg = {k: np.asarray(z[k]) for k in TRANSFER_ARRAYS}
+            reg = {k: np.asarray(z[k]) for k in TRANSFER_ARRAYS + OPTIONAL_TRANSFER_ARRAYS if k in z.files}
     except (OSError, ValueError) as e:
         if isinstance(e, FileNotFoundError):
             raise LCDError(f"{path}: no such file") from None
         raise LCDError(f"{path}: cannot read the registration ({e})") from None
     sizes = {"n_s": n_s, "n_t": n_t}
-    for k in TRANSFER_ARRAYS:
+    for k in reg:
         shape = tuple(sizes.get(d, d) for d in REGISTRATION_ARRAYS[k][0])
         if reg[k].shape != shape:
             raise LCDError(f"{path}: {k} has shape {reg[k].shape}, but SOURCE and TARGET need "
