@@ -296,7 +296,8 @@ class FitSolver:
         self.solver = LinearBeltramiSolver(self.uv_s, self.F_s, rtol=CG_RTOL, max_cg=MAX_CG)
         self.locator = PointLocator(self.uv_t, self.F_t)
         self._ring = None
-        self.start_folds = int(self._surface_folds(self.w0)[0].sum())
+        self._folds_of = (self.w0, self._surface_folds(self.w0)[0])  # a map and its surface folds
+        self.start_folds = int(self._folds_of[1].sum())
         self.mu0 = beltrami_coefficient(self.uv_s, self.F_s, self.w0)
         self.setup_seconds = time.perf_counter() - t0
 
@@ -364,6 +365,7 @@ class FitSolver:
         t_start = time.perf_counter()
         seconds = {"setup": self.setup_seconds, "template": 0.0, "projection": 0.0}
         w = self.w0.copy()
+        self._folds_of = (w, self._folds_of[1])
         mu = beltrami_coefficient(self.uv_s, self.F_s, w)
         template = self.X.copy()
         rounds = self.smoothing_schedule()
@@ -556,15 +558,18 @@ class FitSolver:
         b, bc, ties = self.lm.constraints(self.q)
         weights = weights.copy()
         cur, seen, prev_folds = w, None, None
-        for _ in range(DESCENT_ROUNDS):
-            pulled = cur
-            for _ in range(SLIDE_ROUNDS):
+        pulled = None
+        for rnd in range(DESCENT_ROUNDS):
+            # a re-pull differs from the last only near the faces that stopped it: one
+            # tangent round from the last pulled map
+            pulled = cur if pulled is None else pulled
+            for _ in range(SLIDE_ROUNDS if rnd == 0 else 1):
                 pulled, _ = self.solver.slide_step(self.mu0, b, bc, pulled, self.bnd, ties=ties,
                                                    pull=(weights, t))
             pulled = self.lm.pin(pulled, self.q)
             fixed, _ = self._untangle(pulled, mu)
             if prev_folds is None:
-                prev_folds = self._surface_folds(cur, face)[0]
+                prev_folds = self._folds_of[1] if self._folds_of[0] is cur else self._surface_folds(cur, face)[0]
             alpha, blockers, got = self._line_search(cur, pulled if fixed is None else fixed, prev_folds, face)
             if got is not None:
                 cur, seen = got[0], got[1:]
@@ -572,7 +577,9 @@ class FitSolver:
                 mu = beltrami_coefficient(self.uv_s, self.F_s, cur)
             if alpha >= 1.0:
                 break
-            weights[self.F_s[_dilate(blockers, self.F_s, DESCENT_RINGS)].ravel()] = 0.0
+            weights[self.F_s[self._grow(blockers, DESCENT_RINGS)].ravel()] = 0.0
+        if seen is not None:
+            self._folds_of = (cur, seen[0])
         return cur, seen is not None, seen
 
     def _between(self, a, b, alpha):
@@ -632,7 +639,7 @@ class FitSolver:
         for rings in UNTANGLE_RINGS:
             if not bad.any():
                 break
-            w = self._patch_solve(w, trial, _dilate(seen, self.F_s, rings))
+            w = self._patch_solve(w, trial, self._grow(seen, rings))
             folded = signed_areas(w, self.F_s) <= 0
             nu = beltrami_coefficient(self.uv_s, self.F_s, w)
             bad = folded | (np.abs(nu) > MAX_MU + MU_SLACK)
@@ -644,6 +651,13 @@ class FitSolver:
         if bad.any() or not exact or not fold_free(w, self.F_s, self.bnd):
             return None, bad
         return w, None
+
+    def _grow(self, faces, rings):
+        """The (m,) face mask grown by ``rings`` rings of faces sharing a vertex."""
+        out = faces.astype(np.float64)
+        for _ in range(rings):
+            out = self.incidence.T @ (self.incidence @ out > 0).astype(np.float64)
+        return out > 0
 
     def _patch_solve(self, w, mu, patch):
         """``w`` re-solved on the faces ``patch`` for the coefficient ``mu``: the linear
@@ -713,16 +727,6 @@ def _inside(faces, F, n):
     total = np.bincount(F.ravel(), minlength=n)
     inside = np.bincount(F[faces].ravel(), minlength=n)
     return (inside == total) & (total > 0)
-
-
-def _dilate(faces, F, rings):
-    """The (m,) face mask grown by ``rings`` rings of faces sharing a vertex."""
-    out = faces.copy()
-    for _ in range(rings):
-        v = np.zeros(int(F.max()) + 1, bool)
-        v[F[out].ravel()] = True
-        out = v[F].any(axis=1)
-    return out
 
 
 def _smooth(avg, X, rounds):
