@@ -222,9 +222,9 @@ class Fit:
         rounds at its start), ``residual`` (mean distance from the registration to the
         template over the trusted vertices, target units), ``template_distance`` (mean
         distance from the template to the target), ``trusted`` (share of vertices pulled),
-        ``mu_mean``, ``mu_max`` (of the level's map), ``accepted`` (False: no fold-free
-        landmark-exact map near the template with no more surface folds than the start was
-        found, and the level kept the previous map), ``surface_folds``.
+        ``mu_mean``, ``mu_max`` (of the level's map), ``accepted`` (False: no step towards
+        the template gave a valid map, fold-free, landmark-exact and with no more surface
+        folds than the start, and the level kept the previous map), ``surface_folds``.
     seconds : dict
         'setup', 'template', 'projection', 'total'.
     """
