@@ -27,8 +27,9 @@ keeps the map itself in the space the paper models:
    (:meth:`LinearBeltramiSolver.solve`, landmarks exact, boundary sliding on the circle),
    where the confidence `c_i` is 0 for parts with no counterpart: template vertices far
    from the target (``DATA_DISTANCE``), those whose closest point is on the target's
-   boundary or in its hole fans, the source's own hole fans, and the corners of triangles
-   the `t_i` fold. Where that map folds or its coefficient exceeds ``MAX_MU``, patches
+   boundary or in its hole fans, the source's own hole fans, the corners of triangles
+   the `t_i` fold and of template triangles whose closest points squeeze them
+   (``SQUEEZE``). Where that map folds or its coefficient exceeds ``MAX_MU``, patches
    around those faces are solved again by the linear Beltrami system for the capped
    coefficient (the hole fans filled conformally), the rest held (the idea of Lam and Lui's
    quasi-conformal hybrid registration, SIAM J. Imaging Sci. 7(4), 2014: move the
