@@ -84,9 +84,22 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   folds (ramped over a few rings): ict_sfm 0.035, levels 2-3 still failing, their pulled
   maps folding where the ICT neck and nostrils, which SFM lacks, meet trusted points; the
   straight-path line search above: 0.027-0.029, every level moving.
-- Chosen (this module): 0.014 / 0.029 / 0.014 / 0.012 / 0.043 (held-out pairs as they
-  came), surface folds before the unfold stage 9 / 16 / 9 / 1 / 18 (Teichmueller 15 / 16 /
-  9 / 3 / 21).
+- Not pulling the corners of template triangles that the closest points squeeze
+  (``SQUEEZE``): ict_sfm 0.032 -> 0.029 on a Teichmueller start of 0.040 (the start of a
+  day earlier, 0.042: 0.028 either way). Tried and dropped: trust cut to its largest
+  piece after an opening (removing islands of trusted vertices in the neck), no pull near
+  the landmarks, a denser set of target points to seek correspondences among (edge
+  midpoints; ict_smile 0.014 -> 0.021, ict_sfm 0.029 -> 0.031), 30 or 40 iterations
+  (ict_smile 0.024, 0.023), a projection after the last level only (ict_sfm 0.038), a
+  looser pulled solve (fine at 18.6K faces, but at 298K it folds thousands of small disk
+  triangles and the fit barely moves), a pull towards the current map where none is
+  trusted (ict_smile 0.047).
+- Chosen (this module), by ``register`` on today's starts: 0.014 / 0.029 / 0.014 / 0.012 /
+  0.044 (Teichmueller 0.083 / 0.040 / 0.060 / 0.023 / 0.051; held-out pairs as they came),
+  surface folds before the unfold stage 14 / 16 / 3 / 1 / 17 (Teichmueller 17 / 17 / 8 / 3 /
+  21), none after it. On the held-out ICT -> MediaPipe pair (6 lip points, a target of 468
+  vertices) 0.055 against the Teichmueller map's 0.049: the template's correspondences
+  are averages of target vertices, few and far apart there.
 """
 
 import time
