@@ -27,8 +27,9 @@ keeps the map itself in the space the paper models:
    (:meth:`LinearBeltramiSolver.solve`, landmarks exact, boundary sliding on the circle),
    where the confidence `c_i` is 0 for parts with no counterpart: template vertices far
    from the target (``DATA_DISTANCE``), those whose closest point is on the target's
-   boundary or in its hole fans, the source's own hole fans, and the corners of triangles
-   the `t_i` fold. Where that map folds or its coefficient exceeds ``MAX_MU``, patches
+   boundary or in its hole fans, the source's own hole fans, the corners of triangles
+   the `t_i` fold and of template triangles whose closest points squeeze them
+   (``SQUEEZE``). Where that map folds or its coefficient exceeds ``MAX_MU``, patches
    around those faces are solved again by the linear Beltrami system for the capped
    coefficient (the hole fans filled conformally), the rest held (the idea of Lam and Lui's
    quasi-conformal hybrid registration, SIAM J. Imaging Sci. 7(4), 2014: move the
@@ -83,9 +84,22 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   folds (ramped over a few rings): ict_sfm 0.035, levels 2-3 still failing, their pulled
   maps folding where the ICT neck and nostrils, which SFM lacks, meet trusted points; the
   straight-path line search above: 0.027-0.029, every level moving.
-- Chosen (this module): 0.014 / 0.029 / 0.014 / 0.012 / 0.043 (held-out pairs as they
-  came), surface folds before the unfold stage 9 / 16 / 9 / 1 / 18 (Teichmueller 15 / 16 /
-  9 / 3 / 21).
+- Not pulling the corners of template triangles that the closest points squeeze
+  (``SQUEEZE``): ict_sfm 0.032 -> 0.029 on a Teichmueller start of 0.040 (the start of a
+  day earlier, 0.042: 0.028 either way). Tried and dropped: trust cut to its largest
+  piece after an opening (removing islands of trusted vertices in the neck), no pull near
+  the landmarks, a denser set of target points to seek correspondences among (edge
+  midpoints; ict_smile 0.014 -> 0.021, ict_sfm 0.029 -> 0.031), 30 or 40 iterations
+  (ict_smile 0.024, 0.023), a projection after the last level only (ict_sfm 0.038), a
+  looser pulled solve (fine at 18.6K faces, but at 298K it folds thousands of small disk
+  triangles and the fit barely moves), a pull towards the current map where none is
+  trusted (ict_smile 0.047).
+- Chosen (this module), by ``register`` on today's starts: 0.014 / 0.029 / 0.014 / 0.012 /
+  0.044 (Teichmueller 0.083 / 0.040 / 0.060 / 0.023 / 0.051; held-out pairs as they came),
+  surface folds before the unfold stage 14 / 16 / 3 / 1 / 17 (Teichmueller 17 / 17 / 8 / 3 /
+  21), none after it. On the held-out ICT -> MediaPipe pair (6 lip points, a target of 468
+  vertices) 0.055 against the Teichmueller map's 0.049: the template's correspondences
+  are averages of target vertices, few and far apart there.
 """
 
 import time
@@ -140,6 +154,10 @@ LANDMARK_RADIUS = 0.5
 #: median distance (and at least ``DATA_FLOOR`` of the landmarks' RMS radius).
 DATA_DISTANCE = 5.0
 DATA_FLOOR = 0.01
+#: A template triangle whose closest target points span less than this share of its area
+#: is squeezed: its corners are not pulled (measured on ict_sfm: 0.032 -> 0.029, the ICT
+#: neck no longer pulled onto the SFM chin; ict_smile unchanged).
+SQUEEZE = 0.1
 #: Weight of the pull towards the template's disk positions, per vertex, against the
 #: Beltrami energy (resolution independent: both are O(1) per vertex).
 PULL = 1.0
@@ -165,13 +183,14 @@ INLIER_END = 4.0
 DESCENT_ROUNDS = 4
 LINE_STEPS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.12, 0.06)
 DESCENT_RINGS = 2
-#: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation,
-#: and tangent-line rounds of each sliding-boundary solve: a pulled map only proposes a
-#: step that the line search then checks, so it need not be exact (1e-6 and 2 rounds: the
-#: same errors on the tuned pairs, twice the solves).
-CG_RTOL = 1e-4
+#: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation
+#: (74K faces: 25 steps, 3 factorisations and 133 steps in all, 7.0 s; 60 steps, 1 and 377,
+#: 8.3 s), and tangent-line rounds of each sliding-boundary solve (at 298K faces a pulled map
+#: solved to 1e-4 in one round folds thousands of the disk's smallest triangles, and the
+#: line search barely moves: ict_smile 0.072 against 0.020).
+CG_RTOL = 1e-6
 MAX_CG = 25
-SLIDE_ROUNDS = 1
+SLIDE_ROUNDS = 2
 
 
 class FitState(NamedTuple):
@@ -221,9 +240,9 @@ class Fit:
         rounds at its start), ``residual`` (mean distance from the registration to the
         template over the trusted vertices, target units), ``template_distance`` (mean
         distance from the template to the target), ``trusted`` (share of vertices pulled),
-        ``mu_mean``, ``mu_max`` (of the level's map), ``accepted`` (False: no fold-free
-        landmark-exact map near the template with no more surface folds than the start was
-        found, and the level kept the previous map), ``surface_folds``.
+        ``mu_mean``, ``mu_max`` (of the level's map), ``accepted`` (False: no step towards
+        the template gave a valid map, fold-free, landmark-exact and with no more surface
+        folds than the start, and the level kept the previous map), ``surface_folds``.
     seconds : dict
         'setup', 'template', 'projection', 'total'.
     """
@@ -295,7 +314,8 @@ class FitSolver:
         self.solver = LinearBeltramiSolver(self.uv_s, self.F_s, rtol=CG_RTOL, max_cg=MAX_CG)
         self.locator = PointLocator(self.uv_t, self.F_t)
         self._ring = None
-        self.start_folds = int(self._surface_folds(self.w0)[0].sum())
+        self._folds_of = (self.w0, self._surface_folds(self.w0)[0])  # a map and its surface folds
+        self.start_folds = int(self._folds_of[1].sum())
         self.mu0 = beltrami_coefficient(self.uv_s, self.F_s, self.w0)
         self.setup_seconds = time.perf_counter() - t0
 
@@ -363,6 +383,7 @@ class FitSolver:
         t_start = time.perf_counter()
         seconds = {"setup": self.setup_seconds, "template": 0.0, "projection": 0.0}
         w = self.w0.copy()
+        self._folds_of = (w, self._folds_of[1])
         mu = beltrami_coefficient(self.uv_s, self.F_s, w)
         template = self.X.copy()
         rounds = self.smoothing_schedule()
@@ -531,6 +552,9 @@ class FitSolver:
         limit = max(DATA_DISTANCE * float(np.median(dist)), DATA_FLOOR * self.radius)
         trusted = (dist <= limit) & ~self.no_surface_t[face] & ~self.fan_v
         trusted[self.F_s[signed_areas(t, self.F_s) <= 0].ravel()] = False
+        # nor the corners of triangles the closest points squeeze (``SQUEEZE``)
+        y = np.einsum("ij,ijk->ik", bary, self.V_t[self.F_t[face]])
+        trusted[self.F_s[_areas(y, self.F_s) < SQUEEZE * _areas(template, self.F_s)].ravel()] = False
         w, moved, seen = self._descend(w, mu, pull * trusted, t, face)
         mu = beltrami_coefficient(self.uv_s, self.F_s, w)
         folds, (x, _) = seen if seen is not None else self._surface_folds(w, face)
@@ -555,15 +579,18 @@ class FitSolver:
         b, bc, ties = self.lm.constraints(self.q)
         weights = weights.copy()
         cur, seen, prev_folds = w, None, None
-        for _ in range(DESCENT_ROUNDS):
-            pulled = cur
-            for _ in range(SLIDE_ROUNDS):
+        pulled = None
+        for rnd in range(DESCENT_ROUNDS):
+            # a re-pull differs from the last only near the faces that stopped it: one
+            # tangent round from the last pulled map
+            pulled = cur if pulled is None else pulled
+            for _ in range(SLIDE_ROUNDS if rnd == 0 else 1):
                 pulled, _ = self.solver.slide_step(self.mu0, b, bc, pulled, self.bnd, ties=ties,
                                                    pull=(weights, t))
             pulled = self.lm.pin(pulled, self.q)
             fixed, _ = self._untangle(pulled, mu)
             if prev_folds is None:
-                prev_folds = self._surface_folds(cur, face)[0]
+                prev_folds = self._folds_of[1] if self._folds_of[0] is cur else self._surface_folds(cur, face)[0]
             alpha, blockers, got = self._line_search(cur, pulled if fixed is None else fixed, prev_folds, face)
             if got is not None:
                 cur, seen = got[0], got[1:]
@@ -571,7 +598,9 @@ class FitSolver:
                 mu = beltrami_coefficient(self.uv_s, self.F_s, cur)
             if alpha >= 1.0:
                 break
-            weights[self.F_s[_dilate(blockers, self.F_s, DESCENT_RINGS)].ravel()] = 0.0
+            weights[self.F_s[self._grow(blockers, DESCENT_RINGS)].ravel()] = 0.0
+        if seen is not None:
+            self._folds_of = (cur, seen[0])
         return cur, seen is not None, seen
 
     def _between(self, a, b, alpha):
@@ -631,7 +660,7 @@ class FitSolver:
         for rings in UNTANGLE_RINGS:
             if not bad.any():
                 break
-            w = self._patch_solve(w, trial, _dilate(seen, self.F_s, rings))
+            w = self._patch_solve(w, trial, self._grow(seen, rings))
             folded = signed_areas(w, self.F_s) <= 0
             nu = beltrami_coefficient(self.uv_s, self.F_s, w)
             bad = folded | (np.abs(nu) > MAX_MU + MU_SLACK)
@@ -643,6 +672,13 @@ class FitSolver:
         if bad.any() or not exact or not fold_free(w, self.F_s, self.bnd):
             return None, bad
         return w, None
+
+    def _grow(self, faces, rings):
+        """The (m,) face mask grown by ``rings`` rings of faces sharing a vertex."""
+        out = faces.astype(np.float64)
+        for _ in range(rings):
+            out = self.incidence.T @ (self.incidence @ out > 0).astype(np.float64)
+        return out > 0
 
     def _patch_solve(self, w, mu, patch):
         """``w`` re-solved on the faces ``patch`` for the coefficient ``mu``: the linear
@@ -714,16 +750,6 @@ def _inside(faces, F, n):
     return (inside == total) & (total > 0)
 
 
-def _dilate(faces, F, rings):
-    """The (m,) face mask grown by ``rings`` rings of faces sharing a vertex."""
-    out = faces.copy()
-    for _ in range(rings):
-        v = np.zeros(int(F.max()) + 1, bool)
-        v[F[out].ravel()] = True
-        out = v[F].any(axis=1)
-    return out
-
-
 def _smooth(avg, X, rounds):
     for _ in range(rounds):
         X = avg @ X
@@ -737,6 +763,11 @@ def _unit(N):
 def _cap(mu, bound):
     a = np.abs(mu)
     return np.where(a > bound, mu * (bound / np.maximum(a, 1e-300)), mu)
+
+
+def _areas(V, F):
+    """(m,) areas of the triangles of ``V, F`` (times 2)."""
+    return np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
 
 
 def _vertex_normals(V, F, incidence=None):
