@@ -21,9 +21,9 @@ keeps the map itself in the space the paper models:
    by inverse-distance weights), each layer's displacement measured from where the
    previous layer left the template. After every update a smooth correction (Gaussian
    bumps centred on the landmarks) puts the template's landmarks exactly on the target's.
-2. **Projection** (after each layer): each template vertex's closest target point gives
-   a target-disk position `t_i`; the map pulled towards them is the linear Beltrami solve
-   of the Teichmueller coefficient with a pull `sum c_i |f_i - t_i|^2`
+2. **Projection** (after each layer but the first, ``PROJECTED``): each template vertex's
+   closest target point gives a target-disk position `t_i`; the map pulled towards them is
+   the linear Beltrami solve of the Teichmueller coefficient with a pull `sum c_i |f_i - t_i|^2`
    (:meth:`LinearBeltramiSolver.solve`, landmarks exact, boundary sliding on the circle),
    where the confidence `c_i` is 0 for parts with no counterpart: template vertices far
    from the target (``DATA_DISTANCE``), those whose closest point is on the target's
@@ -191,6 +191,13 @@ DESCENT_RINGS = 2
 CG_RTOL = 1e-6
 MAX_CG = 25
 SLIDE_ROUNDS = 2
+#: Layers after which the disk map is projected towards the template: all but the first
+#: (whose template is still far from the target; the next layer starts from it all the
+#: same). Measured, against projecting every layer: the same errors on ict_smile (0.0143,
+#: 18.6K and 0.0203 at 298K faces), ict_identity, sfm_identity and sfm_ict, ict_sfm 0.0287
+#: -> 0.0293, ict_mediapipe 0.0550 -> 0.0536; the fit's CPU time 2.28 -> 1.85 s at 18.6K
+#: faces, 50.0 -> 27.9 s at 298K.
+PROJECTED = (False, True, True)
 
 
 class FitState(NamedTuple):
@@ -208,7 +215,7 @@ class FitState(NamedTuple):
     template_distance : float
         Mean distance from the template to its correspondences (target units).
     w : (n,2) float64
-        The current disk map: fold-free, landmark-exact (it changes after each layer).
+        The current disk map: fold-free, landmark-exact (it changes after each projected layer).
     message : str
     """
 
@@ -236,9 +243,10 @@ class Fit:
     template : (n,3) float64
         The final template (target coordinates).
     levels : list of dict
-        One per layer: ``level``, ``points`` (template vertices), ``smoothing`` (averaging
-        rounds at its start), ``residual`` (mean distance from the registration to the
-        template over the trusted vertices, target units), ``template_distance`` (mean
+        One per projected layer (``PROJECTED``): ``level`` (the layer, 1-based),
+        ``points`` (template vertices), ``smoothing`` (averaging rounds at its start),
+        ``residual`` (mean distance from the registration to the template over the
+        trusted vertices, target units), ``template_distance`` (mean
         distance from the template to the target), ``trusted`` (share of vertices pulled),
         ``mu_mean``, ``mu_max`` (of the level's map), ``accepted`` (False: no step towards
         the template gave a valid map, fold-free, landmark-exact and with no more surface
@@ -406,6 +414,8 @@ class FitSolver:
                                f"fit: level {li + 1}/{len(self.layers)}, iteration {it}/{ITERATIONS}")
             template = base + self._carry(spread @ D, layer)
             seconds["template"] += time.perf_counter() - t0
+            if not PROJECTED[li]:
+                continue
             t0 = time.perf_counter()
             w, mu, info = self._project(template, w, mu)
             seconds["projection"] += time.perf_counter() - t0

@@ -18,7 +18,7 @@ from tolerances import FIT_AFFINE, FIT_GAIN, FIT_RECOVERY, LANDMARK_REL
 from solver.beltrami_coefficient import signed_areas
 from solver.boundary_loop import boundary_loop
 from solver.closest_points import ClosestPoints, closest_point_barycentric
-from solver.fit import MAX_MU, MU_SLACK, FitSolver
+from solver.fit import MAX_MU, MU_SLACK, PROJECTED, FitSolver
 from solver.linear_beltrami_solver import LinearBeltramiSolver
 from solver.register import register
 from solver.tolerances import LANDMARK_DISK
@@ -83,7 +83,8 @@ def test_fit_follows_an_affine_change_of_the_whole_surface():
 def test_summary_reports_every_level_of_the_fit():
     s = _registration("fit").summary
     levels = s["fit_levels"]
-    assert [lv["level"] for lv in levels] == list(range(1, len(levels) + 1)) and len(levels) >= 2
+    projected = [i + 1 for i, on in enumerate(PROJECTED) if on]
+    assert [lv["level"] for lv in levels] == projected and len(levels) >= 2 and projected[-1] == len(PROJECTED)
     for lv in levels:
         assert {"points", "smoothing", "residual", "template_distance", "trusted", "mu_mean", "mu_max",
                 "accepted"} <= set(lv)
