@@ -187,8 +187,12 @@ DESCENT_RINGS = 2
 #: (74K faces: 25 steps, 3 factorisations and 133 steps in all, 7.0 s; 60 steps, 1 and 377,
 #: 8.3 s), and tangent-line rounds of each sliding-boundary solve (at 298K faces a pulled map
 #: solved to 1e-4 in one round folds thousands of the disk's smallest triangles, and the
-#: line search barely moves: ict_smile 0.072 against 0.020).
-CG_RTOL = 1e-6
+#: line search barely moves: ict_smile 0.072 against 0.020). 1e-5 against 1e-6: the same
+#: errors on the six pairs of benchmarks/pairs.py (18.6K faces) and on ict_smile at 298K
+#: (0.0203), there 1 factorisation and 66 CG steps instead of 2 and 74 (fit 27.9 -> 22.8 s
+#: CPU); at 18.6K the tolerance (1e-4 to 1e-6, one round or two) changes neither the errors
+#: nor the time measurably, so it does not depend on the mesh size.
+CG_RTOL = 1e-5
 MAX_CG = 25
 SLIDE_ROUNDS = 2
 #: Layers after which the disk map is projected towards the template: all but the first
