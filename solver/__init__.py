@@ -2,53 +2,57 @@
 
 Pure numpy/scipy/clarabel/cvxpy; never imports bpy. This module only re-exports what a
 user of the library needs, grouped by pipeline stage (docs/math.md section 1); the
-modules behind it hold the rest.
+modules behind it hold the rest. Each name is imported on first use (PEP 562), so
+``import solver`` and the command line load only the stages they run:
+``from solver import register`` imports the registration and what it needs, nothing else.
 """
 
-try:  # what every stage needs: without it, say which environment to use (one line)
-    import numpy as _numpy  # noqa: F401
-    import scipy.sparse as _sparse  # noqa: F401
-except ModuleNotFoundError as _e:
-    from ._environment import missing_dependency
+from importlib.util import find_spec as _find_spec
 
-    missing_dependency(_e)
+for _name in ("numpy", "scipy"):  # what every stage needs: without it, one line saying which Python to use
+    if _find_spec(_name) is None:
+        from ._environment import missing_dependency
 
-from .errors import LCDError, LandmarkError, MeshError, SolveError
+        missing_dependency(ModuleNotFoundError(f"No module named '{_name}'", name=_name))
+del _name
 
-# 1. mesh and landmark input, checks
-from .boundary_loop import boundary_loop
-from .io import Mesh, read_mesh, write_obj
-from .landmarks import (FacePoint, landmark_from_weights, landmark_positions, match_landmarks, read_landmarks,
-                        validate_landmarks)
-from .validate import validate_mesh
-from .pieces import mesh_pieces, what_it_is
+from ._lazy import lazy_exports as _lazy_exports
+from .errors import LCDError, LandmarkError, MeshError, OptionError, SolveError
 
-# 2. disk conformal map
-from .disk_conformal_map import disk_conformal_map
-
-# 3. alignment
-from .moebius import DiskMoebius, fit_disk_moebius
-
-# 4.-6. the landmark map between disks: constraints, convex step, Beltrami solve
-from .beltrami_coefficient import beltrami_coefficient
-from .convex_step import harmonic_step, teichmuller_step
-from .landmark_map import LandmarkMap, LandmarkMapSolver, LandmarkMapState, iter_landmark_map, landmark_map
-from .linear_beltrami_solver import LinearBeltramiSolver, linear_beltrami_solve
-from .quadratic_differentials import quadratic_differential_rows
-
-# 7. registration and the dense correspondence, the fit to the surfaces
-from .fit import Fit, FitSolver, FitState, fit, iter_fit
-from .locate_points import PointLocator, locate_points
-from .register import Progress, Registration, iter_register, register
-
-# 8. transfer: morph, UVs, texture bake, shape keys
-from .bake import BakeResult, bake_texture, iter_bake_texture
-from .shape_transfer import relative_order, transfer_offsets, transfer_shape_keys
-from .transfer import transfer_corner_uvs, transfer_positions
+#: Where each public name lives (module relative to this package), by pipeline stage.
+_HOMES = {
+    # 1. mesh and landmark input, checks
+    ".boundary_loop": ("boundary_loop",),
+    ".io.read_mesh": ("Mesh", "read_mesh"),
+    ".io.write_obj": ("write_obj",),
+    ".landmarks": ("FacePoint", "landmark_from_weights", "landmark_positions", "match_landmarks",
+                   "read_landmarks", "validate_landmarks"),
+    ".validate": ("validate_mesh",),
+    ".pieces": ("mesh_pieces", "what_it_is"),
+    # 2. disk conformal map
+    ".disk_conformal_map": ("disk_conformal_map",),
+    # 3. alignment
+    ".moebius": ("DiskMoebius", "fit_disk_moebius"),
+    # 4.-6. the landmark map between disks: constraints, convex step, Beltrami solve
+    ".beltrami_coefficient": ("beltrami_coefficient",),
+    ".convex_step": ("harmonic_step", "teichmuller_step"),
+    ".landmark_map": ("LandmarkMap", "LandmarkMapSolver", "LandmarkMapState", "iter_landmark_map", "landmark_map"),
+    ".linear_beltrami_solver": ("LinearBeltramiSolver", "linear_beltrami_solve"),
+    ".quadratic_differentials": ("quadratic_differential_rows",),
+    # 7. registration and the dense correspondence, the fit to the surfaces
+    ".fit": ("Fit", "FitSolver", "FitState", "fit", "iter_fit"),
+    ".locate_points": ("PointLocator", "locate_points"),
+    ".register": ("Progress", "Registration", "iter_register", "register"),
+    # 8. transfer: morph, UVs, texture bake, shape keys
+    ".bake": ("BakeResult", "bake_texture", "iter_bake_texture"),
+    ".shape_transfer": ("relative_order", "transfer_offsets", "transfer_shape_keys"),
+    ".transfer": ("transfer_corner_uvs", "transfer_positions"),
+}
+__getattr__, __dir__ = _lazy_exports(__name__, _HOMES)
 
 __all__ = [
     # errors
-    "LCDError", "LandmarkError", "MeshError", "SolveError",
+    "LCDError", "LandmarkError", "MeshError", "OptionError", "SolveError",
     # 1. mesh and landmark input, checks
     "FacePoint", "Mesh", "boundary_loop", "landmark_from_weights", "landmark_positions", "match_landmarks",
     "mesh_pieces", "read_landmarks", "read_mesh", "validate_landmarks", "validate_mesh", "what_it_is",

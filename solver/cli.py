@@ -19,13 +19,14 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-import numpy as np
-
 from .errors import LCDError, MeshError
 from .io.output_paths import check_outputs
-from .io.registration_file import REGISTRATION_ARRAYS, npz_bytes, read_registration, registration_bytes, shape_text
 from .io.write_outputs import write_outputs
-from .register import METHODS
+from .entry import STOP_SIGNALS, stop_now, stop_while_starting
+from .options import METHODS
+
+# numpy, scipy and the solver's stages are imported where a command needs them, after
+# console() has set the signal handlers (this module's imports are the standard library's).
 
 PREFIX = "lcd"
 
@@ -39,6 +40,8 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser(prog="python -m solver"):
     """The argument parser of ``python -m solver`` (and of ``lcd``, with ``prog='lcd'``)."""
+    from .io.registration_file import REGISTRATION_ARRAYS, shape_text
+
     p = _Parser(
         prog=prog,
         description="Landmark-matching Teichmueller (extremal quasiconformal) maps between "
@@ -173,7 +176,13 @@ def main(argv=None, prog="python -m solver"):
 def console(argv=None, prog="lcd"):
     """The ``lcd`` command (``pip install .``'s entry point) and ``python -m solver``: run
     :func:`main` and exit with its status. Every output is written, synced and renamed by
-    then, so the interpreter's teardown of numpy and scipy (about 0.1 s) is skipped."""
+    then, so the interpreter's teardown of numpy and scipy (about 0.1 s) is skipped.
+
+    The signal handlers come first (:func:`solver.entry.stop_while_starting`; ``lcd`` and
+    ``python -m solver`` set them before this module is imported), before numpy and the
+    solver: a signal while they load or the arguments are read ends the process with
+    128 + its number and one line, nothing written, no traceback."""
+    stop_while_starting()
     try:
         status = main(argv, prog)
     except SystemExit as e:  # argparse: usage errors and --help
@@ -202,13 +211,12 @@ def _signals_as_interrupts():
     def handler(signum, _frame):
         raise Interrupted(signum)
 
-    names = [n for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n)]
-    old = {n: signal.signal(getattr(signal, n), handler) for n in names}
+    old = {signum: signal.signal(signum, handler) for signum in STOP_SIGNALS}
     try:
         yield
     finally:
-        for n, h in old.items():
-            signal.signal(getattr(signal, n), h)
+        for signum, h in old.items():  # after a command, stop_while_starting's "nothing written"
+            signal.signal(signum, signal.SIG_IGN if h is stop_now else h)  # is no longer true
 
 
 def _write(args, outputs):
@@ -279,6 +287,10 @@ def _cmd_disk(args):
     _mesh, V, F = _load_mesh(args.mesh)
     from .disk_conformal_map import disk_conformal_map
 
+    import numpy as np
+
+    from .io.registration_file import npz_bytes
+
     uv = np.asarray(disk_conformal_map(V, F), dtype=np.float64)
     _write(args, {args.out: npz_bytes({"uv": uv})})
     _info(args, f"wrote {args.out} ({len(V)} vertices, {len(F)} faces, "
@@ -287,6 +299,7 @@ def _cmd_disk(args):
 
 
 def _cmd_register(args):
+    from .io.registration_file import registration_bytes
     from .landmark_checks import check_landmark_pairs
     from .landmarks import match_landmarks, read_landmarks, validate_landmarks
 
@@ -401,6 +414,8 @@ def _cmd_bake(args):
         raise LCDError("--target-shapes and --out-shapes go together")
     if args.image is None and args.target_shapes is None:
         raise LCDError("nothing to do: give --image and --out, or --target-shapes and --out-shapes")
+    from .io.registration_file import read_registration
+
     _check_bake_outputs(args)
     (src_mesh, V_s, F_s), (tgt_mesh, V_t, F_t) = _load_meshes(args.source, args.target, "auto",
                                                               _load_any_mesh)
@@ -451,6 +466,8 @@ def _existing_parent(path):
 
 
 def _baked_png(args, src_mesh, F_s, tgt_mesh, F_t, reg):
+    import numpy as np
+
     from .bake import bake_texture
     from .io.read_image import png_bytes, read_image
 
@@ -525,6 +542,8 @@ def _shape_files(args, src_mesh, V_s, V_t, F_t, reg, keys):
 
 def json_safe(x):
     """Numpy scalars and arrays to plain Python; NaN and infinities to None."""
+    import numpy as np
+
     if isinstance(x, dict):
         return {str(k): json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):

@@ -20,3 +20,8 @@ class LandmarkError(LCDError, ValueError):
 
 class SolveError(LCDError, RuntimeError):
     """The solver could not produce a valid (fold-free, landmark-exact) result."""
+
+
+class OptionError(LCDError, ValueError):
+    """An option has a value that is not one of those accepted (the message names the
+    option and lists them)."""

@@ -22,13 +22,12 @@ from .errors import LandmarkError, SolveError
 from .landmarks import FacePoint, validate_landmark_list
 from .linear_beltrami_solver import LinearBeltramiSolver
 from .moebius import fit_disk_moebius
+from .options import LANDMARK_METHODS as METHODS  # the extremal map, and the least harmonic energy
 from .quadratic_differentials import quadratic_differential_rows
 from .run_generator import run_generator
 from .tolerances import BARY_CORNER, DISTINCT
 from .validate import coerce_mesh
 
-#: The landmark maps between disks: the extremal map, and the least harmonic energy.
-METHODS = ("teichmuller", "harmonic")
 
 #: Relative residual of the conjugate-gradient Beltrami solves between refactorisations.
 #: Each round's map only has to be far more accurate than the 5e-4 the iteration stops at:

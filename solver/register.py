@@ -21,10 +21,11 @@ from .disk_conformal_map import disk_conformal_map
 from .errors import LandmarkError, MeshError, SolveError
 from .fit import FitSolver
 from .landmark_checks import check_landmark_pairs, check_turns, explain_fold
-from .landmark_map import METHODS as LANDMARK_METHODS, iter_landmark_map
+from .landmark_map import iter_landmark_map
 from .landmarks import face_and_bary, is_face_point, landmark_positions, match_landmarks, validate_landmarks
 from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
+from .options import METHODS, UNMATCHED, WORKERS, check_choice  # (METHODS: cli, tests)
 from .run_generator import run_generator
 from .transfer import transfer_positions
 from .tolerances import LANDMARK_DISK
@@ -33,10 +34,6 @@ from .unmatched import hole_fans, unmatched_faces
 from .validate import coerce_mesh
 from . import focus, pieces, worker
 from .whole_mesh import whole_mesh
-
-#: The methods of :func:`register`: 'fit' (the default) is the Teichmueller map fitted to
-#: the surfaces between the landmarks (:mod:`solver.fit`).
-METHODS = ("fit",) + tuple(LANDMARK_METHODS)
 
 #: With ``workers='auto'``, the disk maps run in two processes when both meshes have at
 #: least this many faces. Below, the fork costs about what the second core saves
@@ -47,7 +44,6 @@ PARALLEL_MIN_FACES = 10_000
 #: may take this many times the distortion of the rest (the convex step's weight; see
 #: :func:`solver.convex_step.teichmuller_step`).
 UNMATCHED_WEIGHT = 8.0
-UNMATCHED = ("free", "keep")
 #: ``unmatched='free'`` maps target onto source and inverts when the target's unmatched
 #: share of its area is more than this many times the source's. (Where both have some,
 #: as ICT's face onto its smiling random identity, 27.8% and 28.6%, the forward map lines
@@ -467,12 +463,9 @@ def _done_before(stage, method="teichmuller"):
 
 
 def _check_options(method, unmatched, workers):
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
-    if unmatched not in UNMATCHED:
-        raise ValueError(f"unmatched must be one of {', '.join(UNMATCHED)}, got {unmatched!r}")
-    if workers not in ("auto", 1, 2):
-        raise ValueError(f"workers must be 'auto', 1 or 2, got {workers!r}")
+    check_choice("method", method, METHODS)
+    check_choice("unmatched", unmatched, UNMATCHED)
+    check_choice("workers", workers, WORKERS)
 
 
 def _validated_input(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, uv_s):

@@ -327,6 +327,46 @@ def test_two_runs_writing_the_same_outputs_at_once_leave_one_whole_result(files)
 
 
 #: Where the runs of the test below are stopped: before the command starts, and at the
+#: How ``lcd`` starts (the script pip writes for the console entry point), and ``python -m``.
+ENTRY_POINTS = {"lcd": ["-c", "import sys; from solver.entry import console; sys.exit(console())"],
+                "python -m solver": ["-m", "solver"]}
+
+
+def _mapped(pid, name):
+    """Whether a shared library whose path holds ``name`` is mapped in process ``pid``."""
+    try:
+        return name in open(f"/proc/{pid}/maps").read()
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc")
+@pytest.mark.parametrize("entry", ENTRY_POINTS)
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP])
+def test_a_signal_while_python_imports_numpy_gives_one_line(files, sig, entry):
+    """The signal lands while numpy is being loaded (its core library mapped, the command not
+    started): status 128 + n, one line, nothing written, no traceback (SIGTERM killed the
+    process the default way and Ctrl-C printed a traceback, before)."""
+    out = files[0] / "out"
+    out.mkdir()
+    argv = register(files, "--out", out / "R.npz", "--summary", out / "S.json", "--workers", "1")
+    p = subprocess.Popen([sys.executable, *ENTRY_POINTS[entry], *argv], cwd=REPO, stderr=subprocess.PIPE)
+    try:
+        while p.poll() is None and not _mapped(p.pid, "_multiarray_umath"):
+            pass
+        assert p.poll() is None, "the command ended before numpy was loaded"
+        p.send_signal(sig)
+        rc, err = p.wait(timeout=60), p.stderr.read().decode()
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        p.stderr.close()
+    name = signal.Signals(sig).name
+    assert rc == 128 + sig and err == f"lcd: error: interrupted ({name}); nothing written\n", (rc, err)
+    assert list(out.iterdir()) == []
+
+
 #: progress line of each stage (the signal lands in it or just after it).
 STOP_AT = ["start", "validate", "teichmuller", "fit", "unfold", "done"]
 
@@ -336,7 +376,8 @@ def test_sigterm_at_any_moment_leaves_nothing_or_everything(files):
     """SIGTERM at every stage of a run (and one never stopped), the runs side by side: each
     ends with status 143 and nothing written, or all outputs whole (stopped too late, or
     while they were renamed), or status 0; no temporary file and no process of its own is
-    left. (A signal while Python is still importing kills it before it has read anything.)"""
+    left. (A signal before Python has run the entry point's first lines kills it the default
+    way, before it has read anything.)"""
     runs = []
     for i, stage in enumerate(STOP_AT + [None]):
         out = files[0] / f"out{i}"
@@ -363,7 +404,7 @@ def test_sigterm_at_any_moment_leaves_nothing_or_everything(files):
             names = sorted(x.name for x in out.iterdir())
             assert names in ([], ["R.npz", "S.json"]), (names, err)
             assert not _children(r["p"].pid)
-            if rc == -signal.SIGTERM:  # still importing
+            if rc == -signal.SIGTERM:  # before the entry point's first lines
                 assert names == [] and err == "", err
                 continue
             assert rc in (0, 128 + signal.SIGTERM), (rc, err)

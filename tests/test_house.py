@@ -3,7 +3,7 @@
 - No function longer than MAX_LINES lines (a checklist such as ``validate_mesh`` excepted).
 - No module of ``solver/`` or ``lcd_addon/`` takes a private name (``_x``) from another:
   what two modules share is public, documented, and found where it is defined.
-- Settings defined once: the methods (``solver.register.METHODS``), the thresholds
+- Settings defined once: the methods (``solver.options.METHODS``), the thresholds
   (``solver/tolerances.py``, which ``tests/tolerances.py`` imports), one landmark type
   (``FacePoint``) and one sparse factorisation (``solver/spd_factor.py``).
 - Code says what it means, not which issue asked for it (no issue numbers in comments).
@@ -189,7 +189,7 @@ def test_the_methods_are_named_once():
 
     assert METHODS == ("fit",) + LANDMARK_METHODS
     found = [f for folder in FOLDERS for f in method_name_lists(folder)]
-    assert len(found) == 1 and found[0].startswith("solver/landmark_map.py:"), found
+    assert len(found) == 1 and found[0].startswith("solver/options.py:"), found
     # the add-on's menu (Blender enum items, read without bpy) offers the same, in order
     tree = ast.parse((REPO / "lcd_addon" / "properties.py").read_text())
     items = next(n.value for n in tree.body if isinstance(n, ast.Assign) and n.targets[0].id == "METHODS")

@@ -4,6 +4,7 @@ code runs as top-level ``solver`` and as a sub-package of the installed extensio
 import re
 import subprocess
 import sys
+import types
 
 from helpers import REPO
 
@@ -49,7 +50,7 @@ def test_public_names_exist_once_sorted_within_each_stage():
     assert all(g == sorted(g) for g in groups), "each stage's names in sorted order"
     assert not [n for n in names if n.startswith("_") or not hasattr(solver, n)]
     public = {n for n in vars(solver) if not n.startswith("_")}
-    modules = {n for n in public if type(getattr(solver, n)).__name__ == "module"}
+    modules = {n for n in public if isinstance(getattr(solver, n), types.ModuleType)}
     assert public - modules - set(names) == set(), "imported into solver but not exported"
 
 
@@ -63,3 +64,27 @@ def test_the_addon_imports_the_solver_through_its_public_names():
             if m and (m.group(1) or not set(re.findall(r"\w+", m.group(2))) <= set(solver.__all__)):
                 bad.append(f"{path.name}:{n}: {line.strip()}")
     assert not bad, "add-on imports past solver's public names: " + "; ".join(bad)
+
+
+def test_names_are_imported_on_first_use_and_keep_their_meaning():
+    """``import solver`` loads no stage (nor numpy); each public name is imported when used;
+    a function named like its module (``solver.register``, ``solver.io.read_mesh``) stays
+    the function after its module is imported, as when the package imported it eagerly."""
+    code = """if True:
+        import importlib, sys, types
+        import solver
+        print(sorted(m for m in sys.modules if m.startswith("solver")), "numpy" in sys.modules)
+        from solver import register, read_mesh, LCDError
+        import solver.fit, solver.landmark_map, solver.io.write_obj
+        from solver.io import read_mesh as io_read_mesh
+        fns = [solver.register, solver.fit, solver.landmark_map, solver.disk_conformal_map, solver.io.write_obj]
+        print(all(isinstance(f, types.FunctionType) for f in fns), register is solver.register,
+              read_mesh is io_read_mesh is importlib.import_module("solver.io.read_mesh").read_mesh,
+              solver.register.__module__, "solver.bake" in sys.modules)
+        print(set(solver.__all__) <= set(dir(solver)), hasattr(solver, "no_such_name"))
+    """
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
+    lines = out.stdout.splitlines()
+    assert lines[0] == "['solver', 'solver._lazy', 'solver.errors'] False", lines[0]
+    assert lines[1] == "True True True solver.register False", lines[1]
+    assert lines[2] == "True False", lines[2]

@@ -296,6 +296,26 @@ def test_worker_errors_reach_the_caller_and_a_dead_worker_is_replaced(monkeypatc
         register_module.register(V_s, F_s, V_t, F_t, L_s, L_t, workers=3)
 
 
+@pytest.mark.parametrize("option, value, accepted", [
+    ("method", "conformal", "'fit', 'teichmuller', 'harmonic'"),
+    ("method", None, "'fit', 'teichmuller', 'harmonic'"),
+    ("unmatched", "drop", "'free', 'keep'"),
+    ("workers", 3, "'auto', 1, 2"),
+    ("workers", "2", "'auto', 1, 2"),
+    ("workers", True, "'auto', 1, 2"),
+])
+def test_a_bad_option_is_an_lcd_error_naming_it_and_its_choices(option, value, accepted):
+    """Before any work (the meshes are not even looked at): an OptionError, which is an
+    LCDError (what the add-on and the command line catch) and a ValueError."""
+    from solver import LCDError, register
+    from solver.errors import OptionError
+
+    with pytest.raises(OptionError) as e:
+        register(None, None, None, None, {}, {}, **{option: value})
+    assert isinstance(e.value, LCDError) and isinstance(e.value, ValueError)
+    assert str(e.value) == f"{option} must be one of {accepted}; got {value!r}"
+
+
 def test_register_rejects_bad_input():
     from solver.register import register
 

@@ -6,8 +6,12 @@ defines the registration file (``RESULT.npz``: its arrays, written by ``register
 ``bake``). Landmark files are read by :func:`solver.landmarks.read_landmarks`.
 """
 
-from .read_mesh import Mesh, read_mesh
-from .write_obj import write_obj
-from .write_outputs import write_outputs
+from .._lazy import lazy_exports as _lazy_exports
+
+#: Where each public name lives (imported on first use: the command line imports
+#: ``output_paths`` before numpy).
+_HOMES = {".read_mesh": ("Mesh", "read_mesh"), ".write_obj": ("write_obj",),
+          ".write_outputs": ("write_outputs",)}
+__getattr__, __dir__ = _lazy_exports(__name__, _HOMES)
 
 __all__ = ["Mesh", "read_mesh", "write_obj", "write_outputs"]
