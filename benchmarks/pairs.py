@@ -216,14 +216,25 @@ def flipped_triangles(F_s, V_t, F_t, uv_t, face, bary, positions):
     The judgement of ``solver.unfold.surface_folds``, for a result that need not lie on
     the target: a morphed triangle (straight between its corners' images) is compared with
     the target faces holding its corners' closest target points (``face``); where all three
-    face normals agree with its own (positive dot products) it is not flipped, otherwise it
-    is judged against the target face holding its centroid's image on the target: the
+    agree with its own normal (positive dot products) it is not flipped, otherwise it is
+    judged against the target face holding its centroid's image on the target: the
     centroid of its corners' closest points carried into the target's disk map (as in
     :func:`covered_twice`), located there. (The closest target point of the straight
     triangle's 3D centroid would be another choice; off the surface, across a crease, it
     falls on the far side and flags triangles that lie flat on the surface: 42 against 15
-    on the ICT smile pair's Teichmueller map.) For a result made by
-    :func:`solver.register` this is exactly ``summary['surface_folds']``.
+    on the ICT smile pair's Teichmueller map.)
+
+    Two things differ from the registration's ``summary['surface_folds']``, which judges
+    the registered disk's triangles where its point location put each vertex, before the
+    result is assembled. A corner whose closest point lies on a target edge or vertex
+    belongs to every face there and agrees if one of them does (the registration takes the
+    one face its point location gave: on sfm_ict one corner on a crease vertex made the
+    count 1 against the summary's 0, by which of the vertex's faces was picked). And a
+    triangle :func:`degenerate_triangles` counts is not judged (its normal is rounding
+    noise): the summary counts it (ict_mediapipe, teichmuller: 57 triangles collapsed onto
+    the target's boundary, areas 1e-15 of the mean; 8 of them had a negative normal here,
+    2 in the summary's own positions). On a registration's result with neither, the two
+    counts are the same.
 
     Parameters
     ----------
@@ -245,14 +256,36 @@ def flipped_triangles(F_s, V_t, F_t, uv_t, face, bary, positions):
     n_t = target_normals(V_t, F_t)
     T = P[F_s]
     n_s = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    area = 0.5 * np.linalg.norm(n_s, axis=1)
+    judged = area >= DEGENERATE_SHARE * area.mean()
     corner_faces = face[F_s]
     dots = np.einsum("ijk,ik->ij", n_t[corner_faces], n_s)
-    unsure = np.flatnonzero(np.any(dots < 0, axis=1))
+    unsure = np.flatnonzero(np.any(dots < 0, axis=1) & judged)
+    unsure = unsure[[not _agrees_at_ties(F_s[i], n_s[i], F_t, n_t, face, bary) for i in unsure]]
     if not len(unsure):
         return 0
     w = np.einsum("ij,ijk->ik", bary, np.asarray(uv_t, dtype=np.float64)[F_t[face]])
     cf, _, _ = PointLocator(uv_t, F_t).locate(w[F_s[unsure]].mean(axis=1), hint=corner_faces[unsure])
     return int(np.count_nonzero(np.einsum("ij,ij->i", n_t[cf], n_s[unsure]) < 0))
+
+
+#: A barycentric coordinate at most this is zero: the point is on the face's edge or corner.
+ON_EDGE = 1e-9
+
+
+def _agrees_at_ties(corners, normal, F_t, n_t, face, bary):
+    """Whether each corner of one morphed triangle (its vertex ids ``corners``) agrees with
+    ``normal`` in some target face holding its closest point (every face at a target vertex
+    or edge it lies on)."""
+    for v in corners:
+        f = face[v]
+        if n_t[f] @ normal >= 0:
+            continue
+        on = F_t[f][bary[v] > ON_EDGE]  # the face's vertices the point is not opposite to
+        holding = np.flatnonzero(np.isin(F_t, on).sum(axis=1) == len(on))
+        if not np.any(n_t[holding] @ normal >= 0):
+            return False
+    return True
 
 
 def degenerate_triangles(F_s, positions):

@@ -67,7 +67,11 @@ def surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):
     all agree with its own (positive dot products), it is not folded; otherwise it is judged
     against the target face that contains the image of its centroid. (Interpolated vertex
     normals, or the corners' faces alone, would flag the identity map itself where the
-    target creases sharply, e.g. at the eyelids.)
+    target creases sharply, e.g. at the eyelids.) Every triangle is judged, a degenerate
+    one too (collapsed, e.g. onto the target's boundary: its normal is rounding noise), and
+    a corner on a target edge or vertex in the one face ``face`` gives; the benchmarks'
+    count (``benchmarks/pairs.py``, ``flipped_triangles``) leaves the first out and tries
+    every face at the second.
 
     Parameters
     ----------

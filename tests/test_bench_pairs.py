@@ -65,12 +65,26 @@ def test_landmark_error_is_relative_to_the_target_diagonal():
     assert pairs.landmark_error(pair, P) == pytest.approx(0.5 / diag)
 
 
+def test_a_triangle_collapsed_past_its_edge_is_degenerate_not_flipped():
+    """A vertex pushed a hair past its neighbour: the two triangles on that edge turn over
+    with areas of 1e-10 of the mean, noise rather than a fold; the benchmark counts them as
+    degenerate only (it counted them as flipped too, before)."""
+    V, F = disk_mesh(n_rings=6)
+    v = 0  # the centre; u, a neighbour
+    u = int(next(x for f in F if v in f for x in f if x != v))
+    P = V.copy()
+    P[v] = V[u] + 1e-10 * (V[u] - V[v])
+    flipped, degenerate, _ = _measures(V, F, P)
+    assert (flipped, degenerate) == (0, 2)
+
+
 @needs_data
-@pytest.mark.parametrize("method", ["teichmuller", "harmonic"])
-def test_on_a_shared_pair_flips_are_the_registrations_surface_folds_and_nothing_is_covered_twice(method):
+@pytest.mark.parametrize("name, method", [("sfm_identity", "teichmuller"), ("sfm_identity", "harmonic"),
+                                          ("sfm_ict", "fit")])  # sfm_ict: a corner on a crease vertex
+def test_on_a_shared_pair_flips_are_the_registrations_surface_folds_and_nothing_is_covered_twice(name, method):
     import solver
 
-    pair = pairs.load_pair("sfm_identity")
+    pair = pairs.load_pair(name)
     s, t = pair.source, pair.target
     reg = solver.register(s.V, s.F, t.V, t.F, pair.landmarks_s, pair.landmarks_t, method=method, workers=1)
     uv_t = solver.disk_conformal_map(t.V, t.F)
