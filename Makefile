@@ -5,19 +5,25 @@ PY := $(VENV)/bin/python
 
 .PHONY: demo test bench bench-peers fit-picture clean
 
+# Each stamp is remade when its requirements file is newer, but pip runs (and the stamp is
+# touched) only if a pin is not installed (scripts/requirements_met.py): a git worktree's
+# .venv may link to a shared one, whose stamps are older than the worktree's files.
+define install
+	@if $(PY) scripts/requirements_met.py $(1); then echo "$(VENV): $(1) already installed"; \
+	else $(PY) -m pip install --quiet -r $(1) && touch $@; fi
+endef
+
 $(VENV)/.runtime: requirements.txt
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
+	@$(PY) scripts/requirements_met.py requirements.txt 2>/dev/null || \
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -r requirements.txt
-	@touch $@
+	$(call install,requirements.txt)
 
 $(VENV)/.blender: $(VENV)/.runtime requirements-blender.txt
-	$(PY) -m pip install --quiet -r requirements-blender.txt
-	@touch $@
+	$(call install,requirements-blender.txt)
 
 $(VENV)/.test: $(VENV)/.blender requirements-test.txt
-	$(PY) -m pip install --quiet -r requirements-test.txt
-	@touch $@
+	$(call install,requirements-test.txt)
 
 # Also rewrites the README's pictures in docs/images (mu.png, checkerboard.png, demo_render.jpg).
 demo: $(VENV)/.blender
