@@ -2,8 +2,8 @@
 
     python scripts/build_extension.py --out DIR [--platforms linux-x64,windows-x64] [--offline]
 
-1. Downloads (``pip download --only-binary=:all: --no-deps``) the wheels the solver needs at
-   run time for CPython 3.11 on each platform into ``./wheels`` (git-ignored, a cache: a
+1. Downloads (``pip download --only-binary=:all: --no-deps``, one call per platform) the
+   wheels the solver needs at run time for CPython 3.11 on each platform into ``./wheels`` (git-ignored, a cache: a
    rebuild with the same pins needs no network). The set is scipy, clarabel, cvxpy,
    threadpoolctl and cholespy (pinned in requirements.txt) plus their run-time dependencies found in the wheels'
    METADATA, recursively, at the versions installed in this environment (the ones the tests
@@ -106,13 +106,29 @@ def wheel_requirements(path, env):
     with zipfile.ZipFile(path) as z:
         meta = next(n for n in z.namelist() if re.fullmatch(r"[^/]+\.dist-info/METADATA", n))
         text = z.read(meta).decode("utf-8", "replace")
-    out = []
+    lines = []
     for line in text.splitlines():
-        if not line.startswith("Requires-Dist:"):
-            if line == "":          # end of the headers
-                break
-            continue
-        req = Requirement(line.split(":", 1)[1].strip())
+        if line == "":          # end of the headers
+            break
+        if line.startswith("Requires-Dist:"):
+            lines.append(line.split(":", 1)[1].strip())
+    return _requirements(lines, env)
+
+
+def installed_requirements(name, env):
+    """The same for the distribution ``name`` installed here (what its wheel will say when
+    the version is the same), or None when it is not installed."""
+    try:
+        lines = importlib.metadata.requires(name)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    return _requirements(lines or [], env)
+
+
+def _requirements(lines, env):
+    out = []
+    for line in lines:
+        req = Requirement(line)
         if req.marker is not None and not req.marker.evaluate({**env, "extra": ""}):
             continue
         out.append((canonical(req.name), req.specifier))
@@ -124,31 +140,64 @@ def wheel_name_version(filename):
     return canonical(parts[0]), parts[1]
 
 
-def pip_download(spec, tags, dest, must=True):
-    """Download one wheel (requirement ``spec``) for the given platform tags; its filename.
+def pip_download(specs, tags, dest):
+    """Download the wheels of the requirements ``specs`` for the given platform tags, in one
+    ``pip download`` call.
 
-    Returns None instead of failing when ``must`` is false and pip finds no matching wheel.
+    Returns ``(files, missing)``: name -> wheel filename, and None; or ``({}, spec)`` when pip
+    finds no wheel for ``spec`` (pip fails the whole call then).
     """
     cmd = [sys.executable, "-m", "pip", "download", "--only-binary=:all:", "--no-deps",
            "--python-version", PYTHON_VERSION, "--implementation", "cp", "--dest", str(dest),
            "--disable-pip-version-check", "--progress-bar", "off"]
     for t in tags:
         cmd += ["--platform", t]
-    cmd.append(spec)
+    cmd += specs
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
-        if not must and "No matching distribution" in r.stderr:
-            return None
-        raise SystemExit(f"build_extension: pip download {spec} for {tags[0]} failed:\n{r.stderr}")
-    # pip names the file it saved or found already downloaded (the cache makes rebuilds offline).
-    m = re.findall(r"(?:File was already downloaded|Saved) (\S+\.whl)", r.stdout + r.stderr)
-    if not m:
-        raise SystemExit(f"build_extension: pip download {spec} named no wheel:\n{r.stdout}")
-    return Path(m[-1]).name
+        m = re.search(r"No matching distribution found for (\S+)", r.stderr)
+        if m and m.group(1) in specs:
+            return {}, m.group(1)
+        raise SystemExit(f"build_extension: pip download {' '.join(specs)} for {tags[0]} failed:\n{r.stderr}")
+    # pip names each file it saved or found already downloaded (the cache makes rebuilds offline).
+    files = {}
+    for fn in re.findall(r"(?:File was already downloaded|Saved) (\S+\.whl)", r.stdout + r.stderr):
+        files[wheel_name_version(fn)[0]] = Path(fn).name
+    asked = {canonical(Requirement(spec).name) for spec in specs}
+    if not asked <= set(files):
+        raise SystemExit(f"build_extension: pip download named no wheel for "
+                         f"{', '.join(sorted(asked - set(files)))}:\n{r.stdout}")
+    return files, None
+
+
+def planned(names, env, pins, wanted):
+    """Add to ``wanted`` (name -> the specifier of the first dependant, None for a root)
+    ``names`` and their run-time dependencies, recursively, as the installed distributions
+    list them (breadth first, numpy and setuptools left out)."""
+    todo = [(canonical(n), spec) for n, spec in names]
+    while todo:
+        name, spec = todo.pop(0)
+        if name in wanted or name in EXCLUDED:
+            continue
+        wanted[name] = spec
+        version = choose_version(name, spec, pins)
+        if version is not None and version == _installed_version(name):
+            todo += installed_requirements(name, env) or []
+    return wanted
+
+
+def _installed_version(name):
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return None
 
 
 def resolve_platform(platform, pins, offline, cache):
-    """The wheel files (names in ./wheels) for one platform, downloading what is missing."""
+    """The wheel files (names in ./wheels) for one platform, downloading what is missing:
+    every wheel in one ``pip download`` call (the set planned from the installed
+    distributions' requirements), another only when pip has no wheel at the installed
+    version (then the newest the dependant allows) or a wheel needs what was not planned."""
     env = {"python_version": PYTHON_VERSION, "python_full_version": PYTHON_VERSION + ".0",
            "implementation_name": "cpython", "platform_python_implementation": "CPython",
            **MARKER_ENV[platform]}
@@ -158,27 +207,28 @@ def resolve_platform(platform, pins, offline, cache):
         return cached["files"]
     if offline:
         raise SystemExit(f"build_extension: --offline but no complete wheel cache for {platform}")
-    todo = [(canonical(n), None) for n in ROOTS]
+    wanted = planned([(n, None) for n in ROOTS], env, pins, {})
+    newest = set()  # names whose installed version has no wheel here (e.g. scs 3.3.2 on macOS x64)
     seen = {}
-    while todo:
-        name, spec = todo.pop(0)
-        if name in seen or name in EXCLUDED:
+    while len(seen) < len(wanted):
+        specs = {}
+        for name, spec in wanted.items():
+            version = None if name in newest else choose_version(name, spec, pins)
+            if name not in seen:
+                specs[f"{name}=={version}" if version else f"{name}{spec or ''}"] = name
+        files, missing = pip_download(list(specs), PLATFORM_TAGS[platform], WHEELS)
+        if missing is not None:
+            name = specs[missing]
+            if name in pins or name in newest:
+                raise SystemExit(f"build_extension: no {missing} wheel for {platform}")
+            newest.add(name)
             continue
-        version = choose_version(name, spec, pins)
-        tags = PLATFORM_TAGS[platform]
-        fn = None
-        if version:
-            fn = pip_download(f"{name}=={version}", tags, WHEELS, must=name in pins)
-        if fn is None:
-            # The installed version has no wheel for this platform (e.g. scs 3.3.2 on
-            # macOS x64): take the newest one that still satisfies the dependant's specifier.
-            fn = pip_download(f"{name}{spec or ''}", tags, WHEELS)
-        log(f"{platform}: {fn}" + ("" if version and wheel_name_version(fn)[1] == version
-                                   else f"  (no {name} {version} wheel here; newest allowed)"))
-        seen[name] = fn
-        for dep, dep_spec in wheel_requirements(WHEELS / fn, env):
-            if dep not in seen and dep not in EXCLUDED:
-                todo.append((dep, dep_spec))
+        for name, fn in files.items():
+            seen[name] = fn
+            version = choose_version(name, wanted[name], pins)
+            log(f"{platform}: {fn}" + ("" if version and wheel_name_version(fn)[1] == version
+                                       else f"  (no {name} {version} wheel here; newest allowed)"))
+            planned(wheel_requirements(WHEELS / fn, env), env, pins, wanted)
     files = sorted(seen.values())
     cache[platform] = {"key": key, "files": files}
     return files
