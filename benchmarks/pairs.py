@@ -231,9 +231,9 @@ def flipped_triangles(F_s, V_t, F_t, uv_t, face, bary, positions):
     one face its point location gave: on sfm_ict one corner on a crease vertex made the
     count 1 against the summary's 0, by which of the vertex's faces was picked). And a
     triangle :func:`degenerate_triangles` counts is not judged (its normal is rounding
-    noise): the summary counts it (ict_mediapipe, teichmuller: 57 triangles collapsed onto
-    the target's boundary, areas 1e-15 of the mean; 8 of them had a negative normal here,
-    2 in the summary's own positions). On a registration's result with neither, the two
+    noise): the summary counts it (ict_mediapipe, teichmuller: 57 collapsed triangles, areas
+    under 1e-12 of the mean; 8 of them had a negative normal here and 2, among those 8, in
+    the summary's own positions, all in target faces on the target's boundary). On a registration's result with neither, the two
     counts are the same.
 
     Parameters
