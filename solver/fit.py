@@ -94,12 +94,24 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   looser pulled solve (fine at 18.6K faces, but at 298K it folds thousands of small disk
   triangles and the fit barely moves), a pull towards the current map where none is
   trusted (ict_smile 0.047).
-- Chosen (this module), by ``register`` on today's starts: 0.014 / 0.029 / 0.014 / 0.012 /
-  0.044 (Teichmueller 0.083 / 0.040 / 0.060 / 0.023 / 0.051; held-out pairs as they came),
-  surface folds before the unfold stage 14 / 16 / 3 / 1 / 17 (Teichmueller 17 / 17 / 8 / 3 /
-  21), none after it. On the held-out ICT -> MediaPipe pair (6 lip points, a target of 468
-  vertices) 0.055 against the Teichmueller map's 0.049: the template's correspondences
-  are averages of target vertices, few and far apart there.
+- Tried since: the first layer not projected (``PROJECTED``; kept), a CG tolerance of
+  1e-5 (kept), fewer template iterations on the finest layer (25/15/10 of 50: ict_sfm
+  0.027, but ict_identity 0.014 -> 0.016 and a surface fold on sfm_identity), smaller
+  layers (at most 6000 points: ict_smile 0.015, ict_sfm 0.029-0.030; 20/50/100 %: ict_sfm 0.039),
+  correspondences picked among 8 candidates kept over 2-4 iterations (ict_smile 0.015 -
+  0.017), a looser nearest-neighbour search (``SEARCH_EPS`` 1: ict_sfm 0.037), and on the
+  MediaPipe pair (below) a denser set of target points (the target subdivided: 0.050),
+  affine steps weighted by a tight inlier weight (0.038, but ict_smile 0.017-0.020), no
+  affine step (0.033, ict_smile 0.024), the rim not pulled (0.053).
+- Chosen (this module), by ``register`` on the Teichmueller starts of 2026-12-17: 0.014 /
+  0.029 / 0.014 / 0.012 / 0.044 (Teichmueller 0.083 / 0.040 / 0.060 / 0.023 / 0.051;
+  held-out pairs as they came), surface folds before the unfold stage 14 / 12 / 3 / 1 / 17
+  (Teichmueller 17 / 17 / 8 / 3 / 21), none after it; ict_smile at 298K faces 0.020. On
+  the held-out ICT -> MediaPipe pair (6 lip points, a target of 468 vertices) 0.054
+  against the Teichmueller map's 0.049: the template lifts the bottom of ICT's lower lip
+  (ibug 58) by 0.15 eye distances onto MediaPipe's upper inner lip (the similarity-aligned
+  source is 0.019 off there); the version before the affine step and the falling inlier
+  weights came in (commit ``3db1982``) had 0.013, with 4 surface folds after the unfold.
 """
 
 import time
