@@ -11,7 +11,11 @@ folded triangles along the target surface (in the target's disk, so every vertex
 the surface and the disk map stays one-to-one) until none is left, keeping the landmarks
 where they are; a boundary vertex moves along the circle, so its image slides along the
 target's boundary (a boundary triangle whose straight image cuts across a reflex corner
-of the target's boundary folds, and only its boundary corners can undo that). Every
+of the target's boundary folds, and only its boundary corners can undo that). A folded
+triangle with all three corners on the boundary (an ear of the computation disk's cut)
+is undone only by moving them together: its run of boundary vertices slides along the
+circle as one, its boundary neighbours following less and less, until its image spans a
+convex corner of the target's boundary instead (docs/math.md section 12). Every
 registration method ends with it.
 """
 
@@ -40,6 +44,13 @@ STEPS = (0.1, 0.25, 0.4, 0.55, -0.15, -0.3)
 #: as shares of the angle to it (farther than inside: a boundary triangle across a reflex
 #: corner of the target's boundary may have to reach past the next corner).
 BOUNDARY_STEPS = (0.1, 0.25, 0.4, 0.55, 0.7, 0.85)
+#: A folded face with every corner on the boundary (an ear, or a face bridging two points of
+#: the circle) across a reflex corner of the target's boundary cannot be undone one corner
+#: at a time: its run of boundary vertices slides along the circle together, with this many
+#: boundary vertices on each side following it less and less (tried in turn).
+CHAIN_REACH = (1, 3, 6)
+#: Longest run of boundary vertices such a face's corners may span.
+CHAIN_SPAN = 6
 #: The target vertices nearest to a vertex's image are tried too (where a crease runs).
 NEAR_TARGET_VERTICES = 24
 #: Candidates at a target vertex stop this share of the way short of it.
@@ -137,7 +148,9 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, loc
     ``max |mu|`` there (ties keep the vertex where it is). A boundary vertex is tried only
     on the circle, strictly between its two neighbours along the boundary (steps towards
     each, and the angles of the target's boundary vertices between them); its image is its
-    snap onto the target's boundary, as in the correspondence. The correspondence stays one
+    snap onto the target's boundary, as in the correspondence. A folded face with every
+    corner on the boundary is first tried as a whole (:meth:`_Context.improve_chain`: its
+    run of boundary vertices slid along the circle together). The correspondence stays one
     to one (every triangle positive in the disk, the boundary once around the circle in
     order) and on the surface; fixed vertices (landmarks, the corners of a face holding a
     landmark) never move.
@@ -179,7 +192,7 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, loc
             todo[F_s[folded]] = True
             for _ in range(grow):
                 todo[F_s[todo[F_s].any(axis=1)]] = True
-            changed = False
+            changed = _slide_chains(ctx, folded, fixed, moved, capped)
             for v in np.flatnonzero(todo & ~fixed).tolist():
                 if ctx.improve(v, capped):
                     moved[v] = True
@@ -192,6 +205,18 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, loc
     _smooth(ctx, moved, fixed)
     folded = _cosines(F_s, n_t, ctx.P, ctx.W, ctx.face, locator) < 0
     return Relaxed(ctx.W, ctx.face, ctx.bary, ctx.P, folded, before, moved, ctx.dist)
+
+
+def _slide_chains(ctx, folded, fixed, moved, capped):
+    """:meth:`_Context.improve_chain` for every folded face with all three corners on the
+    boundary; True when one moved (``moved`` marks its vertices)."""
+    changed = False
+    for f in np.flatnonzero(folded & ctx.all_on_boundary).tolist():
+        vs = ctx.improve_chain(f, fixed, capped)
+        if len(vs):
+            moved[vs] = True
+            changed = True
+    return changed
 
 
 def _smooth(ctx, moved, fixed):
@@ -243,6 +268,10 @@ class _Context:
         self.prev = np.full(len(V_s), -1, dtype=np.int64)
         self.next = np.full(len(V_s), -1, dtype=np.int64)
         self.prev[loop_s], self.next[loop_s] = np.roll(loop_s, 1), np.roll(loop_s, -1)
+        self.loop_s = loop_s
+        self.loop_pos = np.full(len(V_s), -1, dtype=np.int64)
+        self.loop_pos[loop_s] = np.arange(len(loop_s))
+        self.all_on_boundary = np.all(self.loop_pos[F_s] >= 0, axis=1)
 
     def locate(self, Q, near):
         """:meth:`PointLocator.locate` for a few points near the target faces ``near``: tried
@@ -331,7 +360,7 @@ class _Context:
         cf = np.r_[self.face[v], cf[keep]]
         cb = np.vstack([self.bary[v][None], cb[keep]])
         cd = np.r_[self.dist[v], dist[keep]]
-        folds, mu = self._scores(v, Fr, C, cf, cb)
+        folds, mu = self._scores(np.array([v]), Fr, cf[:, None], cb[:, None])
         # never above the map's own largest distortion (or the ring's, if above it already)
         if capped:
             folds = np.where(mu <= max(self.mu_cap, mu[0]), folds, len(Fr) + 1)
@@ -344,16 +373,21 @@ class _Context:
         self.S[v] = cb[best] @ self.uv_t[self.F_t[cf[best]]]
         return True
 
-    def _scores(self, v, Fr, C, cf, cb):
-        """Folded faces of the ring ``Fr`` (k,3) and their ``max |mu|`` with ``v`` at each
-        candidate ``C`` (c,2) (target face ``cf``, bary ``cb``): two (c,) arrays."""
-        c, k = len(C), len(Fr)
-        at_v = (Fr == v)[None, :, :, None]  # (1,k,3,1)
-        Pc = np.einsum("ij,ijk->ik", cb, self.V_t[self.F_t[cf]])
-        P = np.where(at_v, Pc[:, None, None, :], self.P[Fr][None])  # (c,k,3,3)
-        Sc = np.einsum("ij,ijk->ik", cb, self.uv_t[self.F_t[cf]])  # where v lands in the disk
-        Wc = np.where(at_v, Sc[:, None, None, :], self.S[Fr][None])  # (c,k,3,2)
-        faces = np.where(at_v[..., 0], cf[:, None, None], self.face[Fr][None])  # (c,k,3)
+    def _scores(self, vs, Fr, cf, cb):
+        """Folded faces of the ring ``Fr`` (k,3) and their ``max |mu|`` with the vertices
+        ``vs`` (h,) at each of c candidate places (target faces ``cf`` (c,h), barycentric
+        coordinates ``cb`` (c,h,3)): two (c,) arrays."""
+        c, k = cf.shape[0], len(Fr)
+        slot = np.full(len(self.V_s), -1, dtype=np.int64)
+        slot[vs] = np.arange(len(vs))
+        s_of = slot[Fr]  # (k,3): which of vs each corner is (-1: none)
+        at_v = (s_of >= 0)[None, :, :, None]  # (1,k,3,1)
+        pick = np.maximum(s_of, 0)
+        Pc = np.einsum("chj,chjk->chk", cb, self.V_t[self.F_t[cf]])  # (c,h,3)
+        P = np.where(at_v, Pc[:, pick], self.P[Fr][None])  # (c,k,3,3)
+        Sc = np.einsum("chj,chjk->chk", cb, self.uv_t[self.F_t[cf]])  # where they land in the disk
+        Wc = np.where(at_v, Sc[:, pick], self.S[Fr][None])  # (c,k,3,2)
+        faces = np.where(at_v[..., 0], cf[:, pick], self.face[Fr][None])  # (c,k,3)
         n_s = np.cross(P[:, :, 1] - P[:, :, 0], P[:, :, 2] - P[:, :, 0])  # (c,k,3)
         dots = np.einsum("cktj,ckj->ckt", self.n_t[faces], n_s)
         folded = np.zeros((c, k), dtype=bool)
@@ -370,6 +404,100 @@ class _Context:
             mu = np.abs(b / a)
         mu = np.where(np.isfinite(mu), mu, 1.0).reshape(c, k)
         return folded.sum(axis=1), mu.max(axis=1)
+
+    def improve_chain(self, f, fixed, capped=True):
+        """Slide the run of boundary vertices holding the corners of face ``f`` (all on the
+        boundary) along the circle together, so that their images leave the reflex corner
+        of the target's boundary they straddle: the run moves by one angle, the
+        ``CHAIN_REACH`` boundary vertices on each side by less and less, each keeping its
+        order on the circle. The angles tried put a corner of ``f`` a hair to either side
+        of a target boundary vertex; scored as :meth:`improve` over the faces around the
+        moved vertices. Returns the vertices moved ((h,) int64, empty if none)."""
+        run = self._run(f)
+        if run is None:
+            return np.zeros(0, dtype=np.int64)
+        for reach in CHAIN_REACH:
+            vs, theta, w, lo, hi = self._chain(run, reach)
+            if vs is None or fixed[vs[w > 0]].any():
+                continue
+            done = self._slide(vs[w > 0], theta[w > 0], w[w > 0], lo, hi, self.F_s[f], capped)
+            if len(done):
+                return done
+        return np.zeros(0, dtype=np.int64)
+
+    def _run(self, f):
+        """(start, length) of the shortest run along the boundary loop holding the corners
+        of face ``f``, or None when it is longer than ``CHAIN_SPAN``."""
+        L = len(self.loop_s)
+        p = np.sort(self.loop_pos[self.F_s[f]])
+        gaps = np.diff(np.r_[p, p[0] + L])
+        g = int(np.argmax(gaps))
+        start, length = int(p[(g + 1) % 3]), L - int(gaps[g]) + 1
+        return None if length > CHAIN_SPAN else (start, length)
+
+    def _chain(self, run, reach):
+        """The boundary vertices of ``run`` and ``reach`` more on each side: (h,) ids, their
+        angles unwrapped upwards (h,), weights (1 on the run, falling to 0 past it), and the
+        unwrapped angles of the two fixed vertices just outside, ``lo`` and ``hi``."""
+        L = len(self.loop_s)
+        start, length = run
+        h = length + 2 * reach
+        if h + 2 > L:
+            return None, None, None, None, None
+        ids = self.loop_s[(start - reach - 1 + np.arange(h + 2)) % L]
+        a = np.arctan2(self.W[ids, 1], self.W[ids, 0])
+        a = a[0] + np.r_[0.0, np.cumsum(np.mod(np.diff(a), 2 * np.pi))]
+        d = np.r_[np.arange(reach, 0, -1), np.zeros(length), np.arange(1, reach + 1)]
+        w = 1.0 - d / (reach + 1)
+        return ids[1:-1], a[1:-1], w, float(a[0]), float(a[-1])
+
+    def _slide(self, vs, theta, w, lo, hi, corners, capped):
+        """Try the slides of :meth:`improve_chain` for vertices ``vs`` at angles ``theta``
+        with weights ``w`` between the fixed angles ``lo`` < ``hi``; apply the best."""
+        core = theta[np.isin(vs, corners)]
+        t = self.t_angles
+        t = np.concatenate([t - 2 * np.pi, t, t + 2 * np.pi])
+        t = t[(t > lo) & (t < hi)]
+        eps = VERTEX_SHORT * (hi - lo)
+        delta = (t[None, :] - core[:, None]).ravel()
+        delta = np.concatenate([delta - eps, delta + eps])
+        A = theta[None, :] + delta[:, None] * w[None, :]  # (c,h)
+        ok = np.all(np.diff(A, axis=1) > 0, axis=1) & (A[:, 0] > lo) & (A[:, -1] < hi)
+        r = np.hypot(self.W[vs, 0], self.W[vs, 1])
+        C = r[None, :, None] * np.stack([np.cos(A[ok]), np.sin(A[ok])], axis=2)  # (c,h,2)
+        faces = np.unique(np.concatenate([self.ring(v) for v in vs]))
+        C = C[self._oriented(vs, faces, C)]
+        if not len(C):
+            return np.zeros(0, dtype=np.int64)
+        Fr = self.F_s[faces]
+        c, h = C.shape[:2]
+        cf, cb, cd = self.locate(C.reshape(-1, 2), self.face[Fr].ravel())
+        C = np.concatenate([self.W[vs][None], C])
+        cf = np.vstack([self.face[vs][None], cf.reshape(c, h)])
+        cb = np.concatenate([self.bary[vs][None], cb.reshape(c, h, 3)])
+        cd = np.vstack([self.dist[vs][None], cd.reshape(c, h)])
+        folds, mu = self._scores(vs, Fr, cf, cb)
+        if capped:
+            folds = np.where(mu <= max(self.mu_cap, mu[0]), folds, len(Fr) + 1)
+        best = int(np.lexsort((np.arange(len(C)), np.round(mu, 6), folds))[0])
+        if best == 0 or folds[best] >= folds[0]:
+            return np.zeros(0, dtype=np.int64)
+        self.W[vs], self.face[vs], self.bary[vs], self.dist[vs] = C[best], cf[best], cb[best], cd[best]
+        self.P[vs] = np.einsum("hj,hjk->hk", cb[best], self.V_t[self.F_t[cf[best]]])
+        self.S[vs] = np.einsum("hj,hjk->hk", cb[best], self.uv_t[self.F_t[cf[best]]])
+        return vs
+
+    def _oriented(self, vs, faces, C):
+        """(c,) bool: candidate places ``C`` (c,h,2) of the vertices ``vs`` keeping every face
+        ``faces`` oriented, with at least ``MIN_AREA_SHARE`` of its area."""
+        slot = np.full(len(self.V_s), -1, dtype=np.int64)
+        slot[vs] = np.arange(len(vs))
+        Fr = self.F_s[faces]
+        s_of = slot[Fr]
+        T = np.where((s_of >= 0)[None, :, :, None], C[:, np.maximum(s_of, 0)], self.W[Fr][None])  # (c,k,3,2)
+        e1, e2 = T[:, :, 1] - T[:, :, 0], T[:, :, 2] - T[:, :, 0]
+        area = 0.5 * (e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0])
+        return np.all(area > MIN_AREA_SHARE * self.area0[faces][None], axis=1)
 
     def _keeps_orientation(self, v, faces, C):
         """(c,) bool: candidates keeping every face of the ring oriented, with area."""

@@ -178,3 +178,53 @@ def test_a_boundary_fold_is_removed_by_sliding_the_boundary_along_the_target():
     assert np.allclose(np.einsum("ij,ijk->ik", b2, V[F[f2]]), r.positions, atol=1e-12)
     assert np.allclose(d2, r.dist, atol=1e-12) and np.all(r.dist[~np.isin(np.arange(len(V)), loop)] == 0)
     assert not surface_folds(F, V, F, r.positions, r.disk_map, r.face, locator).any()
+
+
+def _ear_across_a_notch(n=24, notch=0.85, at=0.001):
+    """The notched target of :func:`_notched_disk` and a source: the same disk turned by half
+    a spoke, with an ear (a triangle on a boundary edge, its tip in no other face) whose
+    tip lands on the circle ``at`` of half a spoke past the notch and whose two other corners
+    land on either side of it: all three images on the target's boundary, across its
+    reflex corner (a hair past it, where the one-corner moves left such an ear on the ICT
+    head onto itself smiling)."""
+    V_t, F_t, uv_t, _, _ = _notched_disk(n, notch)
+    loop = boundary_loop(F_t)
+    h = np.pi / n
+    rot = np.array([[np.cos(h), np.sin(h)], [-np.sin(h), np.cos(h)]])
+    W = uv_t @ rot  # turned by half a spoke (counter-clockwise)
+    b_hi = int(loop[np.argmin(np.abs(np.angle(W[loop] @ [1, 1j]) - h))])
+    b_lo = int(loop[np.argmin(np.abs(np.angle(W[loop] @ [1, 1j]) + h))])
+    tip = len(W)
+    W = np.vstack([W, [np.cos(at * h), np.sin(at * h)]])
+    F_s = np.vstack([F_t, [b_lo, tip, b_hi]])
+    V_s = np.c_[W, np.zeros(len(W))]
+    return V_s, F_s, W, V_t, F_t, uv_t, tip
+
+
+def test_an_ear_across_a_reflex_corner_slides_along_the_boundary_with_its_neighbours():
+    """A folded ear (all three corners on the boundary, straddling a reflex corner of the
+    target's boundary) cannot be undone one corner at a time: each corner must stay between
+    its boundary neighbours, and no single move lowers the fold count. Sliding the ear's run
+    of boundary vertices along the circle together (its neighbours following less and less)
+    does: no fold is left, the map stays one-to-one, the boundary in order on the circle,
+    every vertex on the target surface, a fixed vertex where it was."""
+    V_s, F_s, W, V_t, F_t, uv_t, tip = _ear_across_a_notch()
+    assert np.all(signed_areas(W, F_s) > 0)
+    loop = boundary_loop(F_s)
+    assert tip in loop
+    locator = PointLocator(uv_t, F_t)
+    face, bary, dist = locator.locate(W)
+    P = np.einsum("ij,ijk->ik", bary, V_t[F_t[face]])
+    folded = surface_folds(F_s, V_t, F_t, P, W, face, locator)
+    assert np.flatnonzero(folded).tolist() == [len(F_s) - 1]  # the ear, and only it
+    fixed = np.zeros(len(V_s), dtype=bool)
+    fixed[0] = True  # the centre, a landmark
+    r = relax_folds(V_s, F_s, V_t, F_t, uv_t, W, face, bary, dist, fixed, locator)
+    assert r.folds_before == 1 and not r.folded.any()
+    assert r.moved[tip] and r.moved[loop].sum() >= 3 and not r.moved[fixed].any()
+    assert np.array_equal(r.disk_map[fixed], W[fixed])
+    assert np.all(signed_areas(r.disk_map, F_s) > 0)
+    _check_boundary_in_order(r.disk_map, loop)
+    f2, b2, _ = locator.locate(r.disk_map)
+    assert np.allclose(np.einsum("ij,ijk->ik", b2, V_t[F_t[f2]]), r.positions, atol=1e-12)
+    assert not surface_folds(F_s, V_t, F_t, r.positions, r.disk_map, r.face, locator).any()
