@@ -66,11 +66,20 @@ def _turn(a):
 
 def face_normals(V, F):
     """(m,3) unnormalised normals of the triangles ``V[F]``."""
-    T = np.asarray(V, dtype=np.float64)[F]
-    return np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
+    V = np.asarray(V, dtype=np.float64)
+    return _edge_cross(V[F[:, 0]], V[F[:, 1]], V[F[:, 2]])
 
 
-def surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):
+def _edge_cross(A, B, C):
+    """(..., 3) ``(B - A) x (C - A)`` for arrays of points (..., 3): ``np.cross`` written
+    out per component (the same numbers, about twice as fast on these shapes)."""
+    e1 = np.moveaxis(B - A, -1, 0)
+    e2 = np.moveaxis(C - A, -1, 0)
+    return np.stack([e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
+                     e1[0] * e2[1] - e1[1] * e2[0]], axis=-1)
+
+
+def surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator, n_t=None):
     """Source faces whose morphed triangle faces away from the target surface: (m_s,) bool.
 
     A morphed triangle (straight between its corners' images) is compared with the target
@@ -94,20 +103,23 @@ def surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator):
         The target face each source vertex lands in.
     locator : PointLocator
         Of the target's disk map.
+    n_t : (m_t,3) float64, optional
+        ``face_normals(V_t, F_t)``, for a caller that asks many times about one target.
 
     Returns
     -------
     (m_s,) bool
     """
-    return _cosines(F_s, face_normals(V_t, F_t), positions, disk_map, face, locator) < 0
+    if n_t is None:
+        n_t = face_normals(V_t, F_t)
+    return _cosines(F_s, n_t, positions, disk_map, face, locator) < 0
 
 
 def _cosines(F_s, n_t, positions, disk_map, face, locator):
     """Per source face, the cosine between its morphed normal and the target's: 1 (well
     within) where all three corners' target faces agree with it, else the cosine with the
     target face under the image of its centroid (negative: folded)."""
-    P = positions[F_s]
-    n_s = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    n_s = _edge_cross(positions[F_s[:, 0]], positions[F_s[:, 1]], positions[F_s[:, 2]])
     corner_faces = face[F_s]
     dots = np.einsum("ijk,ik->ij", n_t[corner_faces], n_s)
     cos = np.ones(len(F_s))
@@ -388,7 +400,7 @@ class _Context:
         Sc = np.einsum("chj,chjk->chk", cb, self.uv_t[self.F_t[cf]])  # where they land in the disk
         Wc = np.where(at_v, Sc[:, pick], self.S[Fr][None])  # (c,k,3,2)
         faces = np.where(at_v[..., 0], cf[:, pick], self.face[Fr][None])  # (c,k,3)
-        n_s = np.cross(P[:, :, 1] - P[:, :, 0], P[:, :, 2] - P[:, :, 0])  # (c,k,3)
+        n_s = _edge_cross(P[:, :, 0], P[:, :, 1], P[:, :, 2])  # (c,k,3)
         dots = np.einsum("cktj,ckj->ckt", self.n_t[faces], n_s)
         folded = np.zeros((c, k), dtype=bool)
         unsure = np.any(dots < 0, axis=2)
