@@ -7,9 +7,10 @@ identity beside them, for what a face costs; shape keys carried on full heads.
     python benchmarks/bench_heads.py [--repeat 3] [--no-cli] [--no-keys] [--methods teichmuller fit]
 
 For every pair: seconds (median of ``--repeat`` in-process runs in one process, wall and
-CPU: on a shared machine the CPU time is what an idle one takes), the share of the run
-spent on openings and pieces (stages 'topology' and 'carry') and on deciding where to
-compute ('focus', which maps the parts it keeps again), iterations, surface folds; the
+CPU: on a shared machine the CPU time is what an idle one takes), the share of the CPU
+time spent on openings and pieces (stages 'topology' and 'carry') and on deciding where to
+compute ('focus', which maps the parts it keeps again), iterations, surface folds (and
+the faces freed at folded ears the unfold stage could not lay along the target); the
 accuracy against the closest-point baseline (a similarity fit on the landmarks, then the
 closest target point): per piece for the smiling head (vertex i is vertex i), on the ibug
 points ICT and SFM share for SFM, on the chin (the one such point MediaPipe has) for
@@ -107,16 +108,38 @@ def identity_head(V, F, face_V):
     return piece_carry(V, X, groups, V[reached], X[reached])
 
 
+class StageCPU:
+    """A ``register`` callback booking the process's CPU time to the stage it reports
+    (``seconds``); the second disk maps of two whole heads (after the first 'target_disk')
+    to 'focus', as the summary's wall-clock seconds book them."""
+
+    def __init__(self):
+        self.seconds, self.stage, self.last, self.mapped = {}, None, time.process_time(), False
+
+    def __call__(self, progress):
+        now = time.process_time()
+        if self.stage is not None:
+            self.seconds[self.stage] = self.seconds.get(self.stage, 0.0) + now - self.last
+        stage = progress.stage
+        if stage in ("source_disk", "target_disk") and self.mapped:
+            stage = "focus"
+        self.mapped |= stage == "target_disk"
+        self.stage, self.last = stage, now
+
+
 def timed(src, tgt, repeat, method):
     """Median seconds per stage over ``repeat`` runs (and ``cpu``: the process's CPU time,
-    what an idle machine's wall clock would be for the serial part), the last registration."""
+    what an idle machine's wall clock would be for the serial part; ``cpu_<stage>``: its
+    share per stage, :class:`StageCPU`), the last registration."""
     runs, reg = [], None
     for _ in range(repeat):
         pieces._MADE.clear()          # a cold run: no disk kept from the last one
+        clock = StageCPU()
         c0 = time.process_time()
         reg = register(src[0], src[1], tgt[0], tgt[1], src[3], tgt[3], uv_t=tgt[2], uv_s=src[2], workers=1,
-                       method=method)
-        runs.append(dict(reg.summary["seconds"], cpu=time.process_time() - c0))
+                       method=method, callback=clock)
+        runs.append(dict(reg.summary["seconds"], cpu=time.process_time() - c0,
+                         **{"cpu_" + k: v for k, v in clock.seconds.items()}))
     med = {k: float(np.median([r.get(k, 0.0) for r in runs])) for k in runs[0]}
     return med, reg
 
@@ -170,14 +193,19 @@ def per_piece(src, tgt, reg):
 
 def report(name, sec, reg, extra):
     s = reg.summary
-    share = sec["topology"] + sec["carry"]
-    print(f"{name}: {sec['total']:.2f} s wall, {sec['cpu']:.2f} s CPU (openings and pieces {sec['topology']:.2f} + "
-          f"{sec['carry']:.2f} s = {100 * share / sec['total']:.0f}%, focus {sec['focus']:.2f} s = "
-          f"{100 * sec['focus'] / sec['total']:.0f}%, landmark map {sec['teichmuller']:.2f} s, fit "
-          f"{sec.get('fit', 0.0):.2f} s, unfold {sec.get('unfold', 0.0):.2f} s), {s['iterations']} iterations, "
+    c = {k[4:]: v for k, v in sec.items() if k.startswith("cpu_")}
+    total = sec["cpu"]
+    share = c.get("topology", 0.0) + c.get("carry", 0.0)
+    lm = sum(v for k, v in c.items() if k in ("teichmuller", "harmonic"))
+    print(f"{name}: {sec['total']:.2f} s wall, {total:.2f} s CPU (CPU: openings and pieces "
+          f"{c.get('topology', 0.0):.2f} + {c.get('carry', 0.0):.2f} s = {100 * share / total:.0f}%, focus "
+          f"{c.get('focus', 0.0):.2f} s = {100 * c.get('focus', 0.0) / total:.0f}%, disk maps "
+          f"{c.get('source_disk', 0.0) + c.get('target_disk', 0.0):.2f} s, landmark map {lm:.2f} s, fit "
+          f"{c.get('fit', 0.0):.2f} s, unfold {c.get('unfold', 0.0):.2f} s), {s['iterations']} iterations, "
           f"focus '{s['focus']['rule']}', registered {s['registered_faces']} of {len(reg.registered)} triangles, "
-          f"surface folds {s['surface_folds']} (before the unfold {s['unfold']['folds_before']}), "
-          f"flipped {s['flipped_faces']}, landmark error {s['landmark_error']:.1e}, inverted {s['inverted']}")
+          f"surface folds {s['surface_folds']} (before the unfold {s['unfold']['folds_before']}, ears freed "
+          f"{s['unfold'].get('freed_ears', 0)}), flipped {s['flipped_faces']}, landmark error "
+          f"{s['landmark_error']:.1e}, inverted {s['inverted']}")
     for line in extra:
         print(line)
 

@@ -418,6 +418,7 @@ def _whole_summary(summary, src, tgt, whole, chosen, V_s, F_s):
     summary["surface_folds"] = int(np.count_nonzero(whole.folded))
     summary["registered_faces"] = int(np.count_nonzero(reg))
     summary["landed_in_fill"] = whole.report["landed_in_fill"]
+    summary["unfold"]["freed_ears"] = whole.report["folded_ears"]
     side = dict(src.report, cut_faces=whole.report["cut_faces"],
                 carried_vertices=whole.report["carried_vertices"])
     summary["source"] = side
