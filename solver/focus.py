@@ -34,6 +34,7 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.csgraph  # noqa: F401 (sp.csgraph)
 
 from .landmarks import landmark_positions
 from .unmatched import UNMATCHED_DISTANCE, similarity
@@ -49,6 +50,11 @@ TRIM_SPREAD = 0.8
 #: A face is matched when its vertices' normals, once fitted, are within this angle's
 #: cosine of the normal of the nearest point of the other surface (60 degrees).
 NORMAL_COS = 0.5
+#: A hole left by matched_faces is put back up to this many rings of faces into it (all of
+#: a nostril or an eyelid, the rims of the mouth and the eye sockets of a head: ICT's head
+#: onto the ICT random00 face, the face area's mean distance to its true partners with the
+#: fit, 0 rings 8.0 mm, 1: 7.5, 2: 2.6, 4: 2.7, 8: 2.6, all of every hole 4.8).
+HOLE_RINGS = 2
 #: Faces within this many rings of a landmark are always kept.
 PROTECT_RINGS = 2
 
@@ -106,10 +112,15 @@ def landmark_spread(uv, F, b):
     return float(np.abs(w).max()), complex(a)
 
 
-def choose(src, tgt, names):
+def choose(src, tgt, names, holes=True):
     """Decide where to compute (module docstring), before the disk maps: a :class:`Focus`.
 
-    ``src``, ``tgt`` are :class:`solver.pieces.Surface`; ``names`` the landmark names.
+    ``src``, ``tgt`` are :class:`solver.pieces.Surface`; ``names`` the landmark names;
+    ``holes``: :func:`matched_faces`'s (True for the fit, which follows the surface the
+    holes put back give it; the extremal map alone is better off with fills there: ICT's
+    head onto the SFM face and back, on the 43 ibug points, 1.12x and 1.08x the baseline
+    with fills, 1.37x and 1.36x with the holes put back; with the fit 1.17x and 1.03x
+    against 1.03x and 1.02x).
     """
     qs, qt = isoperimetric_ratio(src), isoperimetric_ratio(tgt)
     es, et = qs < ENCLOSING, qt < ENCLOSING
@@ -120,9 +131,9 @@ def choose(src, tgt, names):
     P = landmark_positions(b_s, src.V, src.F)
     Q = landmark_positions(b_t, tgt.V, tgt.F)
     if es:
-        return Focus(matched_faces(src.V, src.F, tgt.V, tgt.F, P, Q, b_s), None, qs, qt, "matched source")
+        return Focus(matched_faces(src.V, src.F, tgt.V, tgt.F, P, Q, b_s, holes), None, qs, qt, "matched source")
     if et:
-        return Focus(None, matched_faces(tgt.V, tgt.F, src.V, src.F, Q, P, b_t), qs, qt, "matched target")
+        return Focus(None, matched_faces(tgt.V, tgt.F, src.V, src.F, Q, P, b_t, holes), qs, qt, "matched target")
     return Focus(None, None, qs, qt, "whole")
 
 
@@ -144,7 +155,7 @@ def conformal_disk_faces(uv, F, a, spread, b):
     return keep | _near_landmarks(F, b, len(uv))
 
 
-def matched_faces(V, F, V_o, F_o, P, Q, b):
+def matched_faces(V, F, V_o, F_o, P, Q, b, holes=True):
     """Faces of (V, F) with a counterpart on the other surface (V_o, F_o): (m,) bool.
 
     The similarity fit of the landmarks ``P`` onto ``Q`` (:func:`solver.unmatched.similarity`)
@@ -152,7 +163,8 @@ def matched_faces(V, F, V_o, F_o, P, Q, b):
     is within the distance of the unmatched test (``UNMATCHED_DISTANCE`` of the landmarks'
     RMS radius, docs/math.md section 9) and its normal is within 60 degrees of that vertex's
     normal (``NORMAL_COS``). A face is matched when its corners are; the faces within
-    ``PROTECT_RINGS`` of a landmark always are.
+    ``PROTECT_RINGS`` of a landmark always are. With ``holes``, what that leaves out inside
+    the part kept is put back (:func:`enclosed_filled`).
     """
     from scipy.spatial import cKDTree
 
@@ -162,7 +174,50 @@ def matched_faces(V, F, V_o, F_o, P, Q, b):
     dist, j = cKDTree(V_o).query(X)
     facing = np.einsum("ij,ij->i", vertex_normals(V, F) @ R.T, vertex_normals(V_o, F_o)[j]) >= NORMAL_COS
     ok = (dist <= UNMATCHED_DISTANCE * radius) & facing
-    return ok[F].all(axis=1) | _near_landmarks(F, b, len(V))
+    keep = ok[F].all(axis=1) | _near_landmarks(F, b, len(V))
+    return enclosed_filled(F, keep) if holes else keep
+
+
+def enclosed_filled(F, keep):
+    """``keep`` (m,) bool with its holes filled by their own faces: every part of the faces
+    left out that does not reach the boundary of (V, F).
+
+    Inside the part that corresponds, the test of :func:`matched_faces` leaves out the
+    places where the nearest vertex of another identity lies across a thin feature (lips,
+    nostrils, eyelids, ears: its normal turned away), and a head's cavities (the inside of
+    the mouth, the eye sockets), which a face mask closes over. Cut out, they would become
+    fills that correspond to nothing, and the fit would bend around them: ICT's head onto
+    the ICT random00 face mask lands the face area 8.0 mm from its true partners so (the
+    closest-point baseline 4.0 mm), 2.6 mm with them put back ``HOLE_RINGS`` rings deep
+    (docs/math.md section 12); the rest of a large hole (the inside of the mouth, the eye
+    sockets) is still filled.
+    """
+    out = ~np.asarray(keep, dtype=bool)
+    m = len(F)
+    if not out.any() or out.all():
+        return ~out
+    edges = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    key = edges[:, 0] * (int(F.max()) + 1) + edges[:, 1]
+    order = np.argsort(key, kind="stable")
+    k = key[order]
+    same = np.flatnonzero(k[1:] == k[:-1])
+    a, c = order[same] // 3, order[same + 1] // 3  # the two faces at each interior edge
+    single = np.ones(len(k), dtype=bool)
+    single[same] = single[same + 1] = False
+    rim = np.zeros(m, dtype=bool)
+    rim[order[single] // 3] = True  # faces on the boundary of (V, F)
+    both = out[a] & out[c]
+    A = sp.coo_matrix((np.ones(int(both.sum())), (a[both], c[both])), shape=(m, m))
+    _, label = sp.csgraph.connected_components(A, directed=False)
+    filled = np.ones(m, dtype=bool)
+    filled[np.unique(label[out & rim])] = False
+    hole = out & filled[label]
+    keep = ~out
+    mark = np.zeros(int(F.max()) + 1, dtype=bool)
+    for _ in range(HOLE_RINGS):
+        mark[F[keep]] = True
+        keep = keep | (hole & mark[F].any(axis=1))
+    return keep
 
 
 def vertex_normals(V, F):

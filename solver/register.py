@@ -312,7 +312,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     tgt = pieces.prepare(V_t, F_t, lm_t, outer_t, "target")
     clock.lap("topology")
     yield Progress("focus", _done_before("focus"), "where the surfaces correspond")
-    chosen = focus.choose(src, tgt, names)
+    chosen = focus.choose(src, tgt, names, holes=method == "fit")
     src, tgt = _restricted(src, tgt, chosen.keep_s, chosen.keep_t)
     clock.lap("focus")
     # under the rule 'conformal' these maps only say where to cut (and are made again)
