@@ -77,7 +77,7 @@ _MEMORY = 6
 _COT_CLIP = 1e5
 
 
-def disk_conformal_map(V, F, refine=True):
+def disk_conformal_map(V, F):
     """Conformal map of a disk-topology triangle mesh onto the unit disk.
 
     Parameters
@@ -88,11 +88,6 @@ def disk_conformal_map(V, F, refine=True):
         Triangles, consistently oriented, forming one topological disk (validate with
         :func:`solver.validate.validate_mesh` first). Boundary vertices touching a single
         triangle are fine.
-    refine : bool
-        Stage 2 (the Beltrami least squares). False gives the map of stage 1, the
-        conformal boundary with the cotangent-harmonic interior: a third of the time, for
-        a caller that only needs where parts of the surface go (solver.focus, which cuts a
-        whole head down to the conformal disk around its landmarks and maps that again).
 
     Returns
     -------
@@ -144,9 +139,8 @@ def disk_conformal_map(V, F, refine=True):
     w[loop] = _unit(theta)
     w[inner] = w_in
     w, patched = _unfold(w, F, cot, inner, loop, is_b, lu)
-    if refine:
-        steps = _PATCHED_STEPS if patched else _BELTRAMI_STEPS
-        w = _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, lu)
+    steps = _PATCHED_STEPS if patched else _BELTRAMI_STEPS
+    w = _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, lu)
     uv = np.c_[w.real, w.imag]
     _check(uv, F, loop)
     return uv

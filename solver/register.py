@@ -315,8 +315,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     chosen = focus.choose(src, tgt, names, holes=method == "fit")
     src, tgt = _restricted(src, tgt, chosen.keep_s, chosen.keep_t)
     clock.lap("focus")
-    # under the rule 'conformal' these maps only say where to cut (and are made again)
-    uv_sd, uv_td = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, clock, chosen.rule != "conformal")
+    uv_sd, uv_td = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, clock)
     if chosen.rule == "conformal":
         src, tgt, uv_sd, uv_td = yield from _conformal_focus(src, tgt, uv_sd, uv_td, names, workers, clock)
     b_s = [src.landmarks[k] for k in names]
@@ -511,22 +510,21 @@ def _checked_uvs(uv, F, which):
     return uv
 
 
-def _disk_maps(V_s, F_s, V_t, F_t, workers, clock, refine=True):
-    """Stages 'source_disk' and 'target_disk': both disk conformal maps, yielding Progress
-    (``refine``: :func:`solver.disk_conformal_map.disk_conformal_map`'s).
+def _disk_maps(V_s, F_s, V_t, F_t, workers, clock):
+    """Stages 'source_disk' and 'target_disk': both disk conformal maps, yielding Progress.
 
     The two maps are independent: with a worker, the target's runs in a second process
     while this one maps the source, and "target_disk" times only the wait.
     """
-    target_job = worker.start(_disk_map_job, V_t, F_t, refine) if _use_worker(workers, F_s, F_t) else None
+    target_job = worker.start(_disk_map_job, V_t, F_t) if _use_worker(workers, F_s, F_t) else None
     try:
         yield Progress("source_disk", _done_before("source_disk"),
                        f"disk conformal map of the source ({len(F_s)} faces)")
-        uv_s = _disk_map_job(V_s, F_s, refine)
+        uv_s = disk_conformal_map(V_s, F_s)
         clock.lap("source_disk")
         yield Progress("target_disk", _done_before("target_disk"),
                        f"disk conformal map of the target ({len(F_t)} faces)")
-        uv_td = _disk_map_job(V_t, F_t, refine) if target_job is None else worker.finish(target_job)
+        uv_td = disk_conformal_map(V_t, F_t) if target_job is None else worker.finish(target_job)
         target_job = None
     finally:
         worker.close(target_job)  # only when the source's map failed or the run was abandoned
@@ -732,9 +730,9 @@ def _use_worker(workers, F_s, F_t):
     return workers == 2
 
 
-def _disk_map_job(V, F, refine=True):
+def _disk_map_job(V, F):
     # what the worker runs: the module's disk_conformal_map, looked up when it runs
-    return disk_conformal_map(V, F) if refine else disk_conformal_map(V, F, refine=False)
+    return disk_conformal_map(V, F)
 
 
 def area_weighted_mean(x, V, F):

@@ -335,25 +335,3 @@ def test_shared_data_folder_has_meshes():
     require_data()
     assert len(shared_mesh_paths("disk")) >= 10
     assert len(shared_mesh_paths("other")) >= 3  # the two heads and the 3-piece MediaPipe face
-
-
-def test_without_refinement_the_boundary_is_the_same_and_the_interior_harmonic():
-    """``refine=False`` stops after stage 1: a valid disk map (on the circle, flip-free) with
-    the refined map's boundary, whose interior is the cotangent-harmonic extension of it,
-    with more angle distortion than the refined interior has."""
-    uv0, F = planar_disk(faces=3000, seed=3)
-    s = 0.8 * _complex(uv0)
-    d = 1 + np.abs(s) ** 2
-    V = np.c_[2 * s.real / d, 2 * s.imag / d, (1 - np.abs(s) ** 2) / d]  # a spherical cap
-    fine, rough = disk_conformal_map(V, F), disk_conformal_map(V, F, refine=False)
-    _check_disk_map(rough, F)
-    loop = boundary_loop(F)
-    assert np.abs(rough[loop] - fine[loop]).max() < FLOAT
-    from solver.disk_conformal_map import _cotangents, _flat_triangles, _stiffness
-
-    L = _stiffness(F, _cotangents(_flat_triangles(V, F)[0]), len(V))
-    inner = np.setdiff1d(np.arange(len(V)), loop)
-    assert np.abs((L @ rough)[inner]).max() < 1e-9 * np.abs(L @ rough).max()
-    assert np.abs((L @ fine)[inner]).max() > 1e-6 * np.abs(L @ fine).max()
-    mu = lambda uv: np.abs(beltrami_coefficient(V, F, uv)).mean()  # noqa: E731
-    assert mu(fine) < mu(rough)
