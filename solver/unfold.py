@@ -423,8 +423,9 @@ class _Context:
         of the target's boundary they straddle: the run moves by one angle, the
         ``CHAIN_REACH`` boundary vertices on each side by less and less, each keeping its
         order on the circle. The angles tried put a corner of ``f`` a hair to either side
-        of a target boundary vertex; scored as :meth:`improve` over the faces around the
-        moved vertices. Returns the vertices moved ((h,) int64, empty if none)."""
+        of a target boundary vertex; the one kept folds the fewest faces around the moved
+        vertices (fewer than now), then slides the least, within the largest ``|mu|`` as in
+        :meth:`improve`. Returns the vertices moved ((h,) int64, empty if none)."""
         run = self._run(f)
         if run is None:
             return np.zeros(0, dtype=np.int64)
@@ -478,7 +479,8 @@ class _Context:
         r = np.hypot(self.W[vs, 0], self.W[vs, 1])
         C = r[None, :, None] * np.stack([np.cos(A[ok]), np.sin(A[ok])], axis=2)  # (c,h,2)
         faces = np.unique(np.concatenate([self.ring(v) for v in vs]))
-        C = C[self._oriented(vs, faces, C)]
+        oriented = self._oriented(vs, faces, C)
+        C, motion = C[oriented], np.r_[0.0, np.abs(delta[ok][oriented])]
         if not len(C):
             return np.zeros(0, dtype=np.int64)
         Fr = self.F_s[faces]
@@ -491,7 +493,10 @@ class _Context:
         folds, mu = self._scores(vs, Fr, cf, cb)
         if capped:
             folds = np.where(mu <= max(self.mu_cap, mu[0]), folds, len(Fr) + 1)
-        best = int(np.lexsort((np.arange(len(C)), np.round(mu, 6), folds))[0])
+        # fewest folds, then the least slide (what the boundary's images are moved along the
+        # target's boundary, the parts carried from them move with: ICT head onto itself
+        # smiling, mean over the skin 1.81 mm against 1.82 mm taking the least |mu|)
+        best = int(np.lexsort((np.arange(len(C)), motion, folds))[0])
         if best == 0 or folds[best] >= folds[0]:
             return np.zeros(0, dtype=np.int64)
         self.W[vs], self.face[vs], self.bary[vs], self.dist[vs] = C[best], cf[best], cb[best], cd[best]
