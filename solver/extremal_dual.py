@@ -73,7 +73,11 @@ class DualRows:
         # Single-precision copies for what only steers the Newton direction (the Hessian
         # and its products in the conjugate gradients, to a relative 1e-3): half the
         # memory traffic. Values, gradients and the recovery stay in double.
-        self._Ar32, self._Ai32 = self.Ar.astype(np.float32), self.Ai.astype(np.float32)
+        # (side by side, ``[Re A | Im A]``, so that a product with both is one pass)
+        m = A.shape[1]
+        self._A32 = np.hstack([self.Ar, self.Ai]).astype(np.float32)
+        self._Ar32, self._Ai32 = self._A32[:, :m], self._A32[:, m:]
+        self._scale = 1.0 / max(float(np.abs(self._A32).max()), 1e-300)  # keeps squares within single precision
         self.exact = exact and self.c is None
         self.tol = float(tol)
         self._H = None  # the last Hessian formed, (J,J): the preconditioner
@@ -127,64 +131,75 @@ class DualRows:
             nu = np.conj(psi) / (a.sum() * np.maximum(a, 1e-300))
         return nu if self.c is None else self.c * nu
 
-    def _curvature(self, pr, pi, r, eps):
-        """The Hessian of `sqrt(x^2 + y^2 + eps^2)` in `(x, y) = psi_t` per triangle:
-        `(r^2 I - v v^T) / r^3`, as its entries (d11, d12, d22) (m,)."""
-        r3 = r ** 3
-        e2 = eps * eps
-        return (pi * pi + e2) / r3, -pr * pi / r3, (pr * pr + e2) / r3
+    def _curvature(self, pr, pi, r, wr, wi):
+        """The Newton matrix's 2x2 block per triangle, as its entries (d11, d12, d22) (m,):
+        `(I - (w v^T + v w^T) / 2) / r` with `v = psi_t / r`, `w` the dual variable (the
+        symmetrised primal-dual Newton matrix of Chan, Golub and Mulet, "A nonlinear
+        primal-dual method for total variation-based image restoration", 1999). With
+        `w = v` it is the Hessian of `sqrt(|psi_t|^2 + eps^2)`, `(r^2 I - psi psi^T) / r^3`;
+        positive semidefinite whenever `|w| <= 1`."""
+        vr, vi = pr / r, pi / r
+        return (1 - wr * vr) / r, -0.5 * (wr * vi + wi * vr) / r, (1 - wi * vi) / r
 
-    def _hessian(self, pr, pi, r, eps):
-        """The Hessian (J,J) of the smoothed dual: `1/r` across `psi_t`, `eps^2/r^3` along
-        it; the second only where it is not negligible (within 1e3 eps of zero)."""
+    def _hessian(self, d):
+        """The Newton matrix (J,J) `sum_t [a_t] D_t [a_t]^T`, ``d`` the blocks `D_t`: the
+        rows times each block's Cholesky factor (two columns per triangle) side by side,
+        one single-precision product."""
         self.hessians += 1
-        a = np.maximum(np.hypot(pr, pi), 1e-300)
-        scale = 1.0 / np.abs(self.Ar).max()  # keeps the squares within single precision
-        ur, ui, w = (pr / a).astype(np.float32), (pi / a).astype(np.float32), scale / np.sqrt(r)
-        S = (self._Ai32 * ur - self._Ar32 * ui) * w.astype(np.float32)
-        H = (S @ S.T).astype(np.float64)
-        near = np.flatnonzero(r < 1e3 * eps) if eps > 0 else ()
-        if len(near):
-            C = (self.Ar[:, near] * pr[near] + self.Ai[:, near] * pi[near]) * (scale * eps / (a[near] * r[near] ** 1.5))
-            H += C @ C.T
-        return H / scale ** 2
+        m = len(d[0])
+        l11 = np.sqrt(np.maximum(d[0], 1e-300))
+        l21 = d[1] / l11
+        l22 = np.sqrt(np.maximum(d[2] - l21 * l21, 0.0))
+        sc = self._scale
+        S = np.empty((self._A32.shape[0], 2 * m), dtype=np.float32)
+        first, second = S[:, :m], S[:, m:]
+        np.multiply(self._Ar32, (l11 * sc).astype(np.float32), out=first)
+        first += self._Ai32 * (l21 * sc).astype(np.float32)
+        np.multiply(self._Ai32, (l22 * sc).astype(np.float32), out=second)
+        return (S @ S.T).astype(np.float64) / sc ** 2
 
     def _hessian_times(self, d, u):
-        """The Hessian (curvature ``d`` per triangle) times ``u`` (J,)."""
+        """The Newton matrix (blocks ``d`` per triangle) times ``u`` (J,)."""
+        m = len(d[0])
         scale = float(np.abs(u).max()) or 1.0
-        u32 = (u / scale).astype(np.float32)
-        xr, xi = (u32 @ self._Ar32).astype(np.float64), (u32 @ self._Ai32).astype(np.float64)
-        yr, yi = (d[0] * xr + d[1] * xi), (d[1] * xr + d[2] * xi)
-        s2 = float(max(np.abs(yr).max(), np.abs(yi).max())) or 1.0
-        out = self._Ar32 @ (yr / s2).astype(np.float32) + self._Ai32 @ (yi / s2).astype(np.float32)
-        return out.astype(np.float64) * (scale * s2)
+        x = ((u / scale).astype(np.float32) @ self._A32).astype(np.float64)
+        xr, xi = x[:m], x[m:]
+        y = np.concatenate([d[0] * xr + d[1] * xi, d[1] * xr + d[2] * xi])
+        s2 = float(np.abs(y).max()) or 1.0
+        return (self._A32 @ (y / s2).astype(np.float32)).astype(np.float64) * (scale * s2)
 
-    def _direction(self, plane, gn, pr, pi, r, eps):
+    def _direction(self, plane, gn, d):
         """The Newton direction (J,) in the hyperplane: conjugate gradients preconditioned
-        by the last Hessian formed, or a Hessian formed afresh when that goes stale."""
+        by the last Newton matrix formed, or one formed afresh when that goes stale."""
         if self._H is not None:
             pre = plane.factor(self._H, self.hessians)
-            d = self._curvature(pr, pi, r, eps)
             y, ok = _pcg(lambda x: plane.restrict(self._hessian_times(d, plane.expand(x))), -gn,
                          lambda x: cho_solve(pre, x), CG_RTOL, MAX_CG)
             self.cg_steps += ok[1]
             if ok[0]:
                 return plane.expand(y)
-        self._H = self._hessian(pr, pi, r, eps)
+        self._H = self._hessian(d)
         return plane.expand(-cho_solve(plane.factor(self._H, self.hessians), gn))
 
     def _newton(self, plane, lam, eps, max_steps):
-        """Newton's method for the dual smoothed by ``eps`` on the hyperplane from ``lam``;
-        returns the multipliers and whether the decrement fell below the tolerance
+        """Primal-dual Newton for the dual smoothed by ``eps`` on the hyperplane from
+        ``lam``: with the dual variable `w_t` (`|w_t| <= 1`, at the optimum
+        `psi_t / r_t`), each step solves the linearised `r_t w_t = psi_t`, `sum_t a_t w_t = 0`
+        for the multipliers (a line search on the value keeps it a descent method), then
+        moves `w` by its full linearised step, put back into the unit disk (Chan, Golub
+        and Mulet 1999: Newton on the value alone takes steps of 1/30 to 1/1000 where
+        `psi` turns, 150 against 85 directions for 150 landmarks on 18.6K faces).
+        Returns the multipliers and whether the decrement fell below the tolerance
         (relative 1e-24 of the value; 1e-20 when smoothed)."""
         tol = self.tol if eps > 0 else 1e-24
         e2 = eps * eps
         pr, pi = self.psi(lam)
         r = np.maximum(np.sqrt(pr * pr + pi * pi + e2), 1e-300)
         f = float(r.sum())
+        wr, wi = pr / r, pi / r
         for _ in range(max_steps):
             g = self.Ar @ (pr / r) + self.Ai @ (pi / r)
-            step = self._direction(plane, plane.restrict(g), pr, pi, r, eps)
+            step = self._direction(plane, plane.restrict(g), self._curvature(pr, pi, r, wr, wi))
             self.newton_steps += 1
             dec = -g @ step
             if dec <= tol * max(f, 1e-300):
@@ -193,9 +208,10 @@ class DualRows:
                 # below the rounding of f the line search cannot see the decrease: take
                 # the (tiny) full step, which polishes the gradient, and stop
                 return lam + step, True
+            sr, si = self.psi(step)  # psi is linear: the line search costs no more products
             t = 1.0
             while True:
-                pr_n, pi_n = self.psi(lam + t * step)
+                pr_n, pi_n = pr + t * sr, pi + t * si
                 r_n = np.maximum(np.sqrt(pr_n * pr_n + pi_n * pi_n + e2), 1e-300)
                 f_n = float(r_n.sum())
                 if f_n <= f - 0.25 * t * dec or t < 1e-12:
@@ -203,6 +219,11 @@ class DualRows:
                 t *= 0.5
             if f_n > f:
                 return lam, False
+            # w's linearised step, at the multipliers the direction was found at
+            along = (pr * sr + pi * si) / r
+            wr, wi = wr + (sr - wr * along) / r - (wr - pr / r), wi + (si - wi * along) / r - (wi - pi / r)
+            size = np.maximum(np.hypot(wr, wi), 1.0)
+            wr, wi = wr / size, wi / size
             lam, pr, pi, r, f = lam + t * step, pr_n, pi_n, r_n, f_n
         return lam, False
 
