@@ -49,6 +49,12 @@ STAGE_STRAIN = 0.5
 #: Tangent-line rounds per Beltrami solve at most: more only while the map folds.
 SLIDE_ROUNDS = 3
 
+#: Dampings of a step that folds (docs/math.md section 8): halved from the full step down
+#: to the last of these; a round starts from the last round's damping, and after
+#: ``RAISE_AFTER`` rounds at it tries twice as much.
+DAMPINGS = (1.0, 0.5, 0.25, 0.125)
+RAISE_AFTER = 3
+
 #: With per-triangle weights, no triangle is allowed more than this |mu|: where the weighted
 #: step asks for more, the triangle's allowance is lowered to what brings it here (a
 #: triangle at |mu| = 0.95 is 39 times longer than wide, and every stage's warp and damped
@@ -331,6 +337,7 @@ class LandmarkMapSolver:
         self._rows = None  # the dual's rows, split and weighted once (DualRows)
         self._allowance = self.weights  # the weights, lowered where they ask for |mu| > ALLOWANCE_CAP
         self.smoothing = FINAL_SMOOTHING  # of the extremal dual (staging sets it per stage)
+        self._damping, self._kept = 1.0, 0  # the damping the next round starts from (round)
 
     def moebius_start(self):
         """The disk Moebius map that brings the landmarks closest to their targets, (n,2)."""
@@ -411,7 +418,10 @@ class LandmarkMapSolver:
 
     def round(self, mu, w, targets):
         """One round: the convex step from ``mu`` (of the map ``w``), then the Beltrami solve,
-        damped towards ``mu`` while it folds.
+        damped towards ``mu`` while it folds. The damping starts where the last round's
+        ended, and tries twice as much after ``RAISE_AFTER`` rounds that kept it (a full
+        step that folds costs up to ``SLIDE_ROUNDS`` solves: the 50 ibug points ICT and
+        SFM share took 27 rounds at 0.5 in the last stage, 4 solves each).
 
         Returns ``(w_new, nu, damping)`` (``nu`` the convex step's coefficient, undamped;
         damping 1.0 for the full step), or None when every damped step folds.
@@ -420,13 +430,16 @@ class LandmarkMapSolver:
         if self.method == "harmonic":
             # the energy step is a fixed-point iteration in f_z: halve the update
             nu = mu + 0.5 * (nu - mu)
-        w_new, ok = self.beltrami(nu, targets, w)
-        if ok:
-            return w_new, nu, 1.0
-        for damp in (0.5, 0.25, 0.125):
-            w_new, ok = self.beltrami(mu + damp * (nu - mu), targets, w)
+        damp = self._damping
+        while damp >= DAMPINGS[-1]:
+            w_new, ok = self.beltrami(nu if damp == 1.0 else mu + damp * (nu - mu), targets, w)
             if ok:
+                self._kept = self._kept + 1 if damp == self._damping else 0
+                self._damping = damp
+                if self._kept >= RAISE_AFTER and damp < 1.0:
+                    self._damping, self._kept = min(1.0, 2 * damp), 0
                 return w_new, nu, damp
+            damp /= 2
         return None
 
     def measure(self, w, nu, stage, iteration, damping):
