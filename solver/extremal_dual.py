@@ -4,10 +4,12 @@
 The dual minimises `g(lambda) = sum_t |psi_t|`, `psi = lambda^T A`, on the hyperplane
 `lambda . beta = 1`: `J = 2n - 3` unknowns against `m` triangles. It is smoothed,
 `sum_t sqrt(|psi_t|^2 + eps^2)`, with `eps` lowered along a ladder from a cold start.
-Forming the Hessian costs `J^2 m`; a product with it `4 J m`. So each Newton direction is
-found by conjugate gradients on the Hessian, preconditioned by the Cholesky factor of a
-Hessian formed earlier (in this solve or the last one, whose multipliers start this one);
-a Hessian is formed afresh only when that preconditioner has gone stale.
+Each Newton step is primal-dual (a dual variable per triangle, as in Chan, Golub and Mulet
+1999; docs/math.md section 6). Forming its matrix costs `2 J^2 m`; a product with it
+`4 J m`. So each Newton direction is found by conjugate gradients on the matrix,
+preconditioned by the Cholesky factor of one formed earlier (in this solve or the last one,
+whose multipliers start this one); a matrix is formed afresh only when that preconditioner
+has gone stale.
 """
 
 import numpy as np
