@@ -31,7 +31,8 @@ from .errors import LandmarkError, SolveError
 from .landmarks import face_and_bary, is_face_point, landmark_positions
 from .similarity import similarity
 from .tolerances import (LANDMARK_FIT_GAIN, LANDMARK_MISFIT, LANDMARK_NEAR, LANDMARK_NEAR_RATIO,
-                         LANDMARK_ONE_BASED_GAIN, LANDMARK_SLIVER, LANDMARK_SWAP_GAIN, LANDMARK_TURN)
+                         LANDMARK_ONE_BASED_GAIN, LANDMARK_SLIVER, LANDMARK_SWAP_GAIN, LANDMARK_TURN,
+                         LANDMARK_TURN_SHAPE)
 
 #: Swaps tried for the swapped-pair check up to this many landmarks (k (k - 1) / 2 fits).
 MAX_SWAP_LANDMARKS = 80
@@ -189,13 +190,27 @@ def turned_triangles(p, q):
     return T[turned], np.minimum(np.abs(a), np.abs(b))[turned]
 
 
+def turned_shapes(p, q, triples):
+    """The smaller of the two shape qualities (4 sqrt(3) area / sum of squared edges, 1 for
+    an equilateral triangle) of each triangle of landmarks ``triples`` (t,3) in the disks
+    ``p`` and ``q`` (k,) complex: near 0 where it is nearly collinear in one of them."""
+    out = np.full(len(triples), np.inf)
+    for z in (np.asarray(p), np.asarray(q)):
+        a, b, c = (z[triples[:, i]] for i in range(3))
+        area = 0.5 * np.abs(np.imag(np.conj(b - a) * (c - a)))
+        edges2 = np.abs(b - a) ** 2 + np.abs(c - b) ** 2 + np.abs(a - c) ** 2
+        out = np.minimum(out, 4 * np.sqrt(3) * area / np.maximum(edges2, 1e-300))
+    return out if len(triples) else np.zeros(0)
+
+
 def check_turns(names, p, q):
     """Raise a :class:`SolveError` naming the landmarks in conflict, before the staged map,
     when a triangle of them turns over between the disks by at least ``LANDMARK_TURN``
-    (a landmark on the other side of two others: the staged map gives up on these only
-    after its long run, 17-25 s on the ICT pair). ``p``, ``q`` as in :func:`explain_fold`."""
-    _, depth = turned_triangles(p, q)
-    if len(depth) and depth.max() >= LANDMARK_TURN:
+    of the set's spread, or turns over fat in both (shape at least ``LANDMARK_TURN_SHAPE``):
+    a landmark on the other side of two others, which the staged map gives up on only
+    after its run (17-25 s on the ICT pair). ``p``, ``q`` as in :func:`explain_fold`."""
+    T, depth = turned_triangles(p, q)
+    if len(depth) and (depth.max() >= LANDMARK_TURN or turned_shapes(p, q, T).max() >= LANDMARK_TURN_SHAPE):
         raise SolveError(f"could not move the landmarks without folding the map: {explain_fold(names, p, q)}")
 
 

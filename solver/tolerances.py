@@ -65,3 +65,11 @@ LANDMARK_SLIVER = 1e-3
 #: staged map gives up after 17-25 s; the benchmark pairs' 7 landmarks turn none, their 50
 #: shared ibug points (placed) up to 0.13.
 LANDMARK_TURN = 0.3
+#: ... or with both its shapes (4 sqrt(3) area / sum of squared edges, 1 for an equilateral
+#: triangle) above this: a fat triangle turned inside out, which the spread-relative area
+#: misses in dense sets (their neighbours' triangles are small against the whole set).
+#: Measured (the disks the staged map starts from): correct sets turn triangles of shape up
+#: to 0.17 (the 50 ibug points ICT and SFM share; 0.06 for 150 sampled points, 0.04 for
+#: the 68 ibug points between ICT identities, none for the benchmark pairs' 7); a landmark
+#: swapped with a neighbour or moved past it, 0.19-0.99, at least 0.29 in the dense sets.
+LANDMARK_TURN_SHAPE = 0.3

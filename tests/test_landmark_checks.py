@@ -186,3 +186,55 @@ def test_a_landmark_moved_past_two_others_is_named_before_the_landmark_map(ict, 
                                  {**p.landmarks_t, "nose_tip": near}, workers=1)
     _, depth = turned_triangles(*seen["pq"])
     assert len(depth) and 0 < depth.max() < LANDMARK_TURN
+
+
+def _ibug68(ict_pair_files=("ict/ict_neutral_face.obj", "ict/ict_random01_seed2024.obj")):
+    from helpers import shared_mesh
+
+    ids = json.loads((DATA / "ict" / "ict_landmarks.json").read_text())["landmarks68_multipie_0based"]
+    s, t = (shared_mesh(f) for f in ict_pair_files)
+    return s, t, {str(i): v for i, v in enumerate(ids)}
+
+
+def test_dense_sets_turn_no_fat_triangle_and_a_swapped_neighbour_is_named(monkeypatch):
+    """The 68 ibug points between two ICT identities turn hundreds of nearly collinear
+    landmark triangles (eye and lip contours) but none fat in both disks; two neighbours
+    swapped on the target ('22' and '23', the brow) pass the validate checks and turn fat
+    triangles (spread-relative depth only 0.21, below LANDMARK_TURN): named before the
+    staged map, which would give up on them only after its run."""
+    require_data()
+    register_module = importlib.import_module("solver.register")
+    from solver.landmark_checks import turned_shapes, turned_triangles
+    from solver.tolerances import LANDMARK_TURN_SHAPE
+
+    s, t, L = _ibug68()
+    seen = {}
+
+    def stop(uv, F, b, targets, **kwargs):
+        seen["pq"] = (landmark_positions(b, uv, F) @ np.array([1, 1j]), np.asarray(targets) @ np.array([1, 1j]))
+        raise SolveError("stopped")
+        yield
+
+    monkeypatch.setattr(register_module, "iter_landmark_map", stop)
+    with pytest.raises(SolveError, match="^stopped"):
+        register_module.register(s.V, s.F, t.V, t.F, L, L, workers=1)
+    T, _ = turned_triangles(*seen["pq"])
+    assert len(T) > 100  # many turn ...
+    assert turned_shapes(*seen["pq"], T).max() < 0.5 * LANDMARK_TURN_SHAPE  # ... none fat
+    L_t = {**L, "22": L["23"], "23": L["22"]}
+    with pytest.raises(SolveError) as e:
+        register_module.register(s.V, s.F, t.V, t.F, L, L_t, workers=1)
+    msg = str(e.value)
+    assert msg.startswith("could not move the landmarks without folding the map: the landmarks ")
+    assert "'22'" in msg and "'23'" in msg and "remove one" in msg
+
+
+def test_turned_shapes():
+    from solver.landmark_checks import turned_shapes
+
+    p = np.array([0, 1, 0.5 + 0.866j, 2 + 0.01j])
+    T = np.array([[0, 1, 2], [0, 1, 3]])
+    shapes = turned_shapes(p, p.conj(), T)  # a mirror image keeps every shape
+    assert shapes[0] == pytest.approx(1.0, abs=1e-3)  # equilateral
+    assert shapes[1] < 0.02  # nearly collinear
+    assert len(turned_shapes(p, p, np.zeros((0, 3), dtype=np.int64))) == 0
