@@ -42,6 +42,9 @@ CG_RTOL = 1e-6
 STAGE_SMOOTHING = 1e-2
 FINAL_SMOOTHING = 1e-3
 
+#: Rounds of every stage before the last.
+STAGE_ROUNDS = 2
+
 #: Largest strain of the landmarks' configuration per stage (relative motion of neighbours
 #: over their distance).
 STAGE_STRAIN = 0.5
@@ -591,7 +594,7 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         stage, w, s_done = stage + 1, w_try, s_next
         last = s_done >= 1.0 - 1e-12
         n_est = stage + int(np.ceil((1.0 - s_done) / step - 1e-9))
-        rounds = max_iterations if last else 2
+        rounds = max_iterations if last else STAGE_ROUNDS
         S.smoothing = FINAL_SMOOTHING if last else STAGE_SMOOTHING
         w, k, n, converged = yield from _stage(S, w, k, targets, (stage, n_est), rounds, last, tol, history)
         its += n

@@ -121,48 +121,71 @@ def quadratic_differential_rows(uv, F, p):
     if np.any(np.abs(p) >= 1):
         k = int(np.argmax(np.abs(p) >= 1))
         raise LandmarkError(f"puncture {k} at {p[k]:.6g} is not inside the unit disk")
-    Z = triangle_coordinates(uv, F)
     C = admissible_basis(p)
     m = len(F)
     if not len(C):
         return np.zeros((0, m), dtype=np.complex128)
     # phi_j = sum_k C_jk / (z - p_k) - conj(C_jk) conj(p_k)^2 / (z - 1/conj(p_k)): the rows
     # are one product of the coefficients with the integrals of all 2k poles over every
-    # triangle, computed in one pass over the faces (chunks of them).
+    # triangle. Each edge's term is computed once for both its triangles (it changes sign
+    # with the edge's direction) and each vertex's logarithm once, chunks of poles at a time.
     near = np.abs(p) > 1e-3
     mirror = np.where(near, 1 / np.conj(np.where(near, p, 1)), np.inf)
     B = np.concatenate([C, -np.conj(C) * (np.conj(p) ** 2)[None, :]], axis=1)  # (2k-3, 2k)
-    A = np.empty((len(C), m), dtype=np.complex128)
-    chunk = max(1, _PAIRS // (2 * len(p)))
-    for s in range(0, m, chunk):
-        Zs = Z[s:s + chunk]
-        I = _pole_integrals_many(Zs, p)
-        J = _pole_integrals_many(Zs, mirror[near]) if near.all() else _mirror_integrals(Zs, p, mirror, near)
-        A[:, s:s + chunk] = B @ np.concatenate([I, J])
-    return A
+    z = np.asarray(uv, dtype=np.float64) @ np.array([1, 1j])
+    edges = _EdgeSums(F, len(z))
+    poles = np.concatenate([p, mirror[near]])
+    I = np.zeros((len(p) + int(near.sum()), m), dtype=np.complex128)
+    chunk = max(1, _PAIRS // max(len(edges.a), 1))
+    for s in range(0, len(poles), chunk):
+        I[s:s + chunk] = edges.integrals(z, poles[s:s + chunk])
+    if near.all():
+        return B @ I
+    J = np.zeros((len(p), m), dtype=np.complex128)
+    J[near] = I[len(p):]
+    Z = triangle_coordinates(uv, F)
+    for k in np.flatnonzero(~near):
+        if p[k] != 0:
+            J[k] = _far_pole_integrals(Z, 1 / np.conj(p[k]))
+    return B @ np.concatenate([I[:len(p)], J])
 
 
-#: Pole-triangle pairs per chunk of :func:`quadratic_differential_rows` (about 100 MB of
+#: Pole-edge pairs per chunk of :func:`quadratic_differential_rows` (about 100 MB of
 #: temporaries).
 _PAIRS = 1 << 20
 
 
-def _pole_integrals_many(Z, poles):
-    """`integral over t of dA / (z - p)` (len(poles), m) for every pole and triangle."""
-    D = np.roll(Z, -1, axis=1) - Z
-    return _pole_integrals(Z[None], D[None], np.asarray(poles, dtype=np.complex128)[:, None, None])
+class _EdgeSums:
+    """The mesh's edges, each once, and the signed sum taking edge terms to triangles."""
 
+    def __init__(self, F, n):
+        import scipy.sparse as sp
 
-def _mirror_integrals(Z, p, mirror, near):
-    """The mirror poles' integrals (k, m): exact, or from the far expansion for a landmark
-    within 1e-3 of the centre (none at all at the centre itself)."""
-    out = np.zeros((len(p), len(Z)), dtype=np.complex128)
-    if near.any():
-        out[near] = _pole_integrals_many(Z, mirror[near])
-    for k in np.flatnonzero(~near):
-        if p[k] != 0:
-            out[k] = _far_pole_integrals(Z, 1 / np.conj(p[k]))
-    return out
+        F = np.asarray(F, dtype=np.int64)
+        m = len(F)
+        a, b = F.ravel(), np.roll(F, -1, axis=1).ravel()  # corner edges a -> b, per triangle
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        key, idx = np.unique(lo * n + hi, return_inverse=True)
+        self.a, self.b = key // n, key % n
+        self.z = None
+        sign = np.where(a == lo, 1.0, -1.0)
+        self.S = sp.csr_matrix((sign, (idx.ravel(), np.repeat(np.arange(m), 3))), shape=(len(key), m))
+
+    def integrals(self, z, poles):
+        """`integral over t of dA / (z - p)` (len(poles), m) (see :func:`_pole_integrals`)
+        for the vertices ``z`` (n,) complex."""
+        if self.z is not z:
+            self.z, self.inv_d = z, 1 / (z[self.b] - z[self.a])
+        poles = np.asarray(poles, dtype=np.complex128)[:, None]
+        with np.errstate(divide="ignore"):  # (a pole on a vertex: its edges add nothing)
+            la = np.log(np.abs(z[None, :] - poles))  # per vertex
+        z0, z1 = z[self.a][None, :] - poles, z[self.b][None, :] - poles
+        x = np.conj(z0) * z1
+        coef = x.imag
+        with np.errstate(invalid="ignore"):
+            term = (coef * self.inv_d) * ((la[:, self.b] - la[:, self.a]) + 1j * np.arctan2(coef, x.real))
+        term[coef == 0] = 0  # an edge through the pole adds nothing
+        return np.asarray((self.S.T @ term.T).T)
 
 
 def evaluate_differential(c, p, z):
