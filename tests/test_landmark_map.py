@@ -282,3 +282,32 @@ def test_solver_steps_keep_the_constraints_and_the_landmarks(disk8k):
     assert S.fold_free(w2) and damping in (1.0, 0.5, 0.25, 0.125)
     assert np.abs(w2[b] - targets).max() < FLOAT
     assert set(S.seconds) == {"align", "rows", "convex", "beltrami"}
+
+
+def test_a_round_starts_from_the_last_rounds_damping(disk8k, monkeypatch):
+    # Where every step of more than half folds: the first round tries the full step, then
+    # half; the next three start at half (one solve each), and the one after tries the full
+    # step again (RAISE_AFTER = 3).
+    from solver.landmark_map import RAISE_AFTER
+
+    uv, F = disk8k
+    b = _nearest(uv, P7[:4])
+    S = LandmarkMapSolver(uv, F, b, _pts(Q7[:4]))
+    w = S.moebius_start()
+    mu = S.coefficient(w)
+    tried = []
+
+    def beltrami(nu, targets, w_):
+        d = float(np.abs(nu - mu).max() / max(np.abs(full - mu).max(), 1e-300))
+        tried.append(round(d, 3))
+        return w_, d <= 0.5 + 1e-9
+
+    full = S.convex_step(mu, w)
+    monkeypatch.setattr(S, "convex_step", lambda mu_, w_: full)
+    monkeypatch.setattr(S, "beltrami", beltrami)
+    per_round = []
+    for _ in range(RAISE_AFTER + 2):
+        n = len(tried)
+        assert S.round(mu, w, _pts(S.q))[2] == 0.5
+        per_round.append(tried[n:])
+    assert per_round == [[1.0, 0.5]] + [[0.5]] * RAISE_AFTER + [[1.0, 0.5]]
