@@ -116,7 +116,7 @@ class DualRows:
     def _cold_start(self, beta):
         """The multipliers of least `sum_t |psi_t|^2` on `lambda . beta = 1` (the L2 proxy of
         the dual's L1 norm): `G^-1 beta` scaled, `G = Re A A^H` the rows' Gram matrix."""
-        G = self.Ar @ self.Ar.T + self.Ai @ self.Ai.T
+        G = (self._A32 @ self._A32.T).astype(np.float64)  # (single precision: a start)
         self._H = G  # a first preconditioner, of the right scale
         x = cho_solve(_factor(G), beta)
         return x / (x @ beta)
