@@ -12,11 +12,21 @@ it is not installed nothing changes.
 from contextlib import nullcontext
 
 
+#: The controller of the BLAS libraries loaded, made at the first use (by then numpy's and
+#: scipy.linalg's are; a ``threadpool_limits`` block finds them afresh each time, 11 ms
+#: with the solver's libraries loaded: 0.45 s of the 39 rounds of 50 landmarks).
+_CONTROLLER = []
+
+
 def single_blas_thread():
     """A context manager that limits the BLAS libraries loaded to one thread (a no-op
     without ``threadpoolctl``)."""
     try:
-        from threadpoolctl import threadpool_limits
+        from threadpoolctl import ThreadpoolController
     except ImportError:
         return nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
+    if not _CONTROLLER:
+        import scipy.linalg  # noqa: F401  (its BLAS, loaded before the controller looks)
+
+        _CONTROLLER.append(ThreadpoolController())
+    return _CONTROLLER[0].limit(limits=1, user_api="blas")
