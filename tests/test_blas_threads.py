@@ -14,9 +14,10 @@ def test_one_blas_thread_inside_and_restored_after():
     def counts():
         return {i["filepath"]: i["num_threads"] for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"}
 
-    before = counts()
-    assert before
-    for _ in range(2):  # the controller is made once and reused
-        with single_blas_thread():
-            assert set(counts().values()) == {1}
-        assert counts() == before
+    with threadpoolctl.threadpool_limits(limits=2, user_api="blas"):  # (test workers run with one)
+        before = counts()
+        assert before and set(before.values()) == {2}
+        for _ in range(2):  # the controller is made once and reused
+            with single_blas_thread():
+                assert set(counts().values()) == {1}
+            assert counts() == before
