@@ -1,5 +1,5 @@
-"""solver.blas_threads: one BLAS thread inside the block, for numpy's and scipy's BLAS,
-and the counts restored after it."""
+"""solver.blas_threads: one BLAS thread inside the block for numpy's and scipy's BLAS (the
+dual's), and the counts restored after it."""
 
 import pytest
 
@@ -11,8 +11,9 @@ def test_one_blas_thread_inside_and_restored_after():
     import numpy  # noqa: F401
     import scipy.linalg  # noqa: F401
 
-    def counts():
-        return {i["filepath"]: i["num_threads"] for i in threadpoolctl.threadpool_info() if i["user_api"] == "blas"}
+    def counts():  # numpy's and scipy's BLAS, the ones the dual's products and factors use
+        return {i["filepath"]: i["num_threads"] for i in threadpoolctl.threadpool_info()
+                if i["user_api"] == "blas" and ("numpy" in i["filepath"] or "scipy" in i["filepath"])}
 
     with threadpoolctl.threadpool_limits(limits=2, user_api="blas"):  # (test workers run with one)
         before = counts()
