@@ -10,6 +10,7 @@ that code's numbers (the bars ours must meet).
 """
 
 import argparse
+import compileall
 import os
 import statistics
 import subprocess
@@ -26,6 +27,7 @@ sys.path.insert(0, str(REPO))
 
 from solver.beltrami_coefficient import beltrami_coefficient  # noqa: E402
 from solver.disk_conformal_map import disk_conformal_map  # noqa: E402
+from solver.errors import MeshError  # noqa: E402
 from solver.io.read_mesh import read_mesh  # noqa: E402
 
 #: Choi and Lui's MATLAB code on the same meshes: (max |mu|, mean |mu|, seconds).
@@ -55,7 +57,11 @@ def bench_mesh(path, repeat):
 
 
 def bench_cli(path, repeat):
-    """Median wall seconds and CPU seconds (user + sys) of the command, start to exit."""
+    """Median wall seconds and CPU seconds (user + sys) of the command, start to exit.
+
+    The solver's modules are byte-compiled first, as an installed extension's are: with
+    ``PYTHONDONTWRITEBYTECODE`` set, every run would otherwise compile them again."""
+    compileall.compile_dir(REPO / "solver", quiet=1)
     wall, cpu = [], []
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "R.npz"
@@ -86,7 +92,11 @@ def main(argv=None):
           f"{'mean|mu|':>9s} {'folded':>6s}")
     for p in paths:
         rel = str(p.relative_to(DATA))
-        m, wall, cpu, mx, mean, folded = bench_mesh(p, args.repeat)
+        try:
+            m, wall, cpu, mx, mean, folded = bench_mesh(p, args.repeat)
+        except MeshError as e:  # closed heads, meshes with holes: not disks
+            print(f"{rel:42s} not a disk: {str(e)[:60]}")
+            continue
         note = ""
         if rel in CHOI:
             bmax, bmean, _ = CHOI[rel]
