@@ -47,7 +47,7 @@ import scipy.sparse as sp
 from .beltrami_coefficient import disk_map_problem, signed_areas
 from .boundary_loop import boundary_loop
 from .errors import MeshError, SolveError
-from .spd_factor import SPDFactor, geometric_order
+from .spd_factor import SmallSuperLU, SPDFactor, geometric_order
 from .validate import coerce_mesh, require_referenced
 
 #: Boundary Newton iterations stop when no angle moves more than this (radians).
@@ -73,6 +73,10 @@ _REPAIR_RINGS = (4, 8, 16, 32)
 _PATCHED_STEPS = 10
 #: L-BFGS memory (pairs) of both quasi-Newton loops.
 _MEMORY = 6
+#: Below this many interior vertices the two factorisations are SuperLU's with small
+#: supernodes (:class:`~solver.spd_factor.SmallSuperLU`), faster than CHOLMOD's there
+#: though its solves are slower (34K-face scan: 0.21 s -> 0.12 s for both factorisations).
+_SMALL_SUPERLU = 50_000
 #: Cotangents are clipped to +-this (a 1e-5 rad angle) so that needle triangles stay finite.
 _COT_CLIP = 1e5
 
@@ -127,11 +131,12 @@ def disk_conformal_map(V, F):
         _check(out, F, loop)
         return out
     cot = _cotangents(Z)
-    L = _stiffness(F, cot, n)
-    L_ii, L_ib, L_bi, L_bb = _blocks(L, inner, loop)
+    rank = _rank(n, inner, loop)
+    L_ii, L_ib, L_bi, L_bb = _stiffness_blocks(F, cot, rank, len(inner))
     # L_ii is symmetric positive definite (a Dirichlet block of a P1 stiffness matrix):
     # factored once, every boundary iteration reuses the factor.
-    lu = SPDFactor(L_ii, geometric_order(L_ii, V[inner]), what="interior system")
+    lu = SPDFactor(L_ii, geometric_order(L_ii, V[inner]), what="interior system",
+                   backend=SmallSuperLU if len(inner) < _SMALL_SUPERLU else None)
     mass = np.bincount(F.ravel(), np.repeat(area / 3.0, 3), minlength=n)
 
     theta, w_in = _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass[loop], mass[inner])
@@ -140,7 +145,7 @@ def disk_conformal_map(V, F):
     w[inner] = w_in
     w, patched = _unfold(w, F, cot, inner, loop, is_b, lu)
     steps = _PATCHED_STEPS if patched else _BELTRAMI_STEPS
-    w = _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, lu)
+    w = _beltrami_least_squares(w, Z, F, cot, rank, inner, steps, lu)
     uv = np.c_[w.real, w.imag]
     _check(uv, F, loop)
     return uv
@@ -195,6 +200,46 @@ def _stiffness(F, cot, n, weight=None, clamp=False):
         K.data = np.minimum(K.data, -floor)
     K = K - sp.diags(np.asarray(K.sum(axis=1)).ravel())
     return K.tocsr()
+
+
+def _rank(n, inner, loop):
+    """(n,) position of every vertex with the ``inner`` vertices first, then the ``loop``."""
+    rank = np.empty(n, dtype=np.int64)
+    rank[inner] = np.arange(len(inner))
+    rank[loop] = len(inner) + np.arange(len(loop))
+    return rank
+
+
+def _stiffness_blocks(F, cot, rank, ni, weight=None, only_ii=False):
+    """The blocks of :func:`_stiffness` assembled directly: ``K_ii`` (CSC), ``K_ib``,
+    ``K_bi``, ``K_bb`` (CSR), or ``K_ii`` alone when ``only_ii``.
+
+    Rows and columns are in the order of ``rank`` (n,), whose first ``ni`` are interior.
+    """
+    c = (0.5 * cot if weight is None else 0.5 * cot * weight[:, None]).ravel()
+    a = rank[F[:, [1, 2, 0]]].ravel()  # corner k of a triangle faces the edge (a, b)
+    b = rank[F[:, [2, 0, 1]]].ravel()
+    n = len(rank)
+    diag = np.bincount(a, c, n) + np.bincount(b, c, n)
+    a_in, b_in = a < ni, b < ni
+
+    def block(rows_in, cols_in, fmt):
+        r0, c0 = (0 if rows_in else ni), (0 if cols_in else ni)
+        ra, rb = (a_in, b_in) if rows_in else (~a_in, ~b_in)
+        ca, cb = (a_in, b_in) if cols_in else (~a_in, ~b_in)
+        ab, ba = ra & cb, rb & ca
+        i, j, v = [a[ab] - r0, b[ba] - r0], [b[ab] - c0, a[ba] - c0], [-c[ab], -c[ba]]
+        size = (ni if rows_in else n - ni, ni if cols_in else n - ni)
+        if rows_in == cols_in:
+            k = np.arange(size[0])
+            i, j, v = i + [k], j + [k], v + [diag[r0:r0 + size[0]]]
+        K = sp.coo_matrix((np.concatenate(v), (np.concatenate(i), np.concatenate(j))), shape=size)
+        return K.tocsc() if fmt == "csc" else K.tocsr()
+
+    if only_ii:
+        return block(True, True, "csc")
+    return (block(True, True, "csc"), block(True, False, "csr"), block(False, True, "csr"),
+            block(False, False, "csr"))
 
 
 def _blocks(K, inner, loop):
@@ -449,17 +494,19 @@ def _boundary_newton(lu, L_ib, L_bi, L_bb, V, loop, mass_b, mass_i):
     return theta, wi
 
 
-def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
+def _beltrami_least_squares(w, Z, F, cot, rank, inner, steps, like):
     """L-BFGS on ``sum_t |mu_t|^2 + _KAPPA |mu_t|^4`` over the interior, never flipping.
 
-    ``w`` (n,) complex is a flip-free start; ``like`` a factor (:class:`~solver.spd_factor.SPDFactor`) whose order is reused.
+    ``w`` (n,) complex is a flip-free start; ``rank`` as in :func:`_stiffness_blocks`;
+    ``like`` a factor (:class:`~solver.spd_factor.SPDFactor`) whose order is reused.
     """
     e1 = Z[:, 1] - Z[:, 0]
     e2 = Z[:, 2] - Z[:, 0]
     den = e1 * np.conj(e2) - np.conj(e1) * e2
     alpha = np.stack([np.conj(e1) - np.conj(e2), np.conj(e2), -np.conj(e1)], axis=1) / den[:, None]
     beta = np.stack([e2 - e1, -e2, e1], axis=1) / den[:, None]
-    flat = F.ravel()
+    alpha_c, beta_c = np.conj(alpha), np.conj(beta)
+    flat, n = F.ravel(), len(w)
 
     def objective(ww):
         W = ww[F]
@@ -470,10 +517,11 @@ def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
         return float(np.sum(a2 + _KAPPA * a2 ** 2)), mu, fz
 
     def gradient(mu, fz):
-        # d|mu|^2 / d(x + i y) = 2 mu conj(dmu/dw), mu holomorphic in w.
-        dmu = (beta - mu[:, None] * alpha) / fz[:, None]
+        # d|mu|^2 / d(x + i y) = 2 mu conj(dmu/dw), mu holomorphic in w, where
+        # dmu/dw = (beta - mu alpha) / fz.
         a2 = mu.real ** 2 + mu.imag ** 2
-        gk = ((2 * (1 + 2 * _KAPPA * a2) * mu)[:, None] * np.conj(dmu)).ravel()
+        coef = 2 * (1 + 2 * _KAPPA * a2) * mu / np.conj(fz)
+        gk = (coef[:, None] * (beta_c - np.conj(mu)[:, None] * alpha_c)).ravel()
         return np.bincount(flat, gk.real, n) + 1j * np.bincount(flat, gk.imag, n)
 
     val, mu, fz = objective(w)
@@ -485,7 +533,7 @@ def _beltrami_least_squares(w, Z, F, cot, n, inner, loop, steps, like):
     area = 0.25 * np.abs(den)
     a2 = np.abs(mu) ** 2
     weight = (1 + 2 * _KAPPA * a2) / (area * np.abs(fz) ** 2)
-    P_ii = _blocks(_stiffness(F, cot, n, weight=weight), inner, loop)[0]
+    P_ii = _stiffness_blocks(F, cot, rank, len(inner), weight=weight, only_ii=True)
     lu = like.refactor(P_ii)
     g = gradient(mu, fz)[inner]
     lbfgs = _LBFGS(_rdot)  # the Gauss-Newton matrix as the initial Hessian

@@ -49,6 +49,24 @@ class SuperLU:
         return np.argsort(factor.perm_c)
 
 
+class SmallSuperLU(SuperLU):
+    """SuperLU with small supernodes (``relax=1``, ``panel_size=4``) and no equilibration:
+    faster on systems of up to some 50K unknowns, slower on large ones (measured on the
+    interior Laplacians of the ICT face and its subdivisions, factor seconds default ->
+    these: 9.2K unknowns 0.040 -> 0.032, 37K 0.35 -> 0.22, 149K in nested dissection
+    order 1.6 -> 2.0). There it also factors faster than :class:`Cholmod` (9.2K: 0.045 s,
+    37K: 0.25 s), which solves three times faster: the choice for a system factored
+    twice and solved some 15 times (the disk conformal map), not for the Beltrami rounds.
+    """
+
+    @staticmethod
+    def factor(A, ordered):
+        """Factor the CSC matrix ``A``: in its own order when ``ordered``, else in SuperLU's."""
+        return spla.splu(A, permc_spec="NATURAL" if ordered else "MMD_AT_PLUS_A",
+                         options={"SymmetricMode": True, "DiagPivotThresh": 0.0, "Equil": False},
+                         relax=1, panel_size=4)
+
+
 class Cholmod:
     """The sparse Cholesky of CHOLMOD (``cholespy``): only `L` is stored, the fill-reducing
     order is its own (each factorisation analyses the pattern again, a small part of the
