@@ -48,6 +48,18 @@ def test_comments_continuations_and_leading_space(tmp_path):
     refused(obj(tmp_path, "v 0 0 \\\n0\nv 1 0 0\nv 1 1\nf 1 2 3\n", "b.obj"), "line 4", "'v'", "has 2")
 
 
+def test_consecutive_and_scattered_lines_read_the_same(tmp_path):
+    # runs of consecutive v (f) lines are read as one slice, scattered ones line by line
+    scattered = ("v 0 0 0\nvn 0 0 1\nv 1 0 0\ng a\nv 1 1 0\nv 0 1 0\nf 1 2 3\ns 1\n"
+                 "f 1 3 4\n")
+    m = read_mesh(obj(tmp_path, scattered))
+    ref = read_mesh(obj(tmp_path, SQUARE, "ref.obj"))
+    assert np.array_equal(m.V, ref.V) and np.array_equal(m.F, ref.F)
+    assert np.array_equal(ref.V, [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]])
+    assert np.array_equal(ref.F, [[0, 1, 2], [0, 2, 3]])
+    refused(obj(tmp_path, SQUARE.replace("f 1 3 4", "f 1 3 v"), "b.obj"), "line 6", "'v'")
+
+
 def test_a_vertex_line_with_two_coordinates_is_refused(tmp_path):
     # (read before as some other mesh: the numbers regrouped in threes)
     text = "v 0 0 0\nv 1 0 0\nv 1 1\nv 0 1 0\nv 2 2 2\nf 1 2 3\nf 1 3 4\n"

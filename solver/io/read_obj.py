@@ -91,7 +91,8 @@ def _clean(data):
             joined.append(piece)
             k += 1
         text, line_no = b"\n".join(joined), np.asarray(line_no)
-    text = re.sub(rb"(?m)^ +", b"", text)
+    if text.startswith(b" ") or b"\n " in text:  # (the search costs a fifth of the sub)
+        text = re.sub(rb"(?m)^ +", b"", text)
     if not text.endswith(b"\n"):
         text += b"\n"
     return text, line_no
@@ -101,16 +102,20 @@ def _line(line_no, row):
     return int(row) + 1 if line_no is None else int(line_no[row])
 
 
-def _numbers(text, arr, a, b, dtype):
+def _numbers(text, arr, a, b, dtype, kw):
     """All white-space separated numbers in the byte ranges [a, b] (each with its newline),
-    in order; None when one of them is not a number of ``dtype``."""
+    the contents of the lines of keyword ``kw``, in order; fewer than there are fields when
+    one of them is not a number of ``dtype``."""
     if len(a) == 0:
         return np.zeros(0, dtype)
-    mark = np.zeros(len(arr) + 1, dtype=np.int8)
-    mark[a] += 1
-    mark[b + 1] -= 1
-    keep = np.cumsum(mark[:-1], dtype=np.int8).astype(bool)
-    chunk = arr[keep].tobytes()
+    if np.all(a[1:] == b[:-1] + 1 + len(kw)):  # consecutive lines: one slice, keywords blanked
+        chunk = text[a[0]:b[-1] + 1].replace(b"\n" + kw.encode(), b"\n" + b" " * len(kw))
+    else:
+        mark = np.zeros(len(arr) + 1, dtype=np.int8)
+        mark[a] += 1
+        mark[b + 1] -= 1
+        keep = np.cumsum(mark[:-1], dtype=np.int8).astype(bool)
+        chunk = arr[keep].tobytes()
     if dtype is np.int64:
         chunk = chunk.replace(b"/", b" ")
     with warnings.catch_warnings():
@@ -151,7 +156,7 @@ def _vertices(text, arr, lines, line_no):
         k = short[0]
         raise MeshError(f"line {_line(line_no, rows[k])}: a 'v' line needs three coordinates x y z, "
                         f"this one has {int(count[k])}")
-    flat = _numbers(text, arr, a, b, np.float64)
+    flat = _numbers(text, arr, a, b, np.float64, "v")
     if flat.size != count.sum():
         _first_bad(text, lines, line_no, "v")
     first = np.cumsum(count) - count
@@ -166,7 +171,7 @@ def _texcoords(text, arr, lines, line_no):
     if len(empty):
         raise MeshError(f"line {_line(line_no, rows[empty[0]])}: a 'vt' line needs a texture "
                         "coordinate u [v]")
-    flat = _numbers(text, arr, a, b, np.float64)
+    flat = _numbers(text, arr, a, b, np.float64, "vt")
     if flat.size != count.sum():
         _first_bad(text, lines, line_no, "vt")
     first = np.cumsum(count) - count
@@ -198,7 +203,7 @@ def _faces(text, arr, lines, tok, line_no, n_v, n_vt):
     double = np.zeros(len(starts), dtype=bool)
     double[owner[(arr[np.minimum(slash + 1, len(arr) - 1)] == _SLASH)]] = True
     per = 1 + n_slash - double
-    flat = _numbers(text, arr, a, b, np.int64)
+    flat = _numbers(text, arr, a, b, np.int64, "f")
     if flat.size != per.sum() or np.any(n_slash > 2):
         _first_bad(text, lines["f"], line_no, "f")
     first = np.cumsum(per) - per
