@@ -49,9 +49,14 @@ def fit_disk_moebius(p, q):
     -------
     M : DiskMoebius
         For `k = 1` the map takes `p` exactly to `q` (with no rotation about it).
-    """
-    from scipy.optimize import least_squares
 
+    Notes
+    -----
+    Levenberg-Marquardt (:func:`_levenberg_marquardt`) over ``(Re s, Im s, theta)`` with
+    ``a = tanh(|s|) s / |s|`` (every ``s`` a valid ``|a| < 1``), from a few starts; three
+    unknowns, so a few milliseconds without SciPy's optimiser (whose import alone took
+    0.055 s of a command's start).
+    """
     p = _as_complex(p).reshape(-1)
     q = _as_complex(q).reshape(-1)
     if len(p) == 1:
@@ -61,16 +66,6 @@ def fit_disk_moebius(p, q):
         a = (pp - qq) / (1 - qq * np.conj(pp))
         e = (1 - qq * np.conj(pp)) / (1 - np.conj(qq) * pp)
         return DiskMoebius(a=complex(a), theta=float(np.angle(e)))
-
-    def unpack(x):
-        s = x[0] + 1j * x[1]
-        r = abs(s)
-        a = s * (np.tanh(r) / r if r > 1e-12 else 1.0)
-        return DiskMoebius(a=a, theta=x[2])
-
-    def resid(x):
-        d = unpack(x)(p) - q
-        return np.r_[d.real, d.imag]
 
     # Starts: the best rotation alone, and the map taking the landmarks' centroid to the
     # targets' centroid followed by its best rotation (both in closed form); a few more
@@ -85,14 +80,91 @@ def fit_disk_moebius(p, q):
         a = (pc - qc) / (1 - qc * np.conj(pc))
         starts.append((a, rotation_start(a)))
     starts += [(0j, th) for th in (starts[0][1] + np.pi / 2, starts[0][1] + np.pi, starts[0][1] - np.pi / 2)]
-    best = None
+    best, best_cost = None, np.inf
     for a, th0 in starts:
         r = abs(a)
         s = a * (np.arctanh(min(r, 0.999)) / r if r > 1e-12 else 1.0)
-        sol = least_squares(resid, np.array([s.real, s.imag, th0]), method="lm", xtol=1e-15, ftol=1e-15)
-        if best is None or sol.cost < best.cost - 1e-15:
-            best = sol
-        if best.cost < 1e-20:
+        x, cost = _levenberg_marquardt(p, q, np.array([s.real, s.imag, th0]))
+        if best is None or cost < best_cost - 1e-15:
+            best, best_cost = x, cost
+        if best_cost < 1e-20:
             break
-    M = unpack(best.x)
+    M = _unpack(best)
     return DiskMoebius(a=complex(M.a), theta=float(np.angle(np.exp(1j * M.theta))))
+
+
+def _unpack(x):
+    """The :class:`DiskMoebius` of the parameters ``x = (Re s, Im s, theta)``."""
+    s = x[0] + 1j * x[1]
+    r = abs(s)
+    return DiskMoebius(a=s * (np.tanh(r) / r if r > 1e-12 else 1.0), theta=x[2])
+
+
+def _residual_jacobian(p, q, x):
+    """Residuals ``(Re, Im)`` of ``M(p) - q`` (2k,) and their Jacobian (2k,3) in ``x``."""
+    s = x[0] + 1j * x[1]
+    r = abs(s)
+    if r > 1e-8:
+        t = np.tanh(r)
+        g = t / r
+        dg = (r * (1 - t * t) - t) / r ** 2  # d(tanh(r)/r)/dr
+    else:
+        g, dg = 1.0 - r * r / 3, -2.0 * r / 3
+    a = g * s
+    rot = np.exp(1j * x[2])
+    den = 1 - np.conj(a) * p
+    f = rot * (p - a) / den
+    df_da = -rot / den  # f is holomorphic in a and in conj(a) separately
+    df_dac = rot * (p - a) * p / den ** 2
+    k = len(p)
+    J = np.empty((2 * k, 3))
+    for c, da in enumerate((g + s * dg * (x[0] / r if r > 1e-8 else 0.0),
+                            1j * g + s * dg * (x[1] / r if r > 1e-8 else 0.0))):
+        col = df_da * da + df_dac * np.conj(da)
+        J[:k, c], J[k:, c] = col.real, col.imag
+    J[:k, 2], J[k:, 2] = -f.imag, f.real  # d f / d theta = i f
+    d = f - q
+    return np.concatenate([d.real, d.imag]), J
+
+
+def _levenberg_marquardt(p, q, x, iterations=200):
+    """Minimise ``|M_x(p) - q|^2`` from ``x`` (3,): the minimiser and half its value (as
+    SciPy's ``cost``).
+
+    Steps ``(J^T J + lam diag(J^T J)) dx = -J^T r`` (Marquardt's scaling; J. J. More, "The
+    Levenberg-Marquardt algorithm: implementation and theory", 1978), ``lam`` updated from
+    the ratio of the actual to the predicted decrease (H. B. Nielsen, "Damping parameter
+    in Marquardt's method", 1999); stops when the step is below 1e-15 of ``|x|``, the
+    gradient vanishes to rounding, or both the actual and the predicted decrease are below
+    1e-13 of the cost (the minimiser then moves by about 1e-7 of its size at most, where
+    the least squares are that flat).
+    """
+    res, J = _residual_jacobian(p, q, x)
+    cost = 0.5 * float(res @ res)
+    A, g = J.T @ J, J.T @ res
+    lam, nu = 1e-3, 2.0
+    for _ in range(iterations):
+        if np.max(np.abs(g)) <= 1e-15 * max(cost, 1e-30) ** 0.5:
+            break
+        D = np.diag(np.maximum(np.diag(A), 1e-30))
+        dx = np.linalg.solve(A + lam * D, -g)
+        if np.linalg.norm(dx) <= 1e-15 * (np.linalg.norm(x) + 1e-15):
+            break
+        res_n, J_n = _residual_jacobian(p, q, x + dx)
+        cost_n = 0.5 * float(res_n @ res_n)
+        predicted = -float(g @ dx) - 0.5 * float(dx @ A @ dx)
+        rho = (cost - cost_n) / predicted if predicted > 0 else -1.0
+        if rho > 0:
+            done = cost - cost_n <= 1e-13 * cost and predicted <= 1e-13 * cost
+            x, res, J, cost = x + dx, res_n, J_n, cost_n
+            if done:  # neither the actual nor the predicted decrease is above rounding
+                break
+            A, g = J.T @ J, J.T @ res
+            lam *= max(1 / 3, 1 - (2 * rho - 1) ** 3)
+            nu = 2.0
+        else:
+            lam *= nu
+            nu *= 2.0
+            if lam > 1e30:
+                break
+    return x, cost
