@@ -193,37 +193,48 @@ def _faces(text, arr, lines, tok, line_no, n_v, n_vt):
     if not len(rows):
         return np.zeros(0, np.int64), np.zeros(0, np.int64), None
     # Each corner (token) is v, v/vt, v//vn or v/vt/vn: its slashes say which.
-    t0 = np.searchsorted(tok, a)
-    starts = tok[np.repeat(t0, count) + _ramp(count)]  # first byte of every corner, in order
     slash = np.flatnonzero(arr == _SLASH)
-    owner = np.searchsorted(starts, slash, side="right") - 1  # the corner of each slash
-    inside = owner >= 0
-    owner, slash = owner[inside], slash[inside]
-    n_slash = np.bincount(owner, minlength=len(starts))
-    double = np.zeros(len(starts), dtype=bool)
-    double[owner[(arr[np.minimum(slash + 1, len(arr) - 1)] == _SLASH)]] = True
+    n_corners = int(count.sum())
+    if len(slash):
+        t0 = np.searchsorted(tok, a)
+        starts = tok[np.repeat(t0, count) + _ramp(count)]  # first byte of every corner, in order
+        owner = np.searchsorted(starts, slash, side="right") - 1  # the corner of each slash
+        inside = owner >= 0
+        owner, slash = owner[inside], slash[inside]
+        n_slash = np.bincount(owner, minlength=n_corners)
+        double = np.zeros(n_corners, dtype=bool)
+        double[owner[(arr[np.minimum(slash + 1, len(arr) - 1)] == _SLASH)]] = True
+    else:  # v corners only (no v/vt, v//vn or v/vt/vn anywhere)
+        n_slash, double = np.zeros(n_corners, np.int64), np.zeros(n_corners, dtype=bool)
     per = 1 + n_slash - double
     flat = _numbers(text, arr, a, b, np.int64, "f")
     if flat.size != per.sum() or np.any(n_slash > 2):
         _first_bad(text, lines["f"], line_no, "f")
     first = np.cumsum(per) - per
-    face_row = np.repeat(rows, count)
-    v = _resolve(flat[first], face_row, lines["v"][0], n_v, line_no, "vertex", "v")
+    v = _resolve(flat[first], rows, count, lines["v"][0], n_v, line_no, "vertex", "v")
     has_vt = (n_slash >= 1) & ~double
     corner_vt = None
     if has_vt.all() and n_vt:
-        corner_vt = _resolve(flat[first + 1], face_row, lines["vt"][0], n_vt, line_no,
+        corner_vt = _resolve(flat[first + 1], rows, count, lines["vt"][0], n_vt, line_no,
                              "texture coordinate", "vt")
     return v, count.astype(np.int64), corner_vt
 
 
-def _resolve(raw, face_row, def_rows, n, line_no, what, kw):
+def _resolve(raw, rows, count, def_rows, n, line_no, what, kw):
     """1-based and negative OBJ indices to 0-based; negative ones count back from the last
-    definition before the face's line."""
-    before = np.searchsorted(def_rows, face_row)
-    idx = np.where(raw > 0, raw - 1, raw + before)
+    definition before the face's line (``rows`` (p,) the faces' lines, ``count`` their
+    corners)."""
+    face_row = before = None
+    if np.any(raw < 0):
+        face_row = np.repeat(rows, count)
+        before = np.searchsorted(def_rows, face_row)
+        idx = np.where(raw > 0, raw - 1, raw + before)
+    else:
+        idx = raw - 1
     bad = np.flatnonzero((raw == 0) | (idx < 0) | (idx >= n))
     if len(bad):
+        if face_row is None:
+            face_row = np.repeat(rows, count)
         k = bad[0]
         where = f"line {_line(line_no, face_row[k])}"
         if raw[k] == 0:
