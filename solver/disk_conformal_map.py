@@ -508,8 +508,10 @@ def _beltrami_least_squares(w, Z, F, cot, rank, inner, steps, like):
     alpha_c, beta_c = np.conj(alpha), np.conj(beta)
     flat, n = F.ravel(), len(w)
 
-    def objective(ww):
+    def objective(ww, unfolded=False):
         W = ww[F]
+        if unfolded and not np.all(np.imag(np.conj(W[:, 1] - W[:, 0]) * (W[:, 2] - W[:, 0])) > 0):
+            return None  # a triangle flips or collapses (see signed_areas)
         fz = np.einsum("ij,ij->i", alpha, W)
         fzb = np.einsum("ij,ij->i", beta, W)
         mu = fzb / fz
@@ -545,10 +547,10 @@ def _beltrami_least_squares(w, Z, F, cot, rank, inner, steps, like):
         while t > 1e-4:
             trial = w.copy()
             trial[inner] += t * d
-            if np.all(signed_areas(trial, F) > 0):
-                v_n, mu_n, fz_n = objective(trial)
-                if v_n <= val + 1e-4 * t * slope:
-                    break
+            found = objective(trial, unfolded=True)
+            if found is not None and found[0] <= val + 1e-4 * t * slope:
+                v_n, mu_n, fz_n = found
+                break
             t *= 0.5
         else:
             break
