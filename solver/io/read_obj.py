@@ -91,7 +91,8 @@ def _clean(data):
             joined.append(piece)
             k += 1
         text, line_no = b"\n".join(joined), np.asarray(line_no)
-    text = re.sub(rb"(?m)^ +", b"", text)
+    if text.startswith(b" ") or b"\n " in text:  # (the search costs a fifth of the sub)
+        text = re.sub(rb"(?m)^ +", b"", text)
     if not text.endswith(b"\n"):
         text += b"\n"
     return text, line_no
@@ -101,16 +102,20 @@ def _line(line_no, row):
     return int(row) + 1 if line_no is None else int(line_no[row])
 
 
-def _numbers(text, arr, a, b, dtype):
+def _numbers(text, arr, a, b, dtype, kw):
     """All white-space separated numbers in the byte ranges [a, b] (each with its newline),
-    in order; None when one of them is not a number of ``dtype``."""
+    the contents of the lines of keyword ``kw``, in order; fewer than there are fields when
+    one of them is not a number of ``dtype``."""
     if len(a) == 0:
         return np.zeros(0, dtype)
-    mark = np.zeros(len(arr) + 1, dtype=np.int8)
-    mark[a] += 1
-    mark[b + 1] -= 1
-    keep = np.cumsum(mark[:-1], dtype=np.int8).astype(bool)
-    chunk = arr[keep].tobytes()
+    if np.all(a[1:] == b[:-1] + 1 + len(kw)):  # consecutive lines: one slice, keywords blanked
+        chunk = text[a[0]:b[-1] + 1].replace(b"\n" + kw.encode(), b"\n" + b" " * len(kw))
+    else:
+        mark = np.zeros(len(arr) + 1, dtype=np.int8)
+        mark[a] += 1
+        mark[b + 1] -= 1
+        keep = np.cumsum(mark[:-1], dtype=np.int8).astype(bool)
+        chunk = arr[keep].tobytes()
     if dtype is np.int64:
         chunk = chunk.replace(b"/", b" ")
     with warnings.catch_warnings():
@@ -151,7 +156,7 @@ def _vertices(text, arr, lines, line_no):
         k = short[0]
         raise MeshError(f"line {_line(line_no, rows[k])}: a 'v' line needs three coordinates x y z, "
                         f"this one has {int(count[k])}")
-    flat = _numbers(text, arr, a, b, np.float64)
+    flat = _numbers(text, arr, a, b, np.float64, "v")
     if flat.size != count.sum():
         _first_bad(text, lines, line_no, "v")
     first = np.cumsum(count) - count
@@ -166,7 +171,7 @@ def _texcoords(text, arr, lines, line_no):
     if len(empty):
         raise MeshError(f"line {_line(line_no, rows[empty[0]])}: a 'vt' line needs a texture "
                         "coordinate u [v]")
-    flat = _numbers(text, arr, a, b, np.float64)
+    flat = _numbers(text, arr, a, b, np.float64, "vt")
     if flat.size != count.sum():
         _first_bad(text, lines, line_no, "vt")
     first = np.cumsum(count) - count
@@ -188,37 +193,48 @@ def _faces(text, arr, lines, tok, line_no, n_v, n_vt):
     if not len(rows):
         return np.zeros(0, np.int64), np.zeros(0, np.int64), None
     # Each corner (token) is v, v/vt, v//vn or v/vt/vn: its slashes say which.
-    t0 = np.searchsorted(tok, a)
-    starts = tok[np.repeat(t0, count) + _ramp(count)]  # first byte of every corner, in order
     slash = np.flatnonzero(arr == _SLASH)
-    owner = np.searchsorted(starts, slash, side="right") - 1  # the corner of each slash
-    inside = owner >= 0
-    owner, slash = owner[inside], slash[inside]
-    n_slash = np.bincount(owner, minlength=len(starts))
-    double = np.zeros(len(starts), dtype=bool)
-    double[owner[(arr[np.minimum(slash + 1, len(arr) - 1)] == _SLASH)]] = True
+    n_corners = int(count.sum())
+    if len(slash):
+        t0 = np.searchsorted(tok, a)
+        starts = tok[np.repeat(t0, count) + _ramp(count)]  # first byte of every corner, in order
+        owner = np.searchsorted(starts, slash, side="right") - 1  # the corner of each slash
+        inside = owner >= 0
+        owner, slash = owner[inside], slash[inside]
+        n_slash = np.bincount(owner, minlength=n_corners)
+        double = np.zeros(n_corners, dtype=bool)
+        double[owner[(arr[np.minimum(slash + 1, len(arr) - 1)] == _SLASH)]] = True
+    else:  # v corners only (no v/vt, v//vn or v/vt/vn anywhere)
+        n_slash, double = np.zeros(n_corners, np.int64), np.zeros(n_corners, dtype=bool)
     per = 1 + n_slash - double
-    flat = _numbers(text, arr, a, b, np.int64)
+    flat = _numbers(text, arr, a, b, np.int64, "f")
     if flat.size != per.sum() or np.any(n_slash > 2):
         _first_bad(text, lines["f"], line_no, "f")
     first = np.cumsum(per) - per
-    face_row = np.repeat(rows, count)
-    v = _resolve(flat[first], face_row, lines["v"][0], n_v, line_no, "vertex", "v")
+    v = _resolve(flat[first], rows, count, lines["v"][0], n_v, line_no, "vertex", "v")
     has_vt = (n_slash >= 1) & ~double
     corner_vt = None
     if has_vt.all() and n_vt:
-        corner_vt = _resolve(flat[first + 1], face_row, lines["vt"][0], n_vt, line_no,
+        corner_vt = _resolve(flat[first + 1], rows, count, lines["vt"][0], n_vt, line_no,
                              "texture coordinate", "vt")
     return v, count.astype(np.int64), corner_vt
 
 
-def _resolve(raw, face_row, def_rows, n, line_no, what, kw):
+def _resolve(raw, rows, count, def_rows, n, line_no, what, kw):
     """1-based and negative OBJ indices to 0-based; negative ones count back from the last
-    definition before the face's line."""
-    before = np.searchsorted(def_rows, face_row)
-    idx = np.where(raw > 0, raw - 1, raw + before)
+    definition before the face's line (``rows`` (p,) the faces' lines, ``count`` their
+    corners)."""
+    face_row = before = None
+    if np.any(raw < 0):
+        face_row = np.repeat(rows, count)
+        before = np.searchsorted(def_rows, face_row)
+        idx = np.where(raw > 0, raw - 1, raw + before)
+    else:
+        idx = raw - 1
     bad = np.flatnonzero((raw == 0) | (idx < 0) | (idx >= n))
     if len(bad):
+        if face_row is None:
+            face_row = np.repeat(rows, count)
         k = bad[0]
         where = f"line {_line(line_no, face_row[k])}"
         if raw[k] == 0:
