@@ -18,9 +18,34 @@ def console(argv=None, prog="lcd"):
     ``prog='python -m solver'``): :func:`stop_while_starting`, then
     :func:`solver.cli.console`. Exits with the command's status."""
     stop_while_starting()
+    one_blas_thread_by_default(os.environ)
     from .cli import console as run
 
     run(argv, prog)
+
+
+#: The environment variables that set numpy's and scipy's BLAS threads (OpenBLAS first).
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def one_blas_thread_by_default(environ):
+    """One BLAS thread for the command unless the user chose a number (any of
+    :data:`BLAS_THREAD_VARIABLES` set): before numpy loads, so its BLAS starts no pool.
+
+    The solver's dense products already run on one thread (:mod:`solver.blas_threads`) and
+    its sparse factorisations do not use numpy's BLAS, so the pool's threads only spin:
+    measured on the ICT pair (18.6K faces, 2 cores, medians of 3) the Teichmueller command
+    takes 1.78 s CPU with one thread against 2.6 s with the pool (wall 1.63 against 1.76 s),
+    the fit 3.17 against 4.7 s CPU, the disk map of a 34K-face scan 0.51 against 0.9 s CPU
+    (``benchmarks/bench_register.py``, ``benchmarks/bench_disk_conformal_map.py``).
+
+    Parameters
+    ----------
+    environ : MutableMapping[str, str]
+        The process's environment (``os.environ``); changed in place.
+    """
+    if not any(environ.get(name) for name in BLAS_THREAD_VARIABLES):
+        environ["OPENBLAS_NUM_THREADS"] = "1"
 
 
 def stop_while_starting():
