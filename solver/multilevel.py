@@ -1,0 +1,224 @@
+"""The landmark map of a large disk mesh solved on a coarse mesh of the same disk.
+
+The iterations of the landmark map (the staged convex steps and Beltrami solves,
+docs/math.md sections 6-8) converge to the extremal map of the punctured disk, which does
+not depend on the triangulation beyond the discretisation error. On a mesh of many faces
+they are run on a coarse triangulation of the same disk instead; the coefficient found
+there is carried to the fine faces, and one fine Beltrami solve (docs/math.md section 3,
+the boundary sliding on the circle as in section 4) with the landmarks exact gives the
+fine map. The coarse mesh is made from the fine disk itself, not from a mesh hierarchy
+(a scan is not a subdivision): an adaptive quadtree over the disk's vertices keeps one
+vertex per leaf of at most ``LEAF_POINTS`` vertices, so the coarse vertices follow the
+fine mesh's density; the boundary keeps every few vertices at the same local spacing,
+the landmarks are kept exactly, and the Delaunay triangulation of these points is the
+coarse mesh (its outer edges are chords of the circle). If the fine map folds, the
+fine iteration runs as before.
+"""
+
+import time
+
+import numpy as np
+from scipy.spatial import Delaunay
+
+from .beltrami_coefficient import beltrami_coefficient, fold_free, signed_areas
+from .boundary_loop import boundary_loop
+from .landmark_map import CG_RTOL, SLIDE_ROUNDS, LandmarkConstraints, LandmarkMap, iter_landmark_map
+from .linear_beltrami_solver import LinearBeltramiSolver
+from .locate_points import PointLocator
+
+#: Meshes of more faces than this are solved on a coarse mesh (the 18.6K-face ICT pair is not).
+MULTILEVEL_ABOVE = 40_000
+#: Faces of the coarse mesh, about.
+COARSE_FACES = 20_000
+#: Tangent-line rounds of the fine Beltrami solve (the boundary starts where the coarse
+#: map put it).
+FINE_SLIDES = 2
+
+
+def iter_multilevel_landmark_map(uv, F, b, bc, method="teichmuller", *, weights=None, **options):
+    """:func:`solver.landmark_map.iter_landmark_map`, on a coarse mesh when ``F`` is large.
+
+    A generator with the same parameters, states and result (a
+    :class:`~solver.landmark_map.LandmarkMap` of the fine mesh, as ``StopIteration.value``).
+    Meshes of at most ``MULTILEVEL_ABOVE`` faces run :func:`iter_landmark_map` itself. Larger
+    ones run it on :func:`coarse_disk`'s mesh, lift the coarse map's Beltrami coefficient
+    to the fine faces (:func:`lift_coefficient`) and solve once on the fine mesh with the
+    landmarks exact; if that map folds, the fine iteration runs after all. The result's
+    ``seconds`` add 'coarse' (the coarse mesh and the coarse iteration) and 'fine' (the
+    fine solve); its ``history`` is the coarse iteration's.
+    """
+    if len(F) <= MULTILEVEL_ABOVE:
+        return (yield from iter_landmark_map(uv, F, b, bc, method=method, weights=weights, **options))
+    t0 = time.perf_counter()
+    uv = np.asarray(uv, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    bnd = boundary_loop(F)
+    L = LandmarkConstraints(uv, F, b, bnd)
+    coarse = coarse_disk(uv, F, L.p, bnd)
+    w_c = None if weights is None else np.asarray(weights, dtype=np.float64)[coarse.fine_face]
+    lm = yield from iter_landmark_map(coarse.uv, coarse.F, coarse.landmarks, bc, method=method, weights=w_c,
+                                      **options)
+    t1 = time.perf_counter()
+    w, ok = fine_solve(uv, F, L, bnd, bc, coarse, lm)
+    seconds = {k: float(v) for k, v in lm.seconds.items()}
+    seconds.update(coarse=t1 - t0, fine=time.perf_counter() - t1, total=time.perf_counter() - t0)
+    if not ok:
+        fine = yield from iter_landmark_map(uv, F, b, bc, method=method, weights=weights, **options)
+        fine.seconds.update(coarse=seconds["coarse"], fine=seconds["fine"], total=time.perf_counter() - t0)
+        return fine
+    return LandmarkMap(w=w, mu=beltrami_coefficient(uv, F, w), k=lm.k, iterations=lm.iterations,
+                       history=lm.history, seconds=seconds, converged=lm.converged)
+
+
+class CoarseDisk:
+    """A coarse triangulation of a disk mesh (see :func:`coarse_disk`).
+
+    Attributes
+    ----------
+    uv : (n_c,2) float64
+        Its vertices: kept fine vertices, the landmarks, boundary vertices on the circle.
+    F : (m_c,3) int64
+        Its triangles, positively oriented.
+    landmarks : (k,) int64
+        The coarse vertex of every landmark, in order.
+    fine_face : (m_c,) int64
+        The fine face under every coarse triangle's centroid.
+    """
+
+    def __init__(self, uv, F, landmarks, fine_face):
+        self.uv, self.F, self.landmarks, self.fine_face = uv, F, landmarks, fine_face
+
+
+def coarse_disk(uv, F, p, bnd, faces=COARSE_FACES):
+    """A coarse triangulation of the disk mesh ``uv, F`` (boundary ``bnd`` on the circle)
+    with the landmarks ``p`` (k,) complex128 as vertices, of about ``faces`` triangles.
+
+    Interior points: one fine interior vertex per leaf of an adaptive quadtree of the
+    interior vertices (each leaf at most ``len(uv) / (faces / 2)`` of them; the vertex
+    nearest the leaf's mean), none closer to a landmark or to the circle than half its
+    leaf's size. Boundary: the fine boundary vertices walked in order, one kept whenever
+    the arc since the last kept one reaches the local leaf size. Then the Delaunay
+    triangulation; a point outside the boundary polygon is dropped.
+
+    Returns
+    -------
+    CoarseDisk
+    """
+    n = len(uv)
+    is_b = np.zeros(n, dtype=bool)
+    is_b[bnd] = True
+    inner = np.flatnonzero(~is_b)
+    leaf, size = _quadtree_leaves(uv[inner], max(4, int(round(4 * n / faces))))
+    reps, rep_size = _representatives(uv[inner], leaf, size)
+    z = uv[inner[reps], 0] + 1j * uv[inner[reps], 1]
+    # the local spacing at every boundary vertex: the leaf size of the nearest interior vertex
+    fine_size = np.zeros(n)
+    fine_size[inner] = size
+    bsize = _boundary_spacing(uv, F, bnd, fine_size, is_b)
+    kept_b = _walk_boundary(uv[bnd], bsize)
+    zb = uv[bnd[kept_b], 0] + 1j * uv[bnd[kept_b], 1]
+    gap = np.abs(np.angle(np.roll(zb, -1) / zb)).max()
+    far = np.min(np.abs(z[:, None] - p[None, :]), axis=1) if len(p) else np.full(len(z), np.inf)
+    keep = (far > 0.5 * rep_size) & (np.abs(z) < np.cos(gap / 2) - 0.5 * rep_size)
+    pts = np.r_[p, zb, z[keep]]
+    tri = Delaunay(np.column_stack([pts.real, pts.imag]))
+    Fc = tri.simplices.astype(np.int64)
+    P = np.column_stack([pts.real, pts.imag])
+    neg = signed_areas(P, Fc) < 0
+    Fc[neg] = Fc[neg][:, [0, 2, 1]]
+    Fc = Fc[signed_areas(P, Fc) > 1e-14 * np.abs(signed_areas(P, Fc)).max()]
+    centroids = P[Fc].mean(axis=1)
+    fine_face = PointLocator(uv, F).locate(centroids)[0]
+    return CoarseDisk(P, Fc, np.arange(len(p), dtype=np.int64), fine_face)
+
+
+def _quadtree_leaves(x, cap, depth=20):
+    """Leaves of the adaptive quadtree of the points ``x`` (p,2) in [-1,1]^2 holding at most
+    ``cap`` points each: (p,) int64 leaf id and (p,) float64 leaf side per point."""
+    q = np.clip(((x + 1.0) * 0.5 * (1 << depth)).astype(np.int64), 0, (1 << depth) - 1)
+    leaf = np.full(len(x), -1, dtype=np.int64)
+    size = np.zeros(len(x))
+    next_id = 0
+    for d in range(depth + 1):
+        todo = np.flatnonzero(leaf < 0)
+        if not len(todo):
+            break
+        cell = (q[todo, 0] >> (depth - d)) * (1 << d) + (q[todo, 1] >> (depth - d))
+        u, inv, cnt = np.unique(cell, return_inverse=True, return_counts=True)
+        done = (cnt[inv] <= cap) | (d == depth)
+        leaf[todo[done]] = next_id + inv[done]
+        size[todo[done]] = 2.0 / (1 << d)
+        next_id += len(u)
+    return np.unique(leaf, return_inverse=True)[1], size
+
+
+def _representatives(x, leaf, size):
+    """Per leaf, the point nearest the mean of its points: (l,) indices and leaf sides."""
+    nl = int(leaf.max()) + 1
+    cnt = np.bincount(leaf, minlength=nl)
+    mean = np.column_stack([np.bincount(leaf, x[:, i], nl) / cnt for i in range(2)])
+    d = np.sum((x - mean[leaf]) ** 2, axis=1)
+    order = np.lexsort((d, leaf))
+    first = order[np.r_[0, np.flatnonzero(np.diff(leaf[order])) + 1]]
+    return first, size[first]
+
+
+def _boundary_spacing(uv, F, bnd, fine_size, is_b):
+    """The leaf size of an interior neighbour of every boundary vertex (its largest; the
+    mesh's spacing there where none has one)."""
+    E = np.r_[F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]
+    E = E[is_b[E[:, 0]] & ~is_b[E[:, 1]]]
+    s = np.zeros(len(uv))
+    np.maximum.at(s, E[:, 0], fine_size[E[:, 1]])
+    out = s[bnd]
+    if np.any(out == 0):
+        out[out == 0] = np.max(out) if np.any(out > 0) else 2 * np.pi / len(bnd)
+    return out
+
+
+def _walk_boundary(ub, spacing):
+    """Indices into the boundary ``ub`` (b,2) kept: one wherever the angle since the last
+    kept vertex reaches ``spacing`` (and never closing on the first too tightly)."""
+    ang = np.unwrap(np.arctan2(ub[:, 1], ub[:, 0]))
+    kept = [0]
+    last = ang[0]
+    for i in range(1, len(ub)):
+        if ang[i] - last >= spacing[i] and ang[0] + 2 * np.pi - ang[i] >= 0.5 * spacing[i]:
+            kept.append(i)
+            last = ang[i]
+    if len(kept) < 8:
+        kept = np.linspace(0, len(ub), 9)[:-1].astype(np.int64).tolist()
+    return np.array(kept, dtype=np.int64)
+
+
+def lift_coefficient(coarse, mu_c, uv, F):
+    """The coarse coefficient ``mu_c`` (m_c,) complex128 carried to the fine faces ``F`` of
+    ``uv``: its area-weighted averages at the coarse vertices interpolated linearly at the
+    fine faces' centroids, (m,) complex128 (continuous, and inside the disk where ``mu_c`` is)."""
+    area = np.abs(signed_areas(coarse.uv, coarse.F))
+    nc = len(coarse.uv)
+    wsum = np.bincount(coarse.F.ravel(), np.repeat(area, 3), minlength=nc)
+    vr = np.bincount(coarse.F.ravel(), np.repeat(area * mu_c.real, 3), minlength=nc)
+    vi = np.bincount(coarse.F.ravel(), np.repeat(area * mu_c.imag, 3), minlength=nc)
+    mu_v = (vr + 1j * vi) / np.maximum(wsum, 1e-300)
+    face, bary, _ = PointLocator(coarse.uv, coarse.F).locate(uv[F].mean(axis=1))
+    return np.einsum("ij,ij->i", bary, mu_v[coarse.F[face]])
+
+
+def fine_solve(uv, F, L, bnd, bc, coarse, lm):
+    """The fine map with the coarse map ``lm``'s coefficient lifted (:func:`lift_coefficient`),
+    the landmarks ``L`` exactly at ``bc`` and the boundary sliding on the circle from
+    where the coarse map puts it. Returns ``(w (n,2), fold-free)``."""
+    face, bary, _ = PointLocator(coarse.uv, coarse.F).locate(uv)
+    w0 = np.einsum("ij,ijk->ik", bary, lm.w[coarse.F[face]])
+    w0[bnd] /= np.linalg.norm(w0[bnd], axis=1, keepdims=True)
+    mu = lift_coefficient(coarse, lm.mu, uv, F)
+    lbs = LinearBeltramiSolver(uv, F, rtol=CG_RTOL)
+    b_, bc_, ties = L.constraints(np.asarray(bc, dtype=np.float64))
+    w = w0
+    for i in range(FINE_SLIDES + SLIDE_ROUNDS):
+        w, move = lbs.slide_step(mu, b_, bc_, w, bnd, ties=ties)
+        ok = fold_free(L.pin(w, bc), F, bnd)
+        if i + 1 >= FINE_SLIDES and ok:
+            return w, True
+    return w, False
