@@ -179,13 +179,13 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, loc
             todo[F_s[folded]] = True
             for _ in range(grow):
                 todo[F_s[todo[F_s].any(axis=1)]] = True
-            changed = False
+            changed = np.zeros(len(V_s), dtype=bool)
             for v in np.flatnonzero(todo & ~fixed).tolist():
-                if ctx.improve(v, capped):
-                    moved[v] = True
-                    changed = True
-            folded = _cosines(F_s, n_t, ctx.P, ctx.W, ctx.face, locator) < 0
-            if not folded.any() or not changed:
+                changed[v] = ctx.visit(v, capped)
+            moved |= changed
+            near = np.flatnonzero(changed[F_s].any(axis=1))  # only these faces can change
+            folded[near] = _cosines(F_s[near], n_t, ctx.P, ctx.W, ctx.face, locator) < 0
+            if not folded.any() or not changed.any():
                 break
         if not folded.any():
             break
@@ -198,17 +198,18 @@ def _smooth(ctx, moved, fixed):
     """Rounds of moves that only lower the largest ``|mu|`` around a vertex (never folding
     a face there), over the moved vertices of the faces the unfolding left above the map's
     own largest ``|mu|`` (the last pass may force a few triangles so far)."""
+    amu = np.abs(beltrami_coefficient(ctx.V_s, ctx.F_s, ctx.P))
     for _ in range(SMOOTH_ROUNDS):
-        over = np.abs(beltrami_coefficient(ctx.V_s, ctx.F_s, ctx.P)) > ctx.mu_cap
         todo = np.zeros(len(moved), dtype=bool)
-        todo[ctx.F_s[over]] = True
+        todo[ctx.F_s[amu > ctx.mu_cap]] = True
         todo &= moved & ~fixed
-        changed = False
+        changed = np.zeros(len(moved), dtype=bool)
         for v in np.flatnonzero(todo).tolist():
-            if ctx.improve(v, capped=False):
-                changed = True
-        if not changed:
+            changed[v] = ctx.visit(v, capped=False)
+        if not changed.any():
             break
+        near = np.flatnonzero(changed[ctx.F_s].any(axis=1))  # the faces whose |mu| changed
+        amu[near] = np.abs(beltrami_coefficient(ctx.V_s, ctx.F_s[near], ctx.P))
 
 
 class _Context:
@@ -232,6 +233,8 @@ class _Context:
         self._affine = np.stack([T[:, 0, 0], T[:, 0, 1], e2[:, 1] * inv, -e2[:, 0] * inv,
                                  -e1[:, 1] * inv, e1[:, 0] * inv], axis=1)
         self._tree = None
+        self._clock, self._idle = 0, {}  # visits so far; vertex -> (capped, visit) where it stayed
+        self._moved_at = np.full(len(V_s), -1, dtype=np.int64)  # the visit that last moved it
         # radius of the disk inside the target's boundary polygon (its vertices on the circle)
         loop = boundary_loop(F_t)
         ang = np.angle(uv_t[loop, 0] + 1j * uv_t[loop, 1])
@@ -275,6 +278,21 @@ class _Context:
         hit = hit[::-1]  # the first of several faces wins (written last)
         face[ids[qi[hit]]] = fi[hit]
         bary[ids[qi[hit]]] = B[hit]
+
+    def visit(self, v, capped):
+        """:meth:`improve`, skipped where it would do what it did last time: when ``v``
+        stayed put at its last visit (with the same ``capped``) and no vertex of its ring
+        has moved since (a visit reads only ``v``'s ring; the result is the same)."""
+        last = self._idle.get(v)
+        if last is not None and last[0] == capped and self._moved_at[self.F_s[self.ring(v)]].max() < last[1]:
+            return False
+        self._clock += 1
+        if self.improve(v, capped):
+            self._moved_at[v] = self._clock
+            self._idle.pop(v, None)
+            return True
+        self._idle[v] = (capped, self._clock)
+        return False
 
     def ring(self, v):
         return self._ring_faces[self._ring_start[v]:self._ring_start[v + 1]]
