@@ -191,18 +191,20 @@ def _walk_boundary(ub, spacing):
     return np.array(kept, dtype=np.int64)
 
 
-def lift_coefficient(coarse, mu_c, uv, F):
-    """The coarse coefficient ``mu_c`` (m_c,) complex128 carried to the fine faces ``F`` of
-    ``uv``: its area-weighted averages at the coarse vertices interpolated linearly at the
-    fine faces' centroids, (m,) complex128 (continuous, and inside the disk where ``mu_c`` is)."""
+def lift_coefficient(coarse, mu_c, F, face, bary):
+    """The coarse coefficient ``mu_c`` (m_c,) complex128 carried to the fine faces ``F``
+    (m,3): its area-weighted averages at the coarse vertices, interpolated linearly at the
+    fine vertices (which lie in the coarse faces ``face`` (n,) at ``bary`` (n,3)), then
+    averaged over each fine face's corners; (m,) complex128, continuous across the coarse
+    edges and inside the disk where ``mu_c`` is."""
     area = np.abs(signed_areas(coarse.uv, coarse.F))
     nc = len(coarse.uv)
     wsum = np.bincount(coarse.F.ravel(), np.repeat(area, 3), minlength=nc)
     vr = np.bincount(coarse.F.ravel(), np.repeat(area * mu_c.real, 3), minlength=nc)
     vi = np.bincount(coarse.F.ravel(), np.repeat(area * mu_c.imag, 3), minlength=nc)
     mu_v = (vr + 1j * vi) / np.maximum(wsum, 1e-300)
-    face, bary, _ = PointLocator(coarse.uv, coarse.F).locate(uv[F].mean(axis=1))
-    return np.einsum("ij,ij->i", bary, mu_v[coarse.F[face]])
+    at_fine = np.einsum("ij,ij->i", bary, mu_v[coarse.F[face]])
+    return at_fine[F].mean(axis=1)
 
 
 def fine_solve(uv, F, L, bnd, bc, coarse, lm):
@@ -212,7 +214,7 @@ def fine_solve(uv, F, L, bnd, bc, coarse, lm):
     face, bary, _ = PointLocator(coarse.uv, coarse.F).locate(uv)
     w0 = np.einsum("ij,ijk->ik", bary, lm.w[coarse.F[face]])
     w0[bnd] /= np.linalg.norm(w0[bnd], axis=1, keepdims=True)
-    mu = lift_coefficient(coarse, lm.mu, uv, F)
+    mu = lift_coefficient(coarse, lm.mu, F, face, bary)
     lbs = LinearBeltramiSolver(uv, F, rtol=CG_RTOL)
     b_, bc_, ties = L.constraints(np.asarray(bc, dtype=np.float64))
     w = w0
