@@ -6,13 +6,14 @@ not depend on the triangulation beyond the discretisation error. On a mesh of ma
 they are run on a coarse triangulation of the same disk instead; the coefficient found
 there is carried to the fine faces, and one fine Beltrami solve (docs/math.md section 3,
 the boundary sliding on the circle as in section 4) with the landmarks exact gives the
-fine map. The coarse mesh is made from the fine disk itself, not from a mesh hierarchy
-(a scan is not a subdivision): an adaptive quadtree over the disk's vertices keeps one
-vertex per leaf of at most ``LEAF_POINTS`` vertices, so the coarse vertices follow the
+fine map: conjugate gradients preconditioned by the diagonal, started from the coarse
+map, so that no fine system is factored. The coarse mesh is made from the fine disk
+itself, not from a mesh hierarchy (a scan is not a subdivision): an adaptive quadtree over
+the disk's interior vertices keeps one vertex per leaf, so the coarse vertices follow the
 fine mesh's density; the boundary keeps every few vertices at the same local spacing,
 the landmarks are kept exactly, and the Delaunay triangulation of these points is the
-coarse mesh (its outer edges are chords of the circle). If the fine map folds, the
-fine iteration runs as before.
+coarse mesh (its outer edges are chords of the circle). If the fine map folds, the solve
+is repeated factored, and then the fine iteration runs as before.
 """
 
 import time
@@ -33,6 +34,12 @@ COARSE_FACES = 20_000
 #: Tangent-line rounds of the fine Beltrami solve (the boundary starts where the coarse
 #: map put it).
 FINE_SLIDES = 2
+#: Relative residual of the fine solves (conjugate gradients from the coarse map): on the
+#: 298K-face ICT pair 112 steps, the map within 1.3e-3 of the factored solve's (the fine
+#: iteration's within 1.4e-2), its max and median |mu| within 0.1%.
+FINE_RTOL = 1e-5
+#: Conjugate-gradient steps of a fine solve at most before it is factored instead.
+FINE_CG_STEPS = 2000
 
 
 def iter_multilevel_landmark_map(uv, F, b, bc, method="teichmuller", *, weights=None, **options):
@@ -210,17 +217,65 @@ def lift_coefficient(coarse, mu_c, F, face, bary):
 def fine_solve(uv, F, L, bnd, bc, coarse, lm):
     """The fine map with the coarse map ``lm``'s coefficient lifted (:func:`lift_coefficient`),
     the landmarks ``L`` exactly at ``bc`` and the boundary sliding on the circle from
-    where the coarse map puts it. Returns ``(w (n,2), fold-free)``."""
+    where the coarse map puts it. The solves are Jacobi-preconditioned conjugate gradients
+    from the coarse map (:class:`SmoothingSolver`); if that map folds, factored solves.
+    Returns ``(w (n,2), fold-free)``."""
     face, bary, _ = PointLocator(coarse.uv, coarse.F).locate(uv)
     w0 = np.einsum("ij,ijk->ik", bary, lm.w[coarse.F[face]])
     w0[bnd] /= np.linalg.norm(w0[bnd], axis=1, keepdims=True)
     mu = lift_coefficient(coarse, lm.mu, F, face, bary)
-    lbs = LinearBeltramiSolver(uv, F, rtol=CG_RTOL)
+    lbs = SmoothingSolver(uv, F, rtol=CG_RTOL)
     b_, bc_, ties = L.constraints(np.asarray(bc, dtype=np.float64))
-    w = w0
-    for i in range(FINE_SLIDES + SLIDE_ROUNDS):
-        w, move = lbs.slide_step(mu, b_, bc_, w, bnd, ties=ties)
-        ok = fold_free(L.pin(w, bc), F, bnd)
-        if i + 1 >= FINE_SLIDES and ok:
-            return w, True
+    for exact in (False, True):
+        lbs.exact = exact
+        w = w0
+        for i in range(FINE_SLIDES + SLIDE_ROUNDS):
+            w, _ = lbs.slide_step(mu, b_, bc_, w, bnd, ties=ties)
+            if i + 1 >= FINE_SLIDES and fold_free(L.pin(w, bc), F, bnd):
+                return w, True
     return w, False
+
+
+class SmoothingSolver(LinearBeltramiSolver):
+    """A :class:`~solver.linear_beltrami_solver.LinearBeltramiSolver` whose solves are
+    conjugate gradients preconditioned by the diagonal, started from the guess (the
+    coarse map): from there the error is mostly of the coarse mesh's wavelength, which
+    such steps remove quickly, and no factorisation is made (docs/math.md section 3).
+    Relative residual ``FINE_RTOL``; after ``FINE_CG_STEPS`` steps, or with ``exact`` set,
+    the solve is the factored one."""
+
+    exact = False
+
+    def _solve_system(self, M, rhs, key, guess, Pm, c, xy):
+        if self.exact or guess is None:
+            return super()._solve_system(M, rhs, key, guess, Pm, c, xy)
+        # the guess's coordinates in the reduced unknowns (Pm's columns touch disjoint rows)
+        x0 = (Pm.T @ (np.r_[guess[:, 0], guess[:, 1]] - c)) / np.asarray(Pm.multiply(Pm).sum(axis=0)).ravel()
+        x, its = _jacobi_cg(M, rhs, x0, FINE_RTOL, FINE_CG_STEPS)
+        self.cg_iterations += its
+        if its >= FINE_CG_STEPS:
+            return super()._solve_system(M, rhs, key, guess, Pm, c, xy)
+        return x
+
+
+def _jacobi_cg(A, b, x, rtol, steps):
+    """Conjugate gradients for the SPD ``A`` from ``x``, preconditioned by the diagonal,
+    until the residual is at most ``rtol`` of ``b``'s norm: ``(x, steps taken)`` (``steps``
+    when it did not get there)."""
+    dinv = 1.0 / A.diagonal()
+    x = x.copy()
+    r = b - A @ x
+    goal = rtol * np.linalg.norm(b)
+    z = dinv * r
+    p, rz = z.copy(), r @ z
+    for k in range(steps):
+        if np.linalg.norm(r) <= goal:
+            return x, k
+        Ap = A @ p
+        alpha = rz / (p @ Ap)
+        x += alpha * p
+        r -= alpha * Ap
+        z = dinv * r
+        rz, rz_old = r @ z, rz
+        p = z + (rz / rz_old) * p
+    return x, steps if np.linalg.norm(r) > goal else steps - 1
