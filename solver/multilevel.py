@@ -23,6 +23,7 @@ from scipy.spatial import Delaunay
 
 from .beltrami_coefficient import beltrami_coefficient, fold_free, signed_areas
 from .boundary_loop import boundary_loop
+from .errors import SolveError
 from .landmark_map import CG_RTOL, SLIDE_ROUNDS, LandmarkConstraints, LandmarkMap, iter_landmark_map
 from .linear_beltrami_solver import LinearBeltramiSolver
 from .locate_points import PointLocator
@@ -50,9 +51,12 @@ def iter_multilevel_landmark_map(uv, F, b, bc, method="teichmuller", *, weights=
     Meshes of at most ``MULTILEVEL_ABOVE`` faces run :func:`iter_landmark_map` itself. Larger
     ones run it on :func:`coarse_disk`'s mesh, lift the coarse map's Beltrami coefficient
     to the fine faces (:func:`lift_coefficient`) and solve once on the fine mesh with the
-    landmarks exact; if that map folds, the fine iteration runs after all. The result's
+    landmarks exact; if that map folds, or the landmarks do not fit the coarse mesh (one
+    between a coarse chord and the circle, or a stage that cannot be placed there), the
+    fine iteration runs after all. The result's
     ``seconds`` add 'coarse' (the coarse mesh and the coarse iteration) and 'fine' (the
-    fine solve); its ``history`` is the coarse iteration's.
+    fine solve), and its ``history`` is the coarse iteration's; after a fine iteration
+    instead, 'coarse_tried' (what the coarse attempt took, when there was one).
     """
     if len(F) <= MULTILEVEL_ABOVE:
         return (yield from iter_landmark_map(uv, F, b, bc, method=method, weights=weights, **options))
@@ -61,20 +65,28 @@ def iter_multilevel_landmark_map(uv, F, b, bc, method="teichmuller", *, weights=
     F = np.asarray(F, dtype=np.int64)
     bnd = boundary_loop(F)
     L = LandmarkConstraints(uv, F, b, bnd)
-    coarse = coarse_disk(uv, F, L.p, bnd)
-    w_c = None if weights is None else np.asarray(weights, dtype=np.float64)[coarse.fine_face]
-    lm = yield from iter_landmark_map(coarse.uv, coarse.F, coarse.landmarks, bc, method=method, weights=w_c,
-                                      **options)
-    t1 = time.perf_counter()
-    w, ok = fine_solve(uv, F, L, bnd, bc, coarse, lm)
-    seconds = {k: float(v) for k, v in lm.seconds.items()}
-    seconds.update(coarse=t1 - t0, fine=time.perf_counter() - t1, total=time.perf_counter() - t0)
-    if not ok:
-        fine = yield from iter_landmark_map(uv, F, b, bc, method=method, weights=weights, **options)
-        fine.seconds.update(coarse=seconds["coarse"], fine=seconds["fine"], total=time.perf_counter() - t0)
-        return fine
-    return LandmarkMap(w=w, mu=beltrami_coefficient(uv, F, w), k=lm.k, iterations=lm.iterations,
-                       history=lm.history, seconds=seconds, converged=lm.converged)
+    coarse = coarse_disk(uv, F, L.p, bnd, COARSE_FACES)
+    seconds = {}
+    if coarse is not None:
+        w_c = None if weights is None else np.asarray(weights, dtype=np.float64)[coarse.fine_face]
+        try:
+            lm = yield from iter_landmark_map(coarse.uv, coarse.F, coarse.landmarks, bc, method=method,
+                                              weights=w_c, **options)
+        except SolveError:  # the coarse mesh could not place them: the fine one may
+            lm = None
+        t1 = time.perf_counter()
+        if lm is not None:
+            w, ok = fine_solve(uv, F, L, bnd, bc, coarse, lm)
+            seconds = {k: float(v) for k, v in lm.seconds.items()}
+            seconds.update(coarse=t1 - t0, fine=time.perf_counter() - t1, total=time.perf_counter() - t0)
+            if ok:
+                return LandmarkMap(w=w, mu=beltrami_coefficient(uv, F, w), k=lm.k, iterations=lm.iterations,
+                                   history=lm.history, seconds=seconds, converged=lm.converged)
+        seconds = {"coarse_tried": time.perf_counter() - t0}
+    fine = yield from iter_landmark_map(uv, F, b, bc, method=method, weights=weights, **options)
+    fine.seconds.update(seconds)
+    fine.seconds["total"] = time.perf_counter() - t0
+    return fine
 
 
 class CoarseDisk:
@@ -109,7 +121,9 @@ def coarse_disk(uv, F, p, bnd, faces=COARSE_FACES):
 
     Returns
     -------
-    CoarseDisk
+    CoarseDisk or None
+        None when a landmark lies outside the coarse boundary polygon (within a chord's
+        sagitta of the circle).
     """
     n = len(uv)
     is_b = np.zeros(n, dtype=bool)
@@ -134,6 +148,9 @@ def coarse_disk(uv, F, p, bnd, faces=COARSE_FACES):
     neg = signed_areas(P, Fc) < 0
     Fc[neg] = Fc[neg][:, [0, 2, 1]]
     Fc = Fc[signed_areas(P, Fc) > 1e-14 * np.abs(signed_areas(P, Fc)).max()]
+    loop = boundary_loop(Fc)
+    if len(loop) != len(zb) or np.any(loop < len(p)) or np.any(loop >= len(p) + len(zb)):
+        return None  # a landmark (or a point) outside the coarse boundary polygon
     centroids = P[Fc].mean(axis=1)
     fine_face = PointLocator(uv, F).locate(centroids)[0]
     return CoarseDisk(P, Fc, np.arange(len(p), dtype=np.int64), fine_face)

@@ -11,6 +11,7 @@ from solver.beltrami_coefficient import fold_free, signed_areas
 from solver.boundary_loop import boundary_loop
 from solver.landmark_map import LandmarkConstraints, landmark_map
 from solver.run_generator import run_generator
+from solver.tolerances import LANDMARK_DISK
 from tolerances import CIRCLE, FLOAT
 
 P7 = np.array([-0.35 + 0.3j, -0.12 + 0.28j, 0.12 + 0.28j, 0.35 + 0.3j, 0.0 - 0.05j, -0.2 - 0.35j, 0.2 - 0.35j])
@@ -54,19 +55,50 @@ def test_small_meshes_run_the_fine_iteration(disk16k, monkeypatch):
 
 def test_coarse_solve_gives_a_landmark_exact_one_to_one_extremal_map(disk16k, monkeypatch):
     uv, F = disk16k
-    b = _nearest(uv, P7)
+    f = int(np.argmin(np.abs(uv[F].mean(axis=1) @ [1, 1j] - P7[6])))
+    b = list(_nearest(uv, P7[:6])) + [(f, np.array([0.5, 0.3, 0.2]))]  # one point inside a face
     bc = np.c_[Q7.real, Q7.imag]
     monkeypatch.setattr(multilevel, "MULTILEVEL_ABOVE", 4000)
     monkeypatch.setattr(multilevel, "COARSE_FACES", 3000)
     r = run_generator(multilevel.iter_multilevel_landmark_map(uv, F, b, bc), None)
     fine = landmark_map(uv, F, b, bc)
-    assert "coarse" in r.seconds and "fine" in r.seconds
+    assert "coarse" in r.seconds and "coarse_tried" not in r.seconds  # the coarse path made it
     bnd = boundary_loop(F)
     assert fold_free(r.w, F, bnd)
-    assert np.abs(r.w[b] - bc).max() < FLOAT
+    assert np.abs(r.w[b[:6]] - bc[:6]).max() < FLOAT
+    assert abs(b[6][1] @ (r.w[F[f]] @ [1, 1j]) - Q7[6]) < LANDMARK_DISK
     assert np.abs(np.linalg.norm(r.w[bnd], axis=1) - 1).max() < CIRCLE
     amu, fmu = np.abs(r.mu), np.abs(fine.mu)
     # the extremal map's near-constant modulus: the median within 2%, the k estimate within 2%
     assert np.median(amu) == pytest.approx(np.median(fmu), rel=0.02)
     assert r.k == pytest.approx(fine.k, rel=0.02)
     assert amu.max() < 1
+
+
+def test_a_landmark_outside_the_coarse_boundary_runs_the_fine_iteration(disk16k, monkeypatch):
+    # a face point a fifth of the way in from a boundary edge: inside the fine polygon,
+    # outside the coarse one, whose chords span several fine boundary edges
+    uv, F = disk16k
+    bnd = boundary_loop(F)
+    on_b = np.zeros(len(uv), bool)
+    on_b[bnd] = True
+    edge = np.flatnonzero(on_b[F].sum(axis=1) == 2)
+    b = list(_nearest(uv, P7[:4]))
+    c0 = multilevel.coarse_disk(uv, F, uv[b] @ [1, 1j], bnd, faces=300)
+    ang = np.sort(np.angle(c0.uv[boundary_loop(c0.F)] @ [1, 1j]))
+    gaps = np.diff(np.r_[ang, ang[0] + 2 * np.pi])
+    mid = ang[np.argmax(gaps)] + gaps.max() / 2  # the middle of the longest coarse chord
+    f = int(edge[np.argmin(np.abs(np.exp(1j * np.angle(uv[F[edge]].mean(axis=1) @ [1, 1j])) - np.exp(1j * mid)))])
+    bary = np.where(on_b[F[f]], 0.4, 0.2)
+    b = b + [(f, bary)]
+    p = bary @ (uv[F[f]] @ [1, 1j])
+    bc = np.r_[np.c_[Q7[:4].real, Q7[:4].imag], [[0.97 * p.real, 0.97 * p.imag]]]
+    L = LandmarkConstraints(uv, F, b, bnd)
+    assert multilevel.coarse_disk(uv, F, L.p, bnd, faces=300) is None
+    monkeypatch.setattr(multilevel, "MULTILEVEL_ABOVE", 4000)
+    monkeypatch.setattr(multilevel, "COARSE_FACES", 300)
+    r = run_generator(multilevel.iter_multilevel_landmark_map(uv, F, b, bc), None)
+    assert "coarse" not in r.seconds and "coarse_tried" not in r.seconds
+    assert fold_free(r.w, F, bnd)
+    img = bary @ (r.w[F[f]] @ [1, 1j])
+    assert abs(img - (bc[-1] @ [1, 1j])) < LANDMARK_DISK  # the registration's landmark-exact bar
