@@ -48,17 +48,17 @@ def iter_multilevel_landmark_map(uv, F, b, bc, method="teichmuller", *, weights=
 
     A generator with the same parameters, states and result (a
     :class:`~solver.landmark_map.LandmarkMap` of the fine mesh, as ``StopIteration.value``).
-    Meshes of at most ``MULTILEVEL_ABOVE`` faces run :func:`iter_landmark_map` itself. Larger
-    ones run it on :func:`coarse_disk`'s mesh, lift the coarse map's Beltrami coefficient
-    to the fine faces (:func:`lift_coefficient`) and solve once on the fine mesh with the
-    landmarks exact; if that map folds, or the landmarks do not fit the coarse mesh (one
-    between a coarse chord and the circle, or a stage that cannot be placed there), the
-    fine iteration runs after all. The result's
-    ``seconds`` add 'coarse' (the coarse mesh and the coarse iteration) and 'fine' (the
-    fine solve), and its ``history`` is the coarse iteration's; after a fine iteration
-    instead, 'coarse_tried' (what the coarse attempt took, when there was one).
+    Meshes of at most ``MULTILEVEL_ABOVE`` faces (or one landmark) run
+    :func:`iter_landmark_map` itself. Larger ones run it on :func:`coarse_disk`'s mesh,
+    lift the coarse map's Beltrami coefficient to the fine faces (:func:`lift_coefficient`)
+    and solve once on the fine mesh with the landmarks exact (:func:`fine_solve`). If that
+    map folds, or the landmarks do not fit the coarse mesh (one between a coarse chord and
+    the circle, or a stage that cannot be placed there), the fine iteration runs after
+    all. The result's ``seconds`` add 'coarse' (the coarse mesh and the coarse iteration)
+    and 'fine' (the fine solve), and its ``history`` is the coarse iteration's; after a
+    fine iteration instead, 'coarse_tried' (what the coarse attempt took, if it ran).
     """
-    if len(F) <= MULTILEVEL_ABOVE:
+    if len(F) <= MULTILEVEL_ABOVE or len(b) < 2:  # one landmark: a Moebius map, no iteration
         return (yield from iter_landmark_map(uv, F, b, bc, method=method, weights=weights, **options))
     t0 = time.perf_counter()
     uv = np.asarray(uv, dtype=np.float64)
