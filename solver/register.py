@@ -308,7 +308,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     tgt = pieces.prepare(V_t, F_t, lm_t, outer_t, "target")
     clock.lap("topology")
     yield Progress("focus", _done_before("focus"), "where the surfaces correspond")
-    chosen = focus.choose(src, tgt, names)
+    chosen = focus.choose(src, tgt, names, holes=method == "fit")
     src, tgt = _restricted(src, tgt, chosen.keep_s, chosen.keep_t)
     clock.lap("focus")
     uv_sd, uv_td = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, clock)
@@ -413,6 +413,7 @@ def _whole_summary(summary, src, tgt, whole, chosen, V_s, F_s):
     summary["surface_folds"] = int(np.count_nonzero(whole.folded))
     summary["registered_faces"] = int(np.count_nonzero(reg))
     summary["landed_in_fill"] = whole.report["landed_in_fill"]
+    summary["unfold"]["freed_ears"] = whole.report["folded_ears"]
     side = dict(src.report, cut_faces=whole.report["cut_faces"],
                 carried_vertices=whole.report["carried_vertices"])
     summary["source"] = side
