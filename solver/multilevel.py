@@ -43,7 +43,8 @@ FINE_RTOL = 1e-5
 FINE_CG_STEPS = 2000
 
 
-def iter_multilevel_landmark_map(uv, F, b, bc, method="teichmuller", *, weights=None, **options):
+def iter_multilevel_landmark_map(uv, F, b, bc, method="teichmuller", *, weights=None, run=iter_landmark_map,
+                                 **options):
     """:func:`solver.landmark_map.iter_landmark_map`, on a coarse mesh when ``F`` is large.
 
     A generator with the same parameters, states and result (a
@@ -57,9 +58,10 @@ def iter_multilevel_landmark_map(uv, F, b, bc, method="teichmuller", *, weights=
     all. The result's ``seconds`` add 'coarse' (the coarse mesh and the coarse iteration)
     and 'fine' (the fine solve), and its ``history`` is the coarse iteration's; after a
     fine iteration instead, 'coarse_tried' (what the coarse attempt took, if it ran).
+    ``run`` is the iteration used on either mesh (:func:`iter_landmark_map`).
     """
     if len(F) <= MULTILEVEL_ABOVE or len(b) < 2:  # one landmark: a Moebius map, no iteration
-        return (yield from iter_landmark_map(uv, F, b, bc, method=method, weights=weights, **options))
+        return (yield from run(uv, F, b, bc, method=method, weights=weights, **options))
     t0 = time.perf_counter()
     uv = np.asarray(uv, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
@@ -70,7 +72,7 @@ def iter_multilevel_landmark_map(uv, F, b, bc, method="teichmuller", *, weights=
     if coarse is not None:
         w_c = None if weights is None else np.asarray(weights, dtype=np.float64)[coarse.fine_face]
         try:
-            lm = yield from iter_landmark_map(coarse.uv, coarse.F, coarse.landmarks, bc, method=method,
+            lm = yield from run(coarse.uv, coarse.F, coarse.landmarks, bc, method=method,
                                               weights=w_c, **options)
         except SolveError:  # the coarse mesh could not place them: the fine one may
             lm = None
@@ -83,7 +85,7 @@ def iter_multilevel_landmark_map(uv, F, b, bc, method="teichmuller", *, weights=
                 return LandmarkMap(w=w, mu=beltrami_coefficient(uv, F, w), k=lm.k, iterations=lm.iterations,
                                    history=lm.history, seconds=seconds, converged=lm.converged)
         seconds = {"coarse_tried": time.perf_counter() - t0}
-    fine = yield from iter_landmark_map(uv, F, b, bc, method=method, weights=weights, **options)
+    fine = yield from run(uv, F, b, bc, method=method, weights=weights, **options)
     fine.seconds.update(seconds)
     fine.seconds["total"] = time.perf_counter() - t0
     return fine

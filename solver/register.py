@@ -21,6 +21,7 @@ from .disk_conformal_map import disk_conformal_map
 from .errors import LandmarkError, MeshError, SolveError
 from .fit import FitSolver
 from .landmark_checks import check_landmark_pairs, check_turns, explain_fold
+from .landmark_map import iter_landmark_map
 from .landmarks import face_and_bary, is_face_point, landmark_positions, match_landmarks, validate_landmarks
 from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
@@ -674,7 +675,7 @@ def _disk_map_between(uv, F, b, targets, method, weights, done, w0, names):
     share ``w0`` of the run; returns it. (``names`` name the landmarks when it gives up, or
     before it starts when a triangle of them turns over too far to be placed.)"""
     check_turns(names, landmark_positions(b, uv, F) @ np.array([1, 1j]), np.asarray(targets) @ np.array([1, 1j]))
-    gen = iter_multilevel_landmark_map(uv, F, b, targets, method=method, weights=weights)
+    gen = iter_multilevel_landmark_map(uv, F, b, targets, method=method, weights=weights, run=iter_landmark_map)
     frac_max = 0.0
     while True:
         try:

@@ -131,9 +131,9 @@ def test_a_run_that_cannot_place_its_landmarks_names_them(monkeypatch):
 
     def gives_up(*args, **kwargs):
         raise SolveError("could not move the landmarks without folding the map")
-        yield  # a generator, as iter_multilevel_landmark_map
+        yield  # a generator, as iter_landmark_map
 
-    monkeypatch.setattr(register_module, "iter_multilevel_landmark_map", gives_up)
+    monkeypatch.setattr(register_module, "iter_landmark_map", gives_up)
     # 'c' and 'd' exchange places on the target: triangles with them turn over
     L_t = {**L, "c": L["d"], "d": L["c"]}
     monkeypatch.setattr(register_module, "check_landmark_pairs", lambda *a, **k: None)
@@ -157,7 +157,7 @@ def test_a_landmark_moved_past_two_others_is_named_before_the_landmark_map(ict, 
         raise AssertionError("the staged landmark map ran")
         yield
 
-    monkeypatch.setattr(register_module, "iter_multilevel_landmark_map", not_run)
+    monkeypatch.setattr(register_module, "iter_landmark_map", not_run)
     p = ict
     L_t = {**p.landmarks_t, "nose_tip": 966}  # ICT's chin
     stages = []
@@ -178,7 +178,7 @@ def test_a_landmark_moved_past_two_others_is_named_before_the_landmark_map(ict, 
         raise SolveError("stopped")
         yield
 
-    monkeypatch.setattr(register_module, "iter_multilevel_landmark_map", stop)
+    monkeypatch.setattr(register_module, "iter_landmark_map", stop)
     a, b = p.target.V[p.landmarks_t["nose_tip"]], p.target.V[966]
     near = int(np.argmin(np.linalg.norm(p.target.V - (a + 0.3 * (b - a)), axis=1)))
     with pytest.raises(SolveError, match="^stopped"):
