@@ -131,6 +131,7 @@ from .locate_points import PointLocator
 from .run_generator import run_generator
 from .similarity import similarity
 from .tolerances import LANDMARK_DISK
+from .unfold import face_normals, surface_folds
 from .unmatched import hole_fans
 
 #: Share of the source vertices in each template layer; of ``MAX_LAYER_POINTS`` when the
@@ -306,6 +307,9 @@ class FitSolver:
     w0 : (n,2) float64
         Starting disk map (the Teichmueller map): fold-free, the source landmarks on the
         target landmarks' disk positions.
+    fans_s, fans_t : (m,) bool and (m_t,) bool, optional
+        :func:`solver.unmatched.hole_fans` of the source and the target, for a caller that
+        has them (computed here otherwise).
 
     Notes
     -----
@@ -313,7 +317,7 @@ class FitSolver:
     :func:`fit`.
     """
 
-    def __init__(self, V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0):
+    def __init__(self, V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0, *, fans_s=None, fans_t=None):
         t0 = time.perf_counter()
         self.V_s, self.F_s = np.asarray(V_s, np.float64), np.asarray(F_s, np.int64)
         self.V_t, self.F_t = np.asarray(V_t, np.float64), np.asarray(F_t, np.int64)
@@ -332,8 +336,8 @@ class FitSolver:
             self.X = s * self.V_s @ R.T + t
         else:
             self.X = self.V_s + (self.lm_target.mean(axis=0) - P.mean(axis=0))
-        self._setup_target()
-        self._setup_source()
+        self._setup_target(fans_t)
+        self._setup_source(fans_s)
         self.layers = [self._layer(share) for share in LAYERS]
         self.solver = LinearBeltramiSolver(self.uv_s, self.F_s, rtol=CG_RTOL, max_cg=MAX_CG)
         self.locator = PointLocator(self.uv_t, self.F_t)
@@ -343,12 +347,13 @@ class FitSolver:
         self.mu0 = beltrami_coefficient(self.uv_s, self.F_s, self.w0)
         self.setup_seconds = time.perf_counter() - t0
 
-    def _setup_target(self):
+    def _setup_target(self, fans_t):
         from scipy.spatial import cKDTree  # slow to import; only the fit needs it
 
         self.N_t = _vertex_normals(self.V_t, self.F_t)
+        self.n_t = face_normals(self.V_t, self.F_t)  # for every surface fold count
         self.normal_scale = NORMAL_SCALE * self.radius
-        fans_t = hole_fans(self.V_t, self.F_t)
+        fans_t = hole_fans(self.V_t, self.F_t) if fans_t is None else np.asarray(fans_t, bool)
         # correspondences among the target's surface vertices: not those inside the fans
         # closing its holes (a refined fan has many, and they would draw lips and eyelids in)
         self.surface_t = np.flatnonzero(~_inside(fans_t, self.F_t, len(self.V_t)))
@@ -361,10 +366,10 @@ class FitSolver:
         self.no_surface_t = fans_t | on_bnd[self.F_t].any(axis=1)
         self.rim_t = ClosestLoopPoints(self.V_t, boundary_loop(self.F_t))
 
-    def _setup_source(self):
+    def _setup_source(self, fans_s):
         n, m = len(self.V_s), len(self.F_s)
         self.fan_v = np.zeros(n, bool)
-        self.fans = hole_fans(self.V_s, self.F_s)
+        self.fans = hole_fans(self.V_s, self.F_s) if fans_s is None else np.asarray(fans_s, bool)
         self.fan_v[self.F_s[self.fans].ravel()] = True
         self.fan_inside = _inside(self.fans, self.F_s, n)
         self.incidence = sp.csr_matrix((np.ones(3 * m), (self.F_s.ravel(), np.repeat(np.arange(m), 3))),
@@ -733,19 +738,16 @@ class FitSolver:
     def _positions(self, w, hint_faces):
         """The registration at every source vertex (``w`` located in the target disk), and
         the target face each lands in."""
-        from .transfer import transfer_positions
-
         face, bary, _ = self.locator.locate(w, hint=None if hint_faces is None else hint_faces[:, None])
-        return transfer_positions(self.V_t, self.F_t, face, bary), face
+        # solver.transfer.transfer_positions without its checks: the locator's faces are valid
+        return np.einsum("ij,ijk->ik", bary, self.V_t[self.F_t[face]]), face
 
     def _surface_folds(self, w, hint_faces=None):
         """(m,) bool: source faces the registration through ``w`` folds over on the target
         surface (as :func:`solver.register.register` counts them, ``summary['surface_folds']``),
         and ``(positions, target faces)`` of the registration."""
-        from .unfold import surface_folds
-
         x, face = self._positions(w, hint_faces)
-        return surface_folds(self.F_s, self.V_t, self.F_t, x, w, face, self.locator), (x, face)
+        return surface_folds(self.F_s, self.V_t, self.F_t, x, w, face, self.locator, n_t=self.n_t), (x, face)
 
 
 def iter_fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0):

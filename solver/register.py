@@ -326,7 +326,8 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     clock.seconds["teichmuller"] = clock.seconds[lm_method]
     fitted = None
     if method == "fit":
-        disk, fitted = yield from _fitted_disk_map(src.V, src.F, tgt.V, tgt.F, b_s, b_t, uv_td, disk)
+        disk, fitted = yield from _fitted_disk_map(src.V, src.F, tgt.V, tgt.F, b_s, b_t, uv_td, disk,
+                                                   (free.fans_s, free.fans_t))
         clock.lap("fit")
     yield Progress("correspondence", _done_before("correspondence"),
                    f"locating {len(src.V)} source vertices in the target disk")
@@ -533,6 +534,8 @@ class _Unmatched(NamedTuple):
     weights_t: Optional[np.ndarray]
     n: int
     n_t: int
+    fans_s: Optional[np.ndarray] = None  # hole_fans of the source, when computed here
+    fans_t: Optional[np.ndarray] = None  # of the target
 
 
 def _unmatched_parts(src, tgt, b_s, b_t, unmatched, method):
@@ -553,11 +556,13 @@ def _unmatched_parts(src, tgt, b_s, b_t, unmatched, method):
     far_t = _with_fills(unmatched_faces(V_t, F_t, V_s, F_s, Q3, P3, fans=False), tgt.fill)
     share_s, share_t = _area_share(V_s, F_s, far), _area_share(V_t, F_t, far_t)
     if share_t > REVERSE_SHARE * share_s and not any(is_face_point(x) for x in b_s):
-        far_t |= hole_fans(V_t, F_t)
-        return _Unmatched(None, np.where(far_t, UNMATCHED_WEIGHT, 1.0), 0, int(np.count_nonzero(far_t)))
+        fans_t = hole_fans(V_t, F_t)
+        far_t |= fans_t
+        return _Unmatched(None, np.where(far_t, UNMATCHED_WEIGHT, 1.0), 0, int(np.count_nonzero(far_t)), None, fans_t)
     if far.any():
-        far |= hole_fans(V_s, F_s)
-        return _Unmatched(np.where(far, UNMATCHED_WEIGHT, 1.0), None, int(np.count_nonzero(far)), 0)
+        fans_s = hole_fans(V_s, F_s)
+        far |= fans_s
+        return _Unmatched(np.where(far, UNMATCHED_WEIGHT, 1.0), None, int(np.count_nonzero(far)), 0, fans_s)
     return _Unmatched(None, None, 0, 0)
 
 
@@ -609,14 +614,15 @@ def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, names, run
     return _DiskMap(uv_s, np.asarray(lm.w, dtype=np.float64), lm.mu, lm, M, False, None)
 
 
-def _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk):
+def _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk, fans=(None, None)):
     """Stage 'fit': the landmark map ``disk`` fitted to the surfaces (:mod:`solver.fit`),
     yielding Progress. Returns the :class:`_DiskMap` of the fitted map (still ``inverted``
     when the start was, but located afresh) and the :class:`solver.fit.Fit`."""
     done = _done_before("fit", "fit")
     share = _weights("fit")["fit"]
     yield Progress("fit", done, f"fitting the map to the surfaces ({len(F_s)} faces)")
-    solver = FitSolver(V_s, F_s, V_t, F_t, disk.source_disk, uv_td, b_s, b_t, disk.disk_map)
+    solver = FitSolver(V_s, F_s, V_t, F_t, disk.source_disk, uv_td, b_s, b_t, disk.disk_map,
+                       fans_s=fans[0], fans_t=fans[1])
     gen = solver.iterate()
     while True:
         try:
