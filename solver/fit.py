@@ -342,6 +342,7 @@ class FitSolver:
         self.solver = LinearBeltramiSolver(self.uv_s, self.F_s, rtol=CG_RTOL, max_cg=MAX_CG)
         self.locator = PointLocator(self.uv_t, self.F_t)
         self._ring = None
+        self._located = None  # (n,) target faces of the last map located (_positions)
         self._folds_of = (self.w0, self._surface_folds(self.w0)[0])  # a map and its surface folds
         self.start_folds = int(self._folds_of[1].sum())
         self.mu0 = beltrami_coefficient(self.uv_s, self.F_s, self.w0)
@@ -738,7 +739,13 @@ class FitSolver:
     def _positions(self, w, hint_faces):
         """The registration at every source vertex (``w`` located in the target disk), and
         the target face each lands in."""
-        face, bary, _ = self.locator.locate(w, hint=None if hint_faces is None else hint_faces[:, None])
+        if hint_faces is not None and self._located is not None:
+            # the faces the last map landed in, beside the hint: a line search moves little
+            hint_faces = np.column_stack([hint_faces, self._located])
+        elif hint_faces is not None:
+            hint_faces = hint_faces[:, None]
+        face, bary, _ = self.locator.locate(w, hint=hint_faces)
+        self._located = face
         # solver.transfer.transfer_positions without its checks: the locator's faces are valid
         return np.einsum("ij,ijk->ik", bary, self.V_t[self.F_t[face]]), face
 
