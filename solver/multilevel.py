@@ -1,4 +1,5 @@
-"""The landmark map of a large disk mesh solved on a coarse mesh of the same disk.
+"""The landmark map of a large disk mesh solved on a coarse mesh of the same disk (docs/math.md
+ section 8, "Large meshes").
 
 The iterations of the landmark map (the staged convex steps and Beltrami solves,
 docs/math.md sections 6-8) converge to the extremal map of the punctured disk, which does
