@@ -37,7 +37,10 @@ def one_blas_thread_by_default(environ):
     measured on the ICT pair (18.6K faces, 2 cores, medians of 3) the Teichmueller command
     takes 1.78 s CPU with one thread against 2.6 s with the pool (wall 1.63 against 1.76 s),
     the fit 3.17 against 4.7 s CPU, the disk map of a 34K-face scan 0.51 against 0.9 s CPU
-    (``benchmarks/bench_register.py``, ``benchmarks/bench_disk_conformal_map.py``).
+    (``benchmarks/bench_register.py``, ``benchmarks/bench_disk_conformal_map.py``). On large
+    meshes the pool gains a little wall time (the 298K-face ICT pair's Teichmueller command
+    20.6 / 21.4 s with one thread, 20.0 / 19.4 s with two, the same CPU time): a user who
+    sets the count keeps it.
 
     Parameters
     ----------
