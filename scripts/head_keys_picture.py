@@ -11,8 +11,6 @@ picture there. Needs ../shared/data. Flat-shaded triangles (matplotlib), no rend
 """
 
 import argparse
-import json
-import shutil
 import sys
 from pathlib import Path
 
@@ -21,10 +19,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "scripts"))
 
-from head_picture import PIECE_COLOURS, PIECE_GROUPS, draw, load, plt  # noqa: E402
+from head_picture import PIECE_COLOURS, PIECE_GROUPS, draw, load, plt, publish  # noqa: E402
 
 from solver import register, transfer_shape_keys  # noqa: E402
-from solver.io.write_outputs import write_outputs  # noqa: E402
 from solver.pieces import mesh_pieces  # noqa: E402
 
 SKIN = (0.86, 0.74, 0.66, 1.0)
@@ -59,10 +56,6 @@ def main(argv=None):
     draw(axs[1], h.V, h.F, colours(h.F, fp), 0, "ICT-FaceKit's head (56 pieces)")
     draw(axs[2], key, h.F, colours(h.F, fp), 0, "its smile carried onto the head")
     draw(axs[3], key, h.F, colours(h.F, fp, 0.22), 30, "the same: eyeballs and teeth follow")
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "head_smile.png", dpi=70, facecolor="white")
-    plt.close(fig)
     err = np.linalg.norm(key - h.V - truth, axis=1)
     mag = np.linalg.norm(truth, axis=1)
     moved = mag > 0.05 * mag.max()
@@ -70,11 +63,7 @@ def main(argv=None):
                "error_over_mean_offset": float(err[moved].mean() / mag[moved].mean())}
     for name, ids in PIECE_GROUPS.items():
         figures[f"{name} mean error cm"] = float(err[np.isin(vp, ids)].mean())
-    write_outputs({out / "head_smile.json": (json.dumps(figures, indent=1) + "\n").encode()})
-    print(f"wrote {out / 'head_smile.png'} ({(out / 'head_smile.png').stat().st_size // 1024} KB)")
-    if a.docs:
-        shutil.copy(out / "head_smile.png", Path(a.docs) / "head_smile.png")
-        print(f"copied to {Path(a.docs) / 'head_smile.png'}")
+    publish(fig, figures, Path(a.out), "head_smile", a.docs)
 
 
 if __name__ == "__main__":

@@ -117,19 +117,24 @@ def main(argv=None):
     cb = fig.colorbar(plt.cm.ScalarMappable(norm=Normalize(0, cap), cmap=CMAP), ax=axs[:2], fraction=0.03,
                       pad=0.01, extend="max")
     cb.set_label(f"|mu| of the registered faces (0: angles kept), method {a.method}")
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "head_mu.png", dpi=70, facecolor="white")
-    plt.close(fig)
     figures = {name: {k: r.summary[k] for k in ("iterations", "mu_max", "mu_mean", "registered_faces",
                                                   "surface_folds", "landmark_error")}
                for name, r in (("smile", r1), ("sfm", r2))}
     figures["cap"] = cap
-    write_outputs({out / "head_mu.json": (json.dumps(figures, indent=1) + "\n").encode()})
-    print(f"wrote {out / 'head_mu.png'} ({(out / 'head_mu.png').stat().st_size // 1024} KB)")
-    if a.docs:
-        shutil.copy(out / "head_mu.png", Path(a.docs) / "head_mu.png")
-        print(f"copied to {Path(a.docs) / 'head_mu.png'}")
+    publish(fig, figures, Path(a.out), "head_mu", a.docs)
+
+
+def publish(fig, figures, out, name, docs=None):
+    """Writes ``fig`` as ``out/name.png`` and ``figures`` as ``out/name.json``; with
+    ``docs``, copies the picture into that folder too."""
+    out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / f"{name}.png", dpi=70, facecolor="white")
+    plt.close(fig)
+    write_outputs({out / f"{name}.json": (json.dumps(figures, indent=1) + "\n").encode()})
+    print(f"wrote {out / f'{name}.png'} ({(out / f'{name}.png').stat().st_size // 1024} KB)")
+    if docs:
+        shutil.copy(out / f"{name}.png", Path(docs) / f"{name}.png")
+        print(f"copied to {Path(docs) / f'{name}.png'}")
 
 
 if __name__ == "__main__":
