@@ -171,6 +171,19 @@ def test_a_landmark_moved_past_two_others_is_named_before_the_landmark_map(ict, 
     assert all(f"'{n}'" in msg for n in ("nose_tip", "mouth_right", "mouth_left")) and "remove one" in msg
     # the same check, on the disks, for a nose tip a third of the way down: turned, but not
     # as far as the limit
+    seen = _stop_at_the_landmark_map(monkeypatch, register_module)
+    a, b = p.target.V[p.landmarks_t["nose_tip"]], p.target.V[966]
+    near = int(np.argmin(np.linalg.norm(p.target.V - (a + 0.3 * (b - a)), axis=1)))
+    with pytest.raises(SolveError, match="^stopped"):
+        register_module.register(p.source.V, p.source.F, p.target.V, p.target.F, p.landmarks_s,
+                                 {**p.landmarks_t, "nose_tip": near}, workers=1)
+    _, depth = turned_triangles(*seen["pq"])
+    assert len(depth) and 0 < depth.max() < LANDMARK_TURN
+
+
+def _stop_at_the_landmark_map(monkeypatch, register_module):
+    """Replaces register's landmark map by one that records the landmarks in the source's
+    disk and their targets (``seen["pq"]``, complex) and stops with SolveError('stopped')."""
     seen = {}
 
     def stop(uv, F, b, targets, **kwargs):
@@ -179,13 +192,7 @@ def test_a_landmark_moved_past_two_others_is_named_before_the_landmark_map(ict, 
         yield
 
     monkeypatch.setattr(register_module, "iter_landmark_map", stop)
-    a, b = p.target.V[p.landmarks_t["nose_tip"]], p.target.V[966]
-    near = int(np.argmin(np.linalg.norm(p.target.V - (a + 0.3 * (b - a)), axis=1)))
-    with pytest.raises(SolveError, match="^stopped"):
-        register_module.register(p.source.V, p.source.F, p.target.V, p.target.F, p.landmarks_s,
-                                 {**p.landmarks_t, "nose_tip": near}, workers=1)
-    _, depth = turned_triangles(*seen["pq"])
-    assert len(depth) and 0 < depth.max() < LANDMARK_TURN
+    return seen
 
 
 def _ibug68(ict_pair_files=("ict/ict_neutral_face.obj", "ict/ict_random01_seed2024.obj")):
@@ -208,14 +215,7 @@ def test_dense_sets_turn_no_fat_triangle_and_a_swapped_neighbour_is_named(monkey
     from solver.tolerances import LANDMARK_TURN_SHAPE
 
     s, t, L = _ibug68()
-    seen = {}
-
-    def stop(uv, F, b, targets, **kwargs):
-        seen["pq"] = (landmark_positions(b, uv, F) @ np.array([1, 1j]), np.asarray(targets) @ np.array([1, 1j]))
-        raise SolveError("stopped")
-        yield
-
-    monkeypatch.setattr(register_module, "iter_landmark_map", stop)
+    seen = _stop_at_the_landmark_map(monkeypatch, register_module)
     with pytest.raises(SolveError, match="^stopped"):
         register_module.register(s.V, s.F, t.V, t.F, L, L, workers=1)
     T, _ = turned_triangles(*seen["pq"])
