@@ -139,8 +139,8 @@ class LinearBeltramiSolver:
             x0 = None
             if guess is not None:
                 g = np.r_[guess[:, 0], guess[:, 1]] - c
-                x0 = _restrict(Pm, g)
-            x, its = _pcg(M, rhs, pre[1].solve, x0, rtol=self.rtol, maxiter=self.max_cg)
+                x0 = restrict(Pm, g)
+            x, its = pcg(M, rhs, pre[1].solve, x0, rtol=self.rtol, maxiter=self.max_cg)
             self.cg_iterations += its
             if its < self.max_cg:
                 self._make_current(pre)
@@ -317,15 +317,19 @@ class LinearBeltramiSolver:
         return w, move
 
 
-def _restrict(Pm, g):
-    # Least-squares coordinates of g in the range of Pm (each column of Pm touches the
-    # rows of one vertex: a free u, a free v, or a sliding vertex's two rows).
+def restrict(Pm, g):
+    """Least-squares coordinates of ``g`` in the range of ``Pm`` (each column of ``Pm``
+    touches the rows of one vertex: a free u, a free v, or a sliding vertex's two rows):
+    a map (its stacked u, v less the constant part) as the system's reduced unknowns."""
     num = Pm.T @ g
     den = np.asarray(Pm.multiply(Pm).sum(axis=0)).ravel()
     return num / den
 
 
-def _pcg(A, b, prec, x0, rtol, maxiter):
+def pcg(A, b, prec, x0, rtol, maxiter):
+    """Conjugate gradients for the SPD ``A`` from ``x0`` (None: zero), preconditioned by
+    ``prec(r)``, until the residual is at most ``rtol`` of ``b``'s norm: ``(x, steps
+    taken)``, ``maxiter`` when it did not get there."""
     x = np.zeros_like(b) if x0 is None else x0.copy()
     r = b - A @ x
     nb = np.linalg.norm(b)

@@ -26,7 +26,7 @@ from .beltrami_coefficient import beltrami_coefficient, fold_free, signed_areas
 from .boundary_loop import boundary_loop
 from .errors import SolveError
 from .landmark_map import CG_RTOL, SLIDE_ROUNDS, LandmarkConstraints, LandmarkMap, iter_landmark_map
-from .linear_beltrami_solver import LinearBeltramiSolver
+from .linear_beltrami_solver import LinearBeltramiSolver, pcg, restrict
 from .locate_points import PointLocator
 
 #: Meshes of more faces than this are solved on a coarse mesh (the 18.6K-face ICT pair is not).
@@ -269,33 +269,11 @@ class SmoothingSolver(LinearBeltramiSolver):
     def _solve_system(self, M, rhs, key, guess, Pm, c, xy):
         if self.exact or guess is None:
             return super()._solve_system(M, rhs, key, guess, Pm, c, xy)
-        # the guess's coordinates in the reduced unknowns (Pm's columns touch disjoint rows)
-        x0 = (Pm.T @ (np.r_[guess[:, 0], guess[:, 1]] - c)) / np.asarray(Pm.multiply(Pm).sum(axis=0)).ravel()
-        x, its = _jacobi_cg(M, rhs, x0, FINE_RTOL, FINE_CG_STEPS)
+        x0 = restrict(Pm, np.r_[guess[:, 0], guess[:, 1]] - c)  # the guess in the reduced unknowns
+        dinv = 1.0 / M.diagonal()
+        x, its = pcg(M, rhs, lambda r: dinv * r, x0, FINE_RTOL, FINE_CG_STEPS)
         self.cg_iterations += its
         if its >= FINE_CG_STEPS:
             return super()._solve_system(M, rhs, key, guess, Pm, c, xy)
         return x
 
-
-def _jacobi_cg(A, b, x, rtol, steps):
-    """Conjugate gradients for the SPD ``A`` from ``x``, preconditioned by the diagonal,
-    until the residual is at most ``rtol`` of ``b``'s norm: ``(x, steps taken)`` (``steps``
-    when it did not get there)."""
-    dinv = 1.0 / A.diagonal()
-    x = x.copy()
-    r = b - A @ x
-    goal = rtol * np.linalg.norm(b)
-    z = dinv * r
-    p, rz = z.copy(), r @ z
-    for k in range(steps):
-        if np.linalg.norm(r) <= goal:
-            return x, k
-        Ap = A @ p
-        alpha = rz / (p @ Ap)
-        x += alpha * p
-        r -= alpha * Ap
-        z = dinv * r
-        rz, rz_old = r @ z, rz
-        p = z + (rz / rz_old) * p
-    return x, steps if np.linalg.norm(r) > goal else steps - 1
