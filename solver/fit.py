@@ -532,7 +532,7 @@ class FitSolver:
         idx = layer.idx
         U, spread_U, F_loc, inc_loc = local
         P = base[U] + spread_U @ D
-        nv = _unit(inc_loc @ np.cross(P[F_loc[:, 1]] - P[F_loc[:, 0]], P[F_loc[:, 2]] - P[F_loc[:, 0]]))
+        nv = _vertex_normals(P, F_loc, inc_loc)
         if layer.normals_avg is not None:
             nv = _unit(layer.normals_avg @ nv)
         v = base[idx] + D
