@@ -37,6 +37,7 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph  # noqa: F401 (sp.csgraph)
 
 from .landmarks import landmark_positions
+from .raster_locator import face_adjacency
 from .unmatched import UNMATCHED_DISTANCE, similarity
 
 #: A side whose isoperimetric ratio (outer loop length^2 / (4 pi area)) is below this
@@ -196,17 +197,10 @@ def enclosed_filled(F, keep):
     m = len(F)
     if not out.any() or out.all():
         return ~out
-    edges = np.sort(F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    key = edges[:, 0] * (int(F.max()) + 1) + edges[:, 1]
-    order = np.argsort(key, kind="stable")
-    k = key[order]
-    same = np.flatnonzero(k[1:] == k[:-1])
-    a, c = order[same] // 3, order[same + 1] // 3  # the two faces at each interior edge
-    single = np.ones(len(k), dtype=bool)
-    single[same] = single[same + 1] = False
-    rim = np.zeros(m, dtype=bool)
-    rim[order[single] // 3] = True  # faces on the boundary of (V, F)
-    both = out[a] & out[c]
+    adj = face_adjacency(F)  # the face across each edge, -1 on the boundary of (V, F)
+    rim = (adj < 0).any(axis=1)
+    a, c = np.repeat(np.arange(m), 3), adj.ravel()
+    both = (c >= 0) & out[a] & out[np.maximum(c, 0)]
     A = sp.coo_matrix((np.ones(int(both.sum())), (a[both], c[both])), shape=(m, m))
     _, label = sp.csgraph.connected_components(A, directed=False)
     filled = np.ones(m, dtype=bool)
