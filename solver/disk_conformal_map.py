@@ -69,6 +69,16 @@ _KAPPA = 3.0
 #: Rings of vertices around folded triangles re-solved with positive weights, tried in
 #: turn before the whole interior is.
 _REPAIR_RINGS = (4, 8, 16, 32)
+#: Relative residual of the whole-interior re-solve with clamped weights by conjugate
+#: gradients (the direct solve's to round-off), and its steps at most before it is factored.
+_WHOLE_RTOL = 1e-10
+_WHOLE_CG_STEPS = 200
+#: Rings of vertices around the folds whose edges get positive weights, tried in turn when
+#: the patches leave folds, the whole interior re-solved (:func:`_repair_locally`).
+_LOCAL_RINGS = (2, 4, 8, 16, 32)
+#: Relative residual of those re-solves, and their conjugate-gradient steps at most.
+_LOCAL_RTOL = 1e-6
+_LOCAL_CG_STEPS = 200
 #: Quasi-Newton steps after such a patch, whose start is further from conformal.
 _PATCHED_STEPS = 10
 #: L-BFGS memory (pairs) of both quasi-Newton loops.
@@ -143,7 +153,7 @@ def disk_conformal_map(V, F):
     w = np.empty(n, dtype=np.complex128)
     w[loop] = _unit(theta)
     w[inner] = w_in
-    w, patched = _unfold(w, F, cot, inner, loop, is_b, lu)
+    w, patched = _unfold(w, F, cot, inner, loop, is_b, lu, (L_ii, L_ib, L_bi, L_bb))
     steps = _PATCHED_STEPS if patched else _BELTRAMI_STEPS
     w = _beltrami_least_squares(w, Z, F, cot, rank, inner, steps, lu)
     uv = np.c_[w.real, w.imag]
@@ -248,8 +258,8 @@ def _blocks(K, inner, loop):
     return K_i[:, inner].tocsc(), K_i[:, loop].tocsr(), K_b[:, inner].tocsr(), K_b[:, loop].tocsr()
 
 
-def _unfold(w, F, cot, inner, loop, is_b, lu):
-    """The harmonic map ``w`` (n,) complex with its folds repaired; and whether by a patch.
+def _unfold(w, F, cot, inner, loop, is_b, lu, blocks):
+    """The harmonic map ``w`` (n,) complex with its folds repaired; and whether locally.
 
     Negative cotangent weights (non-Delaunay edges) can fold a harmonic map; positive
     weights cannot (Tutte / Floater, the boundary being a strictly convex polygon). The
@@ -258,8 +268,12 @@ def _unfold(w, F, cot, inner, loop, is_b, lu):
     The folds are few and local (ICT's face: 56 of 18.6K triangles, 298 of 298K), so
     the positive weights are first solved on a patch around them, the rest of the map
     held: a small system instead of a second factorisation of the whole one. A patch
-    that leaves folds grows around them too. ``lu`` is the factor of the interior block,
-    whose order the whole-interior fallback reuses.
+    that leaves folds grows around them too. Where every patch keeps folding at its seam
+    (the 1.2M-face ICT face: 24, 96, 104, 16 folds left at 4, 8, 16, 32 rings), the
+    weights near the folds are made positive and the whole interior is solved again
+    (:func:`_repair_locally`); then every weight (:func:`_whole_interior`). ``lu`` is the
+    factor of the interior block of the cotangent stiffness ``blocks`` (``K_ii, K_ib,
+    K_bi, K_bb`` of :func:`_stiffness_blocks`), which preconditions both re-solves.
     """
     n = len(w)
     patched = False
@@ -269,7 +283,7 @@ def _unfold(w, F, cot, inner, loop, is_b, lu):
             break
         c = cot if fallback == "clamped cotangent" else np.ones_like(cot)
         Lp = _stiffness(F, c, n, clamp=True)
-        seed = np.zeros(n, dtype=bool)
+        seed, start = np.zeros(n, dtype=bool), folded
         for rings in _REPAIR_RINGS:
             seed[F[folded].ravel()] = True
             patch = _patch_solve(w, F, Lp, is_b, seed, rings)
@@ -279,15 +293,113 @@ def _unfold(w, F, cot, inner, loop, is_b, lu):
             if not folded.any():
                 w, patched = patch, True
                 break
+        if folded.any() and fallback == "clamped cotangent":
+            local = _repair_locally(w, F, start, inner, loop, lu, blocks)
+            if local is not None:
+                w, patched = local, True
+                break
         if folded.any():
-            Lp_ii, Lp_ib, _, _ = _blocks(Lp, inner, loop)
-            w[inner] = lu.refactor(Lp_ii).solve(-(Lp_ib @ w[loop]))
+            w[inner] = _whole_interior(Lp, w, inner, loop, lu, fallback == "clamped cotangent")
     if not np.all(signed_areas(w, F) > 0):
         raise SolveError(
             f"harmonic start map folds {int(np.sum(signed_areas(w, F) <= 0))} of "
             f"{len(F)} triangles even with uniform positive weights (degenerate triangles?)"
         )
     return w, patched
+
+
+def _repair_locally(w, F, folded, inner, loop, lu, blocks):
+    """The harmonic map with positive weights on the edges near the ``folded`` (m,) bool
+    triangles, or None if no ring count of :data:`_LOCAL_RINGS` gives a fold-free map.
+
+    The stiffness then differs from the cotangent one in a few entries, so conjugate
+    gradients preconditioned by its factor ``lu``, started from ``w``, take a few steps
+    (1.2M-face ICT face: 5, where a patch solved with the rest held kept folding at its
+    seam). The clamp is :func:`_stiffness`'s, ``clamp=True``.
+    """
+    K_ii, K_ib, K_bi, K_bb = blocks
+    ni, nb = K_ii.shape[0], K_bb.shape[0]
+    off = [K_ii.data[K_ii.indices != np.repeat(np.arange(ni), np.diff(K_ii.indptr))],
+           K_ib.data, K_bi.data, K_bb.data[K_bb.indices != np.repeat(np.arange(nb), np.diff(K_bb.indptr))]]
+    floor = 1e-3 * np.mean(np.abs(np.concatenate(off)))
+    by_rank = np.concatenate([inner, loop])
+    x0, wb = _columns(w[inner]), w[loop]
+    seed = np.zeros(len(w), dtype=bool)
+    seed[F[folded].ravel()] = True
+    for rings in _LOCAL_RINGS:
+        near = seed.copy()
+        for _ in range(rings):
+            near[F[near[F].any(axis=1)].ravel()] = True
+        if near.sum() > 0.2 * len(w):
+            return None
+        near = near[by_rank]
+        D_ii = _clamp_change(K_ii, near[:ni], near[:ni], floor)
+        D_ib = _clamp_change(K_ib, near[:ni], near[ni:], floor)
+        change = np.asarray(D_ii.sum(axis=1)).ravel() + np.asarray(D_ib.sum(axis=1)).ravel()
+        A = (K_ii + D_ii - sp.diags(change)).tocsr()
+        x, _ = _block_pcg(A, _columns(-((K_ib + D_ib) @ wb)), x0.copy(), lu.solve, _LOCAL_RTOL, _LOCAL_CG_STEPS)
+        out = w.copy()
+        out[inner] = x[:, 0] + 1j * x[:, 1]
+        if np.all(signed_areas(out, F) > 0):
+            return out
+    return None
+
+
+def _clamp_change(K, near_r, near_c, floor):
+    """The change (sparse, K's shape) that raises to ``-floor`` every off-diagonal entry of
+    ``K`` above it whose row and column are both ``near`` (bool, rows / columns)."""
+    C = K.tocoo()
+    m = near_r[C.row] & near_c[C.col] & (C.data > -floor)
+    if K.shape[0] == K.shape[1]:
+        m &= C.row != C.col
+    return sp.csr_matrix((-floor - C.data[m], (C.row[m], C.col[m])), shape=K.shape)
+
+
+def _whole_interior(Lp, w, inner, loop, lu, close):
+    """The interior (ni,) complex of the harmonic map of weights ``Lp`` (n,n) with the
+    boundary of ``w`` held.
+
+    When ``close`` (the clamped cotangent weights: a quarter of the entries of the ICT
+    face's interior block change, yet its factor ``lu`` preconditions them well), by
+    conjugate gradients on ``lu`` from ``w`` (1.2M faces: 29 steps to a residual of 1e-10,
+    6 s against 12 s for factoring), else, or if they stall, by factoring ``Lp``'s block
+    in ``lu``'s order.
+    """
+    Lp_ii, Lp_ib, _, _ = _blocks(Lp, inner, loop)
+    b = -(Lp_ib @ w[loop])
+    if close:
+        x, done = _block_pcg(Lp_ii, _columns(b), _columns(w[inner]), lu.solve, _WHOLE_RTOL, _WHOLE_CG_STEPS)
+        if done:
+            return x[:, 0] + 1j * x[:, 1]
+    return lu.refactor(Lp_ii).solve(b)
+
+
+def _columns(z):
+    """(N,) complex as (N,2) real: the real and imaginary parts."""
+    return np.column_stack([z.real, z.imag])
+
+
+def _block_pcg(A, b, x, prec, rtol, maxiter):
+    """Conjugate gradients for the SPD ``A`` on every column of ``b`` (N,k) at once, from
+    ``x`` (N,k) (overwritten), preconditioned by ``prec``: ``(x, whether every column's
+    residual fell to ``rtol`` of its right-hand side's norm)`` within ``maxiter`` steps."""
+    r = b - A @ x
+    nb = np.maximum(np.linalg.norm(b, axis=0), np.finfo(float).tiny)
+    z = prec(r)
+    p = z.copy()
+    rz = np.sum(r * z, axis=0)
+    for _ in range(maxiter):
+        if np.all(np.linalg.norm(r, axis=0) <= rtol * nb):
+            return x, True
+        Ap = A @ p
+        alpha = rz / np.sum(p * Ap, axis=0)
+        x += alpha * p
+        r -= alpha * Ap
+        z = prec(r)
+        rz_new = np.sum(r * z, axis=0)
+        p = z + (rz_new / rz) * p
+        rz = rz_new
+    return x, bool(np.all(np.linalg.norm(r, axis=0) <= rtol * nb))
 
 
 def _patch_solve(w, F, Lp, is_b, seed, rings):

@@ -243,6 +243,47 @@ def test_patch_solve_is_harmonic_inside_and_holds_the_rest():
     assert _patch_solve(w, F, Lp, is_b, np.ones(n, dtype=bool), rings=1) is None  # too big
 
 
+def test_local_repair_unfolds_and_stays_harmonic_away_from_the_folds():
+    """The repair where patches keep folding (the 1.2M-face ICT face), tried on ICT's face:
+    the map is fold-free, keeps the boundary, and still solves the cotangent system at all
+    but a few interior vertices (those near the folds), where the whole-interior clamp
+    changes it at every vertex next to a negative weight. The clamped whole-interior
+    re-solve by conjugate gradients is the factored one's to round-off."""
+    require_data()
+    import importlib
+
+    dcm = importlib.import_module("solver.disk_conformal_map")
+    from solver.beltrami_coefficient import signed_areas
+    from solver.spd_factor import SPDFactor
+
+    m = shared_mesh("ict/ict_neutral_face.obj")
+    V, F, n = m.V, m.F, len(m.V)
+    loop = boundary_loop(F)
+    inner = np.setdiff1d(np.arange(n), loop)
+    Z, area = dcm._flat_triangles(V, F)
+    blocks = dcm._stiffness_blocks(F, dcm._cotangents(Z), dcm._rank(n, inner, loop), len(inner))
+    K_ii, K_ib = blocks[0], blocks[1]
+    lu = SPDFactor(K_ii)
+    mass = np.bincount(F.ravel(), np.repeat(area / 3.0, 3), minlength=n)
+    theta, w_in = dcm._boundary_newton(lu, K_ib, blocks[2], blocks[3], V, loop, mass[loop], mass[inner])
+    w = np.empty(n, dtype=np.complex128)
+    w[loop], w[inner] = np.exp(1j * theta), w_in
+    folded = signed_areas(w, F) <= 0
+    assert folded.sum() > 10  # the case: the harmonic map folds
+    out = dcm._repair_locally(w, F, folded, inner, loop, lu, blocks)
+    assert out is not None and np.all(signed_areas(out, F) > 0)
+    assert np.array_equal(out[loop], w[loop])
+    residual = np.abs(K_ii @ out[inner] + K_ib @ out[loop])
+    changed = residual > 1e-6 * np.abs(K_ii.diagonal()).max()
+    off = K_ii - sp.diags(K_ii.diagonal())
+    negative = np.asarray((off > 0).sum(axis=1)).ravel() > 0  # next to a negative weight
+    assert 0 < changed.sum() < 0.05 * len(inner) < negative.sum()
+    Lp = dcm._stiffness(F, dcm._cotangents(Z), n, clamp=True)
+    by_cg = dcm._whole_interior(Lp, w, inner, loop, lu, close=True)
+    factored = dcm._whole_interior(Lp, w, inner, loop, lu, close=False)
+    assert np.abs(by_cg - factored).max() < 1e-8
+
+
 def test_spikes_at_the_boundary_do_not_collapse_a_boundary_arc():
     """Random spikes near the boundary squeeze the conformal boundary arcs exponentially;
     two boundary vertices must never merge (a zero-area boundary triangle)."""
