@@ -62,6 +62,7 @@ class LinearBeltramiSolver:
         self._pre = None
         self._other = {}
         self._area = None
+        self._energy_of = None  # (mu, sliding, Q) of the last solve (_energy)
         self.rtol = float(rtol)
         self.max_cg = int(max_cg)
         self.factorizations = 0
@@ -199,17 +200,10 @@ class LinearBeltramiSolver:
         P = np.zeros((0, 2)) if slide_points is None else np.asarray(slide_points, dtype=np.float64)
         D = np.zeros((0, 2)) if slide_dirs is None else np.asarray(slide_dirs, dtype=np.float64)
         ties = None if ties is None else tuple(np.asarray(t) for t in ties)
-        K = self.stiffness(mu)
         n = self.n
         free = self._free_vertices(b, slide, ties)
         Pm, c = self._reduction(free, b, bc, slide, P, D, ties)
-        Q = sp.block_diag((K, K), format="csr")
-        if len(slide):
-            # Minimise the Beltrami energy E_mu(w) - 2 Area(w) rather than E_mu alone:
-            # with the boundary free to move, the area term cancels the resistance of
-            # E_mu to tangential motion (E_mu - 2 Area = 4 int |f_zbar - mu f_z|^2/(1-|mu|^2)
-            # vanishes on the exact solution), so sliding converges in a few rounds.
-            Q = Q - self._area_form()
+        Q = self._energy(mu, len(slide) > 0)
         pulled = np.zeros(2 * n)
         if pull is not None:
             pc, pt = np.asarray(pull[0], dtype=np.float64), np.asarray(pull[1], dtype=np.float64)
@@ -226,6 +220,25 @@ class LinearBeltramiSolver:
         if not np.all(np.isfinite(w)):
             raise SolveError("linear Beltrami system is singular (too few constraints?)")
         return np.column_stack([w[:n], w[n:]])
+
+    def _energy(self, mu, sliding):
+        """The quadratic form of the system in ``[u; v]`` (2n,2n): ``K(mu)`` on both blocks,
+        less the area form when the boundary slides. Kept for the last ``mu``: the rounds of
+        :meth:`solve_disk` and the fit's pulls solve for one coefficient many times."""
+        mu = np.asarray(mu, dtype=np.complex128)
+        last = self._energy_of
+        if last is not None and last[1] == sliding and np.array_equal(last[0], mu):
+            return last[2]
+        K = self.stiffness(mu)
+        Q = sp.block_diag((K, K), format="csr")
+        if sliding:
+            # Minimise the Beltrami energy E_mu(w) - 2 Area(w) rather than E_mu alone:
+            # with the boundary free to move, the area term cancels the resistance of
+            # E_mu to tangential motion (E_mu - 2 Area = 4 int |f_zbar - mu f_z|^2/(1-|mu|^2)
+            # vanishes on the exact solution), so sliding converges in a few rounds.
+            Q = Q - self._area_form()
+        self._energy_of = (mu.copy(), sliding, Q)
+        return Q
 
     def _free_vertices(self, b, slide, ties):
         """The vertices neither fixed, sliding nor tied, (f,) int64, in order; checks that
