@@ -19,6 +19,9 @@ The rest of the user's mesh follows it:
 fill, the nearest point of the target's own faces (their UVs and shape keys read there).
 """
 
+import itertools
+import math
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
@@ -28,6 +31,9 @@ from .closest_points import closest_point_barycentric
 #: Registered vertices within this many times (gap + piece radius) of a carried piece's
 #: centre fit its motion (gap: the piece's distance to the registered surface).
 NEAR = 1.5
+
+#: Assignments of pieces of one shape with at most this many candidates are tried one by one.
+_EXHAUSTIVE = 720
 
 #: How each source vertex is placed (``Registration.carried_by``): by the map itself ...
 REGISTERED = 0
@@ -236,10 +242,8 @@ def template_pieces(F_s, fp_s, pieces_s, F_t, fp_t, skip_t, X, V_t, reach):
         Vertex ids in corresponding order. Pieces of one shape are paired by the assignment
         of least total distance between centres (so two mirrored eyes cannot swap).
     """
-    from scipy.optimize import linear_sum_assignment
-
-    sig_s = {p: _signature(F_s, fp_s, p) for p in pieces_s}
-    sig_t = {p: _signature(F_t, fp_t, p) for p in np.unique(fp_t) if p != skip_t}
+    sig_s = _signatures(F_s, fp_s, pieces_s)
+    sig_t = _signatures(F_t, fp_t, [p for p in np.unique(fp_t) if p != skip_t])
     out = []
     for key in {k for k, _ in sig_s.values()} & {k for k, _ in sig_t.values()}:
         S = [p for p, (k, _) in sig_s.items() if k == key]
@@ -247,18 +251,48 @@ def template_pieces(F_s, fp_s, pieces_s, F_t, fp_t, skip_t, X, V_t, reach):
         cs = np.array([X[sig_s[p][1]].mean(axis=0) for p in S])
         ct = np.array([V_t[sig_t[p][1]].mean(axis=0) for p in T])
         D = np.linalg.norm(cs[:, None] - ct[None], axis=2)
-        for i, j in zip(*linear_sum_assignment(D)):
+        for i, j in zip(*_assignment(D)):
             if D[i, j] <= reach:
                 out.append((sig_s[S[i]][1], sig_t[T[j]][1]))
     return out
 
 
-def _signature(F, fp, p):
-    """A piece's mesh up to where its vertices are numbered: (key, its vertex ids)."""
-    Fp = F[fp == p]
-    ids, local = np.unique(Fp, return_inverse=True)
-    local = local.reshape(Fp.shape)
-    return (len(ids), len(Fp), hash(local.tobytes())), ids
+def _signatures(F, fp, pieces):
+    """Each piece's mesh up to where its vertices are numbered: piece -> (key, its vertex
+    ids). The faces of all pieces are sorted by piece once (in order within a piece)."""
+    order = np.argsort(fp, kind="stable")
+    cut = np.searchsorted(fp[order], np.asarray(pieces, dtype=np.int64), side="left")
+    end = np.searchsorted(fp[order], np.asarray(pieces, dtype=np.int64), side="right")
+    out = {}
+    for p, i, j in zip(pieces, cut, end):
+        Fp = F[order[i:j]]
+        ids, local = np.unique(Fp, return_inverse=True)
+        local = local.reshape(Fp.shape)
+        out[p] = (len(ids), len(Fp), hash(local.tobytes())), ids
+    return out
+
+
+def _assignment(D):
+    """Rows and columns (ascending rows) of the assignment of least total ``D`` (k,l): as
+    :func:`scipy.optimize.linear_sum_assignment`, tried exhaustively when there are few
+    (pieces of one shape come in ones, pairs and threes, and importing scipy.optimize
+    for them cost a third of the carry stage of the ICT head)."""
+    k, n = D.shape
+    if k > n:
+        cols, rows = _assignment(D.T)
+        order = np.argsort(rows)
+        return rows[order], cols[order]
+    if math.perm(n, k) > _EXHAUSTIVE:
+        from scipy.optimize import linear_sum_assignment
+
+        return linear_sum_assignment(D)
+    rows = np.arange(k)
+    best, best_cost = None, np.inf
+    for cols in itertools.permutations(range(n), k):
+        cost = D[rows, list(cols)].sum()
+        if cost < best_cost:
+            best, best_cost = cols, cost
+    return rows, np.array(best, dtype=np.int64)
 
 
 def closest_points(V, F, Q, k=1):

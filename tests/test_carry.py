@@ -94,3 +94,19 @@ def test_template_pieces_pair_mirrored_pieces_without_swapping():
     for ids_s, ids_t in pairs:
         assert np.allclose(V_s[ids_s], V_t[ids_t])    # right onto right, left onto left
     assert template_pieces(F_s, fp_s, [1, 2], F_t, fp_t, 0, X, V_t, reach=0.1) == []
+
+
+def test_assignment_of_few_pieces_is_the_least_total_one():
+    from scipy.optimize import linear_sum_assignment
+
+    from solver.carry import _assignment
+
+    rng = np.random.default_rng(3)
+    for k, n in [(1, 1), (1, 4), (2, 2), (3, 3), (2, 5), (4, 2), (3, 6), (9, 9)]:
+        for _ in range(5):
+            D = rng.random((k, n))
+            rows, cols = _assignment(D)
+            want_r, want_c = linear_sum_assignment(D)
+            assert len(rows) == min(k, n) and np.all(np.diff(rows) > 0)
+            assert len(set(cols.tolist())) == len(cols)
+            assert np.isclose(D[rows, cols].sum(), D[want_r, want_c].sum(), rtol=0, atol=1e-12)
