@@ -274,6 +274,9 @@ class RegisterJob(SteppedJob):
             self.warnings.append(
                 f"{folds} triangles of '{src.name}' fold over on the target (red in {MU_COLOR}, "
                 f"{FOLDED} on their faces): add a landmark near them, or refine the source there")
+        if s.get("collapsed_faces"):
+            self.warnings.append(f"{int(s['collapsed_faces'])} triangles of '{src.name}' collapse to "
+                                 "(near) zero area on the target, for example along its boundary")
         return dict(
             source=src.name, target=tgt.name, method=self.method, landmarks=len(self.names),
             landmark_error=float(s["landmark_error"]),

@@ -29,7 +29,7 @@ from .multilevel import iter_multilevel_landmark_map
 from .options import METHODS, UNMATCHED, WORKERS, check_choice  # (METHODS: cli, tests)
 from .run_generator import run_generator
 from .transfer import transfer_positions
-from .tolerances import LANDMARK_DISK
+from .tolerances import COLLAPSED_REL, LANDMARK_DISK
 from .unfold import relax_folds
 from .unmatched import hole_fans, unmatched_faces
 from .validate import coerce_mesh
@@ -148,14 +148,16 @@ class Registration(NamedTuple):
     folded : (m_s,) bool
         Registered source faces whose morphed triangle faces away from the target surface
         where it lands (folded over on the target; `mu` cannot show these); their count is
-        ``summary['surface_folds']``.
+        ``summary['surface_folds']``. A face collapsed to (near) zero area is not among them
+        (its normal is rounding noise): ``summary['collapsed_faces']`` counts those.
     summary : dict
         ``landmark_error`` (max distance between the registration's image of a source
         landmark and the target landmark, target units), ``landmark_error_relative`` (the same
         over the target's bounding box diagonal), ``landmark_error_disk`` (in the target
         disk), ``flipped_faces`` (source faces whose disk map has non-positive signed area),
         ``surface_folds`` (morphed faces facing away from the target surface
-        where they land; `mu` cannot show these, see above), ``unfold`` (``folds_before``: the
+        where they land; `mu` cannot show these, see above), ``collapsed_faces`` (morphed
+        faces of area below 1e-6 of the mean: not judged as folds), ``unfold`` (``folds_before``: the
         surface folds before the last stage, :func:`solver.unfold.relax_folds`, laid them
         along the target; ``vertices_moved``), ``mu_max``, ``mu_mean`` (of ``|mu|`` on the
         registered faces, weighted by their areas), ``disk_mu_max``, ``disk_mu_mean`` (of `f`,
@@ -413,6 +415,7 @@ def _whole_summary(summary, src, tgt, whole, chosen, V_s, F_s):
     summary["mu_max"] = float(amu.max()) if len(amu) else 0.0
     summary["mu_mean"] = area_weighted_mean(amu, V_s, F_s[reg]) if len(amu) else 0.0
     summary["surface_folds"] = int(np.count_nonzero(whole.folded))
+    summary["collapsed_faces"] = int(np.count_nonzero(collapsed(F_s[reg], whole.positions)))
     summary["registered_faces"] = int(np.count_nonzero(reg))
     summary["landed_in_fill"] = whole.report["landed_in_fill"]
     summary["unfold"]["freed_ears"] = whole.report["folded_ears"]
@@ -426,6 +429,9 @@ def _whole_summary(summary, src, tgt, whole, chosen, V_s, F_s):
     if summary["surface_folds"]:
         warnings.append(f"{summary['surface_folds']} registered faces fold over on the target "
                         "surface (the map between the disks is fold-free; see folded)")
+    if summary["collapsed_faces"]:
+        warnings.append(f"{summary['collapsed_faces']} registered faces collapse to (near) zero area "
+                        "on the target surface (for example along its boundary)")
     if whole.report["landed_in_fill"]:
         warnings.append(f"{whole.report['landed_in_fill']} source vertices land in a fill of a "
                         "target opening: on the fill, with the UV of the closest target face")
@@ -764,7 +770,17 @@ def _after_unfold(disk, F_s, relaxed):
     if relaxed.moved.any():
         disk = disk._replace(disk_map=relaxed.disk_map,
                              disk_mu=beltrami_coefficient(disk.source_disk, F_s, relaxed.disk_map))
-    return disk, relaxed.face, relaxed.bary, relaxed.positions, relaxed.folded
+    return disk, relaxed.face, relaxed.bary, relaxed.positions, relaxed.folded & ~collapsed(F_s, relaxed.positions)
+
+
+def collapsed(F_s, positions):
+    """Morphed triangles of (near) zero area: (m_s,) bool, area below
+    :data:`~solver.tolerances.COLLAPSED_REL` of the mean morphed area. Their normal is
+    rounding noise, so they are neither folded nor not: ``summary['collapsed_faces']``
+    counts them (for example triangles laid along the target's boundary)."""
+    T = positions[F_s]
+    area = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    return area < COLLAPSED_REL * area.mean()
 
 
 def _validated(V, F, which):

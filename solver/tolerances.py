@@ -22,6 +22,9 @@ SNAP_REL = 1e-9
 #: A face whose area is below this fraction of the squared bounding-box diagonal has zero
 #: area (float64 round-off on coordinates of that size is ~1e-16).
 ZERO_AREA_REL = 1e-14
+#: A morphed triangle whose area is below this fraction of the mean morphed area has
+#: collapsed: its normal is rounding noise, so it is counted apart from the surface folds.
+COLLAPSED_REL = 1e-6
 #: Two landmarks, or two targets, in the disk closer than this are the same point.
 DISTINCT = 1e-12
 #: A disk map's boundary goes once around the circle: its angle steps sum to `2 pi`

@@ -234,6 +234,25 @@ def test_surface_folds_mark_exactly_the_faces_folded_over():
     assert turned.any() and np.array_equal(folded, turned)
 
 
+def test_a_collapsed_face_is_counted_apart_from_the_folds():
+    """A triangle morphed to a segment has no facing: it is among the collapsed faces and
+    not among the folded ones, while a triangle truly turned over stays folded."""
+    from solver.register import _after_unfold, collapsed
+    from solver.unfold import Relaxed
+
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [2, 0, 0], [2, 1, 0]], dtype=float)
+    F = np.array([[0, 1, 2], [1, 3, 2], [1, 4, 3], [4, 5, 3]])
+    P = V.copy()
+    P[3] = [0.5, 0.5, 1e-13]                 # face 1 collapses onto the segment 1-2 (noise facing)
+    P[5] = [1.5, -1.0, 0.0]                  # face 3 turns over
+    assert np.array_equal(collapsed(F, P), [False, True, False, False])
+    relaxed = Relaxed._make([None] * len(Relaxed._fields))._replace(
+        moved=np.zeros(len(V), bool), face=None, bary=None, positions=P,
+        folded=np.array([False, True, False, True]))
+    folded = _after_unfold(None, F, relaxed)[-1]
+    assert np.array_equal(folded, [False, False, False, True])
+
+
 def test_iter_register_returns_the_registration():
     from solver.register import Progress, Registration, iter_register
 
