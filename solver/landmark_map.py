@@ -18,11 +18,11 @@ from .beltrami_coefficient import (affine_coefficients, beltrami_coefficient, fo
 from .blas_threads import single_blas_thread
 from .boundary_loop import boundary_loop
 from .convex_step import DualRows, check_weights, harmonic_step, teichmuller_dual, teichmuller_step
-from .errors import LandmarkError, SolveError
+from .errors import LandmarkError, OptionError, SolveError
 from .landmarks import FacePoint, validate_landmark_list
 from .linear_beltrami_solver import LinearBeltramiSolver
 from .moebius import fit_disk_moebius
-from .options import LANDMARK_METHODS as METHODS  # the extremal map, and the least harmonic energy
+from .options import LANDMARK_METHODS as METHODS, check_choice  # the extremal map, and the least harmonic energy
 from .quadratic_differentials import quadratic_differential_rows
 from .run_generator import run_generator
 from .tolerances import BARY_CORNER, DISTINCT
@@ -313,10 +313,9 @@ class LandmarkMapSolver:
     """
 
     def __init__(self, uv, F, b, bc, method="teichmuller", *, convex="dual", bound=0.9, weights=None):
-        if method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        check_choice("method", method, METHODS)
         if weights is not None and method != "teichmuller":
-            raise ValueError("weights apply to the teichmuller method only")
+            raise OptionError(f"weights apply to the teichmuller method only; got method {method!r}")
         self.method, self.convex, self.bound = method, convex, bound
         self.weights = check_weights(weights, len(F))
         self.seconds = {"align": 0.0, "rows": 0.0, "convex": 0.0, "beltrami": 0.0}

@@ -9,7 +9,7 @@ from scipy.special import ellipk
 from disk_meshes import planar_disk
 from solver.beltrami_coefficient import beltrami_coefficient
 from solver.boundary_loop import boundary_loop
-from solver.errors import LandmarkError
+from solver.errors import LandmarkError, OptionError
 from solver.landmark_map import LandmarkMapSolver, LandmarkMapState, iter_landmark_map, landmark_map
 from solver.moebius import DiskMoebius
 from tolerances import (CIRCLE, CONSTANT_SHARE, CONSTANT_SPREAD, CONVEX_AGREE, EXTREMAL_MEDIAN, FLOAT,
@@ -177,8 +177,10 @@ def test_weighted_map_lets_heavy_faces_take_the_distortion():
     light = ~heavy & _away(F, len(uv), b)
     assert np.median(np.abs(weighted.mu)[light]) < 0.9 * np.median(np.abs(plain.mu)[light])
     assert np.median(np.abs(weighted.mu)[heavy]) > np.median(np.abs(plain.mu)[heavy])
-    with pytest.raises(ValueError, match="teichmuller"):
+    with pytest.raises(OptionError, match="teichmuller"):
         landmark_map(uv, F, b, _pts(Q7[:5]), method="harmonic", weights=np.ones(len(F)))
+    with pytest.raises(OptionError, match="'teichmuller', 'harmonic'; got 'fit'"):
+        landmark_map(uv, F, b, _pts(Q7[:5]), method="fit")
 
 
 def test_harmonic_map_has_less_energy_than_the_extremal_one(disk8k):
