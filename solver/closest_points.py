@@ -69,20 +69,24 @@ class ClosestPoints:
     ----------
     V : (n,3) float64
     F : (m,3) int64
+        All of the mesh's faces, or some of them (then only their vertices are searched).
     k : int
         Nearest vertices whose faces are tried.
     """
 
     def __init__(self, V, F, k=2):
-        from scipy.spatial import cKDTree  # slow to import; only the fit needs it
+        from scipy.spatial import cKDTree  # slow to import; only the fit and the carry need it
 
         self.V = np.asarray(V, dtype=np.float64)
         self.F = np.asarray(F, dtype=np.int64)
         if self.V.ndim != 2 or self.V.shape[1] != 3 or self.F.ndim != 2 or self.F.shape[1] != 3:
             raise MeshError(f"need V (n,3) and F (m,3), got shapes {self.V.shape} and {self.F.shape}")
-        self.k = int(k)
-        self.tree = cKDTree(self.V)
         corners = self.F.ravel()
+        # the tree holds the vertices of F only (F may be some of a mesh's faces)
+        used = np.unique(corners)
+        self._used = None if len(used) == len(self.V) else used
+        self.k = min(int(k), len(used))
+        self.tree = cKDTree(self.V if self._used is None else self.V[used])
         order = np.argsort(corners, kind="stable")
         self._vf = order // 3
         self._start = np.searchsorted(corners[order], np.arange(len(self.V) + 1))
@@ -101,8 +105,12 @@ class ClosestPoints:
         dist : (q,) float64
         """
         Q = np.asarray(Q, dtype=np.float64)
+        if len(Q) == 0:
+            return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
         _, near = self.tree.query(Q, k=self.k)
         near = np.asarray(near).reshape(len(Q), -1).ravel()
+        if self._used is not None:
+            near = self._used[near]
         count = self._start[near + 1] - self._start[near]
         owner = np.repeat(np.repeat(np.arange(len(Q)), self.k), count)
         offset = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)

@@ -24,7 +24,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import carry
-from .carry import closest_points, harmonic_carry, piece_carry, template_pieces, weighted_similarity
+from .carry import harmonic_carry, piece_carry, template_pieces, weighted_similarity
+from .closest_points import ClosestPoints
 from .pieces import mesh_pieces
 from .transfer import transfer_corner_uvs
 
@@ -207,7 +208,7 @@ def _target_points(tgt, V_t, F_t, fp_t, X, rows, reg_v, disk, known, reached, pa
     for ids, faces in ((reg_v[~ok], np.unique(tgt.face[tgt.face >= 0])),
                        (np.flatnonzero(reached & ~known), np.flatnonzero(fp_t == tgt.piece))):
         if len(ids):
-            f, b, _ = closest_points(V_t, F_t[faces], X[ids])
+            f, b, _ = ClosestPoints(V_t, F_t[faces], k=1).query(X[ids])
             tface[ids], tbary[ids] = faces[f], b
     done = np.zeros(n_s, dtype=bool)
     if pairs:

@@ -2,9 +2,11 @@
 similarity, pieces of one template), and the closest points that give it UVs."""
 
 import numpy as np
+import pytest
 
 from helpers import disk_mesh, sphere_mesh
-from solver.carry import closest_points, harmonic_carry, piece_carry, template_pieces
+from solver.carry import harmonic_carry, piece_carry, template_pieces
+from solver.closest_points import ClosestPoints
 from solver.pieces import mesh_pieces
 
 
@@ -60,11 +62,18 @@ def test_a_piece_follows_the_surface_near_it_not_the_far_one():
     assert np.abs(X[len(Vs):] - Ve).max() < 0.05
 
 
-def test_closest_points_match_brute_force_near_the_surface():
+@pytest.mark.parametrize("some", [False, True])
+def test_closest_points_match_brute_force_near_the_surface(some):
+    """On the whole mesh, and on some of its faces (as the carry asks: the vertices of the
+    other faces are never candidates)."""
     V, F = disk_mesh(8, z=lambda x, y: 0.3 * np.sin(2 * x) * y, jitter=0.2, seed=1)
+    if some:
+        F = F[V[F].mean(axis=1)[:, 0] > 0]
     rng = np.random.default_rng(0)
-    Q = V[rng.integers(len(V), size=300)] + rng.normal(0, 0.02, (300, 3))
-    face, bary, dist = closest_points(V, F, Q)
+    near = np.unique(F)
+    Q = V[near[rng.integers(len(near), size=300)]] + rng.normal(0, 0.02, (300, 3))
+    face, bary, dist = ClosestPoints(V, F, k=1).query(Q)
+    assert len(face) == len(Q)
     P = np.einsum("ij,ijk->ik", bary, V[F[face]])
     assert np.allclose(np.linalg.norm(P - Q, axis=1), dist)
     from solver.closest_points import closest_point_barycentric
@@ -73,6 +82,12 @@ def test_closest_points_match_brute_force_near_the_surface():
     best = np.array([np.min(np.linalg.norm(np.einsum("ij,ijk->ik", closest_point_barycentric(q, T[:, 0], T[:, 1], T[:, 2]),
                                                       T) - q, axis=1)) for q in Q])
     assert np.allclose(dist, best, atol=1e-12)
+    if some:  # points nearest a vertex of the other faces still get a point of these faces
+        away = np.setdiff1d(np.arange(len(V)), near)
+        face, bary, dist = ClosestPoints(V, F, k=1).query(V[away])
+        assert len(face) == len(away)
+        nearest = np.linalg.norm(V[away][:, None] - V[near][None], axis=2).min(axis=1)
+        assert np.all(dist <= nearest + 1e-12)
 
 
 def test_template_pieces_pair_mirrored_pieces_without_swapping():

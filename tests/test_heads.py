@@ -27,14 +27,14 @@ def mesh(rel):
 
 def baseline(V_s, lm_s, V_t, F_t, lm_t):
     """The closest-point baseline: a similarity fit on the landmarks, then the closest point."""
-    from solver.carry import closest_points
+    from solver.closest_points import ClosestPoints
     from solver.unmatched import similarity
 
     names = list(lm_s)
     s, R, t = similarity(V_s[[lm_s[k] for k in names]], V_t[[lm_t[k] for k in names]])
     X = s * V_s @ R.T + t
     # exact enough: the closest point among the faces at the 4 nearest vertices
-    face, bary, _ = closest_points(V_t, F_t, X, k=4)
+    face, bary, _ = ClosestPoints(V_t, F_t, k=4).query(X)
     return np.einsum("ij,ijk->ik", bary, V_t[F_t[face]])
 
 
