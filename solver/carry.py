@@ -15,8 +15,9 @@ The rest of the user's mesh follows it:
   by vertex, by the best similarity (:func:`template_pieces`): the source's teeth land on
   the target's teeth, which the surface near them (the lips) does not say.
 
-:func:`closest_points` finds, for carried vertices and for registered ones that land in a
-fill, the nearest point of the target's own faces (their UVs and shape keys read there).
+:class:`solver.closest_points.ClosestPoints` finds, for carried vertices and for registered
+ones that land in a fill, the nearest point of the target's own faces (their UVs and shape
+keys read there).
 """
 
 import itertools
@@ -26,7 +27,6 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from .closest_points import closest_point_barycentric
 
 #: Registered vertices within this many times (gap + piece radius) of a carried piece's
 #: centre fit its motion (gap: the piece's distance to the registered surface).
@@ -257,6 +257,7 @@ def template_pieces(F_s, fp_s, pieces_s, F_t, fp_t, skip_t, X, V_t, reach):
     return out
 
 
+<<<<<<< HEAD
 def _signatures(F, fp, pieces):
     """Each piece's mesh up to where its vertices are numbered: piece -> (key, its vertex
     ids). The faces of all pieces are sorted by piece once (in order within a piece)."""
@@ -341,3 +342,11 @@ def _faces_at(F, n, verts, width):
     out = order[np.minimum(pick, len(order) - 1)] // 3
     out[count == 0] = 0
     return out
+=======
+def _signature(F, fp, p):
+    """A piece's mesh up to where its vertices are numbered: (key, its vertex ids)."""
+    Fp = F[fp == p]
+    ids, local = np.unique(Fp, return_inverse=True)
+    local = local.reshape(Fp.shape)
+    return (len(ids), len(Fp), hash(local.tobytes())), ids
+>>>>>>> main
