@@ -257,7 +257,6 @@ def template_pieces(F_s, fp_s, pieces_s, F_t, fp_t, skip_t, X, V_t, reach):
     return out
 
 
-<<<<<<< HEAD
 def _signatures(F, fp, pieces):
     """Each piece's mesh up to where its vertices are numbered: piece -> (key, its vertex
     ids). The faces of all pieces are sorted by piece once (in order within a piece)."""
@@ -294,59 +293,3 @@ def _assignment(D):
         if cost < best_cost:
             best, best_cost = cols, cost
     return rows, np.array(best, dtype=np.int64)
-
-
-def closest_points(V, F, Q, k=1):
-    """The closest point of the triangle mesh (V, F) to every query point.
-
-    Candidates are the faces (up to 8 each) at the ``k`` nearest vertices of ``F``: exact
-    for meshes whose faces are small against the distances asked (as here: points on or
-    near the surface, whose UVs and shape keys are read there).
-
-    Returns
-    -------
-    face : (q,) int64
-    bary : (q,3) float64
-    dist : (q,) float64
-    """
-    from scipy.spatial import cKDTree
-
-    Q = np.asarray(Q, dtype=np.float64)
-    if len(Q) == 0:
-        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0)
-    used = np.unique(F)
-    k = min(k, len(used))
-    _, nv = cKDTree(V[used], balanced_tree=False, compact_nodes=False).query(Q, k=k)
-    nv = used[np.asarray(nv).reshape(len(Q), k)]
-    cand = np.concatenate([_faces_at(F, len(V), nv[:, i], 8) for i in range(k)], axis=1)
-    width = cand.shape[1]
-    f = cand.ravel()
-    A, B, C = V[F[f, 0]], V[F[f, 1]], V[F[f, 2]]
-    q = np.repeat(Q, width, axis=0)
-    bary = closest_point_barycentric(q, A, B, C)
-    P = bary[:, :1] * A + bary[:, 1:2] * B + bary[:, 2:] * C
-    d2 = ((P - q) ** 2).sum(axis=1).reshape(len(Q), width)
-    best = np.argmin(d2, axis=1)
-    pick = np.arange(len(Q)) * width + best
-    return f[pick], bary[pick], np.sqrt(d2[np.arange(len(Q)), best])
-
-
-def _faces_at(F, n, verts, width):
-    """(len(verts), width) faces at each vertex (a vertex's faces repeated to fill its row;
-    face 0 for a vertex in no face)."""
-    corners = F.ravel()
-    order = np.argsort(corners, kind="stable")
-    start = np.searchsorted(corners[order], np.arange(n + 1))
-    count = (start[1:] - start[:-1])[verts]
-    pick = start[verts][:, None] + np.arange(width)[None, :] % np.maximum(count, 1)[:, None]
-    out = order[np.minimum(pick, len(order) - 1)] // 3
-    out[count == 0] = 0
-    return out
-=======
-def _signature(F, fp, p):
-    """A piece's mesh up to where its vertices are numbered: (key, its vertex ids)."""
-    Fp = F[fp == p]
-    ids, local = np.unique(Fp, return_inverse=True)
-    local = local.reshape(Fp.shape)
-    return (len(ids), len(Fp), hash(local.tobytes())), ids
->>>>>>> main
