@@ -200,3 +200,31 @@ def test_register_reports_the_fit_as_its_own_stage():
     fr = [p.fraction for p in states]
     assert all(0 <= f <= 1 for f in fr) and all(b >= a for a, b in zip(fr, fr[1:]))
     assert any(p.iteration for p in states if p.stage == "fit")
+
+
+def test_folds_near_some_faces_are_those_the_full_count_finds_there():
+    from solver.fit import WATCH_RINGS
+
+    V_s, V_t, F, L = bumpy_pair(faces=800)
+    teich = register(V_s, F, V_t, F, L, L, method="teichmuller")
+    b = [L[k] for k in teich.landmark_names]
+    solver = FitSolver(V_s, F, V_t, F, teich.source_disk, teich.target_disk, b, b, teich.disk_map)
+    rng = np.random.default_rng(5)
+    inner = np.ones(len(V_s), bool)
+    inner[boundary_loop(F)] = False
+    hint = solver._located.copy()
+    counted = 0
+    for scale in (0.02, 0.05, 0.1):
+        w = teich.disk_map.copy()
+        w[inner] += scale * rng.standard_normal((int(inner.sum()), 2))  # folds, in the disk and on the surface
+        start = solver._located.copy()
+        folds = solver._surface_folds(w, hint)[0]
+        for k in (1, 5, 40):
+            faces = np.zeros(len(F), bool)
+            faces[rng.choice(len(F), k, replace=False)] = True
+            solver._located = start.copy()
+            near = solver._folds_near(w, hint, faces)
+            assert near == int(folds[solver._grow(faces, WATCH_RINGS)].sum())
+            assert near <= int(folds.sum())
+            counted += near
+    assert counted > 0  # the maps do fold where it looked
