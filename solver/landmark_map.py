@@ -26,6 +26,7 @@ from .options import LANDMARK_METHODS as METHODS  # the extremal map, and the le
 from .quadratic_differentials import quadratic_differential_rows
 from .run_generator import run_generator
 from .tolerances import BARY_CORNER, DISTINCT
+from .unmatched import HUB_VALENCE
 from .validate import coerce_mesh
 
 
@@ -62,6 +63,16 @@ RAISE_AFTER = 3
 #: triangle at |mu| = 0.95 is 39 times longer than wide, and every stage's warp and damped
 #: step folded such ones: the 50 ibug points ICT and SFM share).
 ALLOWANCE_CAP = 0.8
+
+#: The same for the triangles of a hole fan (a hub of valence above ``HUB_VALENCE``): their
+#: angles at the hub are a few degrees, so their rim edges dominate the Beltrami system
+#: there, and at 0.8 the extremal step folded the matched triangles along the rim (ICT's
+#: mouth fan, 1 to 3.5 degrees at the hub, under the 50 ibug points ICT and SFM share: no
+#: full step passed, the largest fold-free damping was 0.6 to 0.7, and the last stage took
+#: 29 rounds at 0.5; at 0.7 full steps from its eighth round, 19 in all; lower caps take
+#: full steps sooner but move the distortion onto the matched faces: 0.6 raised the 7
+#: landmarks' ICT-onto-SFM max |mu| by 1.9%, 0.7 left it bit-identical).
+FAN_CAP = 0.7
 
 #: With per-triangle weights, a step's |mu| is capped here (a triangle of large weight
 #: could otherwise be asked for |mu| >= 1, a fold).
@@ -335,8 +346,10 @@ class LandmarkMapSolver:
             self.lbs = LinearBeltramiSolver(self.uv, self.F, rtol=CG_RTOL)
             self.area = signed_areas(self.uv, self.F)
             self.Z = triangle_coordinates(self.uv, self.F)  # for every f_z, f_zbar below
+        self._on_bnd = None  # (m,) faces with a boundary vertex, once a step folds
         self._lam = None  # the dual multipliers of the last extremal step
         self._rows = None  # the dual's rows, split and weighted once (DualRows)
+        self._cap = None  # ALLOWANCE_CAP per triangle, FAN_CAP in hole fans
         self._allowance = self.weights  # the weights, lowered where they ask for |mu| > ALLOWANCE_CAP
         self.smoothing = FINAL_SMOOTHING  # of the extremal dual (staging sets it per stage)
         self._damping, self._kept = 1.0, 0  # the damping the next round starts from (round)
@@ -391,10 +404,13 @@ class LandmarkMapSolver:
 
     def _lower_allowance(self, nu):
         """Lower the allowance of the triangles that the weighted step asks for more than
-        ``ALLOWANCE_CAP``, to what takes them to it at this step's optimum (docs/math.md
-        section 9); the next step solves with it (new rows when it changed)."""
+        ``ALLOWANCE_CAP`` (``FAN_CAP`` in hole fans), to what takes them to it at this step's
+        optimum (docs/math.md section 9); the next step solves with it (new rows when it changed)."""
         k = float((np.abs(nu) / self._allowance).max())
-        allow = np.minimum(self.weights, np.maximum(ALLOWANCE_CAP / max(k, 1e-300), 1.0))
+        if self._cap is None:
+            hub = np.bincount(self.F.ravel(), minlength=len(self.uv)) > HUB_VALENCE
+            self._cap = np.where(hub[self.F].any(axis=1), FAN_CAP, ALLOWANCE_CAP)
+        allow = np.minimum(self.weights, np.maximum(self._cap / max(k, 1e-300), 1.0))
         if np.max(np.abs(allow - self._allowance) / self._allowance) > 0.01:
             self._allowance = allow
             self._rows = None
@@ -410,13 +426,25 @@ class LandmarkMapSolver:
         # along its tangent in by about d^2 / 2, which can fold a thin boundary triangle
         # though the solve did not (freed faces at the boundary slide it ten edges at
         # once). Sliding on from there moves it far less, and undoes such folds.
+        # (Sliding cannot undo folds that touch no boundary triangle: a step too long.)
         for _ in range(SLIDE_ROUNDS - 1):
-            if ok:
+            if ok or self._inner_fold(w_new):
                 break
             w_new, _ = self.lbs.slide_step(nu, b_, bc_, w_new, self.bnd, ties=ties)
             ok = self.fold_free(w_new)
         self.seconds["beltrami"] += time.perf_counter() - t0
         return w_new, ok
+
+    def _inner_fold(self, w):
+        """Whether the map ``w`` folds triangles, none with a boundary vertex."""
+        bad = ~(signed_areas(w, self.F) > 0)
+        if not bad.any():
+            return False
+        if self._on_bnd is None:
+            v = np.zeros(len(self.uv), dtype=bool)
+            v[self.bnd] = True
+            self._on_bnd = v[self.F].any(axis=1)
+        return not np.any(bad & self._on_bnd)
 
     def round(self, mu, w, targets):
         """One round: the convex step from ``mu`` (of the map ``w``), then the Beltrami solve,
