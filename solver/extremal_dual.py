@@ -14,6 +14,9 @@ has gone stale.
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
+from scipy.sparse.linalg import LinearOperator
+
+from .linear_beltrami_solver import pcg
 
 #: Smoothing of the dual at the end, relative to the mean |psi|: the recovered
 #: coefficient is exactly feasible and its max exceeds the dual bound by about 1e-6
@@ -175,10 +178,11 @@ class DualRows:
         by the last Newton matrix formed, or one formed afresh when that goes stale."""
         if self._H is not None:
             pre = plane.factor(self._H, self.hessians)
-            y, ok = _pcg(lambda x: plane.restrict(self._hessian_times(d, plane.expand(x))), -gn,
-                         lambda x: cho_solve(pre, x), CG_RTOL, MAX_CG)
-            self.cg_steps += ok[1]
-            if ok[0]:
+            n = len(gn)
+            newton = LinearOperator((n, n), matvec=lambda x: plane.restrict(self._hessian_times(d, plane.expand(x))))
+            y, steps = pcg(newton, -gn, lambda x: cho_solve(pre, x), None, CG_RTOL, MAX_CG)
+            self.cg_steps += steps
+            if steps < MAX_CG:
                 return plane.expand(y)
         self._H = self._hessian(d)
         return plane.expand(-cho_solve(plane.factor(self._H, self.hessians), gn))
@@ -277,26 +281,3 @@ def _factor(Hn):
             continue
     raise np.linalg.LinAlgError("the dual's Hessian is not positive definite")
 
-
-def _pcg(apply, b, prec, rtol, maxiter):
-    """Preconditioned conjugate gradients for ``apply(x) = b`` from zero: ``x`` and
-    ``(converged, steps)``."""
-    x = np.zeros_like(b)
-    r = b.copy()
-    nb = np.linalg.norm(b)
-    if nb == 0:
-        return x, (True, 0)
-    z = prec(r)
-    p = z.copy()
-    rz = r @ z
-    for k in range(1, maxiter + 1):
-        Ap = apply(p)
-        alpha = rz / (p @ Ap)
-        x += alpha * p
-        r -= alpha * Ap
-        if np.linalg.norm(r) <= rtol * nb:
-            return x, (True, k)
-        z = prec(r)
-        rz, rz_old = r @ z, rz
-        p = z + (rz / rz_old) * p
-    return x, (False, maxiter)

@@ -331,7 +331,7 @@ def pcg(A, b, prec, x0, rtol, maxiter):
     ``prec(r)``, until the residual is at most ``rtol`` of ``b``'s norm: ``(x, steps
     taken)``, ``maxiter`` when it did not get there."""
     x = np.zeros_like(b) if x0 is None else x0.copy()
-    r = b - A @ x
+    r = b.copy() if x0 is None else b - A @ x
     nb = np.linalg.norm(b)
     if nb == 0:
         return np.zeros_like(b), 0
