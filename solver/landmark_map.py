@@ -449,8 +449,9 @@ class LandmarkMapSolver:
         """One round: the convex step from ``mu`` (of the map ``w``), then the Beltrami solve,
         damped towards ``mu`` while it folds. The damping starts where the last round's
         ended, and tries twice as much after ``RAISE_AFTER`` rounds that kept it (a full
-        step that folds costs up to ``SLIDE_ROUNDS`` solves: the 50 ibug points ICT and
-        SFM share took 27 rounds at 0.5 in the last stage, 4 solves each).
+        step that folds costs up to ``SLIDE_ROUNDS`` solves where the fold touches the
+        boundary, one where it does not; see ``FAN_CAP`` for what kept the 50 ibug points
+        ICT and SFM share at 0.5).
 
         Returns ``(w_new, nu, damping)`` (``nu`` the convex step's coefficient, undamped;
         damping 1.0 for the full step), or None when every damped step folds.
