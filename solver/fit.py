@@ -269,7 +269,9 @@ class Fit:
         the template gave a valid map, fold-free, landmark-exact and with no more surface
         folds than the start, and the level kept the previous map), ``surface_folds``.
     seconds : dict
-        'setup', 'template', 'projection', 'total'.
+        'setup' (the solver's own), 'template' (the template chain's set-up and
+        iterations, wherever it ran: :class:`TemplateChain`), 'template_wait' (waiting for
+        a chain made elsewhere), 'projection', 'total' (the time spent in this process).
     """
 
     w: np.ndarray
@@ -287,47 +289,77 @@ class _Layer(NamedTuple):
     rim: np.ndarray  # (r,) rows of idx on the source's boundary
 
 
-class FitSolver:
-    """The fit of a source surface onto a target through a landmark-exact disk map.
+class TemplateStep(NamedTuple):
+    """What :meth:`TemplateChain.steps` yields: one per template iteration (``template``
+    None), and after each layer its template (``template`` (n,3), ``iteration`` the
+    layer's last)."""
+
+    level: int  # the layer, 1-based
+    iteration: int  # over all layers, 1-based
+    smoothing: int  # averaging rounds of the iteration
+    distance: float  # mean distance from the template to its correspondences
+    template: Optional[np.ndarray] = None
+    points: int = 0  # the layer's template vertices
+    start_smoothing: int = 0  # averaging rounds at the layer's start
+
+
+class TemplateRun(NamedTuple):
+    """A :class:`TemplateChain` run to the end elsewhere (:func:`template_run`), read by
+    :class:`FitSolver` as the chain itself is."""
+
+    recorded: list  # every TemplateStep, in order
+    seconds: float  # the chain's set-up and iterations
+
+    def steps(self):
+        """The recorded :class:`TemplateStep` in order."""
+        return iter(self.recorded)
+
+
+def template_run(V_s, F_s, V_t, F_t, b_s, b_t, fans_s=None, fans_t=None):
+    """The whole :class:`TemplateChain` of a fit, as a :class:`TemplateRun`: what a worker
+    process computes (:mod:`solver.worker`) while its caller makes the disk maps and the
+    landmark map, which the chain never reads. Parameters are those of the chain."""
+    chain = TemplateChain(V_s, F_s, V_t, F_t, b_s, b_t, fans_s=fans_s, fans_t=fans_t)
+    recorded = list(chain.steps())
+    return TemplateRun(recorded, chain.seconds)
+
+
+class TemplateChain:
+    """The fit's free template (the module docstring's step 1): the similarity-aligned
+    source pulled onto the target over ``ITERATIONS`` iterations in ``LAYERS``.
+
+    It reads the two surfaces and their landmarks, never a disk map, so it can be made
+    before them, in another process (:func:`template_run`); :class:`FitSolver` projects
+    the disk map towards each layer's template.
 
     Parameters
     ----------
     V_s : (n,3) float64
     F_s : (m,3) int64
-        Source mesh.
     V_t : (n_t,3) float64
     F_t : (m_t,3) int64
-        Target mesh.
-    uv_s : (n,2) float64
-        Source disk map (the domain of the disk map `f`), boundary on the circle.
-    uv_t : (n_t,2) float64
-        Target disk map.
     b_s, b_t : sequence of int or FacePoint
-        Matched landmarks of the source and the target, in the same order.
-    w0 : (n,2) float64
-        Starting disk map (the Teichmueller map): fold-free, the source landmarks on the
-        target landmarks' disk positions.
+        As for :class:`FitSolver`.
     fans_s, fans_t : (m,) bool and (m_t,) bool, optional
-        :func:`solver.unmatched.hole_fans` of the source and the target, for a caller that
-        has them (computed here otherwise).
+        :func:`solver.unmatched.hole_fans` of the source and the target (computed here otherwise).
 
-    Notes
-    -----
-    Build once (the set-up is about a tenth of the run), then step :meth:`iterate` or call
-    :func:`fit`.
+    Attributes
+    ----------
+    X : (n,3) float64
+        The source similarity-aligned on the landmarks (the first template).
+    seconds : float
+        Time spent so far: the set-up and the iterations stepped.
     """
 
-    def __init__(self, V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0, *, fans_s=None, fans_t=None):
+    def __init__(self, V_s, F_s, V_t, F_t, b_s, b_t, *, fans_s=None, fans_t=None):
         t0 = time.perf_counter()
         self.V_s, self.F_s = np.asarray(V_s, np.float64), np.asarray(F_s, np.int64)
         self.V_t, self.F_t = np.asarray(V_t, np.float64), np.asarray(F_t, np.int64)
-        self.uv_s, self.uv_t = np.asarray(uv_s, np.float64), np.asarray(uv_t, np.float64)
-        self.w0 = np.asarray(w0, np.float64)
-        if self.w0.shape != self.uv_s.shape:
-            raise ValueError(f"w0 must be {self.uv_s.shape}, got shape {self.w0.shape}")
         self.bnd = boundary_loop(self.F_s)
-        self.lm = LandmarkConstraints(self.uv_s, self.F_s, list(b_s), self.bnd)
-        self.q = landmark_positions(list(b_t), self.uv_t, self.F_t)
+        # a landmark's kind (vertex or face point) depends on the landmarks, faces and
+        # boundary only, not on the disk positions (given as zeros)
+        kinds = LandmarkConstraints(np.zeros((len(self.V_s), 2)), self.F_s, list(b_s), self.bnd).kind
+        self.lm_corners, self.lm_bary = _landmark_corners(kinds, self.F_s)
         self.lm_target = landmark_positions(list(b_t), self.V_t, self.F_t)
         P = landmark_positions(list(b_s), self.V_s, self.F_s)
         self.radius = _rms_radius(self.lm_target, self.V_t)
@@ -339,20 +371,13 @@ class FitSolver:
         self._setup_target(fans_t)
         self._setup_source(fans_s)
         self.layers = [self._layer(share) for share in LAYERS]
-        self.solver = LinearBeltramiSolver(self.uv_s, self.F_s, rtol=CG_RTOL, max_cg=MAX_CG)
-        self.locator = PointLocator(self.uv_t, self.F_t)
         self._ring = None
-        self._located = None  # (n,) target faces of the last map located (_positions)
-        self._folds_of = (self.w0, self._surface_folds(self.w0)[0])  # a map and its surface folds
-        self.start_folds = int(self._folds_of[1].sum())
-        self.mu0 = beltrami_coefficient(self.uv_s, self.F_s, self.w0)
-        self.setup_seconds = time.perf_counter() - t0
+        self.seconds = time.perf_counter() - t0
 
     def _setup_target(self, fans_t):
         from scipy.spatial import cKDTree  # slow to import; only the fit needs it
 
         self.N_t = _vertex_normals(self.V_t, self.F_t)
-        self.n_t = face_normals(self.V_t, self.F_t)  # for every surface fold count
         self.normal_scale = NORMAL_SCALE * self.radius
         fans_t = hole_fans(self.V_t, self.F_t) if fans_t is None else np.asarray(fans_t, bool)
         # correspondences among the target's surface vertices: not those inside the fans
@@ -360,27 +385,14 @@ class FitSolver:
         self.surface_t = np.flatnonzero(~_inside(fans_t, self.F_t, len(self.V_t)))
         self.S_t, self.SN_t = self.V_t[self.surface_t], self.N_t[self.surface_t]
         self.tree6 = cKDTree(np.column_stack([self.S_t, self.normal_scale * self.SN_t]))
-        self.closest = ClosestPoints(self.V_t, self.F_t, k=CLOSEST_K)
-        # target faces that are no surface to land on: hole fans and faces at the boundary
-        on_bnd = np.zeros(len(self.V_t), bool)
-        on_bnd[boundary_loop(self.F_t)] = True
-        self.no_surface_t = fans_t | on_bnd[self.F_t].any(axis=1)
         self.rim_t = ClosestLoopPoints(self.V_t, boundary_loop(self.F_t))
 
     def _setup_source(self, fans_s):
-        n, m = len(self.V_s), len(self.F_s)
-        self.fan_v = np.zeros(n, bool)
-        self.fans = hole_fans(self.V_s, self.F_s) if fans_s is None else np.asarray(fans_s, bool)
-        self.fan_v[self.F_s[self.fans].ravel()] = True
-        self.fan_inside = _inside(self.fans, self.F_s, n)
-        self.incidence = sp.csr_matrix((np.ones(3 * m), (self.F_s.ravel(), np.repeat(np.arange(m), 3))),
-                                       shape=(n, m))
-        corners, bary = [], []
-        for kind in self.lm.kind:  # a vertex landmark is its vertex three times
-            corners.append([kind[1]] * 3 if kind[0] == "v" else list(self.F_s[kind[1]]))
-            bary.append([1.0, 0.0, 0.0] if kind[0] == "v" else list(kind[2]))
-        self.lm_corners = np.array(corners, dtype=np.int64).reshape(-1, 3)
-        self.lm_bary = np.array(bary, dtype=np.float64).reshape(-1, 3)
+        n = len(self.V_s)
+        fans = hole_fans(self.V_s, self.F_s) if fans_s is None else np.asarray(fans_s, bool)
+        self.fan_inside = _inside(fans, self.F_s, n)
+        self.incidence = _incidence(self.F_s, n)
+
 
     def _layer(self, share):
         """A template layer of about ``share`` of the source vertices, with the landmarks' corners."""
@@ -402,51 +414,40 @@ class FitSolver:
         rim = np.flatnonzero(np.isin(idx, self.bnd))
         return _Layer(idx, avg, normals_avg, np.searchsorted(idx, self.lm_corners), rim)
 
-    # --- the iteration -----------------------------------------------------------------
     def smoothing_schedule(self):
         """Averaging rounds of every template iteration: ``SMOOTHING_START`` down to 1."""
         rate = (1.0 / SMOOTHING_START) ** (1.0 / max(ITERATIONS - 1, 1))
         return [max(1, int(round(SMOOTHING_START * rate ** i))) for i in range(ITERATIONS)]
 
-    def iterate(self):
-        """Generator: yields a :class:`FitState` per template iteration, returns the :class:`Fit`."""
-        t_start = time.perf_counter()
-        seconds = {"setup": self.setup_seconds, "template": 0.0, "projection": 0.0}
-        w = self.w0.copy()
-        self._folds_of = (w, self._folds_of[1])
-        mu = beltrami_coefficient(self.uv_s, self.F_s, w)
+    def steps(self):
+        """Generator: a :class:`TemplateStep` per template iteration, and each layer's template
+        after its last iteration (each layer's displacement measured from where the previous
+        layer left the template)."""
+        t0 = time.perf_counter()
         template = self.X.copy()
         rounds = self.smoothing_schedule()
         per = int(np.ceil(ITERATIONS / len(self.layers)))
-        levels, it = [], 0
+        it = 0
         for li, layer in enumerate(self.layers):
-            t0 = time.perf_counter()
             spread = self._spread(layer, template)
             local = self._local(layer, spread)
             base = template
             D = np.zeros((len(layer.idx), 3))
             self._affine = np.zeros_like(D)
             bumps = self._landmark_bumps(layer, base)
-            start_rounds = rounds[min(it, ITERATIONS - 1)]
+            start_rounds = int(rounds[min(it, ITERATIONS - 1)])
             for _ in range(per if li < len(self.layers) - 1 else ITERATIONS - it):
                 D, dist = self._template_step(layer, base, D, local, bumps, rounds[it],
                                               it / max(ITERATIONS - 1, 1))
                 it += 1
-                yield FitState(li + 1, len(self.layers), it, ITERATIONS, rounds[it - 1], dist, w,
-                               f"fit: level {li + 1}/{len(self.layers)}, iteration {it}/{ITERATIONS}")
+                self.seconds += time.perf_counter() - t0
+                yield TemplateStep(li + 1, it, int(rounds[it - 1]), dist)
+                t0 = time.perf_counter()
             template = base + self._carry(spread @ D, layer)
-            seconds["template"] += time.perf_counter() - t0
-            if not PROJECTED[li]:
-                continue
+            self.seconds += time.perf_counter() - t0
+            yield TemplateStep(li + 1, it, int(rounds[it - 1]), float("nan"), template, int(len(layer.idx)),
+                               start_rounds)
             t0 = time.perf_counter()
-            w, mu, info = self._project(template, w, mu)
-            seconds["projection"] += time.perf_counter() - t0
-            info.update(level=li + 1, points=int(len(layer.idx)), smoothing=int(start_rounds))
-            levels.append(info)
-            yield FitState(li + 1, len(self.layers), it, ITERATIONS, rounds[it - 1], info["template_distance"], w,
-                           f"fit: level {li + 1}/{len(self.layers)} projected, residual {info['residual']:.3g}")
-        seconds["total"] = time.perf_counter() - t_start + self.setup_seconds
-        return Fit(w=w, mu=mu, template=template, levels=levels, seconds=seconds)
 
     def _spread(self, layer, V):
         """(n,K) weights that carry a layer's displacement to every vertex (exact on the layer).
@@ -573,6 +574,123 @@ class FitSolver:
         loop = self.rim_t.loop
         N = (1 - t)[:, None] * self.N_t[loop[edge]] + t[:, None] * self.N_t[loop[(edge + 1) % len(loop)]]
         return P, _unit(N)
+
+
+class FitSolver:
+    """The fit of a source surface onto a target through a landmark-exact disk map.
+
+    Parameters
+    ----------
+    V_s : (n,3) float64
+    F_s : (m,3) int64
+        Source mesh.
+    V_t : (n_t,3) float64
+    F_t : (m_t,3) int64
+        Target mesh.
+    uv_s : (n,2) float64
+        Source disk map (the domain of the disk map `f`), boundary on the circle.
+    uv_t : (n_t,2) float64
+        Target disk map.
+    b_s, b_t : sequence of int or FacePoint
+        Matched landmarks of the source and the target, in the same order.
+    w0 : (n,2) float64
+        Starting disk map (the Teichmueller map): fold-free, the source landmarks on the
+        target landmarks' disk positions.
+    fans_s, fans_t : (m,) bool and (m_t,) bool, optional
+        :func:`solver.unmatched.hole_fans` of the source and the target, for a caller that
+        has them (computed here otherwise).
+    template : TemplateChain or TemplateRun or callable, optional
+        The template chain for these meshes and landmarks (made here when None); it never
+        reads the disk maps, so a caller may have run it elsewhere meanwhile
+        (:func:`template_run`). A callable returning one is called when :meth:`iterate`
+        starts, after the set-up (a caller waits for its worker there); the result is the
+        same either way.
+
+    Notes
+    -----
+    Build once (the set-up is about a tenth of the run), then step :meth:`iterate` or call
+    :func:`fit`.
+    """
+
+    def __init__(self, V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0, *, fans_s=None, fans_t=None, template=None):
+        t0 = time.perf_counter()
+        self.V_s, self.F_s = np.asarray(V_s, np.float64), np.asarray(F_s, np.int64)
+        self.V_t, self.F_t = np.asarray(V_t, np.float64), np.asarray(F_t, np.int64)
+        self.uv_s, self.uv_t = np.asarray(uv_s, np.float64), np.asarray(uv_t, np.float64)
+        self.w0 = np.asarray(w0, np.float64)
+        if self.w0.shape != self.uv_s.shape:
+            raise ValueError(f"w0 must be {self.uv_s.shape}, got shape {self.w0.shape}")
+        self.bnd = boundary_loop(self.F_s)
+        self.lm = LandmarkConstraints(self.uv_s, self.F_s, list(b_s), self.bnd)
+        self.q = landmark_positions(list(b_t), self.uv_t, self.F_t)
+        self.radius = _rms_radius(landmark_positions(list(b_t), self.V_t, self.F_t), self.V_t)
+        fans_s = hole_fans(self.V_s, self.F_s) if fans_s is None else np.asarray(fans_s, bool)
+        fans_t = hole_fans(self.V_t, self.F_t) if fans_t is None else np.asarray(fans_t, bool)
+        self._setup_target(fans_t)
+        self._setup_source(fans_s)
+        # the chain is made here unless given; its time is its own (``Fit.seconds['template']``)
+        self.chain = TemplateChain(V_s, F_s, V_t, F_t, b_s, b_t, fans_s=fans_s, fans_t=fans_t) \
+            if template is None else template
+        own = self.chain.seconds if template is None else 0.0
+        self.solver = LinearBeltramiSolver(self.uv_s, self.F_s, rtol=CG_RTOL, max_cg=MAX_CG)
+        self.locator = PointLocator(self.uv_t, self.F_t)
+        self._located = None  # (n,) target faces of the last map located (_positions)
+        self._folds_of = (self.w0, self._surface_folds(self.w0)[0])  # a map and its surface folds
+        self.start_folds = int(self._folds_of[1].sum())
+        self.mu0 = beltrami_coefficient(self.uv_s, self.F_s, self.w0)
+        self.init_seconds = time.perf_counter() - t0  # the chain's set-up too, when made here
+        self.setup_seconds = self.init_seconds - own
+
+    def _setup_target(self, fans_t):
+        self.n_t = face_normals(self.V_t, self.F_t)  # for every surface fold count
+        self.closest = ClosestPoints(self.V_t, self.F_t, k=CLOSEST_K)
+        # target faces that are no surface to land on: hole fans and faces at the boundary
+        on_bnd = np.zeros(len(self.V_t), bool)
+        on_bnd[boundary_loop(self.F_t)] = True
+        self.no_surface_t = fans_t | on_bnd[self.F_t].any(axis=1)
+
+    def _setup_source(self, fans_s):
+        n, m = len(self.V_s), len(self.F_s)
+        self.fans = fans_s
+        self.fan_v = np.zeros(n, bool)
+        self.fan_v[self.F_s[self.fans].ravel()] = True
+        self.incidence = _incidence(self.F_s, n)
+        self.lm_corners, _ = _landmark_corners(self.lm.kind, self.F_s)
+
+    def iterate(self):
+        """Generator: yields a :class:`FitState` per template iteration, returns the :class:`Fit`.
+
+        The template layers come from the chain (:class:`TemplateChain`, or a :class:`TemplateRun`
+        made elsewhere: a callable given as ``template`` is called here, after the set-up);
+        after each layer in ``PROJECTED`` the map is projected towards its template.
+        """
+        t_start = time.perf_counter()
+        if callable(self.chain):  # a chain made elsewhere, wanted only now
+            self.chain = self.chain()
+        seconds = {"setup": self.setup_seconds, "template": 0.0, "projection": 0.0,
+                   "template_wait": time.perf_counter() - t_start}
+        w = self.w0.copy()
+        self._folds_of = (w, self._folds_of[1])
+        mu = beltrami_coefficient(self.uv_s, self.F_s, w)
+        template, levels, n_levels = None, [], len(LAYERS)
+        for st in self.chain.steps():
+            if st.template is None:
+                yield FitState(st.level, n_levels, st.iteration, ITERATIONS, st.smoothing, st.distance, w,
+                               f"fit: level {st.level}/{n_levels}, iteration {st.iteration}/{ITERATIONS}")
+                continue
+            template = st.template
+            if not PROJECTED[st.level - 1]:
+                continue
+            t0 = time.perf_counter()
+            w, mu, info = self._project(template, w, mu)
+            seconds["projection"] += time.perf_counter() - t0
+            info.update(level=st.level, points=st.points, smoothing=st.start_smoothing)
+            levels.append(info)
+            yield FitState(st.level, n_levels, st.iteration, ITERATIONS, st.smoothing, info["template_distance"], w,
+                           f"fit: level {st.level}/{n_levels} projected, residual {info['residual']:.3g}")
+        seconds["template"] = self.chain.seconds
+        seconds["total"] = time.perf_counter() - t_start + self.init_seconds
+        return Fit(w=w, mu=mu, template=template, levels=levels, seconds=seconds)
 
     # --- the projection onto landmark-exact disk maps -----------------------------------
     def _project(self, template, w, mu, pull=PULL):
@@ -805,11 +923,26 @@ def _areas(V, F):
     return np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
 
 
+def _incidence(F, n):
+    """(n,m) sparse vertex-face incidence of the faces F (m,3)."""
+    m = len(F)
+    return sp.csr_matrix((np.ones(3 * m), (F.ravel(), np.repeat(np.arange(m), 3))), shape=(n, m))
+
+
+def _landmark_corners(kinds, F):
+    """The corners (k,3) int64 and barycentric weights (k,3) of every landmark, from
+    :attr:`LandmarkConstraints.kind` (a vertex landmark is its vertex three times)."""
+    corners, bary = [], []
+    for kind in kinds:
+        corners.append([kind[1]] * 3 if kind[0] == "v" else list(F[kind[1]]))
+        bary.append([1.0, 0.0, 0.0] if kind[0] == "v" else list(kind[2]))
+    return np.array(corners, dtype=np.int64).reshape(-1, 3), np.array(bary, dtype=np.float64).reshape(-1, 3)
+
+
 def _vertex_normals(V, F, incidence=None):
     """Area-weighted unit vertex normals (n,3)."""
     if incidence is None:
-        m = len(F)
-        incidence = sp.csr_matrix((np.ones(3 * m), (F.ravel(), np.repeat(np.arange(m), 3))), shape=(len(V), m))
+        incidence = _incidence(F, len(V))
     return _unit(incidence @ np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]))
 
 

@@ -19,7 +19,7 @@ from .beltrami_coefficient import beltrami_coefficient, signed_areas
 from .boundary_loop import boundary_loop
 from .disk_conformal_map import disk_conformal_map
 from .errors import LandmarkError, MeshError, SolveError
-from .fit import FitSolver
+from .fit import FitSolver, template_run
 from .landmark_checks import check_landmark_pairs, check_turns, explain_fold
 from .landmark_map import iter_landmark_map
 from .landmarks import face_and_bary, is_face_point, landmark_positions, match_landmarks, validate_landmarks
@@ -297,8 +297,25 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     correspondence, the unfold stage (every method ends with it, on the computation disk:
     :mod:`solver.unfold`), the transfers with the summary, and the whole mesh
     (:mod:`solver.carry`, :mod:`solver.whole_mesh`).
+
+    With method 'fit' and a worker (``workers``), the fit's template chain, which reads
+    no disk map, runs in a worker process while this one makes the disk maps and the
+    landmark map (:func:`_template_job`); a worker still running when the run ends,
+    however it ends, is ended with it.
     """
     _check_options(method, unmatched, workers)
+    jobs = []
+    try:
+        return (yield from _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatched,
+                                   workers, uv_s, outer_s, outer_t, jobs))
+    finally:
+        for job in jobs:
+            worker.close(job)
+
+
+def _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatched, workers, uv_s, outer_s,
+            outer_t, jobs):
+    # the body of iter_register; ``jobs`` collects the worker jobs it starts
     clock = _Clock()
     yield Progress("validate", _done_before("validate"), "checking meshes and landmarks")
     V_s, F_s, V_t, F_t, names, lm_s, lm_t, uv_t, uv_s = _validated_input(
@@ -312,9 +329,11 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     chosen = focus.choose(src, tgt, names, holes=method == "fit")
     src, tgt = _restricted(src, tgt, chosen.keep_s, chosen.keep_t)
     clock.lap("focus")
+    template = None if chosen.rule == "conformal" else _template_job(method, workers, src, tgt, names, jobs)
     uv_sd, uv_td = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, clock)
     if chosen.rule == "conformal":
         src, tgt, uv_sd, uv_td = yield from _conformal_focus(src, tgt, uv_sd, uv_td, names, workers, clock)
+        template = _template_job(method, workers, src, tgt, names, jobs)
     b_s = [src.landmarks[k] for k in names]
     b_t = [tgt.landmarks[k] for k in names]
     yield Progress("align", _done_before("align"), f"Moebius alignment of {len(names)} landmarks")
@@ -327,7 +346,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     fitted = None
     if method == "fit":
         disk, fitted = yield from _fitted_disk_map(src.V, src.F, tgt.V, tgt.F, b_s, b_t, uv_td, disk,
-                                                   (free.fans_s, free.fans_t))
+                                                   (free.fans_s, free.fans_t), template)
         clock.lap("fit")
     yield Progress("correspondence", _done_before("correspondence"),
                    f"locating {len(src.V)} source vertices in the target disk")
@@ -614,15 +633,18 @@ def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, names, run
     return _DiskMap(uv_s, np.asarray(lm.w, dtype=np.float64), lm.mu, lm, M, False, None)
 
 
-def _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk, fans=(None, None)):
+def _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk, fans=(None, None), template=None):
     """Stage 'fit': the landmark map ``disk`` fitted to the surfaces (:mod:`solver.fit`),
-    yielding Progress. Returns the :class:`_DiskMap` of the fitted map (still ``inverted``
-    when the start was, but located afresh) and the :class:`solver.fit.Fit`."""
+    yielding Progress; ``template`` is the :func:`_template_job` of the fit's template
+    chain, if one was started (else the fit makes the chain itself). Returns the
+    :class:`_DiskMap` of the fitted map (still ``inverted`` when the start was, but
+    located afresh) and the :class:`solver.fit.Fit`."""
     done = _done_before("fit", "fit")
     share = _weights("fit")["fit"]
     yield Progress("fit", done, f"fitting the map to the surfaces ({len(F_s)} faces)")
     solver = FitSolver(V_s, F_s, V_t, F_t, disk.source_disk, uv_td, b_s, b_t, disk.disk_map,
-                       fans_s=fans[0], fans_t=fans[1])
+                       fans_s=fans[0], fans_t=fans[1],
+                       template=None if template is None else (lambda: worker.finish(template)))
     gen = solver.iterate()
     while True:
         try:
@@ -728,6 +750,20 @@ def _use_worker(workers, F_s, F_t):
     if workers == "auto":
         return worker.can_fork() and min(len(F_s), len(F_t)) >= PARALLEL_MIN_FACES
     return workers == 2
+
+
+def _template_job(method, workers, src, tgt, names, jobs):
+    """With method 'fit' and a worker (as :func:`_use_worker` decides for the disk maps),
+    the fit's template chain (:func:`solver.fit.template_run`) for the disks ``src``,
+    ``tgt`` started in a worker process and added to ``jobs``; else None (the fit then
+    makes it in this process, with the same result)."""
+    if method != "fit" or not _use_worker(workers, src.F, tgt.F):
+        return None
+    job = worker.start(template_run, src.V, src.F, tgt.V, tgt.F, [src.landmarks[k] for k in names],
+                       [tgt.landmarks[k] for k in names])
+    if job is not None:
+        jobs.append(job)
+    return job
 
 
 def _disk_map_job(V, F):

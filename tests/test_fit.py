@@ -7,6 +7,8 @@ fold-free and landmark-exact; its data term falls level by level. Also the close
 the fit reads and the pulled linear Beltrami solve it projects with.
 """
 
+import sys
+import time
 from functools import lru_cache
 
 import numpy as np
@@ -18,7 +20,7 @@ from tolerances import FIT_AFFINE, FIT_GAIN, FIT_RECOVERY, LANDMARK_REL
 from solver.beltrami_coefficient import signed_areas
 from solver.boundary_loop import boundary_loop
 from solver.closest_points import ClosestPoints, closest_point_barycentric
-from solver.fit import MAX_MU, MU_SLACK, PROJECTED, FitSolver
+from solver.fit import MAX_MU, MU_SLACK, PROJECTED, FitSolver, template_run
 from solver.linear_beltrami_solver import LinearBeltramiSolver
 from solver.register import register
 from solver.tolerances import LANDMARK_DISK
@@ -119,7 +121,7 @@ def test_every_map_of_the_fit_is_fold_free_and_landmark_exact():
         assert np.all(signed_areas(st.w, F) > 0)
         assert np.abs(np.linalg.norm(st.w[bnd], axis=1) - 1).max() < 1e-12
         assert np.abs(st.w[b] - q).max() <= LANDMARK_DISK
-    assert states >= len(solver.layers) and np.all(signed_areas(result.w, F) > 0)
+    assert states >= len(solver.chain.layers) and np.all(signed_areas(result.w, F) > 0)
     assert np.abs(result.mu).max() <= MAX_MU + MU_SLACK
     assert not np.array_equal(result.w, teich.disk_map)  # it did move
 
@@ -200,3 +202,60 @@ def test_register_reports_the_fit_as_its_own_stage():
     fr = [p.fraction for p in states]
     assert all(0 <= f <= 1 for f in fr) and all(b >= a for a, b in zip(fr, fr[1:]))
     assert any(p.iteration for p in states if p.stage == "fit")
+
+
+# --- the template chain in a worker process ---------------------------------------------
+
+_FORKS = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="forks a worker (Linux)")
+
+
+def _started(monkeypatch):
+    """The functions register starts in worker processes, recorded as it starts them."""
+    from solver import worker
+
+    started, real = [], worker.start
+    monkeypatch.setattr(worker, "start", lambda fn, *a: started.append(fn) or real(fn, *a))
+    return started
+
+
+@_FORKS
+def test_the_template_chain_in_a_worker_gives_the_serial_registration(monkeypatch):
+    V_s, V_t, F, L = bumpy_pair(faces=800)
+    serial = register(V_s, F, V_t, F, L, L, workers=1)
+    started = _started(monkeypatch)
+    forked = register(V_s, F, V_t, F, L, L, workers=2)
+    assert template_run in started  # the chain ran in a worker, not here
+    arrays = [k for k, v in serial._asdict().items() if isinstance(v, np.ndarray)]
+    assert {"positions", "disk_map", "mu", "target_face"} <= set(arrays)
+    for k in arrays:
+        assert np.array_equal(getattr(forked, k), getattr(serial, k), equal_nan=True), k
+    assert forked.summary["fit_levels"] == serial.summary["fit_levels"]
+
+
+@_FORKS
+def test_an_error_in_the_template_chain_reaches_the_caller_and_no_worker_outlives_the_run(monkeypatch):
+    import multiprocessing
+
+    from solver.errors import SolveError
+    from solver.fit import TemplateChain
+    from solver.register import iter_register
+
+    V_s, V_t, F, L = bumpy_pair(faces=800)
+    started = _started(monkeypatch)
+    real = TemplateChain._layer
+    monkeypatch.setattr(TemplateChain, "_layer", lambda self, share: (_ for _ in ()).throw(
+        SolveError(f"template layer {share} failed")))
+    for workers in (1, 2):  # the same message from this process and from the worker
+        with pytest.raises(SolveError, match=r"^template layer 0.3 failed$"):
+            register(V_s, F, V_t, F, L, L, workers=workers)
+        assert multiprocessing.active_children() == []
+    assert started.count(template_run) == 1
+    # a run abandoned while the chain still runs (here: would run for a minute) ends its worker
+    monkeypatch.setattr(TemplateChain, "_layer", lambda self, share: time.sleep(60) or real(self, share))
+    gen = iter_register(V_s, F, V_t, F, L, L, workers=2)
+    while next(gen).stage != "teichmuller":
+        pass
+    assert started.count(template_run) == 2 and len(multiprocessing.active_children()) == 1
+    t0 = time.perf_counter()
+    gen.close()
+    assert multiprocessing.active_children() == [] and time.perf_counter() - t0 < 30
