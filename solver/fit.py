@@ -298,30 +298,18 @@ class TemplateStep(NamedTuple):
     iteration: int  # over all layers, 1-based
     smoothing: int  # averaging rounds of the iteration
     distance: float  # mean distance from the template to its correspondences
+    seconds: float  # the chain's time so far (its set-up and iterations)
     template: Optional[np.ndarray] = None
     points: int = 0  # the layer's template vertices
     start_smoothing: int = 0  # averaging rounds at the layer's start
 
 
-class TemplateRun(NamedTuple):
-    """A :class:`TemplateChain` run to the end elsewhere (:func:`template_run`), read by
-    :class:`FitSolver` as the chain itself is."""
-
-    recorded: list  # every TemplateStep, in order
-    seconds: float  # the chain's set-up and iterations
-
-    def steps(self):
-        """The recorded :class:`TemplateStep` in order."""
-        return iter(self.recorded)
-
-
-def template_run(V_s, F_s, V_t, F_t, b_s, b_t, fans_s=None, fans_t=None):
-    """The whole :class:`TemplateChain` of a fit, as a :class:`TemplateRun`: what a worker
-    process computes (:mod:`solver.worker`) while its caller makes the disk maps and the
-    landmark map, which the chain never reads. Parameters are those of the chain."""
-    chain = TemplateChain(V_s, F_s, V_t, F_t, b_s, b_t, fans_s=fans_s, fans_t=fans_t)
-    recorded = list(chain.steps())
-    return TemplateRun(recorded, chain.seconds)
+def template_steps(V_s, F_s, V_t, F_t, b_s, b_t, fans_s=None, fans_t=None):
+    """Generator: the :class:`TemplateStep` of a :class:`TemplateChain` made here, what a
+    worker process streams (:func:`solver.worker.start_iter`) while its caller makes the
+    disk maps and the landmark map, which the chain never reads, and then projects each
+    layer's template while the worker makes the next. Parameters are those of the chain."""
+    yield from TemplateChain(V_s, F_s, V_t, F_t, b_s, b_t, fans_s=fans_s, fans_t=fans_t).steps()
 
 
 class TemplateChain:
@@ -329,7 +317,7 @@ class TemplateChain:
     source pulled onto the target over ``ITERATIONS`` iterations in ``LAYERS``.
 
     It reads the two surfaces and their landmarks, never a disk map, so it can be made
-    before them, in another process (:func:`template_run`); :class:`FitSolver` projects
+    before them, in another process (:func:`template_steps`); :class:`FitSolver` projects
     the disk map towards each layer's template.
 
     Parameters
@@ -441,12 +429,12 @@ class TemplateChain:
                                               it / max(ITERATIONS - 1, 1))
                 it += 1
                 self.seconds += time.perf_counter() - t0
-                yield TemplateStep(li + 1, it, int(rounds[it - 1]), dist)
+                yield TemplateStep(li + 1, it, int(rounds[it - 1]), dist, self.seconds)
                 t0 = time.perf_counter()
             template = base + self._carry(spread @ D, layer)
             self.seconds += time.perf_counter() - t0
-            yield TemplateStep(li + 1, it, int(rounds[it - 1]), float("nan"), template, int(len(layer.idx)),
-                               start_rounds)
+            yield TemplateStep(li + 1, it, int(rounds[it - 1]), float("nan"), self.seconds, template,
+                               int(len(layer.idx)), start_rounds)
             t0 = time.perf_counter()
 
     def _spread(self, layer, V):
@@ -599,11 +587,10 @@ class FitSolver:
     fans_s, fans_t : (m,) bool and (m_t,) bool, optional
         :func:`solver.unmatched.hole_fans` of the source and the target, for a caller that
         has them (computed here otherwise).
-    template : TemplateChain or TemplateRun or callable, optional
-        The template chain for these meshes and landmarks (made here when None); it never
-        reads the disk maps, so a caller may have run it elsewhere meanwhile
-        (:func:`template_run`). A callable returning one is called when :meth:`iterate`
-        starts, after the set-up (a caller waits for its worker there); the result is the
+    template : TemplateChain or iterable of TemplateStep, optional
+        The template chain for these meshes and landmarks (made here when None), or its
+        steps made elsewhere (:func:`template_steps` in a worker process: the chain never
+        reads the disk maps), read only as :meth:`iterate` needs them; the result is the
         same either way.
 
     Notes
@@ -631,7 +618,7 @@ class FitSolver:
         # the chain is made here unless given; its time is its own (``Fit.seconds['template']``)
         self.chain = TemplateChain(V_s, F_s, V_t, F_t, b_s, b_t, fans_s=fans_s, fans_t=fans_t) \
             if template is None else template
-        own = self.chain.seconds if template is None else 0.0
+        chain_setup = self.chain.seconds if template is None else 0.0
         self.solver = LinearBeltramiSolver(self.uv_s, self.F_s, rtol=CG_RTOL, max_cg=MAX_CG)
         self.locator = PointLocator(self.uv_t, self.F_t)
         self._located = None  # (n,) target faces of the last map located (_positions)
@@ -639,7 +626,7 @@ class FitSolver:
         self.start_folds = int(self._folds_of[1].sum())
         self.mu0 = beltrami_coefficient(self.uv_s, self.F_s, self.w0)
         self.init_seconds = time.perf_counter() - t0  # the chain's set-up too, when made here
-        self.setup_seconds = self.init_seconds - own
+        self.setup_seconds = self.init_seconds - chain_setup
 
     def _setup_target(self, fans_t):
         self.n_t = face_normals(self.V_t, self.F_t)  # for every surface fold count
@@ -660,20 +647,19 @@ class FitSolver:
     def iterate(self):
         """Generator: yields a :class:`FitState` per template iteration, returns the :class:`Fit`.
 
-        The template layers come from the chain (:class:`TemplateChain`, or a :class:`TemplateRun`
-        made elsewhere: a callable given as ``template`` is called here, after the set-up);
-        after each layer in ``PROJECTED`` the map is projected towards its template.
+        The template layers come from the chain (:class:`TemplateChain`, or its steps made
+        elsewhere); after each layer in ``PROJECTED`` the map is projected towards its template.
         """
         t_start = time.perf_counter()
-        if callable(self.chain):  # a chain made elsewhere, wanted only now
-            self.chain = self.chain()
-        seconds = {"setup": self.setup_seconds, "template": 0.0, "projection": 0.0,
-                   "template_wait": time.perf_counter() - t_start}
+        seconds = {"setup": self.setup_seconds, "template": 0.0, "projection": 0.0, "template_wait": 0.0}
+        own = isinstance(self.chain, TemplateChain)
+        steps = self.chain.steps() if own else _waited(self.chain, seconds)
         w = self.w0.copy()
         self._folds_of = (w, self._folds_of[1])
         mu = beltrami_coefficient(self.uv_s, self.F_s, w)
         template, levels, n_levels = None, [], len(LAYERS)
-        for st in self.chain.steps():
+        for st in steps:
+            seconds["template"] = st.seconds
             if st.template is None:
                 yield FitState(st.level, n_levels, st.iteration, ITERATIONS, st.smoothing, st.distance, w,
                                f"fit: level {st.level}/{n_levels}, iteration {st.iteration}/{ITERATIONS}")
@@ -688,7 +674,6 @@ class FitSolver:
             levels.append(info)
             yield FitState(st.level, n_levels, st.iteration, ITERATIONS, st.smoothing, info["template_distance"], w,
                            f"fit: level {st.level}/{n_levels} projected, residual {info['residual']:.3g}")
-        seconds["template"] = self.chain.seconds
         seconds["total"] = time.perf_counter() - t_start + self.init_seconds
         return Fit(w=w, mu=mu, template=template, levels=levels, seconds=seconds)
 
@@ -894,6 +879,19 @@ def fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0, callback=None):
     Fit
     """
     return run_generator(iter_fit(V_s, F_s, V_t, F_t, uv_s, uv_t, b_s, b_t, w0), callback)
+
+
+def _waited(steps, seconds):
+    """The items of the iterable ``steps``, the time spent waiting for each added to
+    ``seconds['template_wait']``."""
+    steps = iter(steps)
+    while True:
+        t0 = time.perf_counter()
+        st = next(steps, None)
+        seconds["template_wait"] += time.perf_counter() - t0
+        if st is None:
+            return
+        yield st
 
 
 def _inside(faces, F, n):

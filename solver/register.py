@@ -19,7 +19,7 @@ from .beltrami_coefficient import beltrami_coefficient, signed_areas
 from .boundary_loop import boundary_loop
 from .disk_conformal_map import disk_conformal_map
 from .errors import LandmarkError, MeshError, SolveError
-from .fit import FitSolver, template_run
+from .fit import FitSolver, template_steps
 from .landmark_checks import check_landmark_pairs, check_turns, explain_fold
 from .landmark_map import iter_landmark_map
 from .landmarks import face_and_bary, is_face_point, landmark_positions, match_landmarks, validate_landmarks
@@ -644,7 +644,7 @@ def _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk, fans=(None, None
     yield Progress("fit", done, f"fitting the map to the surfaces ({len(F_s)} faces)")
     solver = FitSolver(V_s, F_s, V_t, F_t, disk.source_disk, uv_td, b_s, b_t, disk.disk_map,
                        fans_s=fans[0], fans_t=fans[1],
-                       template=None if template is None else (lambda: worker.finish(template)))
+                       template=None if template is None else worker.results(template))
     gen = solver.iterate()
     while True:
         try:
@@ -754,12 +754,12 @@ def _use_worker(workers, F_s, F_t):
 
 def _template_job(method, workers, src, tgt, names, jobs):
     """With method 'fit' and a worker (as :func:`_use_worker` decides for the disk maps),
-    the fit's template chain (:func:`solver.fit.template_run`) for the disks ``src``,
+    the fit's template chain (:func:`solver.fit.template_steps`) for the disks ``src``,
     ``tgt`` started in a worker process and added to ``jobs``; else None (the fit then
     makes it in this process, with the same result)."""
     if method != "fit" or not _use_worker(workers, src.F, tgt.F):
         return None
-    job = worker.start(template_run, src.V, src.F, tgt.V, tgt.F, [src.landmarks[k] for k in names],
+    job = worker.start_iter(template_steps, src.V, src.F, tgt.V, tgt.F, [src.landmarks[k] for k in names],
                        [tgt.landmarks[k] for k in names])
     if job is not None:
         jobs.append(job)

@@ -3,7 +3,9 @@
 The registration's two disk maps, and the command line's two mesh reads, are independent
 and each takes seconds on large meshes; on a machine with two cores one of them runs in a
 worker process while the caller does the other. Processes, not threads: Blender's Python
-must not run solver threads, and the work holds the interpreter lock.
+must not run solver threads, and the work holds the interpreter lock. A generator can run
+in a worker too (:func:`start_iter`, :func:`results`), its items read as they come (the
+fit's template layers, each projected while the worker makes the next).
 
 A worker never outlives its caller: :func:`close` (an error, an interrupt, a result no
 longer wanted) ends it at once, and on Linux the kernel ends it when the caller dies
@@ -11,6 +13,7 @@ without closing it (killed with SIGKILL). Ctrl-C is the caller's to handle: the 
 ignores SIGINT, and the caller's clean-up ends it.
 """
 
+import itertools
 import os
 import signal
 import sys
@@ -47,12 +50,25 @@ def start(fn, *args):
     caller's modules as they are); elsewhere a fresh interpreter is started, which costs
     about half a second.
     """
+    return _start(_run, fn, args)
+
+
+def start_iter(fn, *args):
+    """Start iterating the generator ``fn(*args)`` in a worker process, each item sent back
+    as soon as it is made (by a thread of the worker's, so the work never waits for a
+    caller busy elsewhere); returns a :class:`Job` for :func:`results`, or None when no
+    process can be started (the caller then iterates ``fn(*args)`` itself). ``fn`` as for
+    :func:`start`."""
+    return _start(_run_iter, fn, args)
+
+
+def _start(body, fn, args):
     import multiprocessing
 
     ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
     try:
         parent, child = ctx.Pipe(duplex=False)
-        process = ctx.Process(target=_run, args=(child, fn, args, os.getpid()), daemon=True)
+        process = ctx.Process(target=body, args=(child, fn, args, os.getpid()), daemon=True)
         process.start()
     except (OSError, RuntimeError, ValueError):  # no process to be had
         return None
@@ -77,6 +93,31 @@ def finish(job):
     return value
 
 
+def results(job):
+    """Generator: the items of a :func:`start_iter` job as they arrive, then the
+    generator's exception if it raised one; when the worker dies, the rest are made here
+    (the generator run again, the items already had skipped). Ends the worker when done,
+    failed or closed."""
+    if job is None:
+        raise ValueError("no job")
+    got = 0
+    try:
+        while True:
+            try:
+                kind, value = job.conn.recv()
+            except (EOFError, OSError):  # the worker died: the rest here
+                yield from itertools.islice(job.fn(*job.args), got, None)
+                return
+            if kind == "done":
+                return
+            if kind == "error":
+                raise value
+            got += 1
+            yield value
+    finally:
+        close(job)
+
+
 def close(job):
     """End a :func:`start` job at once (its result, if any, is dropped); None is ignored."""
     if job is None:
@@ -93,9 +134,7 @@ def close(job):
 
 def _run(conn, fn, args, parent):
     """The worker's body: ``fn(*args)`` and its result or exception sent back."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the caller handles Ctrl-C and closes us
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the caller's handler (forked)
-    _die_with_parent(parent)
+    _as_worker(parent)
     try:
         out = ("value", fn(*args))
     except BaseException as e:  # sent back to be raised there
@@ -105,6 +144,43 @@ def _run(conn, fn, args, parent):
     except Exception as e:  # an unpicklable result or exception
         conn.send(("error", RuntimeError(f"worker result could not be sent back: {e!r}")))
     conn.close()
+
+
+def _run_iter(conn, fn, args, parent):
+    """The body of a :func:`start_iter` worker: the items of ``fn(*args)``, then 'done' or
+    the exception, queued here and sent back by a second thread as the caller reads them."""
+    import queue
+    import threading
+
+    _as_worker(parent)
+    out = queue.SimpleQueue()
+    sender = threading.Thread(target=_send_all, args=(conn, out))
+    sender.start()
+    try:
+        for item in fn(*args):
+            out.put(("item", item))
+        out.put(("done", None))
+    except BaseException as e:  # sent back to be raised there
+        out.put(("error", e))
+    out.put(None)
+    sender.join()
+    conn.close()
+
+
+def _send_all(conn, out):
+    """Send what ``out`` holds until None (or an item that cannot be sent: an error then)."""
+    while (msg := out.get()) is not None:
+        try:
+            conn.send(msg)
+        except Exception as e:  # an unpicklable item or exception
+            conn.send(("error", RuntimeError(f"worker result could not be sent back: {e!r}")))
+            return
+
+
+def _as_worker(parent):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the caller handles Ctrl-C and closes us
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the caller's handler (forked)
+    _die_with_parent(parent)
 
 
 def _die_with_parent(parent):

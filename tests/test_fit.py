@@ -20,7 +20,7 @@ from tolerances import FIT_AFFINE, FIT_GAIN, FIT_RECOVERY, LANDMARK_REL
 from solver.beltrami_coefficient import signed_areas
 from solver.boundary_loop import boundary_loop
 from solver.closest_points import ClosestPoints, closest_point_barycentric
-from solver.fit import MAX_MU, MU_SLACK, PROJECTED, FitSolver, template_run
+from solver.fit import MAX_MU, MU_SLACK, PROJECTED, FitSolver, template_steps
 from solver.linear_beltrami_solver import LinearBeltramiSolver
 from solver.register import register
 from solver.tolerances import LANDMARK_DISK
@@ -213,8 +213,10 @@ def _started(monkeypatch):
     """The functions register starts in worker processes, recorded as it starts them."""
     from solver import worker
 
-    started, real = [], worker.start
-    monkeypatch.setattr(worker, "start", lambda fn, *a: started.append(fn) or real(fn, *a))
+    started = []
+    for name in ("start", "start_iter"):
+        real = getattr(worker, name)
+        monkeypatch.setattr(worker, name, lambda fn, *a, real=real: started.append(fn) or real(fn, *a))
     return started
 
 
@@ -224,7 +226,7 @@ def test_the_template_chain_in_a_worker_gives_the_serial_registration(monkeypatc
     serial = register(V_s, F, V_t, F, L, L, workers=1)
     started = _started(monkeypatch)
     forked = register(V_s, F, V_t, F, L, L, workers=2)
-    assert template_run in started  # the chain ran in a worker, not here
+    assert template_steps in started  # the chain ran in a worker, not here
     arrays = [k for k, v in serial._asdict().items() if isinstance(v, np.ndarray)]
     assert {"positions", "disk_map", "mu", "target_face"} <= set(arrays)
     for k in arrays:
@@ -249,13 +251,13 @@ def test_an_error_in_the_template_chain_reaches_the_caller_and_no_worker_outlive
         with pytest.raises(SolveError, match=r"^template layer 0.3 failed$"):
             register(V_s, F, V_t, F, L, L, workers=workers)
         assert multiprocessing.active_children() == []
-    assert started.count(template_run) == 1
+    assert started.count(template_steps) == 1
     # a run abandoned while the chain still runs (here: would run for a minute) ends its worker
     monkeypatch.setattr(TemplateChain, "_layer", lambda self, share: time.sleep(60) or real(self, share))
     gen = iter_register(V_s, F, V_t, F, L, L, workers=2)
     while next(gen).stage != "teichmuller":
         pass
-    assert started.count(template_run) == 2 and len(multiprocessing.active_children()) == 1
+    assert started.count(template_steps) == 2 and len(multiprocessing.active_children()) == 1
     t0 = time.perf_counter()
     gen.close()
     assert multiprocessing.active_children() == [] and time.perf_counter() - t0 < 30
