@@ -253,11 +253,14 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         ignores it.
     workers : {'auto', 1, 2}
         Processes for the two disk conformal maps, which are independent: 2 maps the
-        target in a forked worker process while this one maps the source. 'auto' means 2
+        target in a forked worker process while this one maps the source, and with method
+        'fit' makes the fit's template chain in another, which reads no disk map, from
+        before the disk maps (after them when the focus is 'conformal') while this one
+        makes them and the landmark map, each layer read as it is done. 'auto' means 2
         where that is safe and pays: Linux (fork), at least two cores, meshes of at least
         ``PARALLEL_MIN_FACES`` faces each, no other thread running, and not inside Blender
         (whose Python must not fork). A worker that cannot start or dies is replaced by
-        the serial map.
+        the serial computation; the result is the same either way.
     callback : callable, optional
         Called with each :class:`Progress`.
     uv_s : (m_s,3,2) float64, optional
@@ -300,7 +303,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
 
     With method 'fit' and a worker (``workers``), the fit's template chain, which reads
     no disk map, runs in a worker process while this one makes the disk maps and the
-    landmark map (:func:`_template_job`); a worker still running when the run ends,
+    landmark map (:func:`_start_template`); a worker still running when the run ends,
     however it ends, is ended with it.
     """
     _check_options(method, unmatched, workers)
@@ -329,11 +332,16 @@ def _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatche
     chosen = focus.choose(src, tgt, names, holes=method == "fit")
     src, tgt = _restricted(src, tgt, chosen.keep_s, chosen.keep_t)
     clock.lap("focus")
-    template = None if chosen.rule == "conformal" else _template_job(method, workers, src, tgt, names, jobs)
+
+    def start_template(s, t):  # the fit's template chain started in a worker, once its disks are known
+        _start_template(method, workers, s, t, names, jobs)
+
+    if chosen.rule != "conformal":
+        start_template(src, tgt)
     uv_sd, uv_td = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, clock)
     if chosen.rule == "conformal":
-        src, tgt, uv_sd, uv_td = yield from _conformal_focus(src, tgt, uv_sd, uv_td, names, workers, clock)
-        template = _template_job(method, workers, src, tgt, names, jobs)
+        src, tgt, uv_sd, uv_td = yield from _conformal_focus(src, tgt, uv_sd, uv_td, names, workers, clock,
+                                                             start_template)
     b_s = [src.landmarks[k] for k in names]
     b_t = [tgt.landmarks[k] for k in names]
     yield Progress("align", _done_before("align"), f"Moebius alignment of {len(names)} landmarks")
@@ -346,7 +354,7 @@ def _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatche
     fitted = None
     if method == "fit":
         disk, fitted = yield from _fitted_disk_map(src.V, src.F, tgt.V, tgt.F, b_s, b_t, uv_td, disk,
-                                                   (free.fans_s, free.fans_t), template)
+                                                   (free.fans_s, free.fans_t), jobs[0] if jobs else None)
         clock.lap("fit")
     yield Progress("correspondence", _done_before("correspondence"),
                    f"locating {len(src.V)} source vertices in the target disk")
@@ -412,14 +420,16 @@ def _restricted(src, tgt, keep_s, keep_t):
     return src, tgt
 
 
-def _conformal_focus(src, tgt, uv_s, uv_t, names, workers, clock):
+def _conformal_focus(src, tgt, uv_s, uv_t, names, workers, clock, cut=None):
     """Stage 'focus' for two whole heads (:func:`solver.focus.conformal_keep`): each disk cut
-    to the conformal disk around its landmarks and mapped again. Returns ``src, tgt, uv_s,
-    uv_t``."""
+    to the conformal disk around its landmarks and mapped again (``cut(src, tgt)`` called
+    with the cut disks first). Returns ``src, tgt, uv_s, uv_t``."""
     yield Progress("focus", _done_before("refocus"), "the conformal disks around the landmarks")
     keep_s, _ = focus.conformal_keep(src, uv_s, names)
     keep_t, _ = focus.conformal_keep(tgt, uv_t, names)
     src, tgt = _restricted(src, tgt, keep_s, keep_t)
+    if cut is not None:
+        cut(src, tgt)
     uv_s, uv_t = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, _Clock())
     clock.lap("focus")
     return src, tgt, uv_s, uv_t
@@ -635,7 +645,7 @@ def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, names, run
 
 def _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk, fans=(None, None), template=None):
     """Stage 'fit': the landmark map ``disk`` fitted to the surfaces (:mod:`solver.fit`),
-    yielding Progress; ``template`` is the :func:`_template_job` of the fit's template
+    yielding Progress; ``template`` is the :func:`_start_template` job of the fit's template
     chain, if one was started (else the fit makes the chain itself). Returns the
     :class:`_DiskMap` of the fitted map (still ``inverted`` when the start was, but
     located afresh) and the :class:`solver.fit.Fit`."""
@@ -752,18 +762,17 @@ def _use_worker(workers, F_s, F_t):
     return workers == 2
 
 
-def _template_job(method, workers, src, tgt, names, jobs):
+def _start_template(method, workers, src, tgt, names, jobs):
     """With method 'fit' and a worker (as :func:`_use_worker` decides for the disk maps),
     the fit's template chain (:func:`solver.fit.template_steps`) for the disks ``src``,
-    ``tgt`` started in a worker process and added to ``jobs``; else None (the fit then
+    ``tgt`` started in a worker process and added to ``jobs``; else nothing (the fit then
     makes it in this process, with the same result)."""
     if method != "fit" or not _use_worker(workers, src.F, tgt.F):
-        return None
+        return
     job = worker.start_iter(template_steps, src.V, src.F, tgt.V, tgt.F, [src.landmarks[k] for k in names],
-                       [tgt.landmarks[k] for k in names])
+                            [tgt.landmarks[k] for k in names])
     if job is not None:
         jobs.append(job)
-    return job
 
 
 def _disk_map_job(V, F):
