@@ -196,6 +196,9 @@ INLIER_END = 4.0
 DESCENT_ROUNDS = 4
 LINE_STEPS = (1.0, 0.7, 0.5, 0.35, 0.25, 0.12, 0.06)
 DESCENT_RINGS = 2
+#: A share whose map folds more faces than the start within this many rings of the faces
+#: folded at the start or at a larger share is refused before the full count.
+WATCH_RINGS = 2
 #: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation
 #: (74K faces: 25 steps, 3 factorisations and 133 steps in all, 7.0 s; 60 steps, 1 and 377,
 #: 8.3 s), and tangent-line rounds of each sliding-boundary solve (at 298K faces a pulled map
@@ -758,21 +761,42 @@ class FitSolver:
         """
         blockers = None
         qz = self.q[:, 0] + 1j * self.q[:, 1]
+        watch = prev_folds.copy()  # faces folded at the start or at a share tried
         for alpha in LINE_STEPS:
             x = self._between(a, b, alpha)
             nu = beltrami_coefficient(self.uv_s, self.F_s, x)
             bad = (signed_areas(x, self.F_s) <= 0) | (np.abs(nu) > MAX_MU + MU_SLACK)
             exact = np.abs(self.lm.image(x[:, 0] + 1j * x[:, 1]) - qz).max() <= LANDMARK_DISK
             if not bad.any() and exact and fold_free(x, self.F_s, self.bnd):
+                if blockers is not None and self._folds_near(x, face, watch) > self.start_folds:
+                    continue  # folds where the shares before folded: too many already
                 folds, where = self._surface_folds(x, face)
                 if folds.sum() <= self.start_folds:
                     return alpha, blockers, (x, folds, where)
+                watch |= folds
                 bad = folds & ~prev_folds
                 if not bad.any():
                     bad = folds
             if blockers is None:
                 blockers = bad
         return 0.0, blockers, None
+
+    def _folds_near(self, w, hint_faces, faces):
+        """How many of the faces ``faces`` (m,) bool, grown by ``WATCH_RINGS`` rings, the
+        registration through ``w`` folds over on the target: a lower bound of the count of
+        :meth:`_surface_folds`, from locating their corners only (a face's fold depends on
+        its corners alone, and a point's location on it and its hints alone). The corners'
+        faces join ``_located`` as a full location would set them."""
+        near = self._grow(faces, WATCH_RINGS)
+        v = np.unique(self.F_s[near])
+        hint = hint_faces[v, None] if self._located is None else np.column_stack([hint_faces[v], self._located[v]])
+        fv, bary, _ = self.locator.locate(w[v], hint=hint)
+        located = np.zeros(len(w), dtype=np.int64) if self._located is None else self._located.copy()
+        located[v] = fv
+        self._located = located
+        x = np.zeros((len(w), 3))
+        x[v] = np.einsum("ij,ijk->ik", bary, self.V_t[self.F_t[fv]])
+        return int(surface_folds(self.F_s[near], self.V_t, self.F_t, x, w, located, self.locator, n_t=self.n_t).sum())
 
     def _untangle(self, w, mu_prev):
         """``w`` with the faces that fold or exceed ``MAX_MU`` (and rings of faces around
