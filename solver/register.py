@@ -19,7 +19,7 @@ from .beltrami_coefficient import beltrami_coefficient, signed_areas
 from .boundary_loop import boundary_loop
 from .disk_conformal_map import disk_conformal_map
 from .errors import LandmarkError, MeshError, SolveError
-from .fit import FitSolver
+from .fit import FitSolver, template_steps
 from .landmark_checks import check_landmark_pairs, check_turns, explain_fold
 from .landmark_map import iter_landmark_map
 from .landmarks import face_and_bary, is_face_point, landmark_positions, match_landmarks, validate_landmarks
@@ -255,11 +255,14 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         ignores it.
     workers : {'auto', 1, 2}
         Processes for the two disk conformal maps, which are independent: 2 maps the
-        target in a forked worker process while this one maps the source. 'auto' means 2
+        target in a forked worker process while this one maps the source, and with method
+        'fit' makes the fit's template chain in another, which reads no disk map, from
+        before the disk maps (after them when the focus is 'conformal') while this one
+        makes them and the landmark map, each layer read as it is done. 'auto' means 2
         where that is safe and pays: Linux (fork), at least two cores, meshes of at least
         ``PARALLEL_MIN_FACES`` faces each, no other thread running, and not inside Blender
         (whose Python must not fork). A worker that cannot start or dies is replaced by
-        the serial map.
+        the serial computation; the result is the same either way.
     callback : callable, optional
         Called with each :class:`Progress`.
     uv_s : (m_s,3,2) float64, optional
@@ -299,8 +302,25 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     correspondence, the unfold stage (every method ends with it, on the computation disk:
     :mod:`solver.unfold`), the transfers with the summary, and the whole mesh
     (:mod:`solver.carry`, :mod:`solver.whole_mesh`).
+
+    With method 'fit' and a worker (``workers``), the fit's template chain, which reads
+    no disk map, runs in a worker process while this one makes the disk maps and the
+    landmark map (:func:`_start_template`); a worker still running when the run ends,
+    however it ends, is ended with it.
     """
     _check_options(method, unmatched, workers)
+    jobs = []
+    try:
+        return (yield from _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatched,
+                                   workers, uv_s, outer_s, outer_t, jobs))
+    finally:
+        for job in jobs:
+            worker.close(job)
+
+
+def _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatched, workers, uv_s, outer_s,
+            outer_t, jobs):
+    # the body of iter_register; ``jobs`` collects the worker jobs it starts
     clock = _Clock()
     yield Progress("validate", _done_before("validate"), "checking meshes and landmarks")
     V_s, F_s, V_t, F_t, names, lm_s, lm_t, uv_t, uv_s = _validated_input(
@@ -314,9 +334,16 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     chosen = focus.choose(src, tgt, names, holes=method == "fit")
     src, tgt = _restricted(src, tgt, chosen.keep_s, chosen.keep_t)
     clock.lap("focus")
+
+    def start_template(s, t):  # the fit's template chain started in a worker, once its disks are known
+        _start_template(method, workers, s, t, names, jobs)
+
+    if chosen.rule != "conformal":
+        start_template(src, tgt)
     uv_sd, uv_td = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, clock)
     if chosen.rule == "conformal":
-        src, tgt, uv_sd, uv_td = yield from _conformal_focus(src, tgt, uv_sd, uv_td, names, workers, clock)
+        src, tgt, uv_sd, uv_td = yield from _conformal_focus(src, tgt, uv_sd, uv_td, names, workers, clock,
+                                                             start_template)
     b_s = [src.landmarks[k] for k in names]
     b_t = [tgt.landmarks[k] for k in names]
     yield Progress("align", _done_before("align"), f"Moebius alignment of {len(names)} landmarks")
@@ -329,7 +356,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     fitted = None
     if method == "fit":
         disk, fitted = yield from _fitted_disk_map(src.V, src.F, tgt.V, tgt.F, b_s, b_t, uv_td, disk,
-                                                   (free.fans_s, free.fans_t))
+                                                   (free.fans_s, free.fans_t), jobs[0] if jobs else None)
         clock.lap("fit")
     yield Progress("correspondence", _done_before("correspondence"),
                    f"locating {len(src.V)} source vertices in the target disk")
@@ -395,14 +422,16 @@ def _restricted(src, tgt, keep_s, keep_t):
     return src, tgt
 
 
-def _conformal_focus(src, tgt, uv_s, uv_t, names, workers, clock):
+def _conformal_focus(src, tgt, uv_s, uv_t, names, workers, clock, cut=None):
     """Stage 'focus' for two whole heads (:func:`solver.focus.conformal_keep`): each disk cut
-    to the conformal disk around its landmarks and mapped again. Returns ``src, tgt, uv_s,
-    uv_t``."""
+    to the conformal disk around its landmarks and mapped again (``cut(src, tgt)`` called
+    with the cut disks first). Returns ``src, tgt, uv_s, uv_t``."""
     yield Progress("focus", _done_before("refocus"), "the conformal disks around the landmarks")
     keep_s, _ = focus.conformal_keep(src, uv_s, names)
     keep_t, _ = focus.conformal_keep(tgt, uv_t, names)
     src, tgt = _restricted(src, tgt, keep_s, keep_t)
+    if cut is not None:
+        cut(src, tgt)
     uv_s, uv_t = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, _Clock())
     clock.lap("focus")
     return src, tgt, uv_s, uv_t
@@ -620,15 +649,18 @@ def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, names, run
     return _DiskMap(uv_s, np.asarray(lm.w, dtype=np.float64), lm.mu, lm, M, False, None)
 
 
-def _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk, fans=(None, None)):
+def _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk, fans=(None, None), template=None):
     """Stage 'fit': the landmark map ``disk`` fitted to the surfaces (:mod:`solver.fit`),
-    yielding Progress. Returns the :class:`_DiskMap` of the fitted map (still ``inverted``
-    when the start was, but located afresh) and the :class:`solver.fit.Fit`."""
+    yielding Progress; ``template`` is the :func:`_start_template` job of the fit's template
+    chain, if one was started (else the fit makes the chain itself). Returns the
+    :class:`_DiskMap` of the fitted map (still ``inverted`` when the start was, but
+    located afresh) and the :class:`solver.fit.Fit`."""
     done = _done_before("fit", "fit")
     share = _weights("fit")["fit"]
     yield Progress("fit", done, f"fitting the map to the surfaces ({len(F_s)} faces)")
     solver = FitSolver(V_s, F_s, V_t, F_t, disk.source_disk, uv_td, b_s, b_t, disk.disk_map,
-                       fans_s=fans[0], fans_t=fans[1])
+                       fans_s=fans[0], fans_t=fans[1],
+                       template=None if template is None else worker.results(template))
     gen = solver.iterate()
     while True:
         try:
@@ -734,6 +766,19 @@ def _use_worker(workers, F_s, F_t):
     if workers == "auto":
         return worker.can_fork() and min(len(F_s), len(F_t)) >= PARALLEL_MIN_FACES
     return workers == 2
+
+
+def _start_template(method, workers, src, tgt, names, jobs):
+    """With method 'fit' and a worker (as :func:`_use_worker` decides for the disk maps),
+    the fit's template chain (:func:`solver.fit.template_steps`) for the disks ``src``,
+    ``tgt`` started in a worker process and added to ``jobs``; else nothing (the fit then
+    makes it in this process, with the same result)."""
+    if method != "fit" or not _use_worker(workers, src.F, tgt.F):
+        return
+    job = worker.start_iter(template_steps, src.V, src.F, tgt.V, tgt.F, [src.landmarks[k] for k in names],
+                            [tgt.landmarks[k] for k in names])
+    if job is not None:
+        jobs.append(job)
 
 
 def _disk_map_job(V, F):
