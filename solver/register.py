@@ -339,7 +339,7 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     disk, face, bary, positions, folded = _after_unfold(disk, src.F, relaxed)
     clock.lap("unfold")
     yield Progress("transfer", _done_before("transfer"), "morph and distortion")
-    mu = beltrami_coefficient(src.V, src.F, positions)
+    mu = relaxed.mu  # beltrami_coefficient(src.V, src.F, positions), kept by the unfold stage
     summary = _summary(src.V, src.F, tgt.V, tgt.F, b_s, b_t, names, uv_td, disk, locator, folded, mu, free,
                        method, relaxed)
     clock.lap("transfer")

@@ -57,6 +57,8 @@ NEAR_TARGET_VERTICES = 24
 VERTEX_SHORT = 1e-3
 #: Candidate faces the point locator tries for a point its grid leaves (hole fans).
 NEAR_FACES = 96
+#: Rings of target faces around a vertex's faces tried for its candidates before the locator.
+NEAR_RINGS = 3
 
 
 def _turn(a):
@@ -67,16 +69,35 @@ def _turn(a):
 def face_normals(V, F):
     """(m,3) unnormalised normals of the triangles ``V[F]``."""
     V = np.asarray(V, dtype=np.float64)
-    return _edge_cross(V[F[:, 0]], V[F[:, 1]], V[F[:, 2]])
+    return _face_cross(V, F)
+
+
+def _face_cross(V, F):
+    """(m,3) ``(V[b] - V[a]) x (V[c] - V[a])`` for the faces ``F`` (m,3) = (a, b, c): the
+    numbers of :func:`_edge_cross` on ``V[F[:, j]]``, gathered one coordinate at a time
+    (1-D takes: a fifth of the time of the row gathers on 1.2M faces)."""
+    cols = [V[:, k] for k in range(3)] if len(F) < len(V) // 4 else \
+        [np.ascontiguousarray(V[:, k]) for k in range(3)]
+    a, b, c = F[:, 0], F[:, 1], F[:, 2]
+    A = [x.take(a) for x in cols]
+    e1 = [x.take(b) - y for x, y in zip(cols, A)]
+    e2 = [x.take(c) - y for x, y in zip(cols, A)]
+    return np.stack([e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
+                     e1[0] * e2[1] - e1[1] * e2[0]], axis=-1)
 
 
 def _edge_cross(A, B, C):
     """(..., 3) ``(B - A) x (C - A)`` for arrays of points (..., 3): ``np.cross`` written
     out per component (the same numbers, about twice as fast on these shapes)."""
-    e1 = np.moveaxis(B - A, -1, 0)
-    e2 = np.moveaxis(C - A, -1, 0)
-    return np.stack([e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2],
-                     e1[0] * e2[1] - e1[1] * e2[0]], axis=-1)
+    e1, e2 = B - A, C - A
+    x1, y1, z1 = e1[..., 0], e1[..., 1], e1[..., 2]
+    x2, y2, z2 = e2[..., 0], e2[..., 1], e2[..., 2]
+    return np.stack([y1 * z2 - z1 * y2, z1 * x2 - x1 * z2, x1 * y2 - y1 * x2], axis=-1)
+
+
+def _columns(n_t):
+    """(3, m) contiguous coordinates of the normals ``n_t`` (m,3), for :func:`_cosines`."""
+    return np.ascontiguousarray(np.asarray(n_t, dtype=np.float64).T)
 
 
 def surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator, n_t=None):
@@ -116,25 +137,30 @@ def surface_folds(F_s, V_t, F_t, positions, disk_map, face, locator, n_t=None):
     """
     if n_t is None:
         n_t = face_normals(V_t, F_t)
-    return _cosines(F_s, n_t, positions, disk_map, face, locator) < 0
+    return _cosines(F_s, _columns(n_t), positions, disk_map, face, locator) < 0
 
 
-def _cosines(F_s, n_t, positions, disk_map, face, locator):
+def _cosines(F_s, n_tc, positions, disk_map, face, locator):
     """Per source face, the cosine between its morphed normal and the target's: 1 (well
     within) where all three corners' target faces agree with it, else the cosine with the
-    target face under the image of its centroid (negative: folded)."""
-    n_s = _edge_cross(positions[F_s[:, 0]], positions[F_s[:, 1]], positions[F_s[:, 2]])
+    target face under the image of its centroid (negative: folded). ``n_tc`` (3, m_t): the
+    target's face normals by coordinate (:func:`_columns`)."""
+    n_s = _face_cross(positions, F_s)
     corner_faces = face[F_s]
-    dots = np.einsum("ijk,ik->ij", n_t[corner_faces], n_s)
+    s0, s1, s2 = n_s[:, 0], n_s[:, 1], n_s[:, 2]
+    disagree = np.zeros(len(F_s), dtype=bool)
+    for j in range(3):
+        c = corner_faces[:, j]
+        disagree |= n_tc[0].take(c) * s0 + n_tc[1].take(c) * s1 + n_tc[2].take(c) * s2 < 0
     cos = np.ones(len(F_s))
-    unsure = np.flatnonzero(np.any(dots < 0, axis=1))
+    unsure = np.flatnonzero(disagree)
     if len(unsure):
         # the centroid of where the corners land in the target's disk (a boundary vertex's
         # point on the circle snapped onto the polygon, as its image is)
         cf, cb, _ = locator.locate(disk_map[F_s[unsure]].reshape(-1, 2), hint=corner_faces[unsure].reshape(-1, 1))
         landed = np.einsum("ij,ijk->ik", cb, locator.uv[locator.F[cf]]).reshape(-1, 3, 2)
         tf, _, _ = locator.locate(landed.mean(axis=1), hint=corner_faces[unsure])
-        a, b = n_t[tf], n_s[unsure]
+        a, b = n_tc[:, tf].T, n_s[unsure]
         norm = np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)
         cos[unsure] = np.einsum("ij,ij->i", a, b) / np.where(norm > 0, norm, 1.0)
     return cos
@@ -151,6 +177,7 @@ class Relaxed(NamedTuple):
     folds_before: int
     moved: np.ndarray  # (n_s,) bool: the vertices moved
     dist: np.ndarray  # (n_s,) distance each vertex was snapped onto the target's disk polygon
+    mu: np.ndarray  # (m_s,) complex: the Beltrami coefficient of the morph (``positions``)
 
 
 def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, locator):
@@ -193,35 +220,38 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, loc
     Relaxed
     """
     n_t = face_normals(V_t, F_t)
+    n_tc = _columns(n_t)
     W = np.array(disk_map, dtype=np.float64)
     face, bary, dist = np.array(face), np.array(bary), np.array(dist, dtype=np.float64)
     P = np.einsum("ij,ijk->ik", bary, V_t[F_t[face]])
-    folded = _cosines(F_s, n_t, P, W, face, locator) < 0
+    folded = _cosines(F_s, n_tc, P, W, face, locator) < 0
     before = int(np.count_nonzero(folded))
     if not before:
-        return Relaxed(W, face, bary, P, folded, 0, np.zeros(len(V_s), dtype=bool), dist)
+        return Relaxed(W, face, bary, P, folded, 0, np.zeros(len(V_s), dtype=bool), dist,
+                       beltrami_coefficient(V_s, F_s, P))
     ctx = _Context(V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P, dist)
     moved = np.zeros(len(V_s), dtype=bool)
     for grow, capped in PASSES:
         for _ in range(RELAX_ROUNDS):
             todo = np.zeros(len(V_s), dtype=bool)
-            todo[F_s[folded]] = True
+            todo[F_s[np.flatnonzero(folded)]] = True
             for _ in range(grow):
-                todo[F_s[todo[F_s].any(axis=1)]] = True
+                todo[F_s[ctx.faces_of(np.flatnonzero(todo))]] = True
             changed = np.zeros(len(V_s), dtype=bool)
             _slide_chains(ctx, folded, fixed, changed, capped)  # marks the vertices it moves
             for v in np.flatnonzero(todo & ~fixed).tolist():
                 changed[v] |= ctx.visit(v, capped)
             moved |= changed
-            near = np.flatnonzero(changed[F_s].any(axis=1))  # only these faces can change
-            folded[near] = _cosines(F_s[near], n_t, ctx.P, ctx.W, ctx.face, locator) < 0
+            near = ctx.faces_of(np.flatnonzero(changed))  # only these faces can change
+            folded[near] = _cosines(F_s[near], n_tc, ctx.P, ctx.W, ctx.face, locator) < 0
             if not folded.any() or not changed.any():
                 break
         if not folded.any():
             break
-    _smooth(ctx, moved, fixed)
-    folded = _cosines(F_s, n_t, ctx.P, ctx.W, ctx.face, locator) < 0
-    return Relaxed(ctx.W, ctx.face, ctx.bary, ctx.P, folded, before, moved, ctx.dist)
+    ctx.update_mu(np.flatnonzero(moved))
+    near = ctx.faces_of(np.flatnonzero(_smooth(ctx, moved, fixed)))  # the faces smoothing changed
+    folded[near] = _cosines(F_s[near], n_tc, ctx.P, ctx.W, ctx.face, locator) < 0
+    return Relaxed(ctx.W, ctx.face, ctx.bary, ctx.P, folded, before, moved, ctx.dist, ctx.mu)
 
 
 def _slide_chains(ctx, folded, fixed, moved, capped):
@@ -239,19 +269,28 @@ def _slide_chains(ctx, folded, fixed, moved, capped):
 def _smooth(ctx, moved, fixed):
     """Rounds of moves that only lower the largest ``|mu|`` around a vertex (never folding
     a face there), over the moved vertices of the faces the unfolding left above the map's
-    own largest ``|mu|`` (the last pass may force a few triangles so far)."""
-    amu = np.abs(beltrami_coefficient(ctx.V_s, ctx.F_s, ctx.P))
+    own largest ``|mu|`` (the last pass may force a few triangles so far). Returns (n_s,)
+    bool: the vertices it moved (``ctx.mu`` kept up to date)."""
+    smoothed = np.zeros(len(moved), dtype=bool)
     for _ in range(SMOOTH_ROUNDS):
         todo = np.zeros(len(moved), dtype=bool)
-        todo[ctx.F_s[amu > ctx.mu_cap]] = True
+        todo[ctx.F_s[np.flatnonzero(np.abs(ctx.mu) > ctx.mu_cap)]] = True
         todo &= moved & ~fixed
         changed = np.zeros(len(moved), dtype=bool)
         for v in np.flatnonzero(todo).tolist():
             changed[v] = ctx.visit(v, capped=False)
         if not changed.any():
             break
-        near = np.flatnonzero(changed[ctx.F_s].any(axis=1))  # the faces whose |mu| changed
-        amu[near] = np.abs(beltrami_coefficient(ctx.V_s, ctx.F_s[near], ctx.P))
+        smoothed |= changed
+        ctx.update_mu(np.flatnonzero(changed))  # the faces whose |mu| changed
+    return smoothed
+
+
+def _slots(Fr, vs):
+    """(k,3) int64: which of the vertices ``vs`` (h,) each corner of the faces ``Fr`` (k,3)
+    is, -1 for none (without an array over every vertex: a visit is local)."""
+    eq = Fr[..., None] == vs
+    return np.where(eq.any(axis=2), eq.argmax(axis=2), -1)
 
 
 class _Context:
@@ -266,7 +305,8 @@ class _Context:
         self._ring_faces = order // 3
         self._ring_start = np.searchsorted(F_s.ravel()[order], np.arange(len(V_s) + 1))
         self.area0 = signed_areas(W, F_s)
-        self.mu_cap = float(np.abs(beltrami_coefficient(V_s, F_s, P)).max())
+        self.mu = beltrami_coefficient(V_s, F_s, P)  # kept up to date by update_mu
+        self.mu_cap = float(np.abs(self.mu).max())
         T = uv_t[F_t]
         e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
         det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
@@ -274,6 +314,10 @@ class _Context:
             inv = np.where(det != 0, 1.0 / det, 0.0)
         self._affine = np.stack([T[:, 0, 0], T[:, 0, 1], e2[:, 1] * inv, -e2[:, 0] * inv,
                                  -e1[:, 1] * inv, e1[:, 0] * inv], axis=1)
+        # the target's vertex-face rings, for the faces around a few candidate points' faces
+        order_t = np.argsort(F_t.ravel(), kind="stable")
+        self._t_ring_faces = order_t // 3
+        self._t_ring_start = np.searchsorted(F_t.ravel()[order_t], np.arange(len(uv_t) + 1))
         self._tree = None
         self._clock, self._idle = 0, {}  # visits so far; vertex -> (capped, visit) where it stayed
         self._moved_at = np.full(len(V_s), -1, dtype=np.int64)  # the visit that last moved it
@@ -303,10 +347,37 @@ class _Context:
         self._try(Q, np.arange(len(Q)), near, face, bary)
         dist = np.zeros(len(Q))
         rest = np.flatnonzero(face < 0)
+        seen = near
+        for _ in range(NEAR_RINGS):  # the target faces around those (the candidates stay close)
+            if not len(rest):
+                break
+            around = self._faces_around(seen)
+            self._try(Q, rest, np.setdiff1d(around, seen, assume_unique=True), face, bary)
+            rest, seen = rest[face[rest] < 0], around
         if len(rest):
             face[rest], bary[rest], dist[rest] = self.locator.locate(Q[rest], k=NEAR_FACES)
         bary = np.clip(bary, 0.0, None)
         return face, bary / bary.sum(axis=1, keepdims=True), dist
+
+    def faces_of(self, vs):
+        """(h,) sorted source faces with a corner among the vertices ``vs`` (k,)."""
+        lo, hi = self._ring_start[vs], self._ring_start[vs + 1]
+        cnt = hi - lo
+        at = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
+        return np.unique(self._ring_faces[at])
+
+    def update_mu(self, vs):
+        """Recompute ``mu`` on the faces around the vertices ``vs`` (moved)."""
+        near = self.faces_of(vs)
+        self.mu[near] = beltrami_coefficient(self.V_s, self.F_s[near], self.P)
+
+    def _faces_around(self, faces):
+        """(h,) sorted target faces sharing a vertex with the target faces ``faces``."""
+        vs = np.unique(self.F_t[faces])
+        lo, hi = self._t_ring_start[vs], self._t_ring_start[vs + 1]
+        cnt = hi - lo
+        at = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
+        return np.unique(self._t_ring_faces[at])
 
     def _try(self, Q, ids, cand, face, bary):
         """Place points ``Q[ids]`` in the candidate faces ``cand`` (h,) where one holds them
@@ -413,9 +484,7 @@ class _Context:
         ``vs`` (h,) at each of c candidate places (target faces ``cf`` (c,h), barycentric
         coordinates ``cb`` (c,h,3)): two (c,) arrays."""
         c, k = cf.shape[0], len(Fr)
-        slot = np.full(len(self.V_s), -1, dtype=np.int64)
-        slot[vs] = np.arange(len(vs))
-        s_of = slot[Fr]  # (k,3): which of vs each corner is (-1: none)
+        s_of = _slots(Fr, vs)  # (k,3): which of vs each corner is (-1: none)
         at_v = (s_of >= 0)[None, :, :, None]  # (1,k,3,1)
         pick = np.maximum(s_of, 0)
         Pc = np.einsum("chj,chjk->chk", cb, self.V_t[self.F_t[cf]])  # (c,h,3)
@@ -532,10 +601,8 @@ class _Context:
     def _oriented(self, vs, faces, C):
         """(c,) bool: candidate places ``C`` (c,h,2) of the vertices ``vs`` keeping every face
         ``faces`` oriented, with at least ``MIN_AREA_SHARE`` of its area."""
-        slot = np.full(len(self.V_s), -1, dtype=np.int64)
-        slot[vs] = np.arange(len(vs))
         Fr = self.F_s[faces]
-        s_of = slot[Fr]
+        s_of = _slots(Fr, vs)
         T = np.where((s_of >= 0)[None, :, :, None], C[:, np.maximum(s_of, 0)], self.W[Fr][None])  # (c,k,3,2)
         e1, e2 = T[:, :, 1] - T[:, :, 0], T[:, :, 2] - T[:, :, 0]
         area = 0.5 * (e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0])
