@@ -58,7 +58,7 @@ VERTEX_SHORT = 1e-3
 #: Candidate faces the point locator tries for a point its grid leaves (hole fans).
 NEAR_FACES = 96
 #: Rings of target faces around a vertex's faces tried for its candidates before the locator.
-NEAR_RINGS = 3
+NEAR_RINGS = 1
 
 
 def _turn(a):
@@ -286,6 +286,19 @@ def _smooth(ctx, moved, fixed):
     return smoothed
 
 
+def _laid_flat(T):
+    """(q,3) complex: the triangles ``T`` (q,3,3) laid flat as :func:`triangle_coordinates`
+    lays them (the same numbers, without its general checks and ``np.cross``)."""
+    e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
+    l1 = np.sqrt(e1[:, 0] * e1[:, 0] + e1[:, 1] * e1[:, 1] + e1[:, 2] * e1[:, 2])
+    n = _edge_cross(T[:, 0], T[:, 1], T[:, 2])
+    d = np.where(l1 > 0, l1, 1.0)
+    Z = np.zeros((len(T), 3), dtype=np.complex128)
+    Z[:, 1] = l1
+    Z[:, 2] = np.einsum("ij,ij->i", e1, e2) / d + 1j * (np.sqrt(np.einsum("ij,ij->i", n, n)) / d)
+    return Z
+
+
 def _slots(Fr, vs):
     """(k,3) int64: which of the vertices ``vs`` (h,) each corner of the faces ``Fr`` (k,3)
     is, -1 for none (without an array over every vertex: a visit is local)."""
@@ -307,6 +320,8 @@ class _Context:
         self.area0 = signed_areas(W, F_s)
         self.mu = beltrami_coefficient(V_s, F_s, P)  # kept up to date by update_mu
         self.mu_cap = float(np.abs(self.mu).max())
+        self._Z = np.empty((len(F_s), 3), dtype=np.complex128)  # _flat's, filled as visited
+        self._has_flat = np.zeros(len(F_s), dtype=bool)
         T = uv_t[F_t]
         e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
         det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
@@ -359,6 +374,15 @@ class _Context:
         bary = np.clip(bary, 0.0, None)
         return face, bary / bary.sum(axis=1, keepdims=True), dist
 
+    def _flat(self, faces):
+        """(k,3) complex: the source faces ``faces`` laid flat (:func:`triangle_coordinates`),
+        each computed once, when first asked for."""
+        miss = faces[~self._has_flat[faces]]
+        if len(miss):
+            self._Z[miss] = triangle_coordinates(self.V_s, self.F_s[miss])
+            self._has_flat[miss] = True
+        return self._Z[faces]
+
     def faces_of(self, vs):
         """(h,) sorted source faces with a corner among the vertices ``vs`` (k,)."""
         lo, hi = self._ring_start[vs], self._ring_start[vs + 1]
@@ -382,19 +406,19 @@ class _Context:
     def _try(self, Q, ids, cand, face, bary):
         """Place points ``Q[ids]`` in the candidate faces ``cand`` (h,) where one holds them
         (the first that does)."""
-        qi = np.repeat(np.arange(len(ids)), len(cand))
-        fi = np.tile(cand, len(ids))
-        if not len(qi):
+        if not len(ids) or not len(cand):
             return
-        M = self._affine[fi]  # (k,6): corner 0 and the inverse edge matrix
-        dx, dy = Q[ids[qi], 0] - M[:, 0], Q[ids[qi], 1] - M[:, 1]
-        b1 = M[:, 2] * dx + M[:, 3] * dy
-        b2 = M[:, 4] * dx + M[:, 5] * dy
-        B = np.stack([1 - b1 - b2, b1, b2], axis=1)
-        hit = np.flatnonzero(np.all(B >= -INSIDE, axis=1))
-        hit = hit[::-1]  # the first of several faces wins (written last)
-        face[ids[qi[hit]]] = fi[hit]
-        bary[ids[qi[hit]]] = B[hit]
+        M = self._affine[cand].T[:, None, :]  # (6,1,h): corner 0 and the inverse edge matrix
+        q = Q[ids]
+        dx, dy = q[:, 0, None] - M[0], q[:, 1, None] - M[1]  # (p,h)
+        b1 = M[2] * dx + M[3] * dy
+        b2 = M[4] * dx + M[5] * dy
+        b0 = 1 - b1 - b2
+        inside = (b0 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE)
+        rows = np.flatnonzero(inside.any(axis=1))
+        col = inside[rows].argmax(axis=1)  # the first of several faces wins
+        face[ids[rows]] = cand[col]
+        bary[ids[rows]] = np.stack([b0[rows, col], b1[rows, col], b2[rows, col]], axis=1)
 
     def visit(self, v, capped):
         """:meth:`improve`, skipped where it would do what it did last time: when ``v``
@@ -466,7 +490,7 @@ class _Context:
         cf = np.r_[self.face[v], cf[keep]]
         cb = np.vstack([self.bary[v][None], cb[keep]])
         cd = np.r_[self.dist[v], dist[keep]]
-        folds, mu = self._scores(np.array([v]), Fr, cf[:, None], cb[:, None])
+        folds, mu = self._scores(np.array([v]), faces, cf[:, None], cb[:, None])
         # never above the map's own largest distortion (or the ring's, if above it already)
         if capped:
             folds = np.where(mu <= max(self.mu_cap, mu[0]), folds, len(Fr) + 1)
@@ -479,10 +503,11 @@ class _Context:
         self.S[v] = cb[best] @ self.uv_t[self.F_t[cf[best]]]
         return True
 
-    def _scores(self, vs, Fr, cf, cb):
-        """Folded faces of the ring ``Fr`` (k,3) and their ``max |mu|`` with the vertices
+    def _scores(self, vs, faces, cf, cb):
+        """Folded faces of the ring ``faces`` (k,) and their ``max |mu|`` with the vertices
         ``vs`` (h,) at each of c candidate places (target faces ``cf`` (c,h), barycentric
         coordinates ``cb`` (c,h,3)): two (c,) arrays."""
+        Fr, Z = self.F_s[faces], self._flat(faces)
         c, k = cf.shape[0], len(Fr)
         s_of = _slots(Fr, vs)  # (k,3): which of vs each corner is (-1: none)
         at_v = (s_of >= 0)[None, :, :, None]  # (1,k,3,1)
@@ -501,8 +526,7 @@ class _Context:
             # the centroid of where the corners land (inside the convex disk polygon)
             tf, _, _ = self.locate(Wc[ci, ki].mean(axis=1), faces[ci, ki].ravel())
             folded[ci, ki] = np.einsum("ij,ij->i", self.n_t[tf], n_s[ci, ki]) < 0
-        Z = triangle_coordinates(self.V_s, Fr)
-        Wz = triangle_coordinates(P.reshape(-1, 3), np.arange(3 * c * k).reshape(-1, 3))
+        Wz = _laid_flat(P.reshape(-1, 3, 3))
         a, b = affine_coefficients(np.tile(Z, (c, 1)), Wz)
         with np.errstate(divide="ignore", invalid="ignore"):
             mu = np.abs(b / a)
@@ -582,7 +606,7 @@ class _Context:
         cf = np.vstack([self.face[vs][None], cf.reshape(c, h)])
         cb = np.concatenate([self.bary[vs][None], cb.reshape(c, h, 3)])
         cd = np.vstack([self.dist[vs][None], cd.reshape(c, h)])
-        folds, mu = self._scores(vs, Fr, cf, cb)
+        folds, mu = self._scores(vs, faces, cf, cb)
         if capped:
             folds = np.where(mu <= max(self.mu_cap, mu[0]), folds, len(Fr) + 1)
         # fewest folds, then the least slide (what the boundary's images are moved along the
