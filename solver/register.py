@@ -324,14 +324,14 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     disk = yield from _landmark_disk_map(uv_sd, src.F, uv_td, tgt.F, b_s, b_t, lm_method, free, names, method)
     clock.lap(lm_method)
     clock.seconds["teichmuller"] = clock.seconds[lm_method]
-    fitted = None
+    fitted, locator = None, None
     if method == "fit":
-        disk, fitted = yield from _fitted_disk_map(src.V, src.F, tgt.V, tgt.F, b_s, b_t, uv_td, disk,
+        disk, fitted, locator = yield from _fitted_disk_map(src.V, src.F, tgt.V, tgt.F, b_s, b_t, uv_td, disk,
                                                    (free.fans_s, free.fans_t))
         clock.lap("fit")
     yield Progress("correspondence", _done_before("correspondence"),
                    f"locating {len(src.V)} source vertices in the target disk")
-    locator, (face, bary, dist) = _correspondence(uv_td, tgt.F, disk)
+    locator, (face, bary, dist) = _correspondence(uv_td, tgt.F, disk, locator)
     clock.lap("correspondence")
     yield Progress("unfold", _done_before("unfold"), "laying folded triangles along the target")
     relaxed = relax_folds(src.V, src.F, tgt.V, tgt.F, uv_td, disk.disk_map, face, bary, dist,
@@ -617,7 +617,8 @@ def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, names, run
 def _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk, fans=(None, None)):
     """Stage 'fit': the landmark map ``disk`` fitted to the surfaces (:mod:`solver.fit`),
     yielding Progress. Returns the :class:`_DiskMap` of the fitted map (still ``inverted``
-    when the start was, but located afresh) and the :class:`solver.fit.Fit`."""
+    when the start was, but located afresh), the :class:`solver.fit.Fit` and the fit's
+    point locator of the target's disk (the correspondence's too)."""
     done = _done_before("fit", "fit")
     share = _weights("fit")["fit"]
     yield Progress("fit", done, f"fitting the map to the surfaces ({len(F_s)} faces)")
@@ -632,14 +633,15 @@ def _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk, fans=(None, None
             break
         yield Progress("fit", done + share * min(st.iteration / max(st.n_iterations, 1), 0.99), st.message,
                        st.iteration)
-    return disk._replace(disk_map=fitted.w, disk_mu=fitted.mu, located=None), fitted
+    return disk._replace(disk_map=fitted.w, disk_mu=fitted.mu, located=None), fitted, solver.locator
 
 
-def _correspondence(uv_td, F_t, disk):
-    """Stage 'correspondence': the target's point locator, and the target face,
-    barycentric coordinates and snap distance of every source vertex. (An inverted map was
-    made from the correspondence: the target faces and weights that placed each vertex.)"""
-    locator = PointLocator(uv_td, F_t)
+def _correspondence(uv_td, F_t, disk, locator=None):
+    """Stage 'correspondence': the target's point locator (``locator``, the fit's, when
+    given: built once), and the target face, barycentric coordinates and snap distance of
+    every source vertex. (An inverted map was made from the correspondence: the target
+    faces and weights that placed each vertex.)"""
+    locator = PointLocator(uv_td, F_t) if locator is None else locator
     return locator, (disk.located if disk.located is not None else locator.locate(disk.disk_map))
 
 
