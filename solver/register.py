@@ -353,14 +353,14 @@ def _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatche
     disk = yield from _landmark_disk_map(uv_sd, src.F, uv_td, tgt.F, b_s, b_t, lm_method, free, names, method)
     clock.lap(lm_method)
     clock.seconds["teichmuller"] = clock.seconds[lm_method]
-    fitted = None
+    fitted, locator = None, None
     if method == "fit":
-        disk, fitted = yield from _fitted_disk_map(src.V, src.F, tgt.V, tgt.F, b_s, b_t, uv_td, disk,
-                                                   (free.fans_s, free.fans_t), jobs[0] if jobs else None)
+        disk, fitted, locator = yield from _fitted_disk_map(src.V, src.F, tgt.V, tgt.F, b_s, b_t, uv_td, disk,
+                                                            (free.fans_s, free.fans_t), jobs[0] if jobs else None)
         clock.lap("fit")
     yield Progress("correspondence", _done_before("correspondence"),
                    f"locating {len(src.V)} source vertices in the target disk")
-    locator, (face, bary, dist) = _correspondence(uv_td, tgt.F, disk)
+    locator, (face, bary, dist) = _correspondence(uv_td, tgt.F, disk, locator)
     clock.lap("correspondence")
     yield Progress("unfold", _done_before("unfold"), "laying folded triangles along the target")
     relaxed = relax_folds(src.V, src.F, tgt.V, tgt.F, uv_td, disk.disk_map, face, bary, dist,
@@ -368,7 +368,7 @@ def _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatche
     disk, face, bary, positions, folded = _after_unfold(disk, src.F, relaxed)
     clock.lap("unfold")
     yield Progress("transfer", _done_before("transfer"), "morph and distortion")
-    mu = beltrami_coefficient(src.V, src.F, positions)
+    mu = relaxed.mu  # beltrami_coefficient(src.V, src.F, positions), kept by the unfold stage
     summary = _summary(src.V, src.F, tgt.V, tgt.F, b_s, b_t, names, uv_td, disk, locator, folded, mu, free,
                        method, relaxed)
     clock.lap("transfer")
@@ -654,7 +654,8 @@ def _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk, fans=(None, None
     yielding Progress; ``template`` is the :func:`_start_template` job of the fit's template
     chain, if one was started (else the fit makes the chain itself). Returns the
     :class:`_DiskMap` of the fitted map (still ``inverted`` when the start was, but
-    located afresh) and the :class:`solver.fit.Fit`."""
+    located afresh), the :class:`solver.fit.Fit` and the fit's point locator of the
+    target's disk (the correspondence's too)."""
     done = _done_before("fit", "fit")
     share = _weights("fit")["fit"]
     yield Progress("fit", done, f"fitting the map to the surfaces ({len(F_s)} faces)")
@@ -670,14 +671,15 @@ def _fitted_disk_map(V_s, F_s, V_t, F_t, b_s, b_t, uv_td, disk, fans=(None, None
             break
         yield Progress("fit", done + share * min(st.iteration / max(st.n_iterations, 1), 0.99), st.message,
                        st.iteration)
-    return disk._replace(disk_map=fitted.w, disk_mu=fitted.mu, located=None), fitted
+    return disk._replace(disk_map=fitted.w, disk_mu=fitted.mu, located=None), fitted, solver.locator
 
 
-def _correspondence(uv_td, F_t, disk):
-    """Stage 'correspondence': the target's point locator, and the target face,
-    barycentric coordinates and snap distance of every source vertex. (An inverted map was
-    made from the correspondence: the target faces and weights that placed each vertex.)"""
-    locator = PointLocator(uv_td, F_t)
+def _correspondence(uv_td, F_t, disk, locator=None):
+    """Stage 'correspondence': the target's point locator (``locator``, the fit's, when
+    given: built once), and the target face, barycentric coordinates and snap distance of
+    every source vertex. (An inverted map was made from the correspondence: the target
+    faces and weights that placed each vertex.)"""
+    locator = PointLocator(uv_td, F_t) if locator is None else locator
     return locator, (disk.located if disk.located is not None else locator.locate(disk.disk_map))
 
 
