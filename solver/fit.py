@@ -9,12 +9,13 @@ keeps the map itself in the space the paper models:
 1. **Template** (a viscoelastic non-rigid ICP, after MeshMonk, White et al., Sci. Rep. 9,
    2019): the source, similarity-aligned on the landmarks, is pulled towards the target,
    each template point towards the affinity-weighted average of its nearest target points
-   in position and normal (the source's rim towards the closest point of the target's
-   rim), weighted by how well the normals agree and by an inlier weight that falls with
-   the distance as the iterations go on. The pulls first move a global affine part of the
-   displacement (a weighted least-squares affine step, as affine ICP takes); the rest of
-   each pull is smoothed by repeated neighbour averaging and added to the rest of the
-   displacement, which is smoothed the same way ("viscous" and "elastic" smoothing), so
+   in position and normal (the source's rim towards the target's rim, matched there in
+   position and direction along it), weighted by how well the normals agree and by an
+   inlier weight that falls with the distance as the iterations go on. The pulls first
+   move a global affine part of the displacement (a weighted least-squares affine step, as
+   affine ICP takes); the rest of each pull is smoothed by repeated neighbour averaging and
+   added to the rest of the displacement, which is smoothed the same way ("viscous" and
+   "elastic" smoothing), so
    the smoothing resists bending only. The number of averaging rounds, the stiffness,
    decreases geometrically over the iterations, and the template is fitted in layers of
    growing resolution (voxel subsets of the source, the displacement carried to the rest
@@ -326,6 +327,8 @@ class FitSolver:
         if self.w0.shape != self.uv_s.shape:
             raise ValueError(f"w0 must be {self.uv_s.shape}, got shape {self.w0.shape}")
         self.bnd = boundary_loop(self.F_s)
+        self.bnd_place = np.full(len(self.V_s), -1)  # each boundary vertex's place along the loop
+        self.bnd_place[self.bnd] = np.arange(len(self.bnd))
         self.lm = LandmarkConstraints(self.uv_s, self.F_s, list(b_s), self.bnd)
         self.q = landmark_positions(list(b_t), self.uv_t, self.F_t)
         self.lm_target = landmark_positions(list(b_t), self.V_t, self.F_t)
@@ -366,6 +369,10 @@ class FitSolver:
         on_bnd[boundary_loop(self.F_t)] = True
         self.no_surface_t = fans_t | on_bnd[self.F_t].any(axis=1)
         self.rim_t = ClosestLoopPoints(self.V_t, boundary_loop(self.F_t))
+        # the rim's points in position and direction along it (as the surface's in normal)
+        loop = self.rim_t.loop
+        tangent = _unit(self.V_t[np.roll(loop, -1)] - self.V_t[np.roll(loop, 1)])
+        self.rim_tree6 = cKDTree(np.column_stack([self.V_t[loop], self.normal_scale * tangent]))
 
     def _setup_source(self, fans_s):
         n, m = len(self.V_s), len(self.F_s)
@@ -541,7 +548,7 @@ class FitSolver:
         k = INLIER_START * (INLIER_END / INLIER_START) ** progress
         inlier = np.exp(-d2 / (2 * k * max(float(np.median(d2)), 1e-300)))
         if len(layer.rim):  # the rim follows the target's rim, near or far
-            y[layer.rim], ny[layer.rim] = self._rim_points(v[layer.rim])
+            y[layer.rim], ny[layer.rim] = self._rim_points(v[layer.rim], self.bnd_place[idx[layer.rim]])
             inlier[layer.rim] = 1.0
         weight = (np.einsum("ij,ij->i", nv, ny) / 2 + 0.5) * inlier * ~self.fan_inside[idx]
         H = np.column_stack([base[idx], np.ones(len(idx))])
@@ -566,9 +573,26 @@ class FitSolver:
         aff /= aff.sum(axis=1, keepdims=True)
         return np.einsum("ik,ikj->ij", aff, self.S_t[j]), _unit(np.einsum("ik,ikj->ij", aff, self.SN_t[j]))
 
-    def _rim_points(self, Q):
-        """Closest points (r,3) of the target's boundary loop to the points Q (r,3), and
-        the target's unit normals there (r,3)."""
+    def _rim_points(self, Q, place):
+        """Points (r,3) of the target's boundary loop for the template's rim points Q (r,3)
+        at ``place`` (r,) along the source's loop, and the target's unit normals there (r,3).
+
+        The closest point of the target's rim says how far the template's rim is from it,
+        not where along it: each rim point is matched in position and direction along the
+        rim (the affinity-weighted average of the nearest target rim vertices, the
+        directions scaled as the surface's normals are), then put on the target's rim by
+        its closest point (measured: sfm_identity 0.0122 -> 0.0111, its rim 0.047 -> 0.039
+        eye distances along the rim; the other pairs of benchmarks/pairs.py unchanged).
+        """
+        if len(Q) > 3:
+            order = np.argsort(place)
+            T = np.empty_like(Q)
+            T[order] = _unit(np.roll(Q[order], -1, axis=0) - np.roll(Q[order], 1, axis=0))
+            d, j = self.rim_tree6.query(np.column_stack([Q, self.normal_scale * T]), k=CORRESPONDENCE_NEIGHBOURS)
+            d, j = np.asarray(d).reshape(len(Q), -1), np.asarray(j).reshape(len(Q), -1)
+            aff = 1.0 / np.maximum(d ** 2, 1e-300)
+            aff /= aff.sum(axis=1, keepdims=True)
+            Q = np.einsum("ik,ikj->ij", aff, self.V_t[self.rim_t.loop][j])
         edge, t, P = self.rim_t.query(Q)
         loop = self.rim_t.loop
         N = (1 - t)[:, None] * self.N_t[loop[edge]] + t[:, None] * self.N_t[loop[(edge + 1) % len(loop)]]

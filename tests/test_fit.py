@@ -200,3 +200,40 @@ def test_register_reports_the_fit_as_its_own_stage():
     fr = [p.fraction for p in states]
     assert all(0 <= f <= 1 for f in fr) and all(b >= a for a, b in zip(fr, fr[1:]))
     assert any(p.iteration for p in states if p.stage == "fit")
+
+
+def _peninsula():
+    """A planar mesh of the rectangle [0,4]x[0,1] with a narrow peninsula [1.8,2.2]x[1,3]
+    on top: its boundary runs up the peninsula's right side (x = 2.2) and down its left
+    side (x = 1.8), 0.4 apart."""
+    from scipy.spatial import Delaunay
+
+    g = np.mgrid[0:4.001:0.1, 0:3.001:0.1].reshape(2, -1).T
+    P = g[(g[:, 1] <= 1.0 + 1e-9) | ((g[:, 0] >= 1.8 - 1e-9) & (g[:, 0] <= 2.2 + 1e-9))]
+    F = Delaunay(P).simplices.astype(np.int64)
+    c = P[F].mean(axis=1)
+    F = F[(c[:, 1] <= 1.0) | ((c[:, 0] >= 1.8) & (c[:, 0] <= 2.2))]
+    Z = P[F]
+    flip = np.cross(Z[:, 1] - Z[:, 0], Z[:, 2] - Z[:, 0]) < 0
+    F[flip] = F[flip][:, [0, 2, 1]]
+    return np.column_stack([P, np.zeros(len(P))]), F
+
+
+def test_the_rim_is_matched_to_the_stretch_of_the_targets_rim_running_its_way():
+    # a template rim running up the peninsula, nearer its left side (which runs down):
+    # the closest point of the target's rim is on the wrong side, the rim's direction
+    # picks the right one (docs/math.md section 11)
+    V_t, F_t = _peninsula()
+    assert len(boundary_loop(F_t)) > 0
+    solver = FitSolver.__new__(FitSolver)
+    solver.V_t, solver.F_t, solver.radius = V_t, F_t, 1.0
+    solver._setup_target(None)
+    y = np.linspace(1.6, 2.4, 9)
+    Q = np.column_stack([np.full_like(y, 1.95), y, np.zeros_like(y)])
+    P, N = solver._rim_points(Q, np.arange(len(Q)))
+    # (a rim is a closed loop: the ends of this open piece take their direction from each other)
+    assert np.allclose(P[1:-1, 0], 2.2, atol=1e-9), P
+    assert np.allclose(P[1:-1, 1], y[1:-1], atol=0.05), P
+    assert np.allclose(np.abs(N[:, 2]), 1.0)
+    # its closest points lie on the left side
+    assert np.allclose(solver.rim_t.query(Q)[2][:, 0], 1.8)
