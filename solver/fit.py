@@ -113,6 +113,27 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   (ibug 58) by 0.15 eye distances onto MediaPipe's upper inner lip (the similarity-aligned
   source is 0.019 off there); the version before the affine step and the falling inlier
   weights came in (commit ``3db1982``) had 0.013, with 4 surface folds after the unfold.
+  Why (measured): the first affine step maps the template by a linear part of diagonal
+  1.04 / 0.77 / 0.65 (x / height / depth), driven by the pulls of template points whose
+  nearest target vertex is on the target's rim (ICT's neck and ears beyond MediaPipe's
+  mask; the lowest tenth pulls 7.7, the next 3.0, the rest 1.1-1.7); without them its
+  diagonal is 1.01 / 1.00 / 0.97. The next steps of the first layer move ibug 58 up by
+  0.05-0.1 (target units) each, 1.2 in all; in the last layer its template normal points
+  straight down and its correspondence is the underside of MediaPipe's open upper lip
+  (its vertices 12, 38, 268).
+  ict_sfm's template has the same pulls (lowest tenth 85, the rest 12-17) and keeps ibug
+  58. Tried on the affine step (MediaPipe / ict_sfm / ict_identity): those points and the
+  rim left out 0.033 / 0.031 / 0.016 and a surface fold on sfm_identity; those points only
+  0.038 / 0.031 / 0.015; only where farther than the median pull 0.037 / 0.030 / 0.014
+  (ict_sfm's chin 0.114 -> 0.081, its brows about 0.01 worse each); their weight divided
+  by ``1 + d^2 / median d^2`` 0.040 / 0.030; the final inlier weight for them 0.055 /
+  0.030 / 0.014; on every pull, Cauchy weights 0.037 / 0.032, Huber 0.052 / 0.031, a
+  reweighted fit 0.054 / 0.031, a similarity step 0.053 / 0.032, the landmarks as rows of
+  the fit 0.053 / 0.030 (ict_smile 0.015). The rim not pulled 0.053; no falling inlier
+  weights 0.053. sfm_identity: its error is on the rim (0.047 there against a mean of
+  0.012, rings 4-15 of faces from it 0.022-0.005) and lies along it (0.043 of the rim's
+  0.045 after the template), where the closest point of the target's rim says nothing;
+  hence the rim matched in direction too (0.0111).
 """
 
 import time
