@@ -9,12 +9,13 @@ keeps the map itself in the space the paper models:
 1. **Template** (a viscoelastic non-rigid ICP, after MeshMonk, White et al., Sci. Rep. 9,
    2019): the source, similarity-aligned on the landmarks, is pulled towards the target,
    each template point towards the affinity-weighted average of its nearest target points
-   in position and normal (the source's rim towards the closest point of the target's
-   rim), weighted by how well the normals agree and by an inlier weight that falls with
-   the distance as the iterations go on. The pulls first move a global affine part of the
-   displacement (a weighted least-squares affine step, as affine ICP takes); the rest of
-   each pull is smoothed by repeated neighbour averaging and added to the rest of the
-   displacement, which is smoothed the same way ("viscous" and "elastic" smoothing), so
+   in position and normal (the source's rim towards the target's rim, matched there in
+   position and direction along it), weighted by how well the normals agree and by an
+   inlier weight that falls with the distance as the iterations go on. The pulls first
+   move a global affine part of the displacement (a weighted least-squares affine step, as
+   affine ICP takes); the rest of each pull is smoothed by repeated neighbour averaging and
+   added to the rest of the displacement, which is smoothed the same way ("viscous" and
+   "elastic" smoothing), so
    the smoothing resists bending only. The number of averaging rounds, the stiffness,
    decreases geometrically over the iterations, and the template is fitted in layers of
    growing resolution (voxel subsets of the source, the displacement carried to the rest
@@ -112,6 +113,27 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   (ibug 58) by 0.15 eye distances onto MediaPipe's upper inner lip (the similarity-aligned
   source is 0.019 off there); the version before the affine step and the falling inlier
   weights came in (commit ``3db1982``) had 0.013, with 4 surface folds after the unfold.
+  Why (measured): the first affine step maps the template by a linear part of diagonal
+  1.04 / 0.77 / 0.65 (x / height / depth), driven by the pulls of template points whose
+  nearest target vertex is on the target's rim (ICT's neck and ears beyond MediaPipe's
+  mask; the lowest tenth pulls 7.7, the next 3.0, the rest 1.1-1.7); without them its
+  diagonal is 1.01 / 1.00 / 0.97. The next steps of the first layer move ibug 58 up by
+  0.05-0.1 (target units) each, 1.2 in all; in the last layer its template normal points
+  straight down and its correspondence is the underside of MediaPipe's open upper lip
+  (its vertices 12, 38, 268).
+  ict_sfm's template has the same pulls (lowest tenth 85, the rest 12-17) and keeps ibug
+  58. Tried on the affine step (MediaPipe / ict_sfm / ict_identity): those points and the
+  rim left out 0.033 / 0.031 / 0.016 and a surface fold on sfm_identity; those points only
+  0.038 / 0.031 / 0.015; only where farther than the median pull 0.037 / 0.030 / 0.014
+  (ict_sfm's chin 0.114 -> 0.081, its brows about 0.01 worse each); their weight divided
+  by ``1 + d^2 / median d^2`` 0.040 / 0.030; the final inlier weight for them 0.055 /
+  0.030 / 0.014; on every pull, Cauchy weights 0.037 / 0.032, Huber 0.052 / 0.031, a
+  reweighted fit 0.054 / 0.031, a similarity step 0.053 / 0.032, the landmarks as rows of
+  the fit 0.053 / 0.030 (ict_smile 0.015). The rim not pulled 0.053; no falling inlier
+  weights 0.053. sfm_identity: its error is on the rim (0.047 there against a mean of
+  0.012, rings 4-15 of faces from it 0.022-0.005) and lies along it (0.043 of the rim's
+  0.045 after the template), where the closest point of the target's rim says nothing;
+  hence the rim matched in direction too (0.0111).
 """
 
 import time
@@ -347,6 +369,8 @@ class TemplateChain:
         self.V_s, self.F_s = np.asarray(V_s, np.float64), np.asarray(F_s, np.int64)
         self.V_t, self.F_t = np.asarray(V_t, np.float64), np.asarray(F_t, np.int64)
         self.bnd = boundary_loop(self.F_s)
+        self.bnd_place = np.full(len(self.V_s), -1)  # each boundary vertex's place along the loop
+        self.bnd_place[self.bnd] = np.arange(len(self.bnd))
         # a landmark's kind (vertex or face point) depends on the landmarks, faces and
         # boundary only, not on the disk positions (given as zeros)
         kinds = LandmarkConstraints(np.zeros((len(self.V_s), 2)), self.F_s, list(b_s), self.bnd).kind
@@ -377,6 +401,10 @@ class TemplateChain:
         self.S_t, self.SN_t = self.V_t[self.surface_t], self.N_t[self.surface_t]
         self.tree6 = cKDTree(np.column_stack([self.S_t, self.normal_scale * self.SN_t]))
         self.rim_t = ClosestLoopPoints(self.V_t, boundary_loop(self.F_t))
+        # the rim's points in position and direction along it (as the surface's in normal)
+        loop = self.rim_t.loop
+        tangent = _unit(self.V_t[np.roll(loop, -1)] - self.V_t[np.roll(loop, 1)])
+        self.rim_tree6 = cKDTree(np.column_stack([self.V_t[loop], self.normal_scale * tangent]))
 
     def _setup_source(self, fans_s):
         n = len(self.V_s)
@@ -533,7 +561,7 @@ class TemplateChain:
         k = INLIER_START * (INLIER_END / INLIER_START) ** progress
         inlier = np.exp(-d2 / (2 * k * max(float(np.median(d2)), 1e-300)))
         if len(layer.rim):  # the rim follows the target's rim, near or far
-            y[layer.rim], ny[layer.rim] = self._rim_points(v[layer.rim])
+            y[layer.rim], ny[layer.rim] = self._rim_points(v[layer.rim], self.bnd_place[idx[layer.rim]])
             inlier[layer.rim] = 1.0
         weight = (np.einsum("ij,ij->i", nv, ny) / 2 + 0.5) * inlier * ~self.fan_inside[idx]
         H = np.column_stack([base[idx], np.ones(len(idx))])
@@ -558,9 +586,26 @@ class TemplateChain:
         aff /= aff.sum(axis=1, keepdims=True)
         return np.einsum("ik,ikj->ij", aff, self.S_t[j]), _unit(np.einsum("ik,ikj->ij", aff, self.SN_t[j]))
 
-    def _rim_points(self, Q):
-        """Closest points (r,3) of the target's boundary loop to the points Q (r,3), and
-        the target's unit normals there (r,3)."""
+    def _rim_points(self, Q, place):
+        """Points (r,3) of the target's boundary loop for the template's rim points Q (r,3)
+        at ``place`` (r,) along the source's loop, and the target's unit normals there (r,3).
+
+        The closest point of the target's rim says how far the template's rim is from it,
+        not where along it: each rim point is matched in position and direction along the
+        rim (the affinity-weighted average of the nearest target rim vertices, the
+        directions scaled as the surface's normals are), then put on the target's rim by
+        its closest point (measured: sfm_identity 0.0122 -> 0.0111, its rim 0.047 -> 0.039
+        eye distances along the rim; the other pairs of benchmarks/pairs.py unchanged).
+        """
+        if len(Q) > 3:
+            order = np.argsort(place)
+            T = np.empty_like(Q)
+            T[order] = _unit(np.roll(Q[order], -1, axis=0) - np.roll(Q[order], 1, axis=0))
+            d, j = self.rim_tree6.query(np.column_stack([Q, self.normal_scale * T]), k=CORRESPONDENCE_NEIGHBOURS)
+            d, j = np.asarray(d).reshape(len(Q), -1), np.asarray(j).reshape(len(Q), -1)
+            aff = 1.0 / np.maximum(d ** 2, 1e-300)
+            aff /= aff.sum(axis=1, keepdims=True)
+            Q = np.einsum("ik,ikj->ij", aff, self.V_t[self.rim_t.loop][j])
         edge, t, P = self.rim_t.query(Q)
         loop = self.rim_t.loop
         N = (1 - t)[:, None] * self.N_t[loop[edge]] + t[:, None] * self.N_t[loop[(edge + 1) % len(loop)]]
