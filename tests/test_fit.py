@@ -20,7 +20,7 @@ from tolerances import FIT_AFFINE, FIT_GAIN, FIT_RECOVERY, LANDMARK_REL
 from solver.beltrami_coefficient import signed_areas
 from solver.boundary_loop import boundary_loop
 from solver.closest_points import ClosestPoints, closest_point_barycentric
-from solver.fit import MAX_MU, MU_SLACK, PROJECTED, FitSolver, template_steps
+from solver.fit import MAX_MU, MU_SLACK, PROJECTED, FitSolver, TemplateChain, template_steps
 from solver.linear_beltrami_solver import LinearBeltramiSolver
 from solver.register import register
 from solver.tolerances import LANDMARK_DISK
@@ -239,7 +239,6 @@ def test_an_error_in_the_template_chain_reaches_the_caller_and_no_worker_outlive
     import multiprocessing
 
     from solver.errors import SolveError
-    from solver.fit import TemplateChain
     from solver.register import iter_register
 
     V_s, V_t, F, L = bumpy_pair(faces=800)
@@ -314,7 +313,7 @@ def test_the_rim_is_matched_to_the_stretch_of_the_targets_rim_running_its_way():
     # picks the right one (docs/math.md section 11)
     V_t, F_t = _peninsula()
     assert len(boundary_loop(F_t)) > 0
-    solver = FitSolver.__new__(FitSolver)
+    solver = TemplateChain.__new__(TemplateChain)
     solver.V_t, solver.F_t, solver.radius = V_t, F_t, 1.0
     solver._setup_target(None)
     y = np.linspace(1.6, 2.4, 9)
