@@ -58,6 +58,13 @@ NORMAL_COS = 0.5
 HOLE_RINGS = 2
 #: Faces within this many rings of a landmark are always kept.
 PROTECT_RINGS = 2
+#: A face of a cut side is conformally remote when its disk map shrinks its area below
+#: this share of the median shrink (whole face masks: 5.3e-4 at the least, on ICT's
+#: face; ICT's head cut to what corresponds to the random00 smiling face: 655 faces below
+#: 1e-3, down to 1e-12, holding 280 of the 293 faces that collapse in the shape key).
+REMOTE_SCALE = 1e-5
+#: Rounds of cutting conformally remote faces away and mapping again.
+REMOTE_ROUNDS = 4
 
 
 class Focus(NamedTuple):
@@ -175,8 +182,38 @@ def matched_faces(V, F, V_o, F_o, P, Q, b, holes=True):
     dist, j = cKDTree(V_o).query(X)
     facing = np.einsum("ij,ij->i", vertex_normals(V, F) @ R.T, vertex_normals(V_o, F_o)[j]) >= NORMAL_COS
     ok = (dist <= UNMATCHED_DISTANCE * radius) & facing
-    keep = ok[F].all(axis=1) | _near_landmarks(F, b, len(V))
+    keep = _opened(F, _closed(F, ok[F].all(axis=1))) | _near_landmarks(F, b, len(V))
     return enclosed_filled(F, keep) if holes else keep
+
+
+def _incidence(F):
+    """(m,n) csr: face-vertex incidence of ``F``."""
+    rows = np.repeat(np.arange(len(F)), 3)
+    return sp.csr_matrix((np.ones(3 * len(F)), (rows, F.ravel())), shape=(len(F), int(F.max()) + 1))
+
+
+def _grown(A, keep):
+    """The faces sharing a vertex with the faces ``keep``."""
+    return np.asarray(A @ (A.T @ keep.astype(float) > 0).astype(float)).ravel() > 0
+
+
+def _shrunk(A, keep):
+    """The faces ``keep`` with no vertex on a face left out."""
+    return keep & ~(np.asarray(A @ (A.T @ (~keep).astype(float) > 0).astype(float)).ravel() > 0)
+
+
+def _closed(F, keep):
+    """``keep`` grown by a ring of faces then shrunk by one: notches one face wide filled."""
+    A = _incidence(F)
+    return _shrunk(A, _grown(A, keep))
+
+
+def _opened(F, keep):
+    """``keep`` shrunk by a ring of faces then grown by one: strips and spikes one face
+    wide, which the disk map would shrink to slivers, cut off (ICT's smiling head onto the
+    smiling random00 face: disk triangles under 1e-6 of the mean 212 -> 57)."""
+    A = _incidence(F)
+    return _grown(A, _shrunk(A, keep)) & keep
 
 
 def enclosed_filled(F, keep):
@@ -212,6 +249,42 @@ def enclosed_filled(F, keep):
         mark[F[keep]] = True
         keep = keep | (hole & mark[F].any(axis=1))
     return keep
+
+
+def conformally_remote(V, F, uv):
+    """(m,) bool: the faces of a disk map ``uv`` (n,2) of (V, F) that it shrinks below
+    ``REMOTE_SCALE`` of the median (their disk area over their area).
+
+    A cut to what corresponds can leave a part joined to the rest by a narrow neck (a
+    strip along the cut, a deep fold of a cavity put back): the conformal map shrinks it
+    exponentially in the neck's length over its width (docs/math.md section 12), to
+    slivers a disk automorphism turns over and a shape key collapses to zero area, and
+    nothing on the other surface lands there. Cut away, it is carried like the rest of
+    what is left out.
+    """
+    from .beltrami_coefficient import signed_areas
+
+    a3 = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    scale = signed_areas(uv, F) / np.maximum(a3, np.finfo(float).tiny)
+    remote = scale < REMOTE_SCALE * np.median(scale)
+    mark = np.zeros(int(F.max()) + 1, dtype=bool)
+    mark[F[remote]] = True
+    return mark[F].any(axis=1)  # with the ring around: the neck too
+
+
+def rim_faces(F):
+    """(m,) bool: the faces of a disk (V, F) with all three corners on its boundary loop.
+
+    On a cut side they are the cut's ears and bridges: the disk map puts all three
+    corners on the circle, the landmark map onto the other surface's boundary, and the
+    shape key collapses them onto that boundary curve (ICT's smiling head onto the smiling
+    random00 face: 10 of the 11 faces collapsed once the remote ones are cut away).
+    """
+    from .boundary_loop import boundary_loop
+
+    on = np.zeros(int(F.max()) + 1, dtype=bool)
+    on[boundary_loop(F)] = True
+    return on[F].all(axis=1)
 
 
 def vertex_normals(V, F):

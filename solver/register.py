@@ -16,8 +16,8 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from .beltrami_coefficient import beltrami_coefficient, signed_areas
-from .boundary_loop import boundary_loop
 from .disk_conformal_map import disk_conformal_map
+from .disk_repair import landmark_corners, moved_disk
 from .errors import LandmarkError, MeshError, SolveError
 from .fit import FitSolver
 from .landmark_checks import check_landmark_pairs, check_turns, explain_fold
@@ -315,6 +315,8 @@ def iter_register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None,
     src, tgt = _restricted(src, tgt, chosen.keep_s, chosen.keep_t)
     clock.lap("focus")
     uv_sd, uv_td = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, clock)
+    src, uv_sd = _without_remote(src, uv_sd, chosen.keep_s is not None, "source")
+    tgt, uv_td = _without_remote(tgt, uv_td, chosen.keep_t is not None, "target")
     if chosen.rule == "conformal":
         src, tgt, uv_sd, uv_td = yield from _conformal_focus(src, tgt, uv_sd, uv_td, names, workers, clock)
     b_s = [src.landmarks[k] for k in names]
@@ -393,6 +395,20 @@ def _restricted(src, tgt, keep_s, keep_t):
     if keep_t is not None:
         tgt = pieces.restrict(tgt, keep_t, "target")
     return src, tgt
+
+
+def _without_remote(surface, uv, cut, which):
+    """A side cut by :func:`solver.focus.choose` (``cut``) and its disk map ``uv``, with the
+    faces the map shrinks to nothing (:func:`solver.focus.conformally_remote`) and those with
+    three corners on the cut (:func:`solver.focus.rim_faces`) cut away too and the disk
+    mapped again; ``surface, uv`` as they were when there are none."""
+    for _ in range(focus.REMOTE_ROUNDS if cut else 0):
+        remote = focus.conformally_remote(surface.V, surface.F, uv) | focus.rim_faces(surface.F)
+        if not remote.any():
+            break
+        surface = pieces.restrict(surface, ~remote, which)
+        uv = disk_conformal_map(surface.V, surface.F)
+    return surface, uv
 
 
 def _conformal_focus(src, tgt, uv_s, uv_t, names, workers, clock):
@@ -603,7 +619,7 @@ def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, names, run
     yield Progress(method, done, f"{method} map between the disks")
     if free.weights_t is not None:
         M = fit_disk_moebius(q, p)
-        lm = yield from _disk_map_between(_aligned(M, uv_td, F_t), F_t, b_t, p, method, free.weights_t, done,
+        lm = yield from _disk_map_between(_aligned(M, uv_td, F_t, b_t), F_t, b_t, p, method, free.weights_t, done,
                                           share, names)
         # Each source vertex lies in one triangle of the target mesh as mapped into the
         # source's disk; the same barycentric weights in the target's disk invert the map.
@@ -615,7 +631,7 @@ def _landmark_disk_map(uv_s, F_s, uv_td, F_t, b_s, b_t, method, free, names, run
         # landmark): make the map forward, with nothing freed
         yield Progress(method, done, f"{method} map between the disks (forward)")
     M = fit_disk_moebius(p, q)
-    uv_s = _aligned(M, uv_s, F_s)
+    uv_s = _aligned(M, uv_s, F_s, b_s)
     lm = yield from _disk_map_between(uv_s, F_s, b_s, q, method, free.weights, done, share, names)
     return _DiskMap(uv_s, np.asarray(lm.w, dtype=np.float64), lm.mu, lm, M, False, None)
 
@@ -707,12 +723,11 @@ def _disk_map_between(uv, F, b, targets, method, weights, done, w0, names):
         yield Progress(method, done + w0 * frac_max, msg, it, float(st.mu_max))
 
 
-def _aligned(M, uv, F):
-    """``uv`` moved by the disk automorphism ``M``, boundary put back on the circle exactly."""
-    out = np.asarray(M(uv), dtype=np.float64)
-    bnd = boundary_loop(F)
-    out[bnd] /= np.linalg.norm(out[bnd], axis=1, keepdims=True)
-    return out
+def _aligned(M, uv, F, b):
+    """``uv`` moved by the disk automorphism ``M``, boundary put back on the circle exactly,
+    and the slivers the move turns over laid out afresh with the landmarks ``b`` held
+    (:func:`solver.disk_repair.moved_disk`)."""
+    return moved_disk(M, uv, F, landmark_corners(b, F))
 
 
 def _inverse_ok(disk_map, F_s, b_s, q):
