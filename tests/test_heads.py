@@ -175,3 +175,15 @@ def test_the_smile_onto_a_head_of_another_identity():
     assert ours <= 0.8 * base, (ours, base)                        # measured 0.37
     _, vp, _ = mesh_pieces(h.F, len(h.V))
     assert np.abs(D - truth)[vp >= 1].max() < 1e-9                  # pieces: their counterparts' offsets
+
+
+def test_the_head_onto_a_face_whose_cut_has_slivers():
+    """ICT's head onto the random01 face: the head cut to what corresponds left parts the
+    disk map shrinks to slivers by the circle (area 1e-14 of the mean), which the Moebius
+    alignment turned over ('domain triangle ... is not positively oriented'). It
+    registers: landmark-exact, no fold, and few faces collapsed in the shape key."""
+    (h, lm), (face, lm_f) = mesh(HEAD), mesh("ict/ict_random01_seed2024.obj")
+    s = register(h.V, h.F, face.V, face.F, lm, lm_f).summary
+    assert s["landmark_error_relative"] < 1e-9
+    assert s["flipped_faces"] == 0 and s["surface_folds"] == 0
+    assert s["collapsed_faces"] <= 30                                # measured 15 (138 unclean)
