@@ -338,12 +338,13 @@ def _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatche
     def start_template(s, t):  # the fit's template chain started in a worker, once its disks are known
         _start_template(method, workers, s, t, names, jobs)
 
-    cut = chosen.keep_s is not None or chosen.keep_t is not None  # then trimmed after the disk maps
+    cut = chosen.keep_s is not None  # then trimmed after the disk maps
     if chosen.rule != "conformal" and not cut:
         start_template(src, tgt)
     uv_sd, uv_td = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, clock)
+    # (a cut target is left as it is: trimmed, a face onto a head had more folds and cost
+    # more, ICT random00 -> ICT head 0 -> 1 fold and 7 -> 23 s CPU)
     src, uv_sd = _without_remote(src, uv_sd, chosen.keep_s is not None, "source")
-    tgt, uv_td = _without_remote(tgt, uv_td, chosen.keep_t is not None, "target")
     if chosen.rule != "conformal" and cut:
         start_template(src, tgt)
     if chosen.rule == "conformal":
@@ -428,7 +429,7 @@ def _restricted(src, tgt, keep_s, keep_t):
 
 
 def _without_remote(surface, uv, cut, which):
-    """A side cut by :func:`solver.focus.choose` (``cut``) and its disk map ``uv``, with the
+    """The source cut by :func:`solver.focus.choose` (``cut``) and its disk map ``uv``, with the
     faces the map shrinks to nothing (:func:`solver.focus.conformally_remote`) and those with
     three corners on the cut (:func:`solver.focus.rim_faces`) cut away too and the disk
     mapped again; ``surface, uv`` as they were when there are none."""
