@@ -257,8 +257,9 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         Processes for the two disk conformal maps, which are independent: 2 maps the
         target in a forked worker process while this one maps the source, and with method
         'fit' makes the fit's template chain in another, which reads no disk map, from
-        before the disk maps (after them when the focus is 'conformal') while this one
-        makes them and the landmark map, each layer read as it is done. 'auto' means 2
+        before the disk maps (after them when the focus is 'conformal' or the source is cut
+        to what corresponds) while this one makes them and the landmark map, each layer
+        read as it is done. 'auto' means 2
         where that is safe and pays: Linux (fork), at least two cores, meshes of at least
         ``PARALLEL_MIN_FACES`` faces each, no other thread running, and not inside Blender
         (whose Python must not fork). A worker that cannot start or dies is replaced by
