@@ -259,11 +259,10 @@ def register(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, *, uv_t=None, method=
         'fit' makes the fit's template chain in another, which reads no disk map, from
         before the disk maps (after them when the focus is 'conformal' or the source is cut
         to what corresponds) while this one makes them and the landmark map, each layer
-        read as it is done. 'auto' means 2
-        where that is safe and pays: Linux (fork), at least two cores, meshes of at least
-        ``PARALLEL_MIN_FACES`` faces each, no other thread running, and not inside Blender
-        (whose Python must not fork). A worker that cannot start or dies is replaced by
-        the serial computation; the result is the same either way.
+        read as it is done. 'auto' means 2 where that is safe and pays: Linux (fork), at
+        least two cores, meshes of at least ``PARALLEL_MIN_FACES`` faces each, no other
+        thread running, and not inside Blender (whose Python must not fork). A worker that
+        cannot start or dies is replaced by the serial computation; the result is the same.
     callback : callable, optional
         Called with each :class:`Progress`.
     uv_s : (m_s,3,2) float64, optional
