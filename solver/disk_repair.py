@@ -19,7 +19,7 @@ import scipy.sparse as sp
 from .beltrami_coefficient import signed_areas
 from .boundary_loop import boundary_loop
 from .errors import SolveError
-from .landmarks import is_face_point
+from .landmarks import face_and_bary, is_face_point
 from .spd_factor import SPDFactor
 
 #: Patches tried around the turned triangles, in rings of faces.
@@ -68,7 +68,7 @@ def landmark_corners(b, F):
     out = []
     for lm in b:
         if is_face_point(lm):
-            out.extend(int(c) for c in F[int(lm.face if hasattr(lm, "face") else lm[0])])
+            out.extend(int(c) for c in F[int(face_and_bary(lm)[0])])
         else:
             out.append(int(lm))
     return np.unique(np.array(out, dtype=np.int64))

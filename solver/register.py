@@ -22,7 +22,7 @@ from .errors import LandmarkError, MeshError, SolveError
 from .fit import FitSolver, template_steps
 from .landmark_checks import check_landmark_pairs, check_turns, explain_fold
 from .landmark_map import iter_landmark_map
-from .landmarks import face_and_bary, is_face_point, landmark_positions, match_landmarks, validate_landmarks
+from .landmarks import is_face_point, landmark_positions, match_landmarks, validate_landmarks
 from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
 from .multilevel import iter_multilevel_landmark_map
@@ -821,11 +821,7 @@ def _fixed(F_s, b_s):
     vertices and the corners of every face holding a landmark (boundary vertices slide
     along the circle)."""
     fixed = np.zeros(int(F_s.max()) + 1, dtype=bool)
-    for lm in b_s:
-        if is_face_point(lm):
-            fixed[F_s[int(face_and_bary(lm)[0])]] = True
-        else:
-            fixed[int(lm)] = True
+    fixed[landmark_corners(b_s, F_s)] = True
     return fixed
 
 
