@@ -286,7 +286,7 @@ def _unfold(w, F, cot, inner, loop, is_b, lu, blocks):
         seed, start = np.zeros(n, dtype=bool), folded
         for rings in _REPAIR_RINGS:
             seed[F[folded].ravel()] = True
-            patch = _patch_solve(w, F, Lp, is_b, seed, rings)
+            patch = patch_solve(w, F, Lp, is_b, seed, rings)
             if patch is None:
                 break
             folded = signed_areas(patch, F) <= 0
@@ -402,10 +402,11 @@ def _block_pcg(A, b, x, prec, rtol, maxiter):
     return x, bool(np.all(np.linalg.norm(r, axis=0) <= rtol * nb))
 
 
-def _patch_solve(w, F, Lp, is_b, seed, rings):
-    """``w`` with the interior vertices within ``rings`` rings of the ``seed`` vertices
-    replaced by the harmonic map of weights ``Lp`` (n,n) with the rest held; None when the
-    patch would be more than a fifth of the mesh."""
+def patch_solve(w, F, Lp, is_b, seed, rings, what="patch system"):
+    """``w`` (n,) complex with the vertices within ``rings`` rings of the ``seed`` vertices,
+    but those ``is_b`` (n,) bool, replaced by the harmonic map of the positive weights
+    ``Lp`` (n,n) with the rest held; None when the patch would be empty or more than a
+    fifth of the mesh. ``what`` names the patch's system in a failure's message."""
     near = seed.copy()
     for _ in range(rings):
         near[F[near[F].any(axis=1)].ravel()] = True
@@ -418,7 +419,7 @@ def _patch_solve(w, F, Lp, is_b, seed, rings):
     rows = Lp[R]
     out = w.copy()
     # the patch's block of a positive-weight Laplacian: symmetric positive definite
-    out[R] = SPDFactor(rows[:, R], what="patch system").solve(-(rows[:, np.flatnonzero(rest)] @ w[rest]))
+    out[R] = SPDFactor(rows[:, R], what=what).solve(-(rows[:, np.flatnonzero(rest)] @ w[rest]))
     return out
 
 

@@ -18,14 +18,13 @@ import scipy.sparse as sp
 
 from .beltrami_coefficient import signed_areas
 from .boundary_loop import boundary_loop
+from .disk_conformal_map import patch_solve
 from .errors import SolveError
 from .landmarks import face_and_bary, is_face_point
-from .spd_factor import SPDFactor
 
-#: Patches tried around the turned triangles, in rings of faces.
+#: Patches tried around the turned triangles, in rings of faces (each at most a fifth of
+#: the vertices: :func:`solver.disk_conformal_map.patch_solve`).
 REPAIR_RINGS = (1, 2, 4, 8, 16)
-#: A patch may take at most this share of the vertices.
-PATCH_SHARE = 0.2
 
 
 def moved_disk(M, uv, F, held=()):
@@ -86,7 +85,7 @@ def unturned(uv, F, fixed):
     seed = np.zeros(len(uv), dtype=bool)
     seed[F[bad].ravel()] = True
     for rings in REPAIR_RINGS:
-        patch = _patch(w, F, L, fixed, seed, rings)
+        patch = patch_solve(w, F, L, fixed, seed, rings, what="disk repair patch")
         if patch is None:
             break
         out = np.c_[patch.real, patch.imag]
@@ -111,21 +110,3 @@ def _uniform_laplacian(F, n):
     A = sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n))
     A = (A + A.T).tocsr()
     return (sp.diags(np.asarray(A.sum(axis=1)).ravel()) - A).tocsr()
-
-
-def _patch(w, F, L, fixed, seed, rings):
-    """``w`` (n,) complex with the free vertices within ``rings`` rings of ``seed`` placed
-    by the uniform-weight map, the rest held; None when the patch is too large or empty."""
-    near = seed.copy()
-    for _ in range(rings):
-        near[F[near[F].any(axis=1)].ravel()] = True
-    R = np.flatnonzero(near & ~fixed)
-    if not len(R) or len(R) > PATCH_SHARE * len(w):
-        return None
-    rest = np.ones(len(w), dtype=bool)
-    rest[R] = False
-    rows = L[R]
-    out = w.copy()
-    # a Dirichlet block of a positive-weight Laplacian: symmetric positive definite
-    out[R] = SPDFactor(rows[:, R].tocsc(), what="disk repair patch").solve(-(rows[:, np.flatnonzero(rest)] @ w[rest]))
-    return out

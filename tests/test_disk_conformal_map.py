@@ -224,7 +224,7 @@ def test_folds_are_repaired_on_a_patch_without_a_second_factorisation(monkeypatc
 
 
 def test_patch_solve_is_harmonic_inside_and_holds_the_rest():
-    from solver.disk_conformal_map import _patch_solve, _stiffness, _cotangents, _flat_triangles
+    from solver.disk_conformal_map import patch_solve, _stiffness, _cotangents, _flat_triangles
 
     V, F = disk_mesh(6, jitter=0.2, seed=1)
     n = len(V)
@@ -236,11 +236,11 @@ def test_patch_solve_is_harmonic_inside_and_holds_the_rest():
     w = V[:, 0] + 1j * V[:, 1] + 0.01 * (rng.standard_normal(n) + 1j * rng.standard_normal(n))
     seed = np.zeros(n, dtype=bool)
     seed[np.argmin(np.abs(w))] = True  # the vertex nearest the centre
-    out = _patch_solve(w, F, Lp, is_b, seed, rings=2)
+    out = patch_solve(w, F, Lp, is_b, seed, rings=2)
     moved = out != w
     assert 5 < moved.sum() < 0.2 * n and not moved[is_b].any()
     assert np.abs((Lp @ out)[moved]).max() < 1e-10 * np.abs(w).max()  # harmonic on the patch
-    assert _patch_solve(w, F, Lp, is_b, np.ones(n, dtype=bool), rings=1) is None  # too big
+    assert patch_solve(w, F, Lp, is_b, np.ones(n, dtype=bool), rings=1) is None  # too big
 
 
 def test_local_repair_unfolds_and_stays_harmonic_away_from_the_folds():
