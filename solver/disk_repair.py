@@ -20,7 +20,6 @@ from .beltrami_coefficient import signed_areas
 from .boundary_loop import boundary_loop
 from .disk_conformal_map import patch_solve
 from .errors import SolveError
-from .landmarks import face_and_bary, is_face_point
 
 #: Patches tried around the turned triangles, in rings of faces (each at most a fifth of
 #: the vertices: :func:`solver.disk_conformal_map.patch_solve`).
@@ -60,17 +59,6 @@ def moved_disk(M, uv, F, held=()):
     fixed[bnd] = True
     fixed[np.asarray(held, dtype=np.int64)] = True
     return unturned(out, F, fixed)
-
-
-def landmark_corners(b, F):
-    """(k,) int64: the vertices of the landmarks ``b`` (a face point: its face's corners)."""
-    out = []
-    for lm in b:
-        if is_face_point(lm):
-            out.extend(int(c) for c in F[int(face_and_bary(lm)[0])])
-        else:
-            out.append(int(lm))
-    return np.unique(np.array(out, dtype=np.int64))
 
 
 def unturned(uv, F, fixed):

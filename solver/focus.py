@@ -36,7 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph  # noqa: F401 (sp.csgraph)
 
-from .landmarks import landmark_positions
+from .landmarks import landmark_corners, landmark_positions
 from .raster_locator import face_adjacency
 from .unmatched import UNMATCHED_DISTANCE, similarity
 
@@ -299,11 +299,7 @@ def vertex_normals(V, F):
 def _near_landmarks(F, b, n):
     """(m,) bool: the faces within ``PROTECT_RINGS`` rings of the landmarks."""
     mark = np.zeros(n, dtype=bool)
-    for lm in b:
-        if hasattr(lm, "face"):
-            mark[F[int(lm.face)]] = True
-        else:
-            mark[int(lm)] = True
+    mark[landmark_corners(b, F)] = True
     rows = np.repeat(np.arange(len(F)), 3)
     A = sp.csr_matrix((np.ones(3 * len(F), dtype=np.int8), (rows, F.ravel())), shape=(len(F), n))
     faces = np.zeros(len(F), dtype=bool)

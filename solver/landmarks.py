@@ -376,6 +376,18 @@ def landmark_positions(landmarks, V, F):
     return np.einsum("kj,kjd->kd", w, V[ids])
 
 
+def landmark_corners(b, F):
+    """(k,) int64, sorted: the vertices of the landmarks ``b`` on the faces ``F`` (a face
+    point's: the corners of its face)."""
+    out = []
+    for lm in b:
+        if is_face_point(lm):
+            out.extend(int(c) for c in F[int(face_and_bary(lm)[0])])
+        else:
+            out.append(int(lm))
+    return np.unique(np.array(out, dtype=np.int64))
+
+
 def landmark_from_weights(V, F, ids, weights):
     """A landmark at the weighted average of some vertices, snapped onto the surface.
 

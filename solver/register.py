@@ -17,12 +17,12 @@ import numpy as np
 
 from .beltrami_coefficient import beltrami_coefficient, signed_areas
 from .disk_conformal_map import disk_conformal_map
-from .disk_repair import landmark_corners, moved_disk
+from .disk_repair import moved_disk
 from .errors import LandmarkError, MeshError, SolveError
 from .fit import FitSolver, template_steps
 from .landmark_checks import check_landmark_pairs, check_turns, explain_fold
 from .landmark_map import iter_landmark_map
-from .landmarks import is_face_point, landmark_positions, match_landmarks, validate_landmarks
+from .landmarks import is_face_point, landmark_corners, landmark_positions, match_landmarks, validate_landmarks
 from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
 from .multilevel import iter_multilevel_landmark_map
