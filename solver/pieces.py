@@ -35,7 +35,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 
 from .boundary_loop import boundary_loops
 from .errors import LandmarkError, MeshError
-from .landmarks import FacePoint, is_face_point
+from .landmarks import FacePoint, face_and_bary, is_face_point, landmark_corners
 from .validate import validate_mesh
 
 #: Rings of a fill at most (a loop of k vertices gets about k / 2 pi of them): bounds the
@@ -318,7 +318,7 @@ def _prepare(V, F, landmarks, outer, which):
         raise MeshError(where + str(e)) from None
     _check_genus(F, faces, loops, where)
     ids = np.arange(len(V))
-    lm_vertices = _landmark_vertices(landmarks, F)
+    lm_vertices = landmark_corners(landmarks.values(), F)
     opened = np.zeros(0, dtype=np.int64)
     if not loops:  # closed: open it far from the landmarks
         keep = _open_closed(V, F, faces, lm_vertices)
@@ -352,7 +352,7 @@ def restrict(surface, keep, which="source"):
         With ``vert`` and ``face`` still indices into the user's mesh.
     """
     S = surface
-    lm_vertices = _landmark_vertices(S.landmarks, S.F)
+    lm_vertices = landmark_corners(S.landmarks.values(), S.F)
     faces = _landmarks_joined(S.F, np.asarray(keep, dtype=bool), lm_vertices, which)
     loops = sorted(boundary_loops(S.F[faces]), key=lambda l: -loop_length(S.V, l))
     where = f"{which} mesh: "
@@ -402,7 +402,7 @@ def _surface(disk, landmarks, sizes, piece, report):
     moved = {}
     for name, lm in landmarks.items():
         if is_face_point(lm):
-            f, b = (lm.face, lm.bary) if hasattr(lm, "face") else lm
+            f, b = face_and_bary(lm)
             moved[name] = FacePoint(int(inv_f[int(f)]), tuple(float(x) for x in b))
         else:
             moved[name] = int(inv_v[int(lm)])
@@ -477,7 +477,7 @@ def renamed(message, vert, face):
 
 def _landmark_piece(landmarks, fp, vp, count, which):
     """The piece holding every landmark; LandmarkError naming the pieces if several."""
-    pieces = [int(fp[int(lm.face if hasattr(lm, "face") else lm[0])]) if is_face_point(lm)
+    pieces = [int(fp[int(face_and_bary(lm)[0])]) if is_face_point(lm)
               else int(vp[int(lm)]) for lm in landmarks.values()]
     labels = list(landmarks)
     if -1 in pieces:
@@ -530,7 +530,7 @@ def _check_off_outer(landmarks, loop, F, which):
     on = set(loop.tolist())
     for j, lm in ((f"'{k}'", v) for k, v in landmarks.items()):
         if is_face_point(lm):
-            f, b = (lm.face, lm.bary) if hasattr(lm, "face") else lm
+            f, b = face_and_bary(lm)
             corners = [int(c) for c, w in zip(F[int(f)], b) if w > 1e-12]
             if len(corners) == 2 and set(corners) <= on and _adjacent(loop, *corners):
                 raise LandmarkError(f"{which} landmark {j} (face {int(f)}) is on an edge of the outer "
@@ -546,18 +546,6 @@ def _check_off_outer(landmarks, loop, F, which):
 def _adjacent(loop, a, b):
     i = int(np.flatnonzero(loop == a)[0])
     return b in (int(loop[i - 1]), int(loop[(i + 1) % len(loop)]))
-
-
-def _landmark_vertices(landmarks, F):
-    """Vertex ids of the landmarks (a face point: its face's corners)."""
-    out = []
-    for lm in landmarks.values():
-        if is_face_point(lm):
-            f = lm.face if hasattr(lm, "face") else lm[0]
-            out.extend(int(c) for c in F[int(f)])
-        else:
-            out.append(int(lm))
-    return np.unique(np.array(out, dtype=np.int64))
 
 
 def _carried_pieces(fp, count, piece):
