@@ -38,6 +38,7 @@ import scipy.sparse.csgraph  # noqa: F401 (sp.csgraph)
 
 from .landmarks import landmark_corners, landmark_positions
 from .raster_locator import face_adjacency
+from .unfold import face_normals
 from .unmatched import UNMATCHED_DISTANCE, similarity
 
 #: A side whose isoperimetric ratio (outer loop length^2 / (4 pi area)) is below this
@@ -264,7 +265,7 @@ def conformally_remote(V, F, uv):
     """
     from .beltrami_coefficient import signed_areas
 
-    a3 = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    a3 = 0.5 * np.linalg.norm(face_normals(V, F), axis=1)
     scale = signed_areas(uv, F) / np.maximum(a3, np.finfo(float).tiny)
     remote = scale < REMOTE_SCALE * np.median(scale)
     mark = np.zeros(int(F.max()) + 1, dtype=bool)

@@ -30,7 +30,7 @@ from .options import METHODS, UNMATCHED, WORKERS, check_choice  # (METHODS: cli,
 from .run_generator import run_generator
 from .transfer import transfer_positions
 from .tolerances import COLLAPSED_REL, LANDMARK_DISK
-from .unfold import relax_folds
+from .unfold import face_normals, relax_folds
 from .unmatched import hole_fans, unmatched_faces
 from .validate import coerce_mesh
 from . import focus, pieces, worker
@@ -840,8 +840,7 @@ def collapsed(F_s, positions):
     :data:`~solver.tolerances.COLLAPSED_REL` of the mean morphed area. Their normal is
     rounding noise, so they are neither folded nor not: ``summary['collapsed_faces']``
     counts them (for example triangles laid along the target's boundary)."""
-    T = positions[F_s]
-    area = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    area = np.linalg.norm(face_normals(positions, F_s), axis=1)
     return area < COLLAPSED_REL * area.mean()
 
 
