@@ -3,6 +3,7 @@
 import numpy as np
 
 from .errors import MeshError
+from .vertex_faces import faces_at, vertex_faces
 
 
 def closest_point_barycentric(P, A, B, C):
@@ -87,9 +88,7 @@ class ClosestPoints:
         self._used = None if len(used) == len(self.V) else used
         self.k = min(int(k), len(used))
         self.tree = cKDTree(self.V if self._used is None else self.V[used])
-        order = np.argsort(corners, kind="stable")
-        self._vf = order // 3
-        self._start = np.searchsorted(corners[order], np.arange(len(self.V) + 1))
+        self._vf, self._start = vertex_faces(self.F, len(self.V))
 
     def query(self, Q):
         """Face, barycentric coordinates and distance of the closest point of every query point.
@@ -113,8 +112,7 @@ class ClosestPoints:
             near = self._used[near]
         count = self._start[near + 1] - self._start[near]
         owner = np.repeat(np.repeat(np.arange(len(Q)), self.k), count)
-        offset = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
-        cand = self._vf[np.repeat(self._start[near], count) + offset]
+        cand = faces_at(self._vf, self._start, near)
         T = self.V[self.F[cand]]
         bary = closest_point_barycentric(Q[owner], T[:, 0], T[:, 1], T[:, 2])
         dist = np.linalg.norm(np.einsum("ij,ijk->ik", bary, T) - Q[owner], axis=1)

@@ -26,6 +26,7 @@ import numpy as np
 from .boundary_loop import boundary_loop
 from .tolerances import INSIDE
 from .beltrami_coefficient import affine_coefficients, beltrami_coefficient, signed_areas, triangle_coordinates
+from .vertex_faces import faces_at, vertex_faces
 
 #: Rounds of moves over the vertices of the folded faces (each round visits each once).
 RELAX_ROUNDS = 12
@@ -314,9 +315,7 @@ class _Context:
         self.n_t, self.locator = n_t, locator
         self.W, self.face, self.bary, self.P, self.dist = W, face, bary, P, dist
         self.S = np.einsum("ij,ijk->ik", bary, uv_t[F_t[face]])  # where W lands (snapped onto the polygon)
-        order = np.argsort(F_s.ravel(), kind="stable")
-        self._ring_faces = order // 3
-        self._ring_start = np.searchsorted(F_s.ravel()[order], np.arange(len(V_s) + 1))
+        self._ring_faces, self._ring_start = vertex_faces(F_s, len(V_s))
         self.area0 = signed_areas(W, F_s)
         self.mu = beltrami_coefficient(V_s, F_s, P)  # kept up to date by update_mu
         self.mu_cap = float(np.abs(self.mu).max())
@@ -330,9 +329,7 @@ class _Context:
         self._affine = np.stack([T[:, 0, 0], T[:, 0, 1], e2[:, 1] * inv, -e2[:, 0] * inv,
                                  -e1[:, 1] * inv, e1[:, 0] * inv], axis=1)
         # the target's vertex-face rings, for the faces around a few candidate points' faces
-        order_t = np.argsort(F_t.ravel(), kind="stable")
-        self._t_ring_faces = order_t // 3
-        self._t_ring_start = np.searchsorted(F_t.ravel()[order_t], np.arange(len(uv_t) + 1))
+        self._t_ring_faces, self._t_ring_start = vertex_faces(F_t, len(uv_t))
         self._tree = None
         self._clock, self._idle = 0, {}  # visits so far; vertex -> (capped, visit) where it stayed
         self._moved_at = np.full(len(V_s), -1, dtype=np.int64)  # the visit that last moved it
@@ -385,10 +382,7 @@ class _Context:
 
     def faces_of(self, vs):
         """(h,) sorted source faces with a corner among the vertices ``vs`` (k,)."""
-        lo, hi = self._ring_start[vs], self._ring_start[vs + 1]
-        cnt = hi - lo
-        at = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
-        return np.unique(self._ring_faces[at])
+        return np.unique(faces_at(self._ring_faces, self._ring_start, vs))
 
     def update_mu(self, vs):
         """Recompute ``mu`` on the faces around the vertices ``vs`` (moved)."""
@@ -398,10 +392,7 @@ class _Context:
     def _faces_around(self, faces):
         """(h,) sorted target faces sharing a vertex with the target faces ``faces``."""
         vs = np.unique(self.F_t[faces])
-        lo, hi = self._t_ring_start[vs], self._t_ring_start[vs + 1]
-        cnt = hi - lo
-        at = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
-        return np.unique(self._t_ring_faces[at])
+        return np.unique(faces_at(self._t_ring_faces, self._t_ring_start, vs))
 
     def _try(self, Q, ids, cand, face, bary):
         """Place points ``Q[ids]`` in the candidate faces ``cand`` (h,) where one holds them

@@ -10,6 +10,7 @@ are no surface either.
 import numpy as np
 
 from .similarity import similarity
+from .vertex_faces import vertex_faces
 
 #: A source vertex is unmatched when farther from the target than this fraction of the
 #: RMS distance of the target's landmarks from their centroid.
@@ -73,10 +74,7 @@ def hole_fans(V, F):
     if not len(hubs):
         return fan
     # vertex -> faces (CSR) is all the walks and the flood need
-    corners = F.ravel()
-    order = np.argsort(corners, kind="stable")
-    vert_faces = order // 3
-    vf_start = np.searchsorted(corners[order], np.arange(n + 1))
+    vert_faces, vf_start = vertex_faces(F, n)
     scale = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
 
     def faces_at(v):
