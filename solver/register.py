@@ -17,12 +17,12 @@ import numpy as np
 
 from .beltrami_coefficient import beltrami_coefficient, signed_areas
 from .disk_conformal_map import disk_conformal_map
-from .disk_repair import landmark_corners, moved_disk
+from .disk_repair import moved_disk
 from .errors import LandmarkError, MeshError, SolveError
 from .fit import FitSolver, template_steps
 from .landmark_checks import check_landmark_pairs, check_turns, explain_fold
 from .landmark_map import iter_landmark_map
-from .landmarks import is_face_point, landmark_positions, match_landmarks, validate_landmarks
+from .landmarks import is_face_point, landmark_corners, landmark_positions, match_landmarks, validate_landmarks
 from .locate_points import PointLocator
 from .moebius import fit_disk_moebius
 from .multilevel import iter_multilevel_landmark_map
@@ -30,7 +30,7 @@ from .options import METHODS, UNMATCHED, WORKERS, check_choice  # (METHODS: cli,
 from .run_generator import run_generator
 from .transfer import transfer_positions
 from .tolerances import COLLAPSED_REL, LANDMARK_DISK
-from .unfold import relax_folds
+from .unfold import face_normals, relax_folds
 from .unmatched import hole_fans, unmatched_faces
 from .validate import coerce_mesh
 from . import focus, pieces, worker
@@ -840,8 +840,7 @@ def collapsed(F_s, positions):
     :data:`~solver.tolerances.COLLAPSED_REL` of the mean morphed area. Their normal is
     rounding noise, so they are neither folded nor not: ``summary['collapsed_faces']``
     counts them (for example triangles laid along the target's boundary)."""
-    T = positions[F_s]
-    area = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    area = np.linalg.norm(face_normals(positions, F_s), axis=1)
     return area < COLLAPSED_REL * area.mean()
 
 
