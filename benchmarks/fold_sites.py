@@ -41,6 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from solver.boundary_loop import boundary_loop  # noqa: E402
 from solver.io.read_mesh import read_mesh  # noqa: E402
+from solver.run_generator import run_generator  # noqa: E402
 from solver.unfold import face_normals, surface_folds  # noqa: E402
 from solver.unmatched import hole_fans  # noqa: E402
 
@@ -109,20 +110,16 @@ def run(src, tgt, method):
     A, B = read_mesh(src), read_mesh(tgt)
     la = json.loads(Path(src).with_suffix(".landmarks.json").read_text())
     lb = json.loads(Path(tgt).with_suffix(".landmarks.json").read_text())
-    cpu, record = {}, []
+    cpu, record, last = {}, [], [None, time.process_time()]
+
+    def lap(p):  # the CPU time since the last progress report goes to that report's stage
+        now = time.process_time()
+        if last[0] is not None:
+            cpu[last[0]] = cpu.get(last[0], 0.0) + now - last[1]
+        last[:] = [p.stage, now]
+
     with kept_unfold(record):
-        gen = reg.iter_register(A.V, A.F, B.V, B.F, la, lb, method=method)
-        stage, t = None, time.process_time()
-        while True:
-            try:
-                p = next(gen)
-            except StopIteration as stop:
-                result = stop.value
-                break
-            now = time.process_time()
-            if stage is not None:
-                cpu[stage] = cpu.get(stage, 0.0) + now - t
-            stage, t = p.stage, now
+        result = run_generator(reg.iter_register(A.V, A.F, B.V, B.F, la, lb, method=method), lap)
     return result.summary, cpu, record
 
 

@@ -19,6 +19,7 @@ from solver.errors import MeshError
 from solver.locate_points import PointLocator
 from solver.raster_locator import RasterLocator, face_adjacency
 from solver.rasterize import rasterize_ids, triangle_spans
+from solver.run_generator import run_generator
 
 #: The issue's bar for baked texels against the texture at the registration's image.
 MEDIAN_BAR = 2.0 / 255.0
@@ -292,13 +293,7 @@ def test_generator_reports_progress_and_returns_the_result():
     uv = 0.5 + 0.4 * V[F][:, :, :2]
     gen = iter_bake_texture(F, uv, V[:, :2], V[:, :2], F, uv, smooth_texture(16), size=32)
     fractions = []
-    while True:
-        try:
-            p = next(gen)
-        except StopIteration as stop:
-            result = stop.value
-            break
-        fractions.append(p.fraction)
+    result = run_generator(gen, lambda p: fractions.append(p.fraction))
     assert fractions == sorted(fractions) and fractions[-1] == 1.0
     assert result.image.shape == (32, 32, 4) and result.samples > 0
 
