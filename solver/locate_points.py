@@ -1,6 +1,7 @@
 """Point location in a planar triangulation (the dense correspondence of a registration)."""
 
 import numpy as np
+import scipy.sparse as sp
 
 from .boundary_loop import boundary_edges
 from .errors import MeshError
@@ -42,38 +43,32 @@ class PointLocator:
         self.uv, self.F = uv, F
         m = len(F)
         # Per-face affine inverse: (b1, b2) = Minv @ (x - a); b0 = 1 - b1 - b2.
-        A = uv[F[:, 0]]
-        E1 = uv[F[:, 1]] - A
-        E2 = uv[F[:, 2]] - A
+        A, B, C = uv[F[:, 0]], uv[F[:, 1]], uv[F[:, 2]]
+        E1 = B - A
+        E2 = C - A
         det = E1[:, 0] * E2[:, 1] - E1[:, 1] * E2[:, 0]
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / det
         inv[~np.isfinite(inv)] = 0.0
-        # One row per face: corner 0 and the inverse edge matrix, gathered in one go.
-        self._AM = np.stack([A[:, 0], A[:, 1], E2[:, 1] * inv, -E2[:, 0] * inv,
-                             -E1[:, 1] * inv, E1[:, 0] * inv], axis=1)
-        self._centroid = (A + uv[F[:, 1]] + uv[F[:, 2]]) / 3.0
+        # Per face, as columns (1-D takes are faster than row gathers): corner 0 and the
+        # inverse edge matrix.
+        self._aff = [np.ascontiguousarray(c) for c in
+                     (A[:, 0], A[:, 1], E2[:, 1] * inv, -E2[:, 0] * inv, -E1[:, 1] * inv, E1[:, 0] * inv)]
         self._tree = None
         self._edges = None
         self._snapper = None
         # Uniform grid: the faces whose bounding box meets each cell (CSR by cell).
-        T = uv[F]
-        lo = T.min(axis=(0, 1))
-        span = np.maximum(T.max(axis=(0, 1)) - lo, 1e-300)
+        fmin = np.minimum(np.minimum(A, B), C)  # (m,2) bounding boxes, corner by corner
+        fmax = np.maximum(np.maximum(A, B), C)
+        lo = fmin.min(axis=0)
+        span = np.maximum(fmax.max(axis=0) - lo, 1e-300)
         h = float(np.sqrt(span[0] * span[1] / m))
         if not h > 0:
             h = float(span.max()) / np.sqrt(m)
         g = np.maximum(np.ceil(span / h).astype(np.int64), 1)
-        cmin = np.clip(np.floor((T.min(axis=1) - lo) / h).astype(np.int64), 0, g - 1)
-        cmax = np.clip(np.floor((T.max(axis=1) - lo) / h).astype(np.int64), 0, g - 1)
-        nx = cmax[:, 0] - cmin[:, 0] + 1
-        ncell = nx * (cmax[:, 1] - cmin[:, 1] + 1)
-        ef = np.repeat(np.arange(m), ncell)
-        loc = np.arange(len(ef)) - np.repeat(np.cumsum(ncell) - ncell, ncell)
-        cell = (cmin[ef, 0] + loc % nx[ef]) * g[1] + cmin[ef, 1] + loc // nx[ef]
-        self._cell_faces = ef[np.argsort(cell, kind="stable")]
-        self._counts = np.bincount(cell, minlength=int(g[0] * g[1]))
-        self._cstart = np.cumsum(self._counts) - self._counts
+        cmin = np.clip(np.floor((fmin - lo) / h).astype(np.int64), 0, g - 1)
+        cmax = np.clip(np.floor((fmax - lo) / h).astype(np.int64), 0, g - 1)
+        self._cell_faces, self._counts, self._cstart = _cell_lists(cmin, cmax, g)
         self._lo, self._h, self._g = lo, h, g
         # Where the map crowds faces (conformal maps shrink some regions a lot), a finer grid
         # over just the faces of the crowded cells, recursively.
@@ -87,25 +82,26 @@ class PointLocator:
                 self._sub = PointLocator(uv, F[ids], _depth + 1)
                 self._sub_ids = ids
 
-    def _bary(self, pts, faces):
-        M = self._AM[faces]
-        dx = pts[..., 0] - M[..., 0]
-        dy = pts[..., 1] - M[..., 1]
-        B = np.empty(M.shape[:-1] + (3,))
-        B[..., 1] = M[..., 2] * dx + M[..., 3] * dy
-        B[..., 2] = M[..., 4] * dx + M[..., 5] * dy
-        B[..., 0] = 1.0 - B[..., 1] - B[..., 2]
-        return B
+    def _bary(self, x, y, faces):
+        """Barycentric coordinates ``(b0, b1, b2)`` of the points ``x, y`` in ``faces`` (any
+        shape broadcasting with the points'), unclamped."""
+        ax, ay, m0, m1, m2, m3 = (c.take(faces) for c in self._aff)
+        dx = x - ax
+        dy = y - ay
+        b1 = m0 * dx + m1 * dy
+        b2 = m2 * dx + m3 * dy
+        return 1.0 - b1 - b2, b1, b2
 
     def _try(self, P, idx, cand, face, bary):
         """Best of the candidate faces cand (q,c) for points idx; returns those not inside any."""
-        B = self._bary(P[idx][:, None, :], cand)
-        score = B.min(axis=2)
+        b0, b1, b2 = self._bary(P[idx, 0][:, None], P[idx, 1][:, None], cand)
+        score = np.minimum(np.minimum(b0, b1), b2)
         best = np.argmax(score, axis=1)
         rows = np.arange(len(idx))
         ok = score[rows, best] >= -INSIDE
         face[idx[ok]] = cand[rows, best][ok]
-        bary[idx[ok]] = B[rows, best][ok]
+        hit = (rows[ok], best[ok])
+        bary[idx[ok]] = np.stack([b0[hit], b1[hit], b2[hit]], axis=1)
         return idx[~ok]
 
     def _grid(self, P, face, bary):
@@ -151,13 +147,13 @@ class PointLocator:
         pair_pt = np.repeat(pid, c)
         off = np.arange(len(pair_pt)) - np.repeat(np.cumsum(c) - c, c)
         pair_face = self._cell_faces[np.repeat(self._cstart[pcell[pid]], c) + off]
-        B = self._bary(P[pair_pt], pair_face)
-        hit = np.flatnonzero(B.min(axis=1) >= -INSIDE)
+        b0, b1, b2 = self._bary(P[:, 0].take(pair_pt), P[:, 1].take(pair_pt), pair_face)
+        hit = np.flatnonzero((b0 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE))
         if len(hit):
             pts = pair_pt[hit]
             first = hit[np.r_[True, pts[1:] != pts[:-1]]]
             face[pair_pt[first]] = pair_face[first]
-            bary[pair_pt[first]] = B[first]
+            bary[pair_pt[first]] = np.stack([b0[first], b1[first], b2[first]], axis=1)
 
     def locate(self, P, k=8, hint=None):
         """Face and barycentric coordinates of every query point.
@@ -197,7 +193,7 @@ class PointLocator:
             if self._tree is None:
                 from scipy.spatial import cKDTree  # only when a point misses the grid
 
-                self._tree = cKDTree(self._centroid)
+                self._tree = cKDTree((self.uv[self.F[:, 0]] + self.uv[self.F[:, 1]] + self.uv[self.F[:, 2]]) / 3.0)
             _, cand = self._tree.query(P[todo], k=min(k, m))
             todo = self._try(P, todo, np.asarray(cand).reshape(len(todo), -1), face, bary)
         if len(todo):
@@ -253,6 +249,25 @@ class PointLocator:
         face[todo] = fo[left]
         bary[todo] = bo[left]
         dist[todo] = do[left]
+
+
+def _cell_lists(cmin, cmax, g):
+    """The faces meeting each cell of a ``g`` (2,) grid, as CSR by cell: every face spans
+    the cells ``cmin..cmax`` (m,2) of its bounding box. Returns ``(faces, counts, starts)``,
+    each cell's faces in increasing order (a counting sort: each cell's faces are
+    contiguous because the face-cell pairs are made face by face)."""
+    m = len(cmin)
+    nx = cmax[:, 0] - cmin[:, 0] + 1
+    ncell = nx * (cmax[:, 1] - cmin[:, 1] + 1)
+    ef = np.repeat(np.arange(m), ncell)
+    loc = np.arange(len(ef)) - np.repeat(np.cumsum(ncell) - ncell, ncell)
+    nxe = nx[ef]
+    cell = (cmin[ef, 0] + loc % nxe) * g[1] + cmin[ef, 1] + loc // nxe
+    cells = int(g[0] * g[1])
+    # scipy's COO -> CSR conversion is a stable counting sort by row (here: by cell)
+    grid = sp.csr_matrix((np.ones(len(ef), dtype=np.int8), (cell, ef)), shape=(cells, m))
+    counts = np.diff(grid.indptr).astype(np.int64)
+    return grid.indices.astype(np.int64), counts, grid.indptr[:-1].astype(np.int64)
 
 
 def _query_points(P):
