@@ -45,16 +45,41 @@ def unmatched_faces(V_s, F_s, V_t, F_t, P, Q, fans=True):
     # The target sampled at its vertices, and at the centroids of faces coarse enough
     # (an edge over a quarter of the limit) for a point near them to be far from their
     # corners. Only whether a distance exceeds the limit matters, which bounds the search.
-    T = V_t[F_t]
-    edge = np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2).max(axis=1)
-    samples = np.concatenate([V_t, T[edge > 0.25 * limit].mean(axis=1)])
+    A, B, C = V_t[F_t[:, 0]], V_t[F_t[:, 1]], V_t[F_t[:, 2]]
+    edge = np.maximum(np.maximum(_lengths(A - C), _lengths(B - A)), _lengths(C - B))
+    coarse = edge > 0.25 * limit
+    samples = np.concatenate([V_t, (A[coarse] + B[coarse] + C[coarse]) / 3.0])
     tree = cKDTree(samples, balanced_tree=False, compact_nodes=False)
-    dist, _ = tree.query(s * V_s @ R.T + t, distance_upper_bound=limit * (1 + 1e-9))
+    dist = _distances_within(tree, s * V_s @ R.T + t, limit)
     far = dist > limit
     faces = far[F_s].any(axis=1)
     if fans and faces.any():
         faces |= hole_fans(V_s, F_s)
     return faces
+
+
+def _lengths(D):
+    """Euclidean lengths of the rows of D (k,3), as ``np.linalg.norm(D, axis=1)`` sums them."""
+    return np.sqrt(D[:, 0] * D[:, 0] + D[:, 1] * D[:, 1] + D[:, 2] * D[:, 2])
+
+
+#: Tolerance of the approximate first pass of :func:`_distances_within`.
+_FIRST_PASS_EPS = 2.0
+
+
+def _distances_within(tree, X, limit):
+    """For every point of X (p,3): its distance to the nearest point of ``tree`` where that
+    is at most ``limit`` (inf beyond it), or a distance to some point of the tree that is
+    at most ``limit`` itself; so ``result > limit`` tells exactly which points are farther
+    than ``limit`` from the tree. A first pass with approximate neighbours (cheap, and
+    exact in what it finds: the distances returned are to real points) settles most points
+    near the tree; only the rest are searched exactly (298K-face ICT pair: 0.55 -> 0.24 s)."""
+    bound = limit * (1 + 1e-9)
+    dist, _ = tree.query(X, eps=_FIRST_PASS_EPS, distance_upper_bound=limit)
+    rest = np.flatnonzero(~(dist <= limit))
+    if len(rest):
+        dist[rest] = tree.query(X[rest], distance_upper_bound=bound)[0]
+    return dist
 
 
 def hole_fans(V, F):
