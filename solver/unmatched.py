@@ -101,38 +101,59 @@ def hole_fans(V, F):
     # vertex -> faces (CSR) is all the walks and the flood need
     vert_faces, vf_start = vertex_faces(F, n)
     scale = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
-
-    def faces_at(v):
-        return vert_faces[vf_start[v]:vf_start[v + 1]]
-
-    def rim(h, a):
-        # follow the spoke h -> a while an edge continues it in a straight line
-        prev, cur = h, a
-        for _ in range(64):
-            d = V[cur] - V[prev]
-            cand = np.unique(F[faces_at(cur)])
-            e = V[cand] - V[cur]
-            cos = (e @ d) / np.maximum(np.linalg.norm(e, axis=1) * np.linalg.norm(d), 1e-300)
-            j = np.flatnonzero(cos > 1 - 1e-9)
-            if not len(j):
-                return cur
-            prev, cur = cur, int(cand[j[0]])
-        return cur
-
+    # every hub's faces, and each face's two other corners (in the face's order)
+    cnt = vf_start[hubs + 1] - vf_start[hubs]
+    owner = np.repeat(hubs, cnt)
+    own_all = vert_faces[_segments(vf_start[hubs], cnt)]
+    Fo = F[own_all]
+    ends = _rims(V, F, vert_faces, vf_start, np.repeat(owner, 2), Fo[Fo != owner[:, None]])
+    ends = ends.reshape(-1, 2)
     centroids = None
     for h in hubs:
-        own = faces_at(h)
-        T = np.array([(V[h], V[rim(h, a)], V[rim(h, b)])
-                      for a, b in (tuple(int(v) for v in F[f] if v != h) for f in own)])
+        at = owner == h
+        own = own_all[at]
+        T = np.stack([np.broadcast_to(V[h], (len(own), 3)), V[ends[at, 0]], V[ends[at, 1]]], axis=1)
         fan[own] = True
         # the faces within the fan's reach whose centroids lie in its triangles
         reach = np.linalg.norm(T[:, 1:] - V[h], axis=2).max()
         if centroids is None:
-            centroids = V[F].mean(axis=1)
+            centroids = (V[F[:, 0]] + V[F[:, 1]] + V[F[:, 2]]) / 3.0  # as V[F].mean(axis=1) sums
         cand = np.flatnonzero(np.linalg.norm(centroids - V[h], axis=1) <= reach * (1 + 1e-9))
         cand = cand[~fan[cand]]
         fan[cand[_inside(centroids[cand], T, 1e-6 * scale)]] = True
     return fan
+
+
+def _segments(start, count):
+    """The indices ``start[i] .. start[i] + count[i] - 1`` of every segment, concatenated."""
+    return np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+
+
+def _rims(V, F, vert_faces, vf_start, hub, start):
+    """Where each spoke ``hub -> start`` (s,) ends: followed while an edge continues it in
+    a straight line (at most 64 edges; of several such edges, the one to the lowest vertex
+    id), all spokes a step at a time. Returns (s,) int64 vertices."""
+    prev, cur = hub.astype(np.int64), start.astype(np.int64)
+    walking = np.arange(len(cur))
+    for _ in range(64):
+        if not len(walking):
+            break
+        c, p = cur[walking], prev[walking]
+        d = V[c] - V[p]
+        cnt = 3 * (vf_start[c + 1] - vf_start[c])
+        who = np.repeat(np.arange(len(c)), cnt)
+        cand = F[vert_faces[_segments(vf_start[c], cnt // 3)]].ravel()
+        e = V[cand] - V[c[who]]
+        dw = d[who]
+        dot = e[:, 0] * dw[:, 0] + e[:, 1] * dw[:, 1] + e[:, 2] * dw[:, 2]
+        cos = dot / np.maximum(np.sqrt(np.einsum("ij,ij->i", e, e)) * np.sqrt(np.einsum("ij,ij->i", dw, dw)), 1e-300)
+        nxt = np.full(len(c), np.iinfo(np.int64).max)
+        hit = cos > 1 - 1e-9
+        np.minimum.at(nxt, who[hit], cand[hit])
+        going = nxt < np.iinfo(np.int64).max
+        walking = walking[going]
+        prev[walking], cur[walking] = c[going], nxt[going]
+    return cur
 
 
 def _inside(c, T, tol):
