@@ -778,8 +778,7 @@ def _area_share(V, F, faces):
     """Share of the surface area of ``V, F`` in the faces of the mask ``faces``."""
     if not faces.any():
         return 0.0
-    T = V[F]
-    area = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    area = np.linalg.norm(face_normals(V, F), axis=1)
     return float(area[faces].sum() / area.sum())
 
 
