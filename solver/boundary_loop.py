@@ -1,9 +1,39 @@
-"""Boundary loops of a triangle mesh."""
+"""Boundary loops of a triangle mesh.
+
+The stages ask for the loops of the same few faces again and again (the disk maps, the
+alignment, the Beltrami solves, the multilevel staging, the unfold: a dozen calls a run on
+the two computation disks), so the last few answers are kept by their faces' SHA-256
+digest: at 298K faces an answer costs 0.12 s, the digest 5 ms. Every caller gets its own
+copy, so nothing it does to the arrays reaches the next one.
+"""
+
+import hashlib
+from collections import OrderedDict
 
 import numpy as np
 import scipy.sparse as sp
 
 from .errors import MeshError
+
+#: How many face arrays' boundary edges and loops are kept (:func:`_remembered`).
+REMEMBERED = 8
+_KEPT = OrderedDict()
+
+
+def _remembered(kind, F, compute):
+    """``compute(F)`` (an array or a list of arrays), or a copy of the answer kept for faces
+    with the same digest, shape and dtype as ``F`` (the last :data:`REMEMBERED` kept).
+    Answers that raise are not kept."""
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    key = (kind, F.shape, hashlib.sha256(F).digest())
+    if key in _KEPT:
+        _KEPT.move_to_end(key)
+    else:
+        _KEPT[key] = compute(F)
+        while len(_KEPT) > REMEMBERED:
+            _KEPT.popitem(last=False)
+    out = _KEPT[key]
+    return [a.copy() for a in out] if isinstance(out, list) else out.copy()
 
 
 def boundary_edges(F):
@@ -19,7 +49,10 @@ def boundary_edges(F):
     E : (k,2) int64
         Each row `(i, j)` is a face edge whose opposite `(j, i)` belongs to no face.
     """
-    F = np.asarray(F, dtype=np.int64)
+    return _remembered("edges", F, _boundary_edges)
+
+
+def _boundary_edges(F):
     E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     if not len(E):
         return E
@@ -49,6 +82,10 @@ def boundary_loops(F):
     MeshError
         If a vertex starts two boundary edges (the boundary touches itself there).
     """
+    return _remembered("loops", F, _boundary_loops)
+
+
+def _boundary_loops(F):
     E = boundary_edges(F)
     if len(E) == 0:
         return []

@@ -266,13 +266,8 @@ def _load_meshes(source, target, workers, load=None):
     it pays."""
     from . import worker
 
-    try:
-        big = os.path.getsize(target) >= PARALLEL_READ_BYTES
-    except OSError:
-        big = False  # read_mesh names the problem
-    parallel = workers == "2" or (workers == "auto" and big and worker.can_fork())
     load = _load_mesh if load is None else load
-    job = worker.start(load, target) if parallel else None
+    job = worker.start(load, target) if _read_in_worker(target, workers) else None
     try:
         src = load(source)
     except BaseException:
@@ -300,26 +295,13 @@ def _cmd_disk(args):
 
 def _cmd_register(args):
     from .io.registration_file import registration_bytes
-    from .landmark_checks import check_landmark_pairs
-    from .landmarks import match_landmarks, read_landmarks, validate_landmarks
 
     outs = [(args.out, "--out", (".npz",)), (args.summary, "--summary", (".json",)),
             (args.out_mesh, "--out-mesh", (".obj",))]
     check_outputs([o for o in outs if o[0]],
                   [args.source, args.target, args.source_landmarks, args.target_landmarks])
 
-    (src_mesh, V_s, F_s), (tgt_mesh, V_t, F_t) = _load_meshes(args.source, args.target, args.workers,
-                                                              _load_any_mesh)
-    lm_s = read_landmarks(args.source_landmarks)
-    lm_t = read_landmarks(args.target_landmarks)
-    labels = (f"source ({args.source_landmarks})", f"target ({args.target_landmarks})")
-    names = match_landmarks(lm_s, lm_t, *labels)
-    lm_s = validate_landmarks(lm_s, V_s, F_s, source=f"{args.source_landmarks} on {args.source}", boundary=())
-    lm_t = validate_landmarks(lm_t, V_t, F_t, source=f"{args.target_landmarks} on {args.target}", boundary=())
-    check_landmark_pairs(names, [lm_s[k] for k in names], [lm_t[k] for k in names], V_s, F_s, V_t, F_t,
-                         labels)  # (register checks again, naming no files)
-    _check_topology(V_s, F_s, lm_s, args.outer_boundary, args.source, args.source_landmarks, "source")
-    _check_topology(V_t, F_t, lm_t, args.target_outer_boundary, args.target, args.target_landmarks, "target")
+    (src_mesh, V_s, F_s), (tgt_mesh, V_t, F_t), lm_s, lm_t = _read_sides(args)
 
     from .register import register
 
@@ -352,14 +334,101 @@ def _cmd_register(args):
     return 0
 
 
+#: The steps of :func:`_side`, in the order the command takes them for both sides.
+SIDE_STEPS = ("mesh", "landmarks", "validate", "topology")
+
+
+def _read_sides(args):
+    """``register``'s inputs read and checked: each side's mesh, landmarks and disk to
+    compute on (:func:`_side`), the target's in a worker process while the source's are
+    made here when it pays (as :func:`_load_meshes` decides for the files), the disks kept
+    for ``register`` (:func:`solver.pieces.keep_prepared`). A problem is raised in the
+    command's order whichever process found it: the meshes (source first), the landmark
+    files, their names matched, the landmarks on the meshes, their pairs, the disks.
+    Returns ``(mesh, V, F)`` of each side and the landmarks of each, checked."""
+    from .landmark_checks import check_landmark_pairs
+    from .landmarks import match_landmarks
+    from .pieces import keep_prepared
+    from . import worker
+
+    sides = [(args.source, args.source_landmarks, args.outer_boundary, "source"),
+             (args.target, args.target_landmarks, args.target_outer_boundary, "target")]
+    job = worker.start(_side, *sides[1]) if _read_in_worker(args.target, args.workers) else None
+    try:
+        src = _side(*sides[0])
+        _raise_at(src, "mesh")
+        tgt = _side(*sides[1]) if job is None else worker.finish(job)
+    except BaseException:
+        worker.close(job)
+        raise
+    if job is not None and "surface" in tgt:  # made in the worker: register's to reuse
+        keep_prepared(tgt["surface"], *tgt["mesh"][1:], tgt["validated"], *sides[1][2:])
+    for step in SIDE_STEPS[:2]:
+        _raise_at(src, step)
+        _raise_at(tgt, step)
+    labels = (f"source ({args.source_landmarks})", f"target ({args.target_landmarks})")
+    names = match_landmarks(src["landmarks"], tgt["landmarks"], *labels)
+    _raise_at(src, "validate")
+    _raise_at(tgt, "validate")
+    lm_s, lm_t = src["validated"], tgt["validated"]
+    check_landmark_pairs(names, [lm_s[k] for k in names], [lm_t[k] for k in names], *src["mesh"][1:],
+                         *tgt["mesh"][1:], labels)  # (register checks again, naming no files)
+    _raise_at(src, "topology")
+    _raise_at(tgt, "topology")
+    return src["mesh"], tgt["mesh"], lm_s, lm_t
+
+
+def _read_in_worker(target, workers):
+    """Whether :func:`_load_meshes` would read ``target`` in a worker process."""
+    from . import worker
+
+    try:
+        big = os.path.getsize(target) >= PARALLEL_READ_BYTES
+    except OSError:
+        big = False  # read_mesh names the problem
+    return workers == "2" or (workers == "auto" and big and worker.can_fork())
+
+
+def _side(mesh_path, lm_path, outer, which):
+    """One side of ``register`` read and checked by itself, step by step
+    (:data:`SIDE_STEPS`): the mesh (read and coerced, :func:`_load_any_mesh`), its
+    landmark file read, the landmarks checked on the mesh, the disk to compute on
+    (:func:`_check_topology`). Returns a dict of what each step made (``mesh``,
+    ``landmarks``, ``validated``, ``surface``) and, when a step failed, ``error``: the
+    step and its exception, raised by :func:`_raise_at` when the command reaches that
+    step for this side."""
+    from .landmarks import read_landmarks, validate_landmarks
+
+    out, step = {}, "mesh"
+    try:
+        out["mesh"] = _, V, F = _load_any_mesh(mesh_path)
+        step = "landmarks"
+        out["landmarks"] = read_landmarks(lm_path)
+        step = "validate"
+        out["validated"] = validate_landmarks(out["landmarks"], V, F, source=f"{lm_path} on {mesh_path}",
+                                              boundary=())
+        step = "topology"
+        out["surface"] = _check_topology(V, F, out["validated"], outer, mesh_path, lm_path, which)
+    except (LCDError, OSError) as e:
+        out["error"] = (step, e)
+    return out
+
+
+def _raise_at(side, step):
+    """Raise the error of :func:`_side`'s ``side`` if it failed at ``step``."""
+    if side.get("error") and side["error"][0] == step:
+        raise side["error"][1]
+
+
 def _check_topology(V, F, landmarks, outer, mesh_path, lm_path, which):
-    """The disk ``register`` will compute on, made here first so that a problem with the
-    mesh or its landmarks stops the command before any progress, named with the files."""
+    """The disk ``register`` will compute on (:func:`solver.pieces.prepare`, which keeps
+    it for ``register``), made here first so that a problem with the mesh or its landmarks
+    stops the command before any progress, named with the files."""
     from .errors import LandmarkError
     from .pieces import prepare
 
     try:
-        prepare(V, F, landmarks, outer, which)
+        return prepare(V, F, landmarks, outer, which)
     except LandmarkError as e:
         raise LandmarkError(f"{lm_path} on {mesh_path}: {e}") from None
     except MeshError as e:

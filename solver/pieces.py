@@ -289,17 +289,28 @@ def prepare(V, F, landmarks, outer=None, which="source"):
     """
     key = _digest(V, F, landmarks, outer, which)
     if key not in _MADE:
-        _MADE[key] = _prepare(V, F, landmarks, outer, which)
-        while len(_MADE) > 4:
-            _MADE.popitem(last=False)
+        _keep(key, _prepare(V, F, landmarks, outer, which))
     return _MADE[key]
 
 
+def keep_prepared(surface, V, F, landmarks, outer=None, which="source"):
+    """Have :func:`prepare` answer ``surface`` for these inputs: the disk ``prepare`` made
+    of them in another process (the command line's worker, which reads and checks the
+    target while the source is read)."""
+    _keep(_digest(V, F, landmarks, outer, which), surface)
+
+
+def _keep(key, surface):
+    _MADE[key] = surface
+    while len(_MADE) > 4:
+        _MADE.popitem(last=False)
+
+
 def _digest(V, F, landmarks, outer, which):
-    h = hashlib.blake2b(digest_size=16)
+    h = hashlib.sha256()  # (a third of blake2b's time: 10 ms for a 298K-face mesh)
     for a in (np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64)):
         h.update(str(a.shape).encode())
-        h.update(a.tobytes())
+        h.update(a)
     items = [(k, (int(v.face), tuple(map(float, v.bary))) if is_face_point(v) and hasattr(v, "face")
               else v) for k, v in landmarks.items()]
     h.update(repr((items, outer, which)).encode())
