@@ -25,15 +25,32 @@ def _remembered(kind, F, compute):
     with the same digest, shape and dtype as ``F`` (the last :data:`REMEMBERED` kept).
     Answers that raise are not kept."""
     F = np.ascontiguousarray(F, dtype=np.int64)
-    key = (kind, F.shape, hashlib.sha256(F).digest())
+    key = _key(kind, F)
     if key in _KEPT:
         _KEPT.move_to_end(key)
     else:
-        _KEPT[key] = compute(F)
-        while len(_KEPT) > REMEMBERED:
-            _KEPT.popitem(last=False)
+        _keep(key, compute(F))
     out = _KEPT[key]
     return [a.copy() for a in out] if isinstance(out, list) else out.copy()
+
+
+def _key(kind, F):
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    return kind, F.shape, hashlib.sha256(F).digest()
+
+
+def _keep(key, answer):
+    _KEPT[key] = answer
+    while len(_KEPT) > REMEMBERED:
+        _KEPT.popitem(last=False)
+
+
+def remember_loops(F, loops):
+    """Have :func:`boundary_loops` answer ``loops`` for the faces ``F``, without walking them:
+    for a mesh made from another whose loops are known (:mod:`solver.pieces` builds each
+    computation disk from a piece whose loops it has walked). ``loops`` must be what
+    :func:`boundary_loops` would give: in its order, each from the vertex it starts at."""
+    _keep(_key("loops", F), [np.array(loop, dtype=np.int64) for loop in loops])
 
 
 def boundary_edges(F):

@@ -33,7 +33,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from .boundary_loop import boundary_loops
+from .boundary_loop import boundary_loops, remember_loops
 from .errors import LandmarkError, MeshError
 from .landmarks import FacePoint, face_and_bary, is_face_point, landmark_corners
 from .validate import validate_mesh
@@ -225,7 +225,8 @@ def _piece_info(V, F, p, faces):
 
 def _check_manifold(F, faces, what):
     """Raise MeshError (user's ids) on an edge of ``F[faces]`` shared by three or more faces,
-    or used twice in one direction (inconsistent orientation)."""
+    or used twice in one direction (inconsistent orientation); else return how many edges
+    the faces have."""
     Fp = F[faces]
     tail, head = Fp.ravel(), Fp[:, [1, 2, 0]].ravel()
     n = int(Fp.max()) + 1
@@ -246,6 +247,7 @@ def _check_manifold(F, faces, what):
             f"{what}faces {int(faces[a // 3])} and {int(faces[b // 3])} both use edge "
             f"({int(tail[a])}, {int(head[a])}) in the same direction (inconsistent orientation; "
             f"flip one of them; {len(bad)} such edges)")
+    return len(key) - len(pair)  # each edge once, twice when two faces share it
 
 
 # --------------------------------------------------------------------------- the disk
@@ -322,12 +324,12 @@ def _prepare(V, F, landmarks, outer, which):
     piece = _landmark_piece(landmarks, fp, vp, count, which)
     faces = np.flatnonzero(fp == piece)
     where = f"{which} mesh: piece {piece} ({len(faces)} faces): " if count > 1 else f"{which} mesh: "
-    _check_manifold(F, faces, where)
+    edges = _check_manifold(F, faces, where)
     try:
         loops = boundary_loops(F[faces])
     except MeshError as e:
         raise MeshError(where + str(e)) from None
-    _check_genus(F, faces, loops, where)
+    _check_genus(F, faces, edges, loops, where)
     ids = np.arange(len(V))
     lm_vertices = landmark_corners(landmarks.values(), F)
     opened = np.zeros(0, dtype=np.int64)
@@ -429,7 +431,7 @@ def _disk(V, F, vert, face, faces, loops, k, where):
     src_vert, src_face)``: the disk, its maps to the user's mesh, and to (V, F) (-1 for
     what a fill added); checked by validate_mesh, problems named with the user's ids.
     """
-    used = np.unique(F[faces])
+    used = np.flatnonzero(np.bincount(F[faces].ravel(), minlength=len(V)))  # np.unique's, sooner
     local = np.full(len(V), -1, dtype=np.int64)
     local[used] = np.arange(len(used))
     Vs, Fs = [V[used]], [local[F[faces]]]
@@ -452,6 +454,10 @@ def _disk(V, F, vert, face, faces, loops, k, where):
         Vc, Fc = validate_mesh(Vc, Fc)
     except MeshError as e:
         raise MeshError(where + renamed(str(e), vert_c, face_c)) from None
+    # The disk's one loop is loops[k]: the fills add faces after the piece's, none with an
+    # edge on the boundary, so the walk over Fc's boundary edges starts where it started
+    # on the piece's (the disk map and every later stage ask for it).
+    remember_loops(Fc, [local[loops[k]]])
     return Vc, Fc, vert_c, face_c, src_vert, src_face
 
 
@@ -508,11 +514,10 @@ def _landmark_piece(landmarks, fp, vp, count, which):
                         + "; ".join(parts) + "); all landmarks must be on the piece to register")
 
 
-def _check_genus(F, faces, loops, where):
-    Fp = F[faces]
-    nv = len(np.unique(Fp))
-    E = np.sort(np.concatenate([Fp[:, [0, 1]], Fp[:, [1, 2]], Fp[:, [2, 0]]]), axis=1)
-    ne = len(np.unique(E[:, 0] * (int(Fp.max()) + 1) + E[:, 1]))
+def _check_genus(F, faces, ne, loops, where):
+    """MeshError unless the faces ``faces`` (with ``ne`` edges and the boundary ``loops``)
+    are a sphere with openings."""
+    nv = int(np.count_nonzero(np.bincount(F[faces].ravel())))
     chi = nv - ne + len(faces)
     twice = 2 - chi - len(loops)
     if twice == 0:

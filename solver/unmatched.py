@@ -35,8 +35,6 @@ def unmatched_faces(V_s, F_s, V_t, F_t, P, Q, fans=True):
     Returns an (m_s,) bool mask; all False when fewer than three landmarks, or landmarks
     on a line, make the fit meaningless.
     """
-    from scipy.spatial import cKDTree
-
     if len(P) < 3 or np.linalg.matrix_rank(Q - Q.mean(axis=0), tol=1e-9 * np.abs(Q).max()) < 2:
         return np.zeros(len(F_s), dtype=bool)
     s, R, t = similarity(P, Q)
@@ -45,16 +43,50 @@ def unmatched_faces(V_s, F_s, V_t, F_t, P, Q, fans=True):
     # The target sampled at its vertices, and at the centroids of faces coarse enough
     # (an edge over a quarter of the limit) for a point near them to be far from their
     # corners. Only whether a distance exceeds the limit matters, which bounds the search.
-    T = V_t[F_t]
-    edge = np.linalg.norm(T - np.roll(T, 1, axis=1), axis=2).max(axis=1)
-    samples = np.concatenate([V_t, T[edge > 0.25 * limit].mean(axis=1)])
-    tree = cKDTree(samples, balanced_tree=False, compact_nodes=False)
-    dist, _ = tree.query(s * V_s @ R.T + t, distance_upper_bound=limit * (1 + 1e-9))
-    far = dist > limit
+    coarse = _longest_edges(V_t, F_t) > 0.25 * limit
+    samples = np.concatenate([V_t, V_t[F_t[coarse]].mean(axis=1)])
+    far = _far(samples, s * V_s @ R.T + t, limit)
     faces = far[F_s].any(axis=1)
     if fans and faces.any():
         faces |= hole_fans(V_s, F_s)
     return faces
+
+
+#: :func:`_far` first asks a tree of about this many of the samples.
+FIRST_SAMPLES = 4096
+
+
+def _longest_edges(V, F):
+    """(m,) float64: the length of each face's longest edge."""
+    V = np.asarray(V, dtype=np.float64)
+    P0, P1, P2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    return np.sqrt(np.maximum(np.maximum(((P0 - P2) ** 2).sum(axis=1), ((P1 - P0) ** 2).sum(axis=1)),
+                              ((P2 - P1) ** 2).sum(axis=1)))
+
+
+def _far(samples, X, limit):
+    """(p,) bool: the points ``X`` (p,3) farther than ``limit`` from every point of
+    ``samples`` (s,3).
+
+    Asked of every sample, a point near the surface costs a descent through a tree of all
+    of them (298K faces: 0.5 s for the source's 150K vertices); so a tree of every k-th
+    sample (about :data:`FIRST_SAMPLES`) is asked first, and what lies within ``limit`` of
+    one of those is near (a sample is that near), and only the rest ask the whole tree.
+    """
+    from scipy.spatial import cKDTree
+
+    bound = limit * (1 + 1e-9)
+    step = len(samples) // FIRST_SAMPLES
+    rest = np.arange(len(X))
+    far = np.zeros(len(X), dtype=bool)
+    if step > 1:
+        dist, _ = cKDTree(samples[::step], balanced_tree=False, compact_nodes=False).query(
+            X, distance_upper_bound=bound)
+        rest = np.flatnonzero(dist > limit)
+    tree = cKDTree(samples, balanced_tree=False, compact_nodes=False)
+    dist, _ = tree.query(X[rest], distance_upper_bound=bound)
+    far[rest] = dist > limit
+    return far
 
 
 def hole_fans(V, F):
@@ -97,13 +129,16 @@ def hole_fans(V, F):
     centroids = None
     for h in hubs:
         own = faces_at(h)
-        T = np.array([(V[h], V[rim(h, a)], V[rim(h, b)])
-                      for a, b in (tuple(int(v) for v in F[f] if v != h) for f in own)])
+        ends = {}  # each spoke is in two of the hub's faces: followed once
+        spokes = [tuple(int(v) for v in F[f] if v != h) for f in own]
+        for a in {v for pair in spokes for v in pair}:
+            ends[a] = rim(h, a)
+        T = np.array([(V[h], V[ends[a]], V[ends[b]]) for a, b in spokes])
         fan[own] = True
         # the faces within the fan's reach whose centroids lie in its triangles
         reach = np.linalg.norm(T[:, 1:] - V[h], axis=2).max()
-        if centroids is None:
-            centroids = V[F].mean(axis=1)
+        if centroids is None:  # V[F].mean(axis=1), the same sums without the (m,3,3) copy
+            centroids = (V[F[:, 0]] + V[F[:, 1]] + V[F[:, 2]]) / 3
         cand = np.flatnonzero(np.linalg.norm(centroids - V[h], axis=1) <= reach * (1 + 1e-9))
         cand = cand[~fan[cand]]
         fan[cand[_inside(centroids[cand], T, 1e-6 * scale)]] = True

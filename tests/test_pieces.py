@@ -170,3 +170,34 @@ def test_a_cut_that_strands_a_landmark_grows_back_to_it():
     validate_mesh(R.V, R.F)
     assert R.vert[R.landmarks["b"]] == S.vert[S.landmarks["b"]]
     assert R.vert[R.landmarks["a"]] == S.vert[S.landmarks["a"]]
+
+
+def _walked(F):
+    """boundary_loops(F) walked afresh, not remembered."""
+    from solver.boundary_loop import _boundary_loops
+
+    return _boundary_loops(np.ascontiguousarray(F, dtype=np.int64))
+
+
+@pytest.mark.parametrize("case", ["openings", "named hole", "closed", "restricted", "ICT head"])
+def test_the_disks_loop_as_remembered_is_the_loop_walked(case):
+    # pieces hands each disk's loop to boundary_loop (remember_loops): it must be what the
+    # walk gives, from the same start vertex, or every later stage would see another circle
+    if case == "ICT head":  # 56 pieces, the skin with four openings
+        from helpers import shared_landmarks, shared_mesh
+
+        mesh = shared_mesh("heads/ict_head_neutral.obj")
+        S = prepare(mesh.V, mesh.F, shared_landmarks("heads/ict_head_neutral.obj"))
+    elif case == "closed":
+        V, F = sphere_mesh(3)
+        S = prepare(V, F, {"a": int(np.argmax(V[:, 2])), "b": int(np.argmax(V[:, 0] + V[:, 2]))})
+    else:
+        V, F, old = holed_disk(jitter=0.1, seed=3)
+        hole = min(boundary_loops(F), key=len)
+        S = prepare(V, F, {"a": 5, "b": 40}, outer=int(hole[2]) if case == "named hole" else None)
+        if case == "restricted":
+            keep = np.linalg.norm(S.V[S.F].mean(axis=1)[:, :2], axis=1) < 0.8
+            S = restrict(S, keep)
+    walked = _walked(S.F)
+    assert len(walked) == 1
+    assert [loop.tolist() for loop in boundary_loops(S.F)] == [walked[0].tolist()]
