@@ -75,7 +75,11 @@ def _clean(data):
     """The text as one line per statement (continuations joined, white space as spaces,
     comments blanked, leading spaces dropped, a final newline) and the file's line number
     of each of its lines (None: line k is line k + 1)."""
-    text = data.replace(b"\r\n", b"\n").replace(b"\r", b"\n").translate(_WHITE)
+    text = data
+    if b"\r" in text:  # (each search a fraction of the pass it spares)
+        text = text.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+    if b"\t" in text or b"\f" in text or b"\v" in text:
+        text = text.translate(_WHITE)
     if b"#" in text:
         text = re.sub(rb"#[^\n]*", b"", text)
     line_no = None
