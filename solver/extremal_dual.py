@@ -38,6 +38,13 @@ POLISH_STEPS = 6
 MAX_CG = 8
 CG_RTOL = 1e-3
 
+#: While the last Newton decrement was above this share of the value (far from the
+#: optimum, where the Newton matrix changes from step to step), the matrix is formed afresh
+#: without trying the conjugate gradients first: there they ran out of ``MAX_CG`` steps on
+#: 40 of 45 directions that formed one (150 landmarks on 18.6K faces), eight products
+#: (half a Hessian's cost) wasted each time.
+FRESH_ABOVE = 1e-3
+
 
 def check_weights(weights, m):
     """``weights`` as an (m,) float64 array, or None; ValueError unless positive and finite."""
@@ -173,10 +180,11 @@ class DualRows:
         s2 = float(np.abs(y).max()) or 1.0
         return (self._A32 @ (y / s2).astype(np.float32)).astype(np.float64) * (scale * s2)
 
-    def _direction(self, plane, gn, d):
+    def _direction(self, plane, gn, d, fresh=False):
         """The Newton direction (J,) in the hyperplane: conjugate gradients preconditioned
-        by the last Newton matrix formed, or one formed afresh when that goes stale."""
-        if self._H is not None:
+        by the last Newton matrix formed, or one formed afresh when that goes stale (at
+        once when ``fresh``)."""
+        if self._H is not None and not fresh:
             pre = plane.factor(self._H, self.hessians)
             n = len(gn)
             newton = LinearOperator((n, n), matvec=lambda x: plane.restrict(self._hessian_times(d, plane.expand(x))))
@@ -203,11 +211,13 @@ class DualRows:
         r = np.maximum(np.sqrt(pr * pr + pi * pi + e2), 1e-300)
         f = float(r.sum())
         wr, wi = pr / r, pi / r
+        far = False  # whether the last decrement was above FRESH_ABOVE of the value
         for _ in range(max_steps):
             g = self.Ar @ (pr / r) + self.Ai @ (pi / r)
-            step = self._direction(plane, plane.restrict(g), self._curvature(pr, pi, r, wr, wi))
+            step = self._direction(plane, plane.restrict(g), self._curvature(pr, pi, r, wr, wi), far)
             self.newton_steps += 1
             dec = -g @ step
+            far = dec > FRESH_ABOVE * f
             if dec <= tol * max(f, 1e-300):
                 return lam, True
             if dec <= 1e-13 * f:
