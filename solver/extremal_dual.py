@@ -78,22 +78,36 @@ class DualRows:
 
     def __init__(self, A, weights=None, exact=True, tol=1e-20):
         A = np.asarray(A, dtype=np.complex128)
-        self.c = check_weights(weights, A.shape[1])
-        Ac = A if self.c is None else A * self.c[None, :]
-        self.Ar = np.ascontiguousarray(Ac.real)
-        self.Ai = np.ascontiguousarray(Ac.imag)
+        self._base = (np.ascontiguousarray(A.real), np.ascontiguousarray(A.imag))
+        self._base32 = np.hstack(self._base).astype(np.float32)  # [Re A | Im A], unweighted
+        self.exact = exact and weights is None
+        self.tol = float(tol)
+        self._H = None  # the last Hessian formed, (J,J): the preconditioner
+        self.newton_steps = self.hessians = self.cg_steps = 0
+        self.reweight(weights)
+
+    def reweight(self, weights):
+        """Weight the rows afresh: ``A diag(weights)`` (None: unweighted), from the split
+        rows kept, without splitting ``A`` again; the last Hessian stays the
+        preconditioner (it goes stale only as far as the weights moved)."""
+        br, bi = self._base
+        self.c = check_weights(weights, br.shape[1])
+        self.exact = self.exact and self.c is None
+        m = br.shape[1]
+        if self.c is None:
+            self.Ar, self.Ai, self._A32 = br, bi, self._base32
+        else:
+            self.Ar, self.Ai = br * self.c[None, :], bi * self.c[None, :]
+            c32 = self.c.astype(np.float32)
+            self._A32 = np.empty_like(self._base32)
+            np.multiply(self._base32[:, :m], c32[None, :], out=self._A32[:, :m])
+            np.multiply(self._base32[:, m:], c32[None, :], out=self._A32[:, m:])
         # Single-precision copies for what only steers the Newton direction (the Hessian
         # and its products in the conjugate gradients, to a relative 1e-3): half the
         # memory traffic. Values, gradients and the recovery stay in double.
         # (side by side, ``[Re A | Im A]``, so that a product with both is one pass)
-        m = A.shape[1]
-        self._A32 = np.hstack([self.Ar, self.Ai]).astype(np.float32)
         self._Ar32, self._Ai32 = self._A32[:, :m], self._A32[:, m:]
         self._scale = 1.0 / max(float(np.abs(self._A32).max()), 1e-300)  # keeps squares within single precision
-        self.exact = exact and self.c is None
-        self.tol = float(tol)
-        self._H = None  # the last Hessian formed, (J,J): the preconditioner
-        self.newton_steps = self.hessians = self.cg_steps = 0
 
     def psi(self, lam):
         """``(Re psi, Im psi)`` (m,) of the multipliers ``lam`` (J,)."""

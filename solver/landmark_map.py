@@ -404,7 +404,7 @@ class LandmarkMapSolver:
     def _lower_allowance(self, nu):
         """Lower the allowance of the triangles that the weighted step asks for more than
         ``ALLOWANCE_CAP`` (``FAN_CAP`` in hole fans), to what takes them to it at this step's
-        optimum (docs/math.md section 9); the next step solves with it (new rows when it changed)."""
+        optimum (docs/math.md section 9); the next step solves with it (the rows reweighted when it changed)."""
         k = float((np.abs(nu) / self._allowance).max())
         if self._cap is None:
             hub = np.bincount(self.F.ravel(), minlength=len(self.uv)) > HUB_VALENCE
@@ -412,7 +412,7 @@ class LandmarkMapSolver:
         allow = np.minimum(self.weights, np.maximum(self._cap / max(k, 1e-300), 1.0))
         if np.max(np.abs(allow - self._allowance) / self._allowance) > 0.01:
             self._allowance = allow
-            self._rows = None
+            self._rows.reweight(allow)
 
     def beltrami(self, nu, targets, w):
         """The map with coefficient ``nu``, landmarks at ``targets`` (k,2), boundary sliding
