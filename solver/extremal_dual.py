@@ -38,6 +38,13 @@ POLISH_STEPS = 6
 MAX_CG = 8
 CG_RTOL = 1e-3
 
+#: While the last Newton decrement was above this share of the value (far from the
+#: optimum, where the Newton matrix changes from step to step), the matrix is formed afresh
+#: without trying the conjugate gradients first: there they ran out of ``MAX_CG`` steps on
+#: 40 of 45 directions that formed one (150 landmarks on 18.6K faces), eight products
+#: (half a Hessian's cost) wasted each time.
+FRESH_ABOVE = 1e-3
+
 
 def check_weights(weights, m):
     """``weights`` as an (m,) float64 array, or None; ValueError unless positive and finite."""
@@ -71,22 +78,36 @@ class DualRows:
 
     def __init__(self, A, weights=None, exact=True, tol=1e-20):
         A = np.asarray(A, dtype=np.complex128)
-        self.c = check_weights(weights, A.shape[1])
-        Ac = A if self.c is None else A * self.c[None, :]
-        self.Ar = np.ascontiguousarray(Ac.real)
-        self.Ai = np.ascontiguousarray(Ac.imag)
+        self._base = (np.ascontiguousarray(A.real), np.ascontiguousarray(A.imag))
+        self._base32 = np.hstack(self._base).astype(np.float32)  # [Re A | Im A], unweighted
+        self.exact = exact and weights is None
+        self.tol = float(tol)
+        self._H = None  # the last Hessian formed, (J,J): the preconditioner
+        self.newton_steps = self.hessians = self.cg_steps = 0
+        self.reweight(weights)
+
+    def reweight(self, weights):
+        """Weight the rows afresh: ``A diag(weights)`` (None: unweighted), from the split
+        rows kept, without splitting ``A`` again; the last Hessian stays the
+        preconditioner (it goes stale only as far as the weights moved)."""
+        br, bi = self._base
+        self.c = check_weights(weights, br.shape[1])
+        self.exact = self.exact and self.c is None
+        m = br.shape[1]
+        if self.c is None:
+            self.Ar, self.Ai, self._A32 = br, bi, self._base32
+        else:
+            self.Ar, self.Ai = br * self.c[None, :], bi * self.c[None, :]
+            c32 = self.c.astype(np.float32)
+            self._A32 = np.empty_like(self._base32)
+            np.multiply(self._base32[:, :m], c32[None, :], out=self._A32[:, :m])
+            np.multiply(self._base32[:, m:], c32[None, :], out=self._A32[:, m:])
         # Single-precision copies for what only steers the Newton direction (the Hessian
         # and its products in the conjugate gradients, to a relative 1e-3): half the
         # memory traffic. Values, gradients and the recovery stay in double.
         # (side by side, ``[Re A | Im A]``, so that a product with both is one pass)
-        m = A.shape[1]
-        self._A32 = np.hstack([self.Ar, self.Ai]).astype(np.float32)
         self._Ar32, self._Ai32 = self._A32[:, :m], self._A32[:, m:]
         self._scale = 1.0 / max(float(np.abs(self._A32).max()), 1e-300)  # keeps squares within single precision
-        self.exact = exact and self.c is None
-        self.tol = float(tol)
-        self._H = None  # the last Hessian formed, (J,J): the preconditioner
-        self.newton_steps = self.hessians = self.cg_steps = 0
 
     def psi(self, lam):
         """``(Re psi, Im psi)`` (m,) of the multipliers ``lam`` (J,)."""
@@ -173,10 +194,11 @@ class DualRows:
         s2 = float(np.abs(y).max()) or 1.0
         return (self._A32 @ (y / s2).astype(np.float32)).astype(np.float64) * (scale * s2)
 
-    def _direction(self, plane, gn, d):
+    def _direction(self, plane, gn, d, fresh=False):
         """The Newton direction (J,) in the hyperplane: conjugate gradients preconditioned
-        by the last Newton matrix formed, or one formed afresh when that goes stale."""
-        if self._H is not None:
+        by the last Newton matrix formed, or one formed afresh when that goes stale (at
+        once when ``fresh``)."""
+        if self._H is not None and not fresh:
             pre = plane.factor(self._H, self.hessians)
             n = len(gn)
             newton = LinearOperator((n, n), matvec=lambda x: plane.restrict(self._hessian_times(d, plane.expand(x))))
@@ -203,11 +225,13 @@ class DualRows:
         r = np.maximum(np.sqrt(pr * pr + pi * pi + e2), 1e-300)
         f = float(r.sum())
         wr, wi = pr / r, pi / r
+        far = False  # whether the last decrement was above FRESH_ABOVE of the value
         for _ in range(max_steps):
             g = self.Ar @ (pr / r) + self.Ai @ (pi / r)
-            step = self._direction(plane, plane.restrict(g), self._curvature(pr, pi, r, wr, wi))
+            step = self._direction(plane, plane.restrict(g), self._curvature(pr, pi, r, wr, wi), far)
             self.newton_steps += 1
             dec = -g @ step
+            far = dec > FRESH_ABOVE * f
             if dec <= tol * max(f, 1e-300):
                 return lam, True
             if dec <= 1e-13 * f:

@@ -42,6 +42,13 @@ CG_RTOL = 1e-6
 STAGE_SMOOTHING = 1e-2
 FINAL_SMOOTHING = 1e-3
 
+#: Newton's stopping test of the extremal dual (its decrement relative to its value) in
+#: the stages before the last, whose maps only carry the landmarks on (a step stopped at
+#: 1e-10 was feasible to 4e-8 relative on an 8K-face test disk, not 1e-9); the last stage
+#: keeps the dual's own (the 50 ibug points ICT and SFM share: Newton steps 147 -> 132).
+STAGE_DUAL_TOL = 1e-8
+FINAL_DUAL_TOL = 1e-20
+
 #: Rounds of every stage before the last.
 STAGE_ROUNDS = 2
 
@@ -351,6 +358,7 @@ class LandmarkMapSolver:
         self._cap = None  # ALLOWANCE_CAP per triangle, FAN_CAP in hole fans
         self._allowance = self.weights  # the weights, lowered where they ask for |mu| > ALLOWANCE_CAP
         self.smoothing = FINAL_SMOOTHING  # of the extremal dual (staging sets it per stage)
+        self.dual_tol = FINAL_DUAL_TOL  # the dual's Newton stopping test (the same)
         self._damping, self._kept = 1.0, 0  # the damping the next round starts from (round)
 
     def moebius_start(self):
@@ -386,6 +394,7 @@ class LandmarkMapSolver:
         if self.method == "teichmuller" and self.convex == "dual":
             if self._rows is None:
                 self._rows = DualRows(self.A, self._allowance, exact=False)
+            self._rows.tol = self.dual_tol
             with single_blas_thread():
                 nu, self._lam = self._rows.solve(np.real(self.A @ mu), self._lam, self.smoothing)
             if self.weights is not None:
@@ -404,7 +413,7 @@ class LandmarkMapSolver:
     def _lower_allowance(self, nu):
         """Lower the allowance of the triangles that the weighted step asks for more than
         ``ALLOWANCE_CAP`` (``FAN_CAP`` in hole fans), to what takes them to it at this step's
-        optimum (docs/math.md section 9); the next step solves with it (new rows when it changed)."""
+        optimum (docs/math.md section 9); the next step solves with it (the rows reweighted when it changed)."""
         k = float((np.abs(nu) / self._allowance).max())
         if self._cap is None:
             hub = np.bincount(self.F.ravel(), minlength=len(self.uv)) > HUB_VALENCE
@@ -412,7 +421,7 @@ class LandmarkMapSolver:
         allow = np.minimum(self.weights, np.maximum(self._cap / max(k, 1e-300), 1.0))
         if np.max(np.abs(allow - self._allowance) / self._allowance) > 0.01:
             self._allowance = allow
-            self._rows = None
+            self._rows.reweight(allow)
 
     def beltrami(self, nu, targets, w):
         """The map with coefficient ``nu``, landmarks at ``targets`` (k,2), boundary sliding
@@ -623,6 +632,7 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         n_est = stage + int(np.ceil((1.0 - s_done) / step - 1e-9))
         rounds = max_iterations if last else STAGE_ROUNDS
         S.smoothing = FINAL_SMOOTHING if last else STAGE_SMOOTHING
+        S.dual_tol = FINAL_DUAL_TOL if last else STAGE_DUAL_TOL
         w, k, n, converged = yield from _stage(S, w, k, targets, (stage, n_est), rounds, last, tol, history)
         its += n
         step = min(1.0 / n_stages, 2 * step)
