@@ -134,6 +134,30 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   0.012, rings 4-15 of faces from it 0.022-0.005) and lies along it (0.043 of the rim's
   0.045 after the template), where the closest point of the target's rim says nothing;
   hence the rim matched in direction too (0.0111).
+- Where sfm_identity's 0.0111 comes from (3449 vertices; by stage: the similarity-aligned
+  source 0.0318, the template after the second layer 0.0177, after the third 0.0109, the
+  projected map 0.0111, after the unfold 0.0111: the projection adds 0.0002, all on the
+  rim, 0.0359 -> 0.0399; by place, rings of vertices from the rim: rim 0.040, rings 1-3
+  0.032, 4-7 0.021, 8-15 0.0049, beyond 0.0021; MeshMonk after its rigid step 0.030 /
+  0.022 / 0.0046 / 0.0012 / 0.0013). Half of it is one side of the periphery (the rim's
+  stretch with x < 0, rings 0-15: 0.0079 of the mean), slid along the surface (its normal
+  part 0.001) by about a vertex spacing from where the similarity put it, there from the
+  start: the surface shows no such slide. Started from the aligned source turned by the
+  rotation part of the best affine map onto the true rim (-4.75, -1.38, 1.55 degrees),
+  the template reaches 0.0026, and from the best affine map onto all true partners
+  0.0034; from whole-surface rigid ICP (one way or both ways, with or without the
+  landmarks) it turns by 0.5 degrees and the template stays at 0.0108-0.0115. Affine ICP
+  of the aligned source (10 steps, landmarks as rows, inlier weights ``k = 4``) before the
+  layers: sfm_identity 0.0098 (with the symmetric rim below 0.0046), SFM mean -> random00
+  0.0143 -> 0.0033, ict_identity 0.0122, but ict_smile 0.0143 -> 0.0158 and, with the
+  symmetric rim, ict_sfm 0.037 with 2 surface folds: not taken. Symmetric correspondences
+  on the whole surface too (MeshMonk's): ict_smile 0.0134, sfm_identity 0.0102, but
+  sfm_ict 0.051, ict_sfm 0.031. The rim pulled only across the target's rim (its along
+  part left to the smoothing): 0.0121; pulled as the rest of the surface: template 0.0126;
+  at half weight 0.0114. Symmetric rim affinities (``RIM_PUSH``) at 0.3 / 0.5 / 0.7 of the
+  push: sfm_identity 0.0108 / 0.0105 / 0.0105, sfm_ict 0.0383 / 0.0378 / 0.0380, ict_sfm
+  0.0290 / 0.0297 / 0.0299, ict_identity 0.0134 / 0.0133 / 0.0133, ict_smile and
+  ict_mediapipe within 1 %: 0.5 taken.
 """
 
 import time
@@ -175,6 +199,17 @@ SMOOTHING_START = 60
 #: Neighbours averaged by the smoothing, and target points averaged into a correspondence.
 NEIGHBOURS = 10
 CORRESPONDENCE_NEIGHBOURS = 3
+#: The rim's correspondences are symmetric: each template rim point's affinities to its
+#: nearest target rim vertices (weight ``1 - RIM_PUSH``) and those of the target rim
+#: vertices that have it among their nearest template rim points (``RIM_PUSH``), so that
+#: the whole target rim is covered, not only where the template's rim happens to be
+#: (measured, template and projection: sfm_identity 0.0111 -> 0.0105, sfm_ict 0.0430 ->
+#: 0.0378, ict_identity 0.0138 -> 0.0133; see the module docstring).
+RIM_PUSH = 0.5
+#: A target rim vertex draws a template rim point only when nearer to it than this many
+#: times the point's distance to the farthest of its own nearest target rim vertices (a
+#: stretch of rim the template lacks, a neck or ears beyond a face mask, draws nothing).
+RIM_REACH = 2.0
 #: Relative slack of the nearest-neighbour search (an approximate search is faster).
 SEARCH_EPS = 0.2
 #: Nearest target vertices whose faces the projection searches for closest points.
@@ -596,18 +631,28 @@ class TemplateChain:
         directions scaled as the surface's normals are), then put on the target's rim by
         its closest point (measured: sfm_identity 0.0122 -> 0.0111, its rim 0.047 -> 0.039
         eye distances along the rim; the other pairs of benchmarks/pairs.py unchanged).
+        The affinities are symmetric (``RIM_PUSH``): a target rim vertex also draws the
+        template rim points nearest to it, so that a stretch of the target's rim that no
+        template rim point is nearest to still pulls the template's rim along towards it.
         """
+        loop = self.rim_t.loop
         if len(Q) > 3:
+            from scipy.spatial import cKDTree
+
             order = np.argsort(place)
             T = np.empty_like(Q)
             T[order] = _unit(np.roll(Q[order], -1, axis=0) - np.roll(Q[order], 1, axis=0))
-            d, j = self.rim_tree6.query(np.column_stack([Q, self.normal_scale * T]), k=CORRESPONDENCE_NEIGHBOURS)
-            d, j = np.asarray(d).reshape(len(Q), -1), np.asarray(j).reshape(len(Q), -1)
-            aff = 1.0 / np.maximum(d ** 2, 1e-300)
-            aff /= aff.sum(axis=1, keepdims=True)
-            Q = np.einsum("ik,ikj->ij", aff, self.V_t[self.rim_t.loop][j])
+            Q6 = np.column_stack([Q, self.normal_scale * T])
+            d, j = self.rim_tree6.query(Q6, k=CORRESPONDENCE_NEIGHBOURS)
+            A = _affinity(d, j, len(loop))
+            if RIM_PUSH > 0:  # and the target rim vertices' own nearest template rim points, near ones only
+                reach = RIM_REACH * np.asarray(d).reshape(len(Q), -1)[:, -1]
+                db, jb = cKDTree(Q6).query(self.rim_tree6.data, k=min(CORRESPONDENCE_NEIGHBOURS, len(Q)))
+                db, jb = np.asarray(db).reshape(len(loop), -1), np.asarray(jb).reshape(len(loop), -1)
+                A = (1 - RIM_PUSH) * A + RIM_PUSH * _affinity(db, jb, len(Q), db <= reach[jb]).T
+                A = sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A
+            Q = A @ self.V_t[loop]
         edge, t, P = self.rim_t.query(Q)
-        loop = self.rim_t.loop
         N = (1 - t)[:, None] * self.N_t[loop[edge]] + t[:, None] * self.N_t[loop[(edge + 1) % len(loop)]]
         return P, _unit(N)
 
@@ -961,6 +1006,20 @@ def _waited(steps, seconds):
         if st is None:
             return
         yield st
+
+
+def _affinity(d, j, n_cols, keep=None):
+    """(p, n_cols) sparse affinities from the distances d (p,k) to the columns j (p,k) of
+    each row's k nearest points: ``1 / d^2``, each row summing to 1; with ``keep`` (p,k)
+    bool, only the pairs kept (a row with none kept is zero)."""
+    d, j = np.asarray(d).reshape(len(d), -1), np.asarray(j).reshape(len(d), -1)
+    aff = 1.0 / np.maximum(d ** 2, 1e-300)
+    aff = np.maximum(aff, 1e-12 * aff.max(axis=1, keepdims=True))
+    if keep is not None:
+        aff = np.where(keep, aff, 0.0)
+    aff /= np.maximum(aff.sum(axis=1, keepdims=True), 1e-300)
+    rows = np.repeat(np.arange(len(d)), j.shape[1])
+    return sp.csr_matrix((aff.ravel(), (rows, j.ravel())), shape=(len(d), n_cols))
 
 
 def _inside(faces, F, n):

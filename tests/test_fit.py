@@ -25,6 +25,8 @@ from solver.linear_beltrami_solver import LinearBeltramiSolver
 from solver.register import register
 from solver.tolerances import LANDMARK_DISK
 
+fit_module = sys.modules["solver.fit"]  # the module (``solver.fit`` is also the function of that name)
+
 _BUMPS = ((0.3, 0.2, 0.25), (-0.35, 0.1, 0.2), (0.0, -0.4, 0.22), (0.1, 0.45, 0.18))
 _LANDMARKS = ((0.3, 0.2), (-0.35, 0.1), (0.0, -0.4), (0.1, 0.45), (-0.5, -0.4), (0.55, -0.3))
 
@@ -307,7 +309,7 @@ def _peninsula():
     return np.column_stack([P, np.zeros(len(P))]), F
 
 
-def test_the_rim_is_matched_to_the_stretch_of_the_targets_rim_running_its_way():
+def test_the_rim_is_matched_to_the_stretch_of_the_targets_rim_running_its_way(monkeypatch):
     # a template rim running up the peninsula, nearer its left side (which runs down):
     # the closest point of the target's rim is on the wrong side, the rim's direction
     # picks the right one (docs/math.md section 11)
@@ -321,7 +323,39 @@ def test_the_rim_is_matched_to_the_stretch_of_the_targets_rim_running_its_way():
     P, N = solver._rim_points(Q, np.arange(len(Q)))
     # (a rim is a closed loop: the ends of this open piece take their direction from each other)
     assert np.allclose(P[1:-1, 0], 2.2, atol=1e-9), P
-    assert np.allclose(P[1:-1, 1], y[1:-1], atol=0.05), P
     assert np.allclose(np.abs(N[:, 2]), 1.0)
+    # matched one way only, each point goes straight across (with the target's rim vertices
+    # drawing it too, this short piece is drawn along the side it covers: the next test)
+    monkeypatch.setattr(fit_module, "RIM_PUSH", 0.0)
+    P, _ = solver._rim_points(Q, np.arange(len(Q)))
+    assert np.allclose(P[1:-1, 0], 2.2, atol=1e-9), P
+    assert np.allclose(P[1:-1, 1], y[1:-1], atol=0.05), P
     # its closest points lie on the left side
     assert np.allclose(solver.rim_t.query(Q)[2][:, 0], 1.8)
+
+
+def test_the_targets_rim_vertices_draw_the_template_rim_points_nearest_them(monkeypatch):
+    # a template rim running along the rectangle's outline, straight across the foot of the
+    # target's peninsula: matched one way, every point goes to the nearest stretch of the
+    # target's rim running its way and none onto the peninsula's sides; matched both ways,
+    # the sides' vertices near the foot draw the template rim points nearest them up onto
+    # them (docs/math.md section 11)
+    V_t, F_t = _peninsula()
+    solver = TemplateChain.__new__(TemplateChain)
+    solver.V_t, solver.F_t, solver.radius = V_t, F_t, 1.0
+    solver._setup_target(None)
+    e = 0.05  # the outline counter-clockwise, as the target's loop runs
+    outline = np.vstack([np.column_stack([np.arange(0, 4, e), np.zeros(80)]),
+                         np.column_stack([np.full(20, 4.0), np.arange(0, 1, e)]),
+                         np.column_stack([np.arange(4, 0, -e), np.ones(80)]),
+                         np.column_stack([np.zeros(20), np.arange(1, 0, -e)])])
+    Q = np.column_stack([outline, np.zeros(len(outline))])
+    P_both, _ = solver._rim_points(Q, np.arange(len(Q)))
+    monkeypatch.setattr(fit_module, "RIM_PUSH", 0.0)
+    P_one, _ = solver._rim_points(Q, np.arange(len(Q)))
+    on_sides = lambda P: (P[:, 1] > 1.05) & (np.abs(np.abs(P[:, 0] - 2.0) - 0.2) < 1e-9)
+    assert on_sides(P_both).any() and not on_sides(P_one).any(), (P_both[P_both[:, 1] > 1], P_one[P_one[:, 1] > 1])
+    # every matched point is on the target's rim; the rest of the outline stays where it is
+    assert np.allclose(solver.rim_t.query(P_both)[2], P_both, atol=1e-12)
+    far = np.abs(Q[:, 0] - 2.0) > 0.6
+    assert np.allclose(P_both[far], P_one[far], atol=0.06)
