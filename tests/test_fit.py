@@ -359,3 +359,29 @@ def test_the_targets_rim_vertices_draw_the_template_rim_points_nearest_them(monk
     assert np.allclose(solver.rim_t.query(P_both)[2], P_both, atol=1e-12)
     far = np.abs(Q[:, 0] - 2.0) > 0.6
     assert np.allclose(P_both[far], P_one[far], atol=0.06)
+
+
+def test_the_maps_rim_is_pulled_where_the_templates_rim_meets_the_targets():
+    # a planar disk onto itself, the template turned by 0.05 radians: the projection sends
+    # each rim vertex to the circle at the angle where the template's rim meets the
+    # target's (the closest point of the surface is on a boundary face, never trusted),
+    # and trusts it (docs/math.md section 11)
+    uv, F = planar_disk(faces=800, seed=2)
+    V = np.column_stack([uv, np.zeros(len(uv))])
+    b = [int(np.argmin(np.linalg.norm(uv - p, axis=1))) for p in ((0.3, 0.1), (-0.3, 0.1), (0.0, -0.3))]
+    solver = FitSolver(V, F, V, F, uv, uv, b, b, uv)
+    a = 0.05
+    R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    trusted = np.zeros(len(V), bool)
+    t = solver._rim_targets(V @ R.T, uv.copy(), trusted, 0.01)
+    bnd = solver.bnd
+    inner = np.setdiff1d(np.arange(len(V)), bnd)
+    assert trusted[bnd].all() and not trusted[inner].any()
+    assert np.allclose(t[inner], uv[inner])
+    assert np.allclose(np.linalg.norm(t[bnd], axis=1), 1.0)
+    turn = np.angle((t[bnd] @ [1, 1j]) / (uv[bnd] @ [1, 1j]))
+    assert np.allclose(turn, a, atol=1e-3), turn
+    # a template rim farther than the limit from the target's is not pulled
+    trusted[:] = False
+    solver._rim_targets(1.2 * V, uv.copy(), trusted, 0.01)
+    assert not trusted.any()
