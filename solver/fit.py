@@ -649,14 +649,17 @@ class TemplateChain:
             T[order] = _unit(np.roll(Q[order], -1, axis=0) - np.roll(Q[order], 1, axis=0))
             Q6 = np.column_stack([Q, self.normal_scale * T])
             d, j = self.rim_tree6.query(Q6, k=CORRESPONDENCE_NEIGHBOURS)
-            A = _affinity(d, j, len(loop))
+            d, j = np.asarray(d).reshape(len(Q), -1), np.asarray(j).reshape(len(Q), -1)
+            R = self.V_t[loop]
+            a = (1 - RIM_PUSH) * _affinity(d)
+            num, den = np.einsum("ik,ikj->ij", a, R[j]), a.sum(axis=1)
             if RIM_PUSH > 0:  # and the target rim vertices' own nearest template rim points, near ones only
-                reach = RIM_REACH * np.asarray(d).reshape(len(Q), -1)[:, -1]
                 db, jb = cKDTree(Q6).query(self.rim_tree6.data, k=min(CORRESPONDENCE_NEIGHBOURS, len(Q)))
                 db, jb = np.asarray(db).reshape(len(loop), -1), np.asarray(jb).reshape(len(loop), -1)
-                A = (1 - RIM_PUSH) * A + RIM_PUSH * _affinity(db, jb, len(Q), db <= reach[jb]).T
-                A = sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A
-            Q = A @ self.V_t[loop]
+                b = RIM_PUSH * _affinity(db, db <= RIM_REACH * d[jb, -1])
+                num += np.column_stack([np.bincount(jb.ravel(), (b * R[:, c, None]).ravel(), len(Q)) for c in range(3)])
+                den += np.bincount(jb.ravel(), b.ravel(), len(Q))
+            Q = num / den[:, None]
         edge, t, P = self.rim_t.query(Q)
         N = (1 - t)[:, None] * self.N_t[loop[edge]] + t[:, None] * self.N_t[loop[(edge + 1) % len(loop)]]
         return P, _unit(N)
@@ -1035,18 +1038,15 @@ def _waited(steps, seconds):
         yield st
 
 
-def _affinity(d, j, n_cols, keep=None):
-    """(p, n_cols) sparse affinities from the distances d (p,k) to the columns j (p,k) of
-    each row's k nearest points: ``1 / d^2``, each row summing to 1; with ``keep`` (p,k)
-    bool, only the pairs kept (a row with none kept is zero)."""
-    d, j = np.asarray(d).reshape(len(d), -1), np.asarray(j).reshape(len(d), -1)
+def _affinity(d, keep=None):
+    """(p,k) affinities from the distances d (p,k) to each row's k nearest points:
+    ``1 / d^2``, each row summing to 1; with ``keep`` (p,k) bool, only the pairs kept (a
+    row with none kept is zero)."""
     aff = 1.0 / np.maximum(d ** 2, 1e-300)
     aff = np.maximum(aff, 1e-12 * aff.max(axis=1, keepdims=True))
     if keep is not None:
         aff = np.where(keep, aff, 0.0)
-    aff /= np.maximum(aff.sum(axis=1, keepdims=True), 1e-300)
-    rows = np.repeat(np.arange(len(d)), j.shape[1])
-    return sp.csr_matrix((aff.ravel(), (rows, j.ravel())), shape=(len(d), n_cols))
+    return aff / np.maximum(aff.sum(axis=1, keepdims=True), 1e-300)
 
 
 def _inside(faces, F, n):
