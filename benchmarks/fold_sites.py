@@ -73,7 +73,7 @@ def places(V_s, F_s, V_t, F_t, folded, face):
     rim_s = np.zeros(len(V_s), dtype=bool)
     rim_s[boundary_loop(F_s)] = True
     ids = np.flatnonzero(folded)
-    corners_t = F_t[face[F_s[ids]]].reshape(len(ids), -1)  # (k,9) target vertices touched
+    corners_t = F_t[face[F_s[ids]]].reshape(len(ids), 9)  # (k,9) target vertices touched
     tests = (fan[ids], reflex[corners_t].any(axis=1), rim_t[corners_t].any(axis=1),
              rim_s[F_s[ids]].any(axis=1), np.ones(len(ids), dtype=bool))
     first = np.argmax(np.stack(tests), axis=0)

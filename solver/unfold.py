@@ -227,21 +227,21 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, loc
     P = np.einsum("ij,ijk->ik", bary, V_t[F_t[face]])
     folded = _cosines(F_s, n_tc, P, W, face, locator) < 0
     before = int(np.count_nonzero(folded))
+    mu = beltrami_coefficient(V_s, F_s, P)
     if not before:
-        return Relaxed(W, face, bary, P, folded, 0, np.zeros(len(V_s), dtype=bool), dist,
-                       beltrami_coefficient(V_s, F_s, P))
-    ctx = _Context(V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P, dist)
+        return Relaxed(W, face, bary, P, folded, 0, np.zeros(len(V_s), dtype=bool), dist, mu)
+    ctx = _Context(V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P, dist, mu)
+    ctx._grow(np.unique(F_s[folded]), margin=PASSES[-1][0] + 1)
     moved = np.zeros(len(V_s), dtype=bool)
     for grow, capped in PASSES:
         for _ in range(RELAX_ROUNDS):
-            todo = np.zeros(len(V_s), dtype=bool)
-            todo[F_s[np.flatnonzero(folded)]] = True
+            todo = np.unique(F_s[folded])
             for _ in range(grow):
-                todo[F_s[ctx.faces_of(np.flatnonzero(todo))]] = True
+                todo = np.unique(F_s[ctx.faces_of(todo)])
             changed = np.zeros(len(V_s), dtype=bool)
             _slide_chains(ctx, folded, fixed, changed, capped)  # marks the vertices it moves
-            for v in np.flatnonzero(todo & ~fixed).tolist():
-                changed[v] |= ctx.visit(v, capped)
+            for batch in _batches(ctx, todo[~fixed[todo]]):
+                changed[batch] |= ctx.visit(batch, capped)
             moved |= changed
             near = ctx.faces_of(np.flatnonzero(changed))  # only these faces can change
             folded[near] = _cosines(F_s[near], n_tc, ctx.P, ctx.W, ctx.face, locator) < 0
@@ -255,11 +255,36 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, loc
     return Relaxed(ctx.W, ctx.face, ctx.bary, ctx.P, folded, before, moved, ctx.dist, ctx.mu)
 
 
+def _batches(ctx, vs):
+    """The vertices ``vs`` (sorted) in batches, no two of one sharing a face, each vertex
+    after every neighbour of a smaller id: visiting batch after batch does what visiting
+    them one at a time in increasing order does (a visit reads and moves one ring)."""
+    if not len(vs):
+        return []
+    ctx.faces_of(vs)
+    pos = np.full(len(ctx.V_s), -1, dtype=np.int64)
+    pos[vs] = np.arange(len(vs))
+    child = np.repeat(np.arange(len(vs)), 3 * ctx.src.counts(vs))
+    parent = pos[ctx.F_s[ctx.src.at(vs)].ravel()]
+    keep = (parent >= 0) & (parent < child)
+    child, parent = _unique_pairs(child[keep], parent[keep], len(vs))
+    level = np.zeros(len(vs), dtype=np.int64)
+    while len(child):  # the longest chain of smaller neighbours below each
+        new = level.copy()
+        np.maximum.at(new, child, level[parent] + 1)
+        if np.array_equal(new, level):
+            break
+        level = new
+    return [vs[level == k] for k in range(int(level.max()) + 1)]
+
+
 def _slide_chains(ctx, folded, fixed, moved, capped):
     """:meth:`_Context.improve_chain` for every folded face with all three corners on the
     boundary; True when one moved (``moved`` marks its vertices)."""
     changed = False
-    for f in np.flatnonzero(folded & ctx.all_on_boundary).tolist():
+    faces = np.flatnonzero(folded)
+    ears = ctx.on_boundary(ctx.F_s[faces].ravel()).reshape(-1, 3).all(axis=1)
+    for f in faces[ears].tolist():
         vs = ctx.improve_chain(f, fixed, capped)
         if len(vs):
             moved[vs] = True
@@ -270,16 +295,17 @@ def _slide_chains(ctx, folded, fixed, moved, capped):
 def _smooth(ctx, moved, fixed):
     """Rounds of moves that only lower the largest ``|mu|`` around a vertex (never folding
     a face there), over the moved vertices of the faces the unfolding left above the map's
-    own largest ``|mu|`` (the last pass may force a few triangles so far). Returns (n_s,)
-    bool: the vertices it moved (``ctx.mu`` kept up to date)."""
+    own largest ``|mu|`` (the last pass may force a few triangles so far; only faces
+    around moved vertices changed). Returns (n_s,) bool: the vertices it moved (``ctx.mu``
+    kept up to date)."""
     smoothed = np.zeros(len(moved), dtype=bool)
+    near = ctx.faces_of(np.flatnonzero(moved))
     for _ in range(SMOOTH_ROUNDS):
-        todo = np.zeros(len(moved), dtype=bool)
-        todo[ctx.F_s[np.flatnonzero(np.abs(ctx.mu) > ctx.mu_cap)]] = True
-        todo &= moved & ~fixed
+        todo = np.unique(ctx.F_s[near[np.abs(ctx.mu[near]) > ctx.mu_cap]])
+        todo = todo[moved[todo] & ~fixed[todo]]
         changed = np.zeros(len(moved), dtype=bool)
-        for v in np.flatnonzero(todo).tolist():
-            changed[v] = ctx.visit(v, capped=False)
+        for batch in _batches(ctx, todo):
+            changed[batch] = ctx.visit(batch, capped=False)
         if not changed.any():
             break
         smoothed |= changed
@@ -307,192 +333,486 @@ def _slots(Fr, vs):
     return np.where(eq.any(axis=2), eq.argmax(axis=2), -1)
 
 
-class _Context:
-    """The state :func:`relax_folds` moves vertices in, with the source's vertex-face rings."""
+class _Rings:
+    """The faces at each vertex of a growing set of vertices of ``F`` (m,3): one pass over
+    ``F`` per growth instead of sorting every corner of a large mesh (the unfold reads the
+    rings of a few hundred vertices). Rings list their faces in increasing order, as
+    :func:`vertex_faces` does."""
 
-    def __init__(self, V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P, dist):
+    def __init__(self, F, n):
+        self.F, self.n = F, n
+        self.known = np.zeros(n, dtype=bool)
+        self.ids = np.zeros(0, dtype=np.int64)  # the faces at the known vertices, sorted
+        self._faces, self._start = vertex_faces(self.F[:0], n)
+
+    def grow(self, vs, margin=0):
+        """Make the rings of the vertices ``vs`` known (and of ``margin`` rings of
+        neighbours around the new ones); returns the faces new to ``ids``."""
+        vs = np.asarray(vs, dtype=np.int64)
+        new = vs[~self.known[vs]]
+        if not len(new):
+            return new
+        F, mark, added = self.F, np.zeros(self.n, dtype=bool), []
+        for _ in range(margin + 1):
+            mark[new] = True
+            self.known[new] = True
+            hit = np.flatnonzero(mark[F[:, 0]] | mark[F[:, 1]] | mark[F[:, 2]])
+            added.append(hit)
+            new = np.unique(F[hit])
+            new = new[~self.known[new]]
+        hit = np.unique(np.concatenate(added))
+        added = np.setdiff1d(hit, self.ids, assume_unique=True)
+        self.ids = np.union1d(self.ids, hit)
+        self._faces, self._start = vertex_faces(F[self.ids], self.n)
+        return added
+
+    def at(self, vs):
+        """(k,) the faces at each of the vertices ``vs`` in turn (:func:`faces_at`)."""
+        vs = np.asarray(vs, dtype=np.int64)
+        if not self.known[vs].all():
+            self.grow(vs)
+        return self.ids[faces_at(self._faces, self._start, vs)]
+
+    def counts(self, vs):
+        """(k,) how many faces each of the vertices ``vs`` (known) has."""
+        return self._start[vs + 1] - self._start[vs]
+
+
+def _segments(owner, n):
+    """(n,) start of each owner's rows in rows sorted by ``owner`` (p,), and (n,) counts."""
+    cnt = np.bincount(owner, minlength=n)
+    return np.cumsum(cnt) - cnt, cnt
+
+
+def _unique_pairs(owner, value, width):
+    """Distinct (owner, value) pairs sorted by owner then value (value < ``width``)."""
+    key = np.unique(owner * width + value)
+    return key // width, key % width
+
+
+def _expand(owner, lists_owner, lists_value, n):
+    """For rows of ``owner`` (p,): every value of its owner's list (``lists_owner`` sorted,
+    ``lists_value``) in list order: (row, value) pairs, rows in increasing order."""
+    start, cnt = _segments(lists_owner, n)
+    c = cnt[owner]
+    row = np.repeat(np.arange(len(owner)), c)
+    off = np.arange(len(row)) - np.repeat(np.cumsum(c) - c, c)
+    return row, lists_value[np.repeat(start[owner], c) + off]
+
+
+def _first_per(row, n):
+    """(n,) index of the first entry of each row in ``row`` (sorted), -1 where none."""
+    first = np.full(n, -1, dtype=np.int64)
+    u, i = np.unique(row, return_index=True)
+    first[u] = i
+    return first
+
+
+def _target_boundary(uv_t, F_t):
+    """The target's boundary vertices in the disk: (sorted angles, radius of the disk
+    inside their polygon). A vertex is on the boundary where the fan of its faces does not
+    close (the sum of next minus previous neighbour over its faces is not 0); the disk map
+    lays them once around the circle in angle order."""
+    s = np.zeros(len(uv_t))
+    for j in range(3):
+        s += np.bincount(F_t[:, j], F_t[:, (j + 1) % 3] - F_t[:, (j + 2) % 3], minlength=len(uv_t))
+    b = np.flatnonzero(s != 0)
+    ang = np.sort(np.arctan2(uv_t[b, 1], uv_t[b, 0]))
+    step = np.diff(np.r_[ang, ang[0] + 2 * np.pi]).max()
+    return ang, float(np.cos(step / 2) * np.linalg.norm(uv_t[b], axis=1).min())
+
+
+class _NearVertices:
+    """The target vertices within given distances of points of the disk: a k-d tree over
+    the target vertices in the grid cells asked about so far (grown as needed), instead of
+    one over the whole target."""
+
+    def __init__(self, uv):
+        self.uv, self.h, self.tree = uv, 0.0, None
+
+    def query(self, w, r, k):
+        """For points ``w`` (q,2), up to ``k`` target vertices nearer than ``r`` (q,) each,
+        nearest first: (pairs' point (p,), vertex (p,)), points in increasing order."""
+        if not len(w):
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        self._cover(w, float(r.max()))
+        dist, near = self.tree.query(w, k=min(k, len(self.ids)), distance_upper_bound=float(r.max()))
+        dist, near = dist.reshape(len(w), -1), near.reshape(len(w), -1)
+        row, col = np.nonzero(dist < r[:, None])
+        return row, self.ids[near[row, col]]
+
+    def _cover(self, w, r):
+        """Make the tree hold every target vertex within ``r`` of the points ``w``."""
+        from scipy.spatial import cKDTree
+
+        if r > self.h:  # cells of twice the largest radius asked for
+            self.h = 2 * r
+            self.lo = self.uv.min(axis=0) - self.h
+            g = np.ceil((self.uv.max(axis=0) - self.lo) / self.h).astype(np.int64) + 2
+            self.marked = np.zeros(tuple(g), dtype=bool)
+            self.cell = np.floor((self.uv - self.lo) / self.h).astype(np.int64)
+            self.tree = None
+        c = np.floor((w - self.lo) / self.h).astype(np.int64)
+        c = np.clip(c, 1, np.array(self.marked.shape) - 2)
+        blocks = (c[:, None, :] + np.array([(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)])[None]).reshape(-1, 2)
+        if self.tree is not None and self.marked[blocks[:, 0], blocks[:, 1]].all():
+            return
+        self.marked[blocks[:, 0], blocks[:, 1]] = True
+        self.ids = np.flatnonzero(self.marked[self.cell[:, 0], self.cell[:, 1]])
+        self.tree = cKDTree(self.uv[self.ids], balanced_tree=False, compact_nodes=False)
+
+
+class _Context:
+    """The state :func:`relax_folds` moves vertices in: the correspondence, and the rings of
+    source and target faces around where it works (grown as it goes)."""
+
+    def __init__(self, V_s, F_s, V_t, F_t, uv_t, n_t, locator, W, face, bary, P, dist, mu):
         self.V_s, self.F_s, self.V_t, self.F_t, self.uv_t = V_s, F_s, V_t, F_t, uv_t
         self.n_t, self.locator = n_t, locator
         self.W, self.face, self.bary, self.P, self.dist = W, face, bary, P, dist
-        self.S = np.einsum("ij,ijk->ik", bary, uv_t[F_t[face]])  # where W lands (snapped onto the polygon)
-        self._ring_faces, self._ring_start = vertex_faces(F_s, len(V_s))
-        self.area0 = signed_areas(W, F_s)
-        self.mu = beltrami_coefficient(V_s, F_s, P)  # kept up to date by update_mu
-        self.mu_cap = float(np.abs(self.mu).max())
-        self._Z = np.empty((len(F_s), 3), dtype=np.complex128)  # _flat's, filled as visited
-        self._has_flat = np.zeros(len(F_s), dtype=bool)
-        T = uv_t[F_t]
-        e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
-        det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.where(det != 0, 1.0 / det, 0.0)
-        self._affine = np.stack([T[:, 0, 0], T[:, 0, 1], e2[:, 1] * inv, -e2[:, 0] * inv,
-                                 -e1[:, 1] * inv, e1[:, 0] * inv], axis=1)
-        # the target's vertex-face rings, for the faces around a few candidate points' faces
-        self._t_ring_faces, self._t_ring_start = vertex_faces(F_t, len(uv_t))
-        self._tree = None
-        self._clock, self._idle = 0, {}  # visits so far; vertex -> (capped, visit) where it stayed
-        self._moved_at = np.full(len(V_s), -1, dtype=np.int64)  # the visit that last moved it
-        # radius of the disk inside the target's boundary polygon (its vertices on the circle)
-        loop = boundary_loop(F_t)
-        ang = np.angle(uv_t[loop, 0] + 1j * uv_t[loop, 1])
-        step = np.abs(np.angle(np.exp(1j * (np.roll(ang, -1) - ang))))
-        self.r_in = float(np.cos(step.max() / 2) * np.linalg.norm(uv_t[loop], axis=1).min())
-        self.t_angles = np.sort(ang)
-        # the source's boundary: each vertex's neighbours along it (-1: not on it)
-        loop_s = boundary_loop(F_s)
-        self.prev = np.full(len(V_s), -1, dtype=np.int64)
-        self.next = np.full(len(V_s), -1, dtype=np.int64)
-        self.prev[loop_s], self.next[loop_s] = np.roll(loop_s, 1), np.roll(loop_s, -1)
-        self.loop_s = loop_s
-        self.loop_pos = np.full(len(V_s), -1, dtype=np.int64)
-        self.loop_pos[loop_s] = np.arange(len(loop_s))
-        self.all_on_boundary = np.all(self.loop_pos[F_s] >= 0, axis=1)
-
-    def locate(self, Q, near):
-        """:meth:`PointLocator.locate` for a few points near the target faces ``near``: tried
-        first in those, then by the locator, with enough k-d candidates for the faces of a
-        long hole fan (which its grid leaves to slower searches)."""
-        face = np.full(len(Q), -1, dtype=np.int64)
-        bary = np.zeros((len(Q), 3))
-        near = np.unique(near)
-        self._try(Q, np.arange(len(Q)), near, face, bary)
-        dist = np.zeros(len(Q))
-        rest = np.flatnonzero(face < 0)
-        seen = near
-        for _ in range(NEAR_RINGS):  # the target faces around those (the candidates stay close)
-            if not len(rest):
-                break
-            around = self._faces_around(seen)
-            self._try(Q, rest, np.setdiff1d(around, seen, assume_unique=True), face, bary)
-            rest, seen = rest[face[rest] < 0], around
-        if len(rest):
-            face[rest], bary[rest], dist[rest] = self.locator.locate(Q[rest], k=NEAR_FACES)
-        bary = np.clip(bary, 0.0, None)
-        return face, bary / bary.sum(axis=1, keepdims=True), dist
-
-    def _flat(self, faces):
-        """(k,3) complex: the source faces ``faces`` laid flat (:func:`triangle_coordinates`),
-        each computed once, when first asked for."""
-        miss = faces[~self._has_flat[faces]]
-        if len(miss):
-            self._Z[miss] = triangle_coordinates(self.V_s, self.F_s[miss])
-            self._has_flat[miss] = True
-        return self._Z[faces]
+        self.W0 = W.copy()  # the areas a move keeps a share of are those of the start
+        n, m = len(V_s), len(F_s)
+        self.S = np.zeros((n, 2))  # where W lands (snapped onto the polygon), at the rings' corners
+        self.area0 = np.zeros(m)  # the faces' disk areas at the start, on the rings' faces
+        self.src, self.tgt = _Rings(F_s, n), _Rings(F_t, len(uv_t))
+        self.mu = mu  # kept up to date by update_mu
+        self.mu_cap = float(np.abs(mu).max())
+        self._Z = np.empty((m, 3), dtype=np.complex128)  # _flat's, filled as visited
+        self._has_flat = np.zeros(m, dtype=bool)
+        self._near = _NearVertices(uv_t)
+        self._boundary_t = None  # _target_boundary, when first asked for
+        self._loop = None  # the source's boundary loop, when a chain asks for it
+        self._moved_at = np.full(n, -1, dtype=np.int64)  # the batch that last moved it
+        self._idle_at = np.full(n, -1, dtype=np.int64)  # the batch where it last stayed
+        self._idle_capped = np.zeros(n, dtype=bool)
+        self._clock = 0
 
     def faces_of(self, vs):
         """(h,) sorted source faces with a corner among the vertices ``vs`` (k,)."""
-        return np.unique(faces_at(self._ring_faces, self._ring_start, vs))
+        if not len(vs):
+            return np.zeros(0, dtype=np.int64)
+        self._grow(vs)
+        return np.unique(self.src.at(vs))
+
+    def _grow(self, vs, margin=0):
+        """Know the rings of ``vs``, with the landing points and start areas of their faces
+        and the target rings around where their corners land."""
+        added = self.src.grow(vs, margin)
+        if not len(added):
+            return
+        self.area0[added] = signed_areas(self.W0, self.F_s[added])
+        corners = np.unique(self.F_s[added])
+        self.S[corners] = np.einsum("ij,ijk->ik", self.bary[corners], self.uv_t[self.F_t[self.face[corners]]])
+        self.tgt.grow(np.unique(self.F_t[self.face[corners]]), margin=1)
+
+    def ring(self, v):
+        return self.src.at(np.array([v]))
 
     def update_mu(self, vs):
         """Recompute ``mu`` on the faces around the vertices ``vs`` (moved)."""
         near = self.faces_of(vs)
         self.mu[near] = beltrami_coefficient(self.V_s, self.F_s[near], self.P)
 
-    def _faces_around(self, faces):
-        """(h,) sorted target faces sharing a vertex with the target faces ``faces``."""
-        vs = np.unique(self.F_t[faces])
-        return np.unique(faces_at(self._t_ring_faces, self._t_ring_start, vs))
+    @property
+    def target_boundary(self):
+        if self._boundary_t is None:
+            self._boundary_t = _target_boundary(self.uv_t, self.F_t)
+        return self._boundary_t
 
-    def _try(self, Q, ids, cand, face, bary):
-        """Place points ``Q[ids]`` in the candidate faces ``cand`` (h,) where one holds them
-        (the first that does)."""
-        if not len(ids) or not len(cand):
+    @property
+    def loop_s(self):
+        if self._loop is None:
+            self._loop = boundary_loop(self.F_s)
+            self._loop_pos = np.full(len(self.V_s), -1, dtype=np.int64)
+            self._loop_pos[self._loop] = np.arange(len(self._loop))
+        return self._loop
+
+    @property
+    def loop_pos(self):
+        self.loop_s
+        return self._loop_pos
+
+    def ends(self, vs):
+        """Each vertex's neighbours along the source's boundary: (prev, next), (k,) each, -1
+        where inside. From its ring: in a face (v, b, c) (positive order) the edge v-b is on
+        the boundary when no face has c = b, and then b is next (the disk's boundary runs
+        anticlockwise with the faces on its left)."""
+        self._grow(vs)
+        vs = np.asarray(vs, dtype=np.int64)
+        cnt = self.src.counts(vs)
+        owner = np.repeat(np.arange(len(vs)), cnt)
+        Fr = self.F_s[self.src.at(vs)]
+        j = np.argmax(Fr == vs[owner][:, None], axis=1)
+        r = np.arange(len(Fr))
+        b, c = Fr[r, (j + 1) % 3], Fr[r, (j + 2) % 3]
+        n = len(self.V_s)
+        nxt = ~np.isin(owner * n + b, owner * n + c)
+        prv = ~np.isin(owner * n + c, owner * n + b)
+        prev, next_ = np.full(len(vs), -1, dtype=np.int64), np.full(len(vs), -1, dtype=np.int64)
+        next_[owner[nxt]], prev[owner[prv]] = b[nxt], c[prv]
+        return prev, next_
+
+    def on_boundary(self, vs):
+        return self.ends(vs)[1] >= 0
+
+    def _flat(self, faces):
+        """(k,3) complex: the source faces ``faces`` laid flat (:func:`triangle_coordinates`),
+        each computed once, when first asked for."""
+        miss = np.unique(faces[~self._has_flat[faces]])
+        if len(miss):
+            self._Z[miss] = triangle_coordinates(self.V_s, self.F_s[miss])
+            self._has_flat[miss] = True
+        return self._Z[faces]
+
+    def locate(self, Q, near):
+        """:meth:`PointLocator.locate` for a few points near the target faces ``near``
+        (:meth:`locate_rows` with one owner)."""
+        return self.locate_rows(Q, np.zeros(len(Q), dtype=np.int64), np.zeros(len(near), dtype=np.int64),
+                                np.asarray(near, dtype=np.int64).ravel(), 1)
+
+    def locate_rows(self, Q, owner, near_owner, near, n, own=None):
+        """Face, barycentric coordinates and snap distance of points ``Q`` (p,2), each of one
+        of ``n`` owners (``owner`` (p,)) with target faces near it (``near`` of owner
+        ``near_owner``): tried first in those (the first that holds it, in increasing
+        order), then in the ``NEAR_RINGS`` rings of target faces around them, then by the
+        locator, with enough k-d candidates for the faces of a long hole fan (which its
+        grid leaves to slower searches). ``own`` (p,h): faces of the owner's near ones to
+        try first for each point (the same face but where a point lies on the edge of two
+        within ``INSIDE``)."""
+        m_t = len(self.F_t)
+        face = np.full(len(Q), -1, dtype=np.int64)
+        bary = np.zeros((len(Q), 3))
+        go, gf = _unique_pairs(np.asarray(near_owner), np.asarray(near), m_t)
+        groups, seen = [(go, gf)], (go, gf)
+        for _ in range(NEAR_RINGS):
+            so, sf = seen
+            vo, vv = _unique_pairs(np.repeat(so, 3), self.F_t[sf].ravel(), len(self.uv_t))
+            self.tgt.grow(vv, margin=1)
+            ao = np.repeat(vo, self.tgt.counts(vv))
+            ao, af = _unique_pairs(ao, self.tgt.at(vv), m_t)
+            new = ~np.isin(ao * m_t + af, so * m_t + sf, assume_unique=True)
+            groups.append((ao[new], af[new]))
+            seen = _unique_pairs(np.r_[so, ao], np.r_[sf, af], m_t)
+        rest = np.arange(len(Q))
+        if own is not None:
+            h = own.shape[1]
+            self._place(Q, rest, np.repeat(rest, h), own.ravel(), np.arange(own.size), face, bary)
+            rest = rest[face[rest] < 0]
+        for lo, lf in groups:
+            if not len(rest):
+                break
+            row, idx = _expand(owner[rest], lo, np.arange(len(lf)), n)
+            self._place(Q, rest, row, lf, idx, face, bary)
+            rest = rest[face[rest] < 0]
+        dist = np.zeros(len(Q))
+        if len(rest):
+            face[rest], bary[rest], dist[rest] = self.locator.locate(Q[rest], k=NEAR_FACES)
+        bary = np.clip(bary, 0.0, None)
+        return face, bary / bary.sum(axis=1, keepdims=True), dist
+
+    def _place(self, Q, ids, row, faces, idx, face, bary):
+        """Place points ``Q[ids]`` in the first of their candidate faces that holds them:
+        pairs (``row`` into ``ids``, in increasing order; ``faces[idx]``)."""
+        if not len(row):
             return
-        M = self._affine[cand].T[:, None, :]  # (6,1,h): corner 0 and the inverse edge matrix
+        T = self.uv_t[self.F_t[faces]]
+        e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
+        det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(det != 0, 1.0 / det, 0.0)
+        # corner 0 and the inverse edge matrix, by coordinate
+        M = [T[:, 0, 0], T[:, 0, 1], e2[:, 1] * inv, -e2[:, 0] * inv, -e1[:, 1] * inv, e1[:, 0] * inv]
+        M = [x.take(idx) for x in M]
         q = Q[ids]
-        dx, dy = q[:, 0, None] - M[0], q[:, 1, None] - M[1]  # (p,h)
+        dx, dy = q[:, 0].take(row) - M[0], q[:, 1].take(row) - M[1]
         b1 = M[2] * dx + M[3] * dy
         b2 = M[4] * dx + M[5] * dy
         b0 = 1 - b1 - b2
-        inside = (b0 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE)
-        rows = np.flatnonzero(inside.any(axis=1))
-        col = inside[rows].argmax(axis=1)  # the first of several faces wins
-        face[ids[rows]] = cand[col]
-        bary[ids[rows]] = np.stack([b0[rows, col], b1[rows, col], b2[rows, col]], axis=1)
+        inside = np.flatnonzero((b0 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE))
+        first = _first_per(row[inside], len(ids))
+        hit = np.flatnonzero(first >= 0)
+        k = inside[first[hit]]
+        face[ids[hit]] = faces[idx[k]]
+        bary[ids[hit]] = np.stack([b0[k], b1[k], b2[k]], axis=1)
 
-    def visit(self, v, capped):
-        """:meth:`improve`, skipped where it would do what it did last time: when ``v``
-        stayed put at its last visit (with the same ``capped``) and no vertex of its ring
-        has moved since (a visit reads only ``v``'s ring; the result is the same)."""
-        last = self._idle.get(v)
-        if last is not None and last[0] == capped and self._moved_at[self.F_s[self.ring(v)]].max() < last[1]:
-            return False
+    def visit(self, vs, capped):
+        """:meth:`improve` for the vertices ``vs`` (no two sharing a face), but for those
+        where it would do what it did last time: each that stayed put at its last visit
+        (with the same ``capped``) while no vertex of its ring has moved since (a visit
+        reads only its ring; the result is the same). Returns (k,) bool: moved."""
+        vs = np.asarray(vs, dtype=np.int64)
+        self._grow(vs)
+        cnt = self.src.counts(vs)
+        owner = np.repeat(np.arange(len(vs)), cnt)
+        last = np.full(len(vs), -1, dtype=np.int64)
+        np.maximum.at(last, owner, self._moved_at[self.F_s[self.src.at(vs)]].max(axis=1))
+        again = (self._idle_at[vs] < 0) | (self._idle_capped[vs] != capped) | (last >= self._idle_at[vs])
+        moved = np.zeros(len(vs), dtype=bool)
+        go = vs[again]
+        if not len(go):
+            return moved
         self._clock += 1
-        if self.improve(v, capped):
-            self._moved_at[v] = self._clock
-            self._idle.pop(v, None)
-            return True
-        self._idle[v] = (capped, self._clock)
-        return False
+        done = self.improve(go, capped)
+        self._moved_at[go[done]] = self._clock
+        self._idle_at[go[~done]] = self._clock
+        self._idle_capped[go[~done]] = capped
+        self._idle_at[go[done]] = -1
+        moved[again] = done
+        return moved
 
-    def ring(self, v):
-        return self._ring_faces[self._ring_start[v]:self._ring_start[v + 1]]
+    def candidates(self, vs):
+        """Places tried for the vertices ``vs`` (k,): (owner into ``vs`` (c,), points (c,2)),
+        owners in increasing order. Inside: steps towards and away from each neighbour, and
+        a hair short of the target vertices within reach (where a crease runs), within the
+        disk inside the target's boundary polygon; on the boundary, those of
+        :meth:`boundary_candidates`."""
+        prev, next_ = self.ends(vs)
+        inner = np.flatnonzero(next_ < 0)
+        owner, C = self._inner_candidates(vs[inner])
+        owner = inner[owner]
+        keep = np.einsum("ij,ij->i", C, C) < self.target_boundary[1] ** 2
+        owner, C = [owner[keep]], [C[keep]]
+        for i in np.flatnonzero(next_ >= 0).tolist():
+            B = self.boundary_candidates(vs[i], prev[i], next_[i])
+            owner.append(np.full(len(B), i, dtype=np.int64))
+            C.append(B)
+        owner, C = np.concatenate(owner), np.concatenate(C)
+        order = np.argsort(owner, kind="stable")
+        return owner[order], C[order]
 
-    def candidates(self, v, faces):
-        nbrs = np.unique(self.F_s[faces])
-        nbrs = nbrs[nbrs != v]
-        w = self.W[v]
-        d = self.W[nbrs] - w
+    def _inner_candidates(self, vs):
+        """:meth:`candidates` of inner vertices ``vs``: (owner (c,), points (c,2))."""
+        n = len(self.V_s)
+        cnt = self.src.counts(vs)
+        owner = np.repeat(np.arange(len(vs)), cnt)
+        no, nb = _unique_pairs(np.repeat(owner, 3), self.F_s[self.src.at(vs)].ravel(), n)
+        keep = nb != vs[no]
+        no, nb = no[keep], nb[keep]  # each vertex's neighbours, in increasing order
+        start, k = _segments(no, len(vs))
+        d = self.W[nb] - self.W[vs[no]]
+        reach = np.zeros(len(vs))
+        np.maximum.at(reach, no, np.hypot(d[:, 0], d[:, 1]))
         steps = np.asarray(STEPS)
-        C = [w + steps[:, None, None] * d[None]]
-        reach = float(np.linalg.norm(d, axis=1).max())
-        if self._tree is None:
-            from scipy.spatial import cKDTree
-
-            self._tree = cKDTree(self.uv_t)
-        dist, near = self._tree.query(w, k=NEAR_TARGET_VERTICES, distance_upper_bound=0.6 * reach)
+        per = len(steps) * k
+        o1 = np.repeat(np.arange(len(vs)), per)
+        i = np.arange(len(o1)) - np.repeat(np.cumsum(per) - per, per)
+        pair = start[o1] + i % k[o1]
+        C1 = self.W[vs[o1]] + steps[i // k[o1]][:, None] * d[pair]
         # a hair short of each (exactly at a target vertex, the face it lands in, and with it
         # the judgement of the triangles around, would be a tie between the vertex's faces)
-        at = self.uv_t[near[np.isfinite(dist)]]
-        C.append((at + VERTEX_SHORT * (w - at))[None])
-        return np.concatenate([c.reshape(-1, 2) for c in C])
+        o2, tv = self._near.query(self.W[vs], 0.6 * reach, NEAR_TARGET_VERTICES)
+        at = self.uv_t[tv]
+        C2 = at + VERTEX_SHORT * (self.W[vs[o2]] - at)
+        owner = np.r_[o1, o2]
+        order = np.argsort(owner, kind="stable")
+        return owner[order], np.concatenate([C1, C2])[order]
 
-    def boundary_candidates(self, v):
+    def boundary_candidates(self, v, prev, next_):
         """(c,2) points on the circle through ``W[v]`` strictly between the boundary
-        neighbours of boundary vertex ``v``: steps towards each, and the angles of the
-        target's boundary vertices between them (where the target's boundary turns)."""
+        neighbours ``prev`` and ``next_`` of boundary vertex ``v``: steps towards each, and
+        the angles of the target's boundary vertices between them (where the target's
+        boundary turns)."""
         w = self.W[v]
         r, a = float(np.hypot(w[0], w[1])), float(np.arctan2(w[1], w[0]))
-        lo = _turn(np.arctan2(self.W[self.prev[v], 1], self.W[self.prev[v], 0]) - a)  # < 0
-        hi = _turn(np.arctan2(self.W[self.next[v], 1], self.W[self.next[v], 0]) - a)  # > 0
+        lo = _turn(np.arctan2(self.W[prev, 1], self.W[prev, 0]) - a)  # < 0
+        hi = _turn(np.arctan2(self.W[next_, 1], self.W[next_, 0]) - a)  # > 0
         steps = np.asarray(BOUNDARY_STEPS)
-        d = _turn(self.t_angles - a)
+        d = _turn(self.target_boundary[0] - a)
         d = d[(d > 0.9 * lo) & (d < 0.9 * hi) & (d != 0)]
         t = a + np.concatenate([steps * lo, steps * hi, (1 - VERTEX_SHORT) * d])
         return r * np.stack([np.cos(t), np.sin(t)], axis=1)
 
-    def improve(self, v, capped=True):
-        """Move vertex ``v`` to its best candidate; True when it moved."""
-        faces = self.ring(v)
-        on_boundary = self.next[v] >= 0
-        if on_boundary:
-            C = self.boundary_candidates(v)
-        else:  # inside the disk polygon for sure (no boundary snapping)
-            C = self.candidates(v, faces)
-            C = C[np.einsum("ij,ij->i", C, C) < self.r_in ** 2]
-        C = C[self._keeps_orientation(v, faces, C)]  # one-to-one
+    def improve(self, vs, capped=True):
+        """Move each of the vertices ``vs`` (no two sharing a face) to its best candidate:
+        the one that folds the fewest faces around it, then the one with the least angle
+        distortion ``max |mu|`` there (the current place wins ties). Returns (k,) bool:
+        moved."""
+        n = len(vs)
+        owner, C = self.candidates(vs)
+        ok = self._keeps_orientation(vs, owner, C)  # one-to-one
+        owner, C = owner[ok], C[ok]
+        moved = np.zeros(n, dtype=bool)
         if not len(C):
-            return False
-        Fr = self.F_s[faces]
-        cf, cb, dist = self.locate(C, self.face[Fr].ravel())
-        keep = np.ones(len(C), dtype=bool) if on_boundary else dist == 0
-        C = np.vstack([self.W[v][None], C[keep]])
-        cf = np.r_[self.face[v], cf[keep]]
-        cb = np.vstack([self.bary[v][None], cb[keep]])
-        cd = np.r_[self.dist[v], dist[keep]]
-        folds, mu = self._scores(np.array([v]), faces, cf[:, None], cb[:, None])
-        # never above the map's own largest distortion (or the ring's, if above it already)
-        if capped:
-            folds = np.where(mu <= max(self.mu_cap, mu[0]), folds, len(Fr) + 1)
-        # fewest folds, then least distortion; the current position (row 0) wins ties
-        best = int(np.lexsort((np.arange(len(C)), np.round(mu, 6), folds))[0])
-        if best == 0:
-            return False
-        self.W[v], self.face[v], self.bary[v], self.dist[v] = C[best], cf[best], cb[best], cd[best]
-        self.P[v] = cb[best] @ self.V_t[self.F_t[cf[best]]]
-        self.S[v] = cb[best] @ self.uv_t[self.F_t[cf[best]]]
-        return True
+            return moved
+        Fr = self.F_s[self.src.at(vs)]
+        cnt = self.src.counts(vs)
+        cf, cb, dist = self.locate_rows(C, owner, np.repeat(np.arange(n), 3 * cnt), self.face[Fr].ravel(), n)
+        bnd = np.zeros(n, dtype=bool)
+        bnd[self.ends(vs)[1] >= 0] = True
+        keep = bnd[owner] | (dist == 0)
+        has = np.unique(owner[keep])  # vertices with a candidate left; row 0 of each: where it is
+        rows = np.r_[has, owner[keep]]
+        order = np.argsort(rows, kind="stable")
+        o = rows[order]
+        C = np.concatenate([self.W[vs[has]], C[keep]])[order]
+        cf = np.r_[self.face[vs[has]], cf[keep]][order]
+        cb = np.concatenate([self.bary[vs[has]], cb[keep]])[order]
+        cd = np.r_[self.dist[vs[has]], dist[keep]][order]
+        folds, mu, Pc, Sc = self._scores_rows(vs, o, cf, cb)
+        start, _ = _segments(o, n)
+        if capped:  # never above the map's own largest distortion (or the ring's, if above it already)
+            folds = np.where(mu <= np.maximum(self.mu_cap, mu[start[o]]), folds, cnt[o] + 1)
+        # fewest folds, then least distortion; the current position (each owner's first row) wins ties
+        best = np.lexsort((np.arange(len(o)), np.round(mu, 6), folds, o))
+        best = best[_first_per(o[best], n)[has]]
+        go = best != start[has]
+        b, v = best[go], vs[has[go]]
+        self.W[v], self.face[v], self.bary[v], self.dist[v] = C[b], cf[b], cb[b], cd[b]
+        self.P[v], self.S[v] = Pc[b], Sc[b]
+        moved[has[go]] = True
+        return moved
+
+    def _scores_rows(self, vs, o, cf, cb):
+        """For rows of candidate places (owner ``o`` (c,) into ``vs``, target faces ``cf``
+        (c,), barycentric coordinates ``cb`` (c,3)): the folded faces of the owner's ring
+        and their ``max |mu|`` with the owner there, and where it lands on the target and in
+        the disk: folds (c,), mu (c,), P (c,3), S (c,2)."""
+        n, c = len(vs), len(o)
+        Pc = np.einsum("ij,ijk->ik", cb, self.V_t[self.F_t[cf]])
+        Sc = np.einsum("ij,ijk->ik", cb, self.uv_t[self.F_t[cf]])
+        cnt = self.src.counts(vs)
+        lo, ring = _segments(np.repeat(np.arange(n), cnt), n)[0], self.src.at(vs)
+        row = np.repeat(np.arange(c), cnt[o])  # (row, ring face) pairs
+        f = ring[np.repeat(lo[o], cnt[o]) + np.arange(len(row)) - np.repeat(np.cumsum(cnt[o]) - cnt[o], cnt[o])]
+        Fr = self.F_s[f]
+        at_v = (Fr == vs[o[row]][:, None])[..., None]  # (q,3,1): the corner that moves
+        P = np.where(at_v, Pc[row][:, None], self.P[Fr])  # (q,3,3)
+        Wc = np.where(at_v, Sc[row][:, None], self.S[Fr])  # where the corners land in the disk
+        faces = np.where(at_v[..., 0], cf[row][:, None], self.face[Fr])  # (q,3)
+        n_s = _edge_cross(P[:, 0], P[:, 1], P[:, 2])
+        dots = np.einsum("qtj,qj->qt", self.n_t[faces], n_s)
+        folded = np.zeros(len(row), dtype=bool)
+        unsure = np.flatnonzero(np.any(dots < 0, axis=1))
+        if len(unsure):
+            # the centroid of where the corners land (inside the convex disk polygon)
+            uo = o[row[unsure]]
+            tf, _, _ = self.locate_rows(Wc[unsure].mean(axis=1), uo, np.repeat(uo, 3), faces[unsure].ravel(), n,
+                                        own=faces[unsure])
+            folded[unsure] = np.einsum("ij,ij->i", self.n_t[tf], n_s[unsure]) < 0
+        a, b = affine_coefficients(self._flat(f), _laid_flat(P))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mu = np.abs(b / a)
+        mu = np.where(np.isfinite(mu), mu, 1.0)
+        worst = np.zeros(c)
+        np.maximum.at(worst, row, mu)
+        return np.bincount(row, folded, minlength=c).astype(np.int64), worst, Pc, Sc
+
+    def _keeps_orientation(self, vs, owner, C):
+        """(c,) bool: candidates ``C`` (c,2) of the vertices ``vs[owner]`` keeping every face
+        of the ring oriented, with at least ``MIN_AREA_SHARE`` of the area it had."""
+        n = len(vs)
+        cnt = self.src.counts(vs)
+        lo, ring = _segments(np.repeat(np.arange(n), cnt), n)[0], self.src.at(vs)
+        row = np.repeat(np.arange(len(C)), cnt[owner])
+        f = ring[np.repeat(lo[owner], cnt[owner]) + np.arange(len(row)) - np.repeat(np.cumsum(cnt[owner]) - cnt[owner], cnt[owner])]
+        Fr = self.F_s[f]
+        j = np.argmax(Fr == vs[owner[row]][:, None], axis=1)
+        r = np.arange(len(row))
+        p, q = self.W[Fr[r, (j + 1) % 3]], self.W[Fr[r, (j + 2) % 3]]  # the other two corners, in order
+        x = C[row]
+        area = 0.5 * ((p[:, 0] - x[:, 0]) * (q[:, 1] - x[:, 1]) - (p[:, 1] - x[:, 1]) * (q[:, 0] - x[:, 0]))
+        bad = ~(area > MIN_AREA_SHARE * self.area0[f])
+        return np.bincount(row, bad, minlength=len(C)) == 0
 
     def _scores(self, vs, faces, cf, cb):
         """Folded faces of the ring ``faces`` (k,) and their ``max |mu|`` with the vertices
@@ -575,7 +895,7 @@ class _Context:
         """Try the slides of :meth:`improve_chain` for vertices ``vs`` at angles ``theta``
         with weights ``w`` between the fixed angles ``lo`` < ``hi``; apply the best."""
         core = theta[np.isin(vs, corners)]
-        t = self.t_angles
+        t = self.target_boundary[0]
         t = np.concatenate([t - 2 * np.pi, t, t + 2 * np.pi])
         t = t[(t > lo) & (t < hi)]
         eps = VERTEX_SHORT * (hi - lo)
@@ -622,21 +942,3 @@ class _Context:
         e1, e2 = T[:, :, 1] - T[:, :, 0], T[:, :, 2] - T[:, :, 0]
         area = 0.5 * (e1[..., 0] * e2[..., 1] - e1[..., 1] * e2[..., 0])
         return np.all(area > MIN_AREA_SHARE * self.area0[faces][None], axis=1)
-
-    def _keeps_orientation(self, v, faces, C):
-        """(c,) bool: candidates keeping every face of the ring oriented, with area."""
-        T = self.W[self.F_s[faces]]  # (k,3,2)
-        corner = self.F_s[faces] == v  # (k,3)
-        ok = np.ones(len(C), dtype=bool)
-        a0 = self.area0[faces]
-        for j in range(3):
-            rows = corner[:, j]
-            if not rows.any():
-                continue
-            A = T[rows]
-            p, q = A[:, (j + 1) % 3], A[:, (j + 2) % 3]  # the other two corners, in order
-            # signed area of (c, p, q) for every candidate c
-            area = 0.5 * ((p[None, :, 0] - C[:, None, 0]) * (q[None, :, 1] - C[:, None, 1])
-                          - (p[None, :, 1] - C[:, None, 1]) * (q[None, :, 0] - C[:, None, 0]))
-            ok &= np.all(area > MIN_AREA_SHARE * a0[rows][None], axis=1)
-        return ok
