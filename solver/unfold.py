@@ -52,14 +52,19 @@ BOUNDARY_STEPS = (0.1, 0.25, 0.4, 0.55, 0.7, 0.85)
 CHAIN_REACH = (1, 3, 6)
 #: Longest run of boundary vertices such a face's corners may span.
 CHAIN_SPAN = 6
-#: The target vertices nearest to a vertex's image are tried too (where a crease runs).
+#: The target vertices nearest to a vertex's image are tried too (where a crease runs), up
+#: to this many within this share of the distance to its farthest neighbour in the disk.
 NEAR_TARGET_VERTICES = 24
+NEAR_REACH = 0.6
 #: Candidates at a target vertex stop this share of the way short of it.
 VERTEX_SHORT = 1e-3
 #: Candidate faces the point locator tries for a point its grid leaves (hole fans).
 NEAR_FACES = 96
-#: Rings of target faces around a vertex's faces tried for its candidates before the locator.
-NEAR_RINGS = 1
+#: Target faces a point is walked across from a face near it before the locator is asked.
+WALK_STEPS = 16
+#: Rings of target faces known around where the source's known rings land (the walks'
+#: faces; a walk that leaves them asks the locator).
+TARGET_MARGIN = 2
 
 
 def _turn(a):
@@ -344,6 +349,7 @@ class _Rings:
         self.known = np.zeros(n, dtype=bool)
         self.ids = np.zeros(0, dtype=np.int64)  # the faces at the known vertices, sorted
         self._faces, self._start = vertex_faces(self.F[:0], n)
+        self._adj = None
 
     def grow(self, vs, margin=0):
         """Make the rings of the vertices ``vs`` known (and of ``margin`` rings of
@@ -364,7 +370,27 @@ class _Rings:
         added = np.setdiff1d(hit, self.ids, assume_unique=True)
         self.ids = np.union1d(self.ids, hit)
         self._faces, self._start = vertex_faces(F[self.ids], self.n)
+        self._adj = None
         return added
+
+    def across(self, f, j):
+        """(p,) the face across the edge of each face ``f`` (p,) (known) opposite its
+        corner ``j`` (p,), -1 where none is known (or the edge is on the boundary)."""
+        if self._adj is None:  # each known face's neighbours among the known faces
+            k = len(self.ids)
+            Fl = self.F[self.ids]
+            a = np.concatenate([Fl[:, (j + 1) % 3] for j in range(3)])
+            b = np.concatenate([Fl[:, (j + 2) % 3] for j in range(3)])
+            key = np.minimum(a, b) * self.n + np.maximum(a, b)
+            order = np.argsort(key, kind="stable")
+            pair = np.flatnonzero(key[order][1:] == key[order][:-1])
+            x, y = order[pair], order[pair + 1]  # slot = corner * k + local face
+            self._adj = np.full(3 * k, -1, dtype=np.int64)
+            self._adj[x], self._adj[y] = self.ids[y % k], self.ids[x % k]
+            self._pos = np.full(len(self.F), -1, dtype=np.int64)
+            self._pos[self.ids] = np.arange(k)
+        pos = self._pos[f]
+        return np.where(pos >= 0, self._adj[np.asarray(j) * len(self.ids) + pos], -1)
 
     def at(self, vs):
         """(k,) the faces at each of the vertices ``vs`` in turn (:func:`faces_at`)."""
@@ -388,16 +414,6 @@ def _unique_pairs(owner, value, width):
     """Distinct (owner, value) pairs sorted by owner then value (value < ``width``)."""
     key = np.unique(owner * width + value)
     return key // width, key % width
-
-
-def _expand(owner, lists_owner, lists_value, n):
-    """For rows of ``owner`` (p,): every value of its owner's list (``lists_owner`` sorted,
-    ``lists_value``) in list order: (row, value) pairs, rows in increasing order."""
-    start, cnt = _segments(lists_owner, n)
-    c = cnt[owner]
-    row = np.repeat(np.arange(len(owner)), c)
-    off = np.arange(len(row)) - np.repeat(np.cumsum(c) - c, c)
-    return row, lists_value[np.repeat(start[owner], c) + off]
 
 
 def _first_per(row, n):
@@ -486,6 +502,7 @@ class _Context:
         self._idle_at = np.full(n, -1, dtype=np.int64)  # the batch where it last stayed
         self._idle_capped = np.zeros(n, dtype=bool)
         self._clock = 0
+        self._ends = np.full((2, n), -2, dtype=np.int64)  # ends' (prev, next), -2: not found yet
 
     def faces_of(self, vs):
         """(h,) sorted source faces with a corner among the vertices ``vs`` (k,)."""
@@ -503,7 +520,7 @@ class _Context:
         self.area0[added] = signed_areas(self.W0, self.F_s[added])
         corners = np.unique(self.F_s[added])
         self.S[corners] = np.einsum("ij,ijk->ik", self.bary[corners], self.uv_t[self.F_t[self.face[corners]]])
-        self.tgt.grow(np.unique(self.F_t[self.face[corners]]), margin=1)
+        self.tgt.grow(np.unique(self.F_t[self.face[corners]]), margin=TARGET_MARGIN)
 
     def ring(self, v):
         return self.src.at(np.array([v]))
@@ -536,21 +553,24 @@ class _Context:
         """Each vertex's neighbours along the source's boundary: (prev, next), (k,) each, -1
         where inside. From its ring: in a face (v, b, c) (positive order) the edge v-b is on
         the boundary when no face has c = b, and then b is next (the disk's boundary runs
-        anticlockwise with the faces on its left)."""
-        self._grow(vs)
+        anticlockwise with the faces on its left). Kept once found (the mesh's, not the
+        map's)."""
         vs = np.asarray(vs, dtype=np.int64)
-        cnt = self.src.counts(vs)
-        owner = np.repeat(np.arange(len(vs)), cnt)
-        Fr = self.F_s[self.src.at(vs)]
-        j = np.argmax(Fr == vs[owner][:, None], axis=1)
-        r = np.arange(len(Fr))
-        b, c = Fr[r, (j + 1) % 3], Fr[r, (j + 2) % 3]
-        n = len(self.V_s)
-        nxt = ~np.isin(owner * n + b, owner * n + c)
-        prv = ~np.isin(owner * n + c, owner * n + b)
-        prev, next_ = np.full(len(vs), -1, dtype=np.int64), np.full(len(vs), -1, dtype=np.int64)
-        next_[owner[nxt]], prev[owner[prv]] = b[nxt], c[prv]
-        return prev, next_
+        new = np.unique(vs[self._ends[1, vs] == -2])
+        if len(new):
+            self._grow(new)
+            cnt = self.src.counts(new)
+            owner = np.repeat(np.arange(len(new)), cnt)
+            Fr = self.F_s[self.src.at(new)]
+            j = np.argmax(Fr == new[owner][:, None], axis=1)
+            r = np.arange(len(Fr))
+            b, c = Fr[r, (j + 1) % 3], Fr[r, (j + 2) % 3]
+            n = len(self.V_s)
+            nxt = ~np.isin(owner * n + b, owner * n + c)
+            prv = ~np.isin(owner * n + c, owner * n + b)
+            self._ends[:, new] = -1
+            self._ends[1, new[owner[nxt]]], self._ends[0, new[owner[prv]]] = b[nxt], c[prv]
+        return self._ends[0, vs], self._ends[1, vs]
 
     def on_boundary(self, vs):
         return self.ends(vs)[1] >= 0
@@ -564,76 +584,44 @@ class _Context:
             self._has_flat[miss] = True
         return self._Z[faces]
 
-    def locate(self, Q, near):
-        """:meth:`PointLocator.locate` for a few points near the target faces ``near``
-        (:meth:`locate_rows` with one owner)."""
-        return self.locate_rows(Q, np.zeros(len(Q), dtype=np.int64), np.zeros(len(near), dtype=np.int64),
-                                np.asarray(near, dtype=np.int64).ravel(), 1)
-
-    def locate_rows(self, Q, owner, near_owner, near, n, own=None):
-        """Face, barycentric coordinates and snap distance of points ``Q`` (p,2), each of one
-        of ``n`` owners (``owner`` (p,)) with target faces near it (``near`` of owner
-        ``near_owner``): tried first in those (the first that holds it, in increasing
-        order), then in the ``NEAR_RINGS`` rings of target faces around them, then by the
-        locator, with enough k-d candidates for the faces of a long hole fan (which its
-        grid leaves to slower searches). ``own`` (p,h): faces of the owner's near ones to
-        try first for each point (the same face but where a point lies on the edge of two
-        within ``INSIDE``)."""
-        m_t = len(self.F_t)
-        face = np.full(len(Q), -1, dtype=np.int64)
-        bary = np.zeros((len(Q), 3))
-        go, gf = _unique_pairs(np.asarray(near_owner), np.asarray(near), m_t)
-        groups, seen = [(go, gf)], (go, gf)
-        for _ in range(NEAR_RINGS):
-            so, sf = seen
-            vo, vv = _unique_pairs(np.repeat(so, 3), self.F_t[sf].ravel(), len(self.uv_t))
-            self.tgt.grow(vv, margin=1)
-            ao = np.repeat(vo, self.tgt.counts(vv))
-            ao, af = _unique_pairs(ao, self.tgt.at(vv), m_t)
-            new = ~np.isin(ao * m_t + af, so * m_t + sf, assume_unique=True)
-            groups.append((ao[new], af[new]))
-            seen = _unique_pairs(np.r_[so, ao], np.r_[sf, af], m_t)
-        rest = np.arange(len(Q))
-        if own is not None:
-            h = own.shape[1]
-            self._place(Q, rest, np.repeat(rest, h), own.ravel(), np.arange(own.size), face, bary)
-            rest = rest[face[rest] < 0]
-        for lo, lf in groups:
-            if not len(rest):
-                break
-            row, idx = _expand(owner[rest], lo, np.arange(len(lf)), n)
-            self._place(Q, rest, row, lf, idx, face, bary)
-            rest = rest[face[rest] < 0]
+    def locate_from(self, Q, start):
+        """Face, barycentric coordinates and snap distance of points ``Q`` (p,2) near the
+        target faces ``start`` (p,): found by walking from there across the edge each
+        point lies beyond (a few faces), else by the locator, with enough k-d candidates
+        for the faces of a long hole fan (which its grid leaves to slower searches)."""
+        face, bary = self._walk(Q, np.asarray(start, dtype=np.int64))
+        rest = np.flatnonzero(face < 0)
         dist = np.zeros(len(Q))
         if len(rest):
             face[rest], bary[rest], dist[rest] = self.locator.locate(Q[rest], k=NEAR_FACES)
         bary = np.clip(bary, 0.0, None)
         return face, bary / bary.sum(axis=1, keepdims=True), dist
 
-    def _place(self, Q, ids, row, faces, idx, face, bary):
-        """Place points ``Q[ids]`` in the first of their candidate faces that holds them:
-        pairs (``row`` into ``ids``, in increasing order; ``faces[idx]``)."""
-        if not len(row):
-            return
-        T = self.uv_t[self.F_t[faces]]
-        e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
-        det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.where(det != 0, 1.0 / det, 0.0)
-        # corner 0 and the inverse edge matrix, by coordinate
-        M = [T[:, 0, 0], T[:, 0, 1], e2[:, 1] * inv, -e2[:, 0] * inv, -e1[:, 1] * inv, e1[:, 0] * inv]
-        M = [x.take(idx) for x in M]
-        q = Q[ids]
-        dx, dy = q[:, 0].take(row) - M[0], q[:, 1].take(row) - M[1]
-        b1 = M[2] * dx + M[3] * dy
-        b2 = M[4] * dx + M[5] * dy
-        b0 = 1 - b1 - b2
-        inside = np.flatnonzero((b0 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE))
-        first = _first_per(row[inside], len(ids))
-        hit = np.flatnonzero(first >= 0)
-        k = inside[first[hit]]
-        face[ids[hit]] = faces[idx[k]]
-        bary[ids[hit]] = np.stack([b0[k], b1[k], b2[k]], axis=1)
+    def _walk(self, Q, f):
+        """Walk each point ``Q`` (p,2) from its target face ``f`` (p,) to the one holding it,
+        at most ``WALK_STEPS`` faces: (face (p,), -1 where the walk left the target or did
+        not arrive; barycentric coordinates (p,3))."""
+        face, bary = np.full(len(Q), -1, dtype=np.int64), np.zeros((len(Q), 3))
+        act, f = np.arange(len(Q)), f.copy()
+        for _ in range(WALK_STEPS):
+            T = self.uv_t[self.F_t[f]]
+            e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
+            det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv = np.where(det != 0, 1.0 / det, 0.0)
+            q = Q[act]
+            dx, dy = q[:, 0] - T[:, 0, 0], q[:, 1] - T[:, 0, 1]
+            b1 = e2[:, 1] * inv * dx + -e2[:, 0] * inv * dy
+            b2 = -e1[:, 1] * inv * dx + e1[:, 0] * inv * dy
+            B = np.stack([1 - b1 - b2, b1, b2], axis=1)
+            done = B.min(axis=1) >= -INSIDE
+            face[act[done]], bary[act[done]] = f[done], B[done]
+            act, f, B = act[~done], f[~done], B[~done]
+            if not len(act):
+                break
+            f = self.tgt.across(f, np.argmin(B, axis=1))
+            act, f = act[f >= 0], f[f >= 0]
+        return face, bary
 
     def visit(self, vs, capped):
         """:meth:`improve` for the vertices ``vs`` (no two sharing a face), but for those
@@ -700,7 +688,7 @@ class _Context:
         C1 = self.W[vs[o1]] + steps[i // k[o1]][:, None] * d[pair]
         # a hair short of each (exactly at a target vertex, the face it lands in, and with it
         # the judgement of the triangles around, would be a tie between the vertex's faces)
-        o2, tv = self._near.query(self.W[vs], 0.6 * reach, NEAR_TARGET_VERTICES)
+        o2, tv = self._near.query(self.W[vs], NEAR_REACH * reach, NEAR_TARGET_VERTICES)
         at = self.uv_t[tv]
         C2 = at + VERTEX_SHORT * (self.W[vs[o2]] - at)
         owner = np.r_[o1, o2]
@@ -736,7 +724,7 @@ class _Context:
             return moved
         Fr = self.F_s[self.src.at(vs)]
         cnt = self.src.counts(vs)
-        cf, cb, dist = self.locate_rows(C, owner, np.repeat(np.arange(n), 3 * cnt), self.face[Fr].ravel(), n)
+        cf, cb, dist = self.locate_from(C, self.face[vs[owner]])
         bnd = np.zeros(n, dtype=bool)
         bnd[self.ends(vs)[1] >= 0] = True
         keep = bnd[owner] | (dist == 0)
@@ -785,9 +773,7 @@ class _Context:
         unsure = np.flatnonzero(np.any(dots < 0, axis=1))
         if len(unsure):
             # the centroid of where the corners land (inside the convex disk polygon)
-            uo = o[row[unsure]]
-            tf, _, _ = self.locate_rows(Wc[unsure].mean(axis=1), uo, np.repeat(uo, 3), faces[unsure].ravel(), n,
-                                        own=faces[unsure])
+            tf, _, _ = self.locate_from(Wc[unsure].mean(axis=1), faces[unsure, 0])
             folded[unsure] = np.einsum("ij,ij->i", self.n_t[tf], n_s[unsure]) < 0
         a, b = affine_coefficients(self._flat(f), _laid_flat(P))
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -835,7 +821,7 @@ class _Context:
         if unsure.any():
             ci, ki = np.nonzero(unsure)
             # the centroid of where the corners land (inside the convex disk polygon)
-            tf, _, _ = self.locate(Wc[ci, ki].mean(axis=1), faces[ci, ki].ravel())
+            tf, _, _ = self.locate_from(Wc[ci, ki].mean(axis=1), faces[ci, ki, 0])
             folded[ci, ki] = np.einsum("ij,ij->i", self.n_t[tf], n_s[ci, ki]) < 0
         Wz = _laid_flat(P.reshape(-1, 3, 3))
         a, b = affine_coefficients(np.tile(Z, (c, 1)), Wz)
@@ -912,7 +898,7 @@ class _Context:
             return np.zeros(0, dtype=np.int64)
         Fr = self.F_s[faces]
         c, h = C.shape[:2]
-        cf, cb, cd = self.locate(C.reshape(-1, 2), self.face[Fr].ravel())
+        cf, cb, cd = self.locate_from(C.reshape(-1, 2), np.tile(self.face[vs], c))
         C = np.concatenate([self.W[vs][None], C])
         cf = np.vstack([self.face[vs][None], cf.reshape(c, h)])
         cb = np.concatenate([self.bary[vs][None], cb.reshape(c, h, 3)])
