@@ -502,6 +502,7 @@ class _Context:
         self._idle_at = np.full(n, -1, dtype=np.int64)  # the batch where it last stayed
         self._idle_capped = np.zeros(n, dtype=bool)
         self._clock = 0
+        self._affine_of = None  # the known target faces _known_affine was built for
         self._ends = np.full((2, n), -2, dtype=np.int64)  # ends' (prev, next), -2: not found yet
 
     def faces_of(self, vs):
@@ -599,29 +600,41 @@ class _Context:
 
     def _walk(self, Q, f):
         """Walk each point ``Q`` (p,2) from its target face ``f`` (p,) to the one holding it,
-        at most ``WALK_STEPS`` faces: (face (p,), -1 where the walk left the target or did
-        not arrive; barycentric coordinates (p,3))."""
+        at most ``WALK_STEPS`` faces among the known ones: (face (p,), -1 where the walk
+        left them or did not arrive; barycentric coordinates (p,3))."""
         face, bary = np.full(len(Q), -1, dtype=np.int64), np.zeros((len(Q), 3))
-        act, f = np.arange(len(Q)), f.copy()
+        M, pos = self._known_affine()
+        act = np.flatnonzero(pos[f] >= 0)
+        f = f[act]
         for _ in range(WALK_STEPS):
-            T = self.uv_t[self.F_t[f]]
+            if not len(act):
+                break
+            m = M[:, pos[f]]
+            dx, dy = Q[act, 0] - m[0], Q[act, 1] - m[1]
+            B = np.stack([np.zeros(len(act)), m[2] * dx + m[3] * dy, m[4] * dx + m[5] * dy], axis=1)
+            B[:, 0] = 1 - B[:, 1] - B[:, 2]
+            done = B.min(axis=1) >= -INSIDE
+            face[act[done]], bary[act[done]] = f[done], B[done]
+            act, f, B = act[~done], f[~done], B[~done]
+            f = self.tgt.across(f, np.argmin(B, axis=1))
+            act, f = act[f >= 0], f[f >= 0]
+        return face, bary
+
+    def _known_affine(self):
+        """(6,k) corner 0 and inverse edge matrix of the known target faces, and (m_t,)
+        each face's column (-1: not known), rebuilt when the target's rings grow."""
+        if self._affine_of is not self.tgt.ids:
+            T = self.uv_t[self.F_t[self.tgt.ids]]
             e1, e2 = T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]
             det = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
             with np.errstate(divide="ignore", invalid="ignore"):
                 inv = np.where(det != 0, 1.0 / det, 0.0)
-            q = Q[act]
-            dx, dy = q[:, 0] - T[:, 0, 0], q[:, 1] - T[:, 0, 1]
-            b1 = e2[:, 1] * inv * dx + -e2[:, 0] * inv * dy
-            b2 = -e1[:, 1] * inv * dx + e1[:, 0] * inv * dy
-            B = np.stack([1 - b1 - b2, b1, b2], axis=1)
-            done = B.min(axis=1) >= -INSIDE
-            face[act[done]], bary[act[done]] = f[done], B[done]
-            act, f, B = act[~done], f[~done], B[~done]
-            if not len(act):
-                break
-            f = self.tgt.across(f, np.argmin(B, axis=1))
-            act, f = act[f >= 0], f[f >= 0]
-        return face, bary
+            self._affine = np.stack([T[:, 0, 0], T[:, 0, 1], e2[:, 1] * inv, -e2[:, 0] * inv,
+                                     -e1[:, 1] * inv, e1[:, 0] * inv])
+            self._affine_pos = np.full(len(self.F_t), -1, dtype=np.int64)
+            self._affine_pos[self.tgt.ids] = np.arange(len(self.tgt.ids))
+            self._affine_of = self.tgt.ids
+        return self._affine, self._affine_pos
 
     def visit(self, vs, capped):
         """:meth:`improve` for the vertices ``vs`` (no two sharing a face), but for those
