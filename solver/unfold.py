@@ -202,7 +202,11 @@ def relax_folds(V_s, F_s, V_t, F_t, uv_t, disk_map, face, bary, dist, fixed, loc
     run of boundary vertices slid along the circle together). The correspondence stays one
     to one (every triangle positive in the disk, the boundary once around the circle in
     order) and on the surface; fixed vertices (landmarks, the corners of a face holding a
-    landmark) never move.
+    landmark) never move. A round visits its vertices in batches of vertices sharing no
+    face, each after its neighbours of smaller id (:func:`_batches`), every batch
+    vectorised: the moves are those of visiting them one at a time in increasing order.
+    Only the rings around the folds are read (:class:`_Rings`), so the cost beyond one
+    pass over the mesh follows the number of folds, not the mesh's size.
 
     Parameters
     ----------
