@@ -50,10 +50,9 @@ class PointLocator:
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / det
         inv[~np.isfinite(inv)] = 0.0
-        # Per face, as columns (1-D takes are faster than row gathers): corner 0 and the
-        # inverse edge matrix.
-        self._aff = [np.ascontiguousarray(c) for c in
-                     (A[:, 0], A[:, 1], E2[:, 1] * inv, -E2[:, 0] * inv, -E1[:, 1] * inv, E1[:, 0] * inv)]
+        # Per face, as rows of a (6,m) array (gathered a row at a time, faster than a
+        # gather of (m,6) rows): corner 0 and the inverse edge matrix.
+        self._aff = np.stack([A[:, 0], A[:, 1], E2[:, 1] * inv, -E2[:, 0] * inv, -E1[:, 1] * inv, E1[:, 0] * inv])
         self._tree = None
         self._edges = None
         self._snapper = None
@@ -85,7 +84,7 @@ class PointLocator:
     def _bary(self, x, y, faces):
         """Barycentric coordinates ``(b0, b1, b2)`` of the points ``x, y`` in ``faces`` (any
         shape broadcasting with the points'), unclamped."""
-        ax, ay, m0, m1, m2, m3 = (c.take(faces) for c in self._aff)
+        ax, ay, m0, m1, m2, m3 = self._aff.take(faces, axis=1)
         dx = x - ax
         dy = y - ay
         b1 = m0 * dx + m1 * dy
@@ -145,13 +144,13 @@ class PointLocator:
         """Place the points ``pid`` in the first face of their grid cell that holds them."""
         c = cnt[pid]
         pair_pt = np.repeat(pid, c)
-        off = np.arange(len(pair_pt)) - np.repeat(np.cumsum(c) - c, c)
-        pair_face = self._cell_faces[np.repeat(self._cstart[pcell[pid]], c) + off]
+        pair_face = self._cell_faces[np.repeat(self._cstart[pcell[pid]] - np.cumsum(c) + c, c)
+                                     + np.arange(len(pair_pt))]
         b0, b1, b2 = self._bary(P[:, 0].take(pair_pt), P[:, 1].take(pair_pt), pair_face)
         hit = np.flatnonzero((b0 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE))
         if len(hit):
             pts = pair_pt[hit]
-            first = hit[np.r_[True, pts[1:] != pts[:-1]]]
+            first = hit[np.concatenate(([True], pts[1:] != pts[:-1]))]
             face[pair_pt[first]] = pair_face[first]
             bary[pair_pt[first]] = np.stack([b0[first], b1[first], b2[first]], axis=1)
 
