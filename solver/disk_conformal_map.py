@@ -35,10 +35,9 @@ The starting interior is flip-free by construction when every cotangent weight i
 positive (Tutte / Floater: a convex combination map onto a convex polygon is an
 embedding). If the cotangent-harmonic interior flips a triangle (negative weights on a
 non-Delaunay mesh), it is recomputed with the weights clamped positive, which is again an
-embedding: first on a small patch of rings around the folds with the rest held, else
-with positive weights near the folds on the whole interior, by conjugate gradients on the
-factor already made (then twice the quasi-Newton steps below polish the repair; no
-guarantee, so the repaired map must come out flip-free), else with every weight clamped. The final map is checked;
+embedding: first on a patch of rings around the folds with the rest held (then twice the
+quasi-Newton steps below polish the seam; no guarantee, so the patch must come out
+flip-free), else on the whole interior. The final map is checked;
 :class:`~solver.errors.SolveError` is raised if a triangle is still flipped or degenerate.
 """
 
@@ -67,17 +66,16 @@ _MAX_BOUNDARY_ITERATIONS = 30
 _BELTRAMI_STEPS = 5
 #: Weight of the quartic term: the interior minimises sum |mu|^2 + _KAPPA |mu|^4.
 _KAPPA = 3.0
-#: Rings of vertices around folded triangles re-solved with positive weights, the rest
-#: held: the first tried before the local repair (:func:`_repair_locally`), the others after.
+#: Rings of vertices around folded triangles re-solved with positive weights, tried in
+#: turn before the whole interior is.
 _REPAIR_RINGS = (4, 8, 16, 32)
 #: Relative residual of the whole-interior re-solve with clamped weights by conjugate
 #: gradients (the direct solve's to round-off), and its steps at most before it is factored.
 _WHOLE_RTOL = 1e-10
 _WHOLE_CG_STEPS = 200
 #: Rings of vertices around the folds whose edges get positive weights, tried in turn when
-#: the first patch leaves folds, the whole interior re-solved (:func:`_repair_locally`;
-#: from 4 rings: 2 leave max |mu| 4% higher on the 74K-face ICT face after the polish).
-_LOCAL_RINGS = (4, 8, 16, 32)
+#: the patches leave folds, the whole interior re-solved (:func:`_repair_locally`).
+_LOCAL_RINGS = (2, 4, 8, 16, 32)
 #: Relative residual of those re-solves, and their conjugate-gradient steps at most.
 _LOCAL_RTOL = 1e-6
 _LOCAL_CG_STEPS = 200
@@ -261,64 +259,53 @@ def _blocks(K, inner, loop):
 
 
 def _unfold(w, F, cot, inner, loop, is_b, lu, blocks):
-    """The harmonic map ``w`` (n,) complex with its folds repaired; and whether a patch or
-    the local repair did it (the map is then further from conformal there).
+    """The harmonic map ``w`` (n,) complex with its folds repaired; and whether locally.
 
     Negative cotangent weights (non-Delaunay edges) can fold a harmonic map; positive
     weights cannot (Tutte / Floater, the boundary being a strictly convex polygon). The
     clamped cotangent weights stay close to conformal; uniform weights are the
     best-conditioned embedding when those round a needle triangle to zero area.
     The folds are few and local (ICT's face: 56 of 18.6K triangles, 298 of 298K), so
-    the positive weights are first solved on a small patch around them (4 rings), the rest
-    of the map held. Where that patch folds at its seam (ICT's face subdivided to 74K
-    faces and more), the weights near the folds are made positive and the whole interior
-    is solved again by conjugate gradients on the factor ``lu`` already made
-    (:func:`_repair_locally`): no seam, and no factorisation of ever larger patches
-    (298K faces: four patch factorisations, the last of 23K unknowns, before one stops
-    folding). Only then larger patches, and last every weight (:func:`_whole_interior`).
-    ``lu`` is the factor of the interior block of the cotangent stiffness ``blocks``
-    (``K_ii, K_ib, K_bi, K_bb`` of :func:`_stiffness_blocks`), which preconditions both
-    re-solves.
+    the positive weights are first solved on a patch around them, the rest of the map
+    held: a small system instead of a second factorisation of the whole one. A patch
+    that leaves folds grows around them too. Where every patch keeps folding at its seam
+    (the 1.2M-face ICT face: 24, 96, 104, 16 folds left at 4, 8, 16, 32 rings), the
+    weights near the folds are made positive and the whole interior is solved again
+    (:func:`_repair_locally`); then every weight (:func:`_whole_interior`). ``lu`` is the
+    factor of the interior block of the cotangent stiffness ``blocks`` (``K_ii, K_ib,
+    K_bi, K_bb`` of :func:`_stiffness_blocks`), which preconditions both re-solves.
     """
     n = len(w)
+    patched = False
     for fallback in ("clamped cotangent", "uniform"):
         folded = signed_areas(w, F) <= 0
         if not folded.any():
-            return w, False
+            break
         c = cot if fallback == "clamped cotangent" else np.ones_like(cot)
         Lp = _stiffness(F, c, n, clamp=True)
-        seed = np.zeros(n, dtype=bool)
-        repaired = _grown_patch(w, F, Lp, is_b, seed, folded, _REPAIR_RINGS[:1])
-        if repaired is None and fallback == "clamped cotangent":
-            repaired = _repair_locally(w, F, folded, inner, loop, lu, blocks)
-        if repaired is None:
-            repaired = _grown_patch(w, F, Lp, is_b, seed, folded, _REPAIR_RINGS[1:])
-        if repaired is not None:
-            return repaired, True
-        w[inner] = _whole_interior(Lp, w, inner, loop, lu, fallback == "clamped cotangent")
+        seed, start = np.zeros(n, dtype=bool), folded
+        for rings in _REPAIR_RINGS:
+            seed[F[folded].ravel()] = True
+            patch = patch_solve(w, F, Lp, is_b, seed, rings)
+            if patch is None:
+                break
+            folded = signed_areas(patch, F) <= 0
+            if not folded.any():
+                w, patched = patch, True
+                break
+        if folded.any() and fallback == "clamped cotangent":
+            local = _repair_locally(w, F, start, inner, loop, lu, blocks)
+            if local is not None:
+                w, patched = local, True
+                break
+        if folded.any():
+            w[inner] = _whole_interior(Lp, w, inner, loop, lu, fallback == "clamped cotangent")
     if not np.all(signed_areas(w, F) > 0):
         raise SolveError(
             f"harmonic start map folds {int(np.sum(signed_areas(w, F) <= 0))} of "
             f"{len(F)} triangles even with uniform positive weights (degenerate triangles?)"
         )
-    return w, False
-
-
-def _grown_patch(w, F, Lp, is_b, seed, folded, ring_counts):
-    """``w`` with a patch around the ``folded`` (m,) bool triangles solved by the positive
-    weights ``Lp`` (:func:`patch_solve`), the first of ``ring_counts`` rings that leaves no
-    fold, or None. ``seed`` (n,) bool collects the corners of every fold met, those left
-    at a patch's seam included, and is grown in place."""
-    for rings in ring_counts:
-        seed[F[folded].ravel()] = True
-        patch = patch_solve(w, F, Lp, is_b, seed, rings)
-        if patch is None:
-            return None
-        folded = signed_areas(patch, F) <= 0
-        if not folded.any():
-            return patch
-    seed[F[folded].ravel()] = True
-    return None
+    return w, patched
 
 
 def _repair_locally(w, F, folded, inner, loop, lu, blocks):
