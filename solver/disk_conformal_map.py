@@ -294,7 +294,7 @@ def _unfold(w, F, cot, inner, loop, is_b, lu, blocks):
                 w, patched = patch, True
                 break
         if folded.any() and fallback == "clamped cotangent":
-            local = _repair_locally(w, F, start, inner, loop, lu, blocks)
+            local = _repair_locally(w, F, start, inner, loop, lu, blocks, edges=Lp)
             if local is not None:
                 w, patched = local, True
                 break
@@ -308,14 +308,15 @@ def _unfold(w, F, cot, inner, loop, is_b, lu, blocks):
     return w, patched
 
 
-def _repair_locally(w, F, folded, inner, loop, lu, blocks):
+def _repair_locally(w, F, folded, inner, loop, lu, blocks, edges=None):
     """The harmonic map with positive weights on the edges near the ``folded`` (m,) bool
     triangles, or None if no ring count of :data:`_LOCAL_RINGS` gives a fold-free map.
 
     The stiffness then differs from the cotangent one in a few entries, so conjugate
     gradients preconditioned by its factor ``lu``, started from ``w``, take a few steps
     (1.2M-face ICT face: 5, where a patch solved with the rest held kept folding at its
-    seam). The clamp is :func:`_stiffness`'s, ``clamp=True``.
+    seam). The clamp is :func:`_stiffness`'s, ``clamp=True``. ``edges`` (n,n) CSR: the
+    mesh's edge pattern for the rings (:func:`grown`; default: made from ``F``).
     """
     K_ii, K_ib, K_bi, K_bb = blocks
     ni, nb = K_ii.shape[0], K_bb.shape[0]
@@ -326,10 +327,9 @@ def _repair_locally(w, F, folded, inner, loop, lu, blocks):
     x0, wb = _columns(w[inner]), w[loop]
     seed = np.zeros(len(w), dtype=bool)
     seed[F[folded].ravel()] = True
+    edges = _edge_graph(F, len(w)) if edges is None else edges
     for rings in _LOCAL_RINGS:
-        near = seed.copy()
-        for _ in range(rings):
-            near[F[near[F].any(axis=1)].ravel()] = True
+        near = grown(seed, edges, rings)
         if near.sum() > 0.2 * len(w):
             return None
         near = near[by_rank]
@@ -402,18 +402,43 @@ def _block_pcg(A, b, x, prec, rtol, maxiter):
     return x, bool(np.all(np.linalg.norm(r, axis=0) <= rtol * nb))
 
 
+def grown(near, A, rings):
+    """``near`` (n,) bool grown by ``rings`` rings: every vertex joined to a ``near`` one by
+    an off-diagonal entry of ``A`` (n,n) CSR, symmetric in pattern (a stiffness matrix
+    whose edge weights are all non-zero: the mesh's edges, so that a ring adds the other
+    corners of every triangle at the vertices). Each ring reads only the rows of the last
+    ring's vertices, not the whole mesh."""
+    near = near.copy()
+    front = np.flatnonzero(near)
+    for _ in range(rings):
+        lo, hi = A.indptr[front], A.indptr[front + 1]
+        cnt = hi - lo
+        nb = A.indices[np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))]
+        front = np.unique(nb[~near[nb]])
+        if not len(front):
+            break
+        near[front] = True
+    return near
+
+
+def _edge_graph(F, n):
+    """(n,n) CSR with a non-zero at both ends of every edge of ``F``, for :func:`grown`."""
+    i = F[:, [0, 1, 2]].ravel()
+    j = F[:, [1, 2, 0]].ravel()
+    return sp.csr_matrix((np.ones(2 * len(i)), (np.r_[i, j], np.r_[j, i])), shape=(n, n))
+
+
 def patch_solve(w, F, Lp, is_b, seed, rings, what="patch system"):
     """``w`` (n,) complex with the vertices within ``rings`` rings of the ``seed`` vertices,
     but those ``is_b`` (n,) bool, replaced by the harmonic map of the positive weights
     ``Lp`` (n,n) with the rest held; None when the patch would be empty or more than a
-    fifth of the mesh. ``what`` names the patch's system in a failure's message."""
-    near = seed.copy()
-    for _ in range(rings):
-        near[F[near[F].any(axis=1)].ravel()] = True
-    R = np.flatnonzero(near & ~is_b)
+    fifth of the mesh. ``what`` names the patch's system in a failure's message. The rings
+    are those of the mesh's edges, read from ``Lp``'s pattern (:func:`grown`): a positive
+    weight on every edge."""
+    Lp = Lp.tocsr()
+    R = np.flatnonzero(grown(seed, Lp, rings) & ~is_b)
     if len(R) > 0.2 * len(w) or not len(R):
         return None
-    Lp = Lp.tocsr()
     rest = np.ones(len(w), dtype=bool)
     rest[R] = False
     rows = Lp[R]
