@@ -243,6 +243,25 @@ def test_patch_solve_is_harmonic_inside_and_holds_the_rest():
     assert patch_solve(w, F, Lp, is_b, np.ones(n, dtype=bool), rings=1) is None  # too big
 
 
+def test_rings_grown_along_the_edges_are_the_triangles_at_the_vertices():
+    """grown: each ring adds the other corners of every triangle at the vertices so far
+    (the definition, written out face by face), read from a stiffness pattern or from the
+    edges; a ring count past the mesh stops at the whole mesh."""
+    from solver.disk_conformal_map import _cotangents, _edge_graph, _flat_triangles, _stiffness, grown
+
+    V, F = disk_mesh(8, jitter=0.2, seed=3)
+    n = len(V)
+    Lp = _stiffness(F, _cotangents(_flat_triangles(V, F)[0]), n, clamp=True).tocsr()
+    seed = np.zeros(n, dtype=bool)
+    seed[[0, n // 2]] = True
+    near = seed.copy()
+    for rings in range(1, 7):
+        near[F[near[F].any(axis=1)].ravel()] = True
+        assert np.array_equal(grown(seed, Lp, rings), near)
+        assert np.array_equal(grown(seed, _edge_graph(F, n), rings), near)
+    assert 2 < near.sum() < n and grown(seed, Lp, 0).sum() == 2 and grown(seed, Lp, 100).all()
+
+
 def test_local_repair_unfolds_and_stays_harmonic_away_from_the_folds():
     """The repair where patches keep folding (the 1.2M-face ICT face), tried on ICT's face:
     the map is fold-free, keeps the boundary, and still solves the cotangent system at all
