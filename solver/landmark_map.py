@@ -56,6 +56,13 @@ STAGE_ROUNDS = 2
 #: over their distance).
 STAGE_STRAIN = 0.5
 
+#: The last stage also stops once the extremal step's optimum `k` has settled (as in the
+#: stopping test) and ``PATIENCE`` rounds since the best one have not beaten it: the best
+#: round is what it returns, and the median |mu| that the stopping test also waits for
+#: creeps on at a rate of about 0.6 per round (the 50 ibug points ICT and SFM share: the
+#: best of the last stage's 19 rounds was its seventh).
+PATIENCE = 3
+
 #: Tangent-line rounds per Beltrami solve at most: more only while the map folds.
 SLIDE_ROUNDS = 3
 
@@ -552,9 +559,10 @@ def _stage(S, w, k, targets, stage, rounds, last, tol, history):
                                energy=rec["energy"])
         if last:
             if best is None or score < best[0]:
-                best = (score, w.copy(), k)
+                best, best_it = (score, w.copy(), k), it
             recent.append((rec["mu_median"], k) if S.method == "teichmuller" else (rec["energy"],))
-            if _converged(recent, tol):
+            if _converged(recent, tol) or (S.method == "teichmuller" and it - best_it >= PATIENCE
+                                           and _converged([r[1:] for r in recent], tol)):
                 return best[1], best[2], its, True
     if last and best is not None:
         w, k = best[1], best[2]
