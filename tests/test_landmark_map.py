@@ -165,6 +165,21 @@ def test_converged_says_whether_the_stopping_test_was_met():
     assert not cut.converged and cut.iterations >= 2
 
 
+def test_the_last_stage_returns_its_best_round_and_stops_soon_after_it():
+    # The round returned is the last stage's best (least max |mu|), and the stage ends at
+    # most PATIENCE rounds after it (the settled k is checked by the stopping test itself).
+    from solver.landmark_map import PATIENCE
+
+    uv, F = planar_disk(1200, seed=3)
+    b = _nearest(uv, P7[:5])
+    r = landmark_map(uv, F, b, _pts(Q7[:5]))
+    last = [h for h in r.history if h["stage"] == r.history[-1]["stage"]]
+    best = int(np.argmin([h["mu_max"] for h in last]))
+    assert r.converged and len(last) - 1 - best <= PATIENCE
+    assert np.abs(r.mu).max() == pytest.approx(last[best]["mu_max"], rel=1e-6)
+    assert r.k == last[best]["k"]
+
+
 def test_weighted_map_lets_heavy_faces_take_the_distortion():
     # Faces of weight 8 may take 8 times the distortion: the rest ends up with a smaller
     # max |mu| than the plain extremal map's, and the heavy faces with a larger one.
