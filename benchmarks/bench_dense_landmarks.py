@@ -88,7 +88,8 @@ def run(name, repeat, method="teichmuller"):
     print(f"{name:7s} {method} {len(Ls):4d} landmarks, {len(s.F)} faces: {np.median(wall):6.2f} s (cpu {np.median(cpu):6.2f} s; "
           f"bar {BARS[name]:.0f} s)  landmark map {stage:.2f} s = rows {lm['rows']:.2f} + convex "
           f"{lm['convex']:.2f} + beltrami {lm['beltrami']:.2f};  {sm['iterations']} rounds, converged {sm['converged']}, "
-          f"disk landmark error {sm['landmark_error_disk']:.1e}, flipped {sm['flipped_faces']}, max |mu| {sm['mu_max']:.3f}"
+          f"disk landmark error {sm['landmark_error_disk']:.1e}, flipped {sm['flipped_faces']}, surface folds "
+          f"{sm['surface_folds']}, max |mu| {sm['mu_max']:.3f}, median {np.nanmedian(np.abs(reg.mu)):.4f}"
           f"{'' if ok else '  FAILED'}", flush=True)
     return ok
 
