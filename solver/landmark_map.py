@@ -42,13 +42,6 @@ CG_RTOL = 1e-6
 STAGE_SMOOTHING = 1e-2
 FINAL_SMOOTHING = 1e-3
 
-#: Newton's stopping test of the extremal dual (its decrement relative to its value) in
-#: the stages before the last, whose maps only carry the landmarks on (a step stopped at
-#: 1e-10 was feasible to 4e-8 relative on an 8K-face test disk, not 1e-9); the last stage
-#: keeps the dual's own (the 50 ibug points ICT and SFM share: Newton steps 147 -> 132).
-STAGE_DUAL_TOL = 1e-8
-FINAL_DUAL_TOL = 1e-20
-
 #: Rounds of every stage before the last.
 STAGE_ROUNDS = 2
 
@@ -365,7 +358,6 @@ class LandmarkMapSolver:
         self._cap = None  # ALLOWANCE_CAP per triangle, FAN_CAP in hole fans
         self._allowance = self.weights  # the weights, lowered where they ask for |mu| > ALLOWANCE_CAP
         self.smoothing = FINAL_SMOOTHING  # of the extremal dual (staging sets it per stage)
-        self.dual_tol = FINAL_DUAL_TOL  # the dual's Newton stopping test (the same)
         self._damping, self._kept = 1.0, 0  # the damping the next round starts from (round)
 
     def moebius_start(self):
@@ -401,7 +393,6 @@ class LandmarkMapSolver:
         if self.method == "teichmuller" and self.convex == "dual":
             if self._rows is None:
                 self._rows = DualRows(self.A, self._allowance, exact=False)
-            self._rows.tol = self.dual_tol
             with single_blas_thread():
                 nu, self._lam = self._rows.solve(np.real(self.A @ mu), self._lam, self.smoothing)
             if self.weights is not None:
@@ -640,7 +631,6 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         n_est = stage + int(np.ceil((1.0 - s_done) / step - 1e-9))
         rounds = max_iterations if last else STAGE_ROUNDS
         S.smoothing = FINAL_SMOOTHING if last else STAGE_SMOOTHING
-        S.dual_tol = FINAL_DUAL_TOL if last else STAGE_DUAL_TOL
         w, k, n, converged = yield from _stage(S, w, k, targets, (stage, n_est), rounds, last, tol, history)
         its += n
         step = min(1.0 / n_stages, 2 * step)
