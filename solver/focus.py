@@ -86,8 +86,7 @@ def isoperimetric_ratio(surface):
     V, F = surface.V, surface.F
     loop = boundary_loop(F)
     L = float(np.linalg.norm(V[loop] - V[np.roll(loop, -1)], axis=1).sum())
-    T = V[F]
-    A = 0.5 * float(np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1).sum())
+    A = 0.5 * float(np.linalg.norm(face_normals(V, F), axis=1).sum())
     return L * L / (4 * np.pi * A) if A > 0 else 1.0
 
 
@@ -290,10 +289,11 @@ def rim_faces(F):
 
 def vertex_normals(V, F):
     """(n,3) unit area-weighted vertex normals (0 for a vertex in no face)."""
-    nrm = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    N = np.zeros_like(V)
-    for i in range(3):
-        np.add.at(N, F[:, i], nrm)
+    nrm = face_normals(V, F)
+    corners = F.T.ravel()  # every face's first corner, then every second, then every third:
+    # the order np.add.at(N, F[:, i], nrm) for i = 0, 1, 2 adds them in, so the same sums
+    N = np.column_stack([np.bincount(corners, weights=np.tile(nrm[:, d], 3), minlength=len(V))
+                         for d in range(3)])
     return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
 
 

@@ -130,7 +130,20 @@ def mesh_pieces(F, n):
         Piece of every vertex; -1 for a vertex in no face.
     count : int
     """
-    F = np.asarray(F, dtype=np.int64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    key = (F.shape, int(n), hashlib.sha256(F).digest())
+    if key not in _PIECES:  # (prepare, then the carry, ask for the same two meshes' pieces)
+        _PIECES[key] = _mesh_pieces(F, n)
+        while len(_PIECES) > 4:
+            _PIECES.popitem(last=False)
+    face_piece, vertex_piece, count = _PIECES[key]
+    return face_piece.copy(), vertex_piece.copy(), count
+
+
+_PIECES = OrderedDict()
+
+
+def _mesh_pieces(F, n):
     m = len(F)
     rows = np.repeat(np.arange(m), 3)
     A = sp.csr_matrix((np.ones(3 * m, dtype=np.int8), (rows, F.ravel() + m)), shape=(m + n, m + n))

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import carry
+from .boundary_loop import boundary_loop
 from .carry import harmonic_carry, piece_carry, template_pieces, weighted_similarity
 from .closest_points import ClosestPoints
 from .pieces import mesh_pieces
@@ -132,9 +133,8 @@ def _folded_ears(src, folded):
     n = int(F.max()) + 1
     if not folded.any():
         return np.zeros(len(F), dtype=bool), np.zeros(0, dtype=np.int64)
-    tail, head = F.ravel(), F[:, [1, 2, 0]].ravel()
     on_circle = np.zeros(n, dtype=bool)
-    on_circle[tail[~np.isin(tail * n + head, head * n + tail)]] = True
+    on_circle[boundary_loop(F)] = True  # (the disk's one loop, known since solver.pieces made it)
     marked = np.zeros(n, dtype=bool)
     for lm in src.landmarks.values():
         marked[F[int(lm.face)] if hasattr(lm, "face") else int(lm)] = True

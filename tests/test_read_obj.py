@@ -38,6 +38,16 @@ def test_tabs_are_white_space(tmp_path):
     assert m.V.shape == (3, 3) and np.array_equal(m.F, [[0, 1, 2]])
 
 
+def test_windows_and_old_mac_line_endings_and_form_feeds_read_the_same(tmp_path):
+    ref = read_mesh(obj(tmp_path, SQUARE, "ref.obj"))
+    for i, text in enumerate((SQUARE.replace("\n", "\r\n"), SQUARE.replace("\n", "\r"),
+                              SQUARE.replace(" ", "\f").replace("\n", "\v\r\n"))):
+        p = tmp_path / f"m{i}.obj"
+        p.write_bytes(text.encode())
+        m = read_mesh(p)
+        assert np.array_equal(m.V, ref.V) and np.array_equal(m.F, ref.F)
+
+
 def test_comments_continuations_and_leading_space(tmp_path):
     text = ("# a square\n  v 0 0 0 # first\nv 1 0 \\\n 0\nv 1 1 0\nv 0 1 0\n"
             "f 1 2 \\\n3 # the first half\n   f 1 3 4\n")
