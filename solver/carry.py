@@ -159,18 +159,27 @@ def piece_neighbours(V, pieces, V_reg):
 
     tree = cKDTree(V_reg, balanced_tree=False, compact_nodes=False)
     k = min(16, len(V_reg))
+    sizes = np.array([len(ids) for ids in pieces])
+    every = np.concatenate(pieces) if len(pieces) else np.zeros(0, dtype=np.int64)
+    gaps = np.minimum.reduceat(tree.query(V[every])[0], np.cumsum(sizes) - sizes) if len(every) else []
     out = []
-    for ids in pieces:
+    for ids, gap in zip(pieces, gaps):
         P = V[ids]
         c = P.mean(axis=0)
         radius = float(np.linalg.norm(P - c, axis=1).max())
-        gap = float(tree.query(P)[0].min())
-        sigma = max(gap + radius, 1e-12)
-        d = np.maximum(np.linalg.norm(V_reg - c, axis=1) - radius, 0.0)
-        near = np.flatnonzero(d <= NEAR * sigma)
+        sigma = max(float(gap) + radius, 1e-12)
+        # the registered vertices within NEAR sigma of the piece: those the ball around its
+        # centre holds (a little larger, for rounding), then the distances of those only
+        ball = np.sort(np.asarray(tree.query_ball_point(c, (NEAR * sigma + radius) * (1 + 1e-9) + 1e-300),
+                                  dtype=np.int64))
+        d = np.maximum(np.linalg.norm(V_reg[ball] - c, axis=1) - radius, 0.0)
+        near = ball[d <= NEAR * sigma]
         if len(near) < 4:
             near = np.asarray(tree.query(c, k=k)[1]).ravel()
-        out.append((near, np.exp(-(d[near] / sigma) ** 2) + 1e-12))
+            d = np.maximum(np.linalg.norm(V_reg[near] - c, axis=1) - radius, 0.0)
+        else:
+            d = d[d <= NEAR * sigma]
+        out.append((near, np.exp(-(d / sigma) ** 2) + 1e-12))
     return out
 
 
