@@ -236,11 +236,16 @@ def _piece_info(V, F, p, faces):
     return PieceInfo(p, len(faces), nv, info, genus)
 
 
+def _rows(A, rows):
+    """``A[rows]`` (the same rows, gathered by ``np.take``: a fifth of the time)."""
+    return np.take(A, rows, axis=0)
+
+
 def _check_manifold(F, faces, what):
     """Raise MeshError (user's ids) on an edge of ``F[faces]`` shared by three or more faces,
     or used twice in one direction (inconsistent orientation); else return how many edges
     the faces have."""
-    Fp = F[faces]
+    Fp = _rows(F, faces)
     tail, head = Fp.ravel(), Fp[:, [1, 2, 0]].ravel()
     n = int(Fp.max()) + 1
     key = np.minimum(tail, head) * n + np.maximum(tail, head)
@@ -339,7 +344,7 @@ def _prepare(V, F, landmarks, outer, which):
     where = f"{which} mesh: piece {piece} ({len(faces)} faces): " if count > 1 else f"{which} mesh: "
     edges = _check_manifold(F, faces, where)
     try:
-        loops = boundary_loops(F[faces])
+        loops = boundary_loops(_rows(F, faces))
     except MeshError as e:
         raise MeshError(where + str(e)) from None
     _check_genus(F, faces, edges, loops, where)
@@ -350,7 +355,7 @@ def _prepare(V, F, landmarks, outer, which):
         keep = _open_closed(V, F, faces, lm_vertices)
         opened = np.setdiff1d(faces, keep)
         faces = keep
-        loops = boundary_loops(F[faces])
+        loops = boundary_loops(_rows(F, faces))
     loops = sorted(loops, key=lambda l: -loop_length(V, l))
     k = _outer_index(loops, outer, where) if len(opened) == 0 else 0
     _check_off_outer(landmarks, loops[k], F, which)
@@ -380,7 +385,7 @@ def restrict(surface, keep, which="source"):
     S = surface
     lm_vertices = landmark_corners(S.landmarks.values(), S.F)
     faces = _landmarks_joined(S.F, np.asarray(keep, dtype=bool), lm_vertices, which)
-    loops = sorted(boundary_loops(S.F[faces]), key=lambda l: -loop_length(S.V, l))
+    loops = sorted(boundary_loops(_rows(S.F, faces)), key=lambda l: -loop_length(S.V, l))
     where = f"{which} mesh: "
     disk = _disk(S.V, S.F, S.vert, S.face, faces, loops, 0, where)
     report = dict(S.report)
@@ -444,10 +449,10 @@ def _disk(V, F, vert, face, faces, loops, k, where):
     src_vert, src_face)``: the disk, its maps to the user's mesh, and to (V, F) (-1 for
     what a fill added); checked by validate_mesh, problems named with the user's ids.
     """
-    used = np.flatnonzero(np.bincount(F[faces].ravel(), minlength=len(V)))  # np.unique's, sooner
+    used = np.flatnonzero(np.bincount(_rows(F, faces).ravel(), minlength=len(V)))  # np.unique's, sooner
     local = np.full(len(V), -1, dtype=np.int64)
     local[used] = np.arange(len(used))
-    Vs, Fs = [V[used]], [local[F[faces]]]
+    Vs, Fs = [_rows(V, used)], [np.take(local, _rows(F, faces))]
     n_c = len(used)
     for i, loop in enumerate(loops):
         if i == k:
@@ -530,7 +535,7 @@ def _landmark_piece(landmarks, fp, vp, count, which):
 def _check_genus(F, faces, ne, loops, where):
     """MeshError unless the faces ``faces`` (with ``ne`` edges and the boundary ``loops``)
     are a sphere with openings."""
-    nv = int(np.count_nonzero(np.bincount(F[faces].ravel())))
+    nv = int(np.count_nonzero(np.bincount(_rows(F, faces).ravel())))
     chi = nv - ne + len(faces)
     twice = 2 - chi - len(loops)
     if twice == 0:

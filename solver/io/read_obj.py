@@ -67,7 +67,7 @@ def read_obj(data):
     V = _vertices(text, arr, lines["v"], line_no)
     uv = _texcoords(text, arr, lines["vt"], line_no)
     corners, counts, corner_vt = _faces(text, arr, lines, tok, line_no, len(V), 0 if uv is None else len(uv))
-    corner_uv = None if corner_vt is None or uv is None else uv[corner_vt]
+    corner_uv = None if corner_vt is None or uv is None else np.take(uv, corner_vt, axis=0)
     return V, corners, counts, corner_uv
 
 
@@ -164,7 +164,7 @@ def _vertices(text, arr, lines, line_no):
     if flat.size != count.sum():
         _first_bad(text, lines, line_no, "v")
     first = np.cumsum(count) - count
-    return flat[first[:, None] + np.arange(3)] if len(rows) else np.zeros((0, 3))
+    return np.take(flat, first[:, None] + np.arange(3)) if len(rows) else np.zeros((0, 3))
 
 
 def _texcoords(text, arr, lines, line_no):
