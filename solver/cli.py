@@ -248,6 +248,8 @@ def _load_mesh(path, disk=True):
         V, F = (validate_mesh if disk else coerce_mesh)(mesh.V, mesh.F)
     except MeshError as e:
         raise MeshError(f"{path}: {e}") from None
+    if V.shape == mesh.V.shape:  # the same numbers: held once (and sent once by a worker)
+        mesh = mesh._replace(V=V, F=F)
     return mesh, V, F
 
 
