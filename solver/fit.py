@@ -148,7 +148,7 @@ from .boundary_loop import boundary_loop
 from .closest_points import ClosestLoopPoints, ClosestPoints
 from .landmark_map import LandmarkConstraints
 from .landmarks import landmark_positions
-from .linear_beltrami_solver import LinearBeltramiSolver
+from .multilevel import SmoothingSolver
 from .locate_points import PointLocator
 from .run_generator import run_generator
 from .similarity import similarity
@@ -221,17 +221,20 @@ DESCENT_RINGS = 2
 #: A share whose map folds more faces than the start within this many rings of the faces
 #: folded at the start or at a larger share is refused before the full count.
 WATCH_RINGS = 2
-#: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation
-#: (74K faces: 25 steps, 3 factorisations and 133 steps in all, 7.0 s; 60 steps, 1 and 377,
-#: 8.3 s), and tangent-line rounds of each sliding-boundary solve (at 298K faces a pulled map
-#: solved to 1e-4 in one round folds thousands of the disk's smallest triangles, and the
-#: line search barely moves: ict_smile 0.072 against 0.020). 1e-5 against 1e-6: the same
-#: errors on the six pairs of benchmarks/pairs.py (18.6K faces) and on ict_smile at 298K
-#: (0.0203), there 1 factorisation and 66 CG steps instead of 2 and 74 (fit 27.9 -> 22.8 s
-#: CPU); at 18.6K the tolerance (1e-4 to 1e-6, one round or two) changes neither the errors
-#: nor the time measurably, so it does not depend on the mesh size.
+#: Conjugate-gradient tolerance of the pulled Beltrami solves, and their tangent-line
+#: rounds (at 298K faces a pulled map solved to 1e-4 in one round folds thousands of the
+#: disk's smallest triangles, and the line search barely moves: ict_smile 0.072 against
+#: 0.020). 1e-5 against 1e-6: the same errors on the six pairs of benchmarks/pairs.py
+#: (18.6K faces) and on ict_smile at 298K (0.0203). The solves are conjugate gradients
+#: preconditioned by the diagonal, started from the last map
+#: (:class:`solver.multilevel.SmoothingSolver`): the pull makes the system well
+#: conditioned wherever it acts, so no system is factored (measured on the captured fit
+#: of the ICT smile pair, CPU time of the projections, factored and CG-preconditioned by
+#: the factor against diagonal-preconditioned: 18.6K faces 0.62 -> 0.45 s, 1 factorisation
+#: and 18 CG steps against 112 steps; 74K 6.65 -> 5.39 s, 1 and 40 against 314; 298K
+#: 32.6 -> 19.2 s, 2 factorisations against 472 steps; ict_smile's error unchanged at each size, 0.0143,
+#: 0.0207, 0.0202).
 CG_RTOL = 1e-5
-MAX_CG = 25
 SLIDE_ROUNDS = 2
 #: Layers after which the disk map is projected towards the template: all but the first
 #: (whose template is still far from the target; the next layer starts from it all the
@@ -667,7 +670,7 @@ class FitSolver:
         self.chain = TemplateChain(V_s, F_s, V_t, F_t, b_s, b_t, fans_s=fans_s, fans_t=fans_t) \
             if template is None else template
         chain_setup = self.chain.seconds if template is None else 0.0
-        self.solver = LinearBeltramiSolver(self.uv_s, self.F_s, rtol=CG_RTOL, max_cg=MAX_CG)
+        self.solver = SmoothingSolver(self.uv_s, self.F_s, rtol=CG_RTOL)
         self.locator = PointLocator(self.uv_t, self.F_t)
         self._located = None  # (n,) target faces of the last map located (_positions)
         self._folds_of = (self.w0, self._surface_folds(self.w0)[0])  # a map and its surface folds
