@@ -20,6 +20,7 @@ is repeated factored, and then the fine iteration runs as before.
 import time
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial import Delaunay
 
 from .beltrami_coefficient import beltrami_coefficient, fold_free, signed_areas
@@ -28,6 +29,7 @@ from .errors import SolveError
 from .landmark_map import CG_RTOL, SLIDE_ROUNDS, LandmarkConstraints, LandmarkMap, iter_landmark_map
 from .linear_beltrami_solver import LinearBeltramiSolver, pcg, restrict
 from .locate_points import PointLocator
+from .tolerances import INSIDE
 
 #: Meshes of more faces than this are solved on a coarse mesh (the 18.6K-face ICT pair is not).
 MULTILEVEL_ABOVE = 40_000
@@ -105,10 +107,13 @@ class CoarseDisk:
         The coarse vertex of every landmark, in order.
     fine_face : (m_c,) int64
         The fine face under every coarse triangle's centroid.
+    located : tuple or None
+        ``(face, bary, distance)`` of every fine vertex in this mesh (its point locator's).
     """
 
-    def __init__(self, uv, F, landmarks, fine_face):
+    def __init__(self, uv, F, landmarks, fine_face, located=None):
         self.uv, self.F, self.landmarks, self.fine_face = uv, F, landmarks, fine_face
+        self.located = located
 
 
 def coarse_disk(uv, F, p, bnd, faces=COARSE_FACES):
@@ -120,7 +125,10 @@ def coarse_disk(uv, F, p, bnd, faces=COARSE_FACES):
     nearest the leaf's mean), none closer to a landmark or to the circle than half its
     leaf's size. Boundary: the fine boundary vertices walked in order, one kept whenever
     the arc since the last kept one reaches the local leaf size. Then the Delaunay
-    triangulation; a point outside the boundary polygon is dropped.
+    triangulation; a point outside the boundary polygon is dropped. The fine vertices are
+    located in it (kept as ``located``, for :func:`fine_solve`), and through them the
+    fine faces under the coarse centroids (:func:`_fine_faces_under`): no point locator
+    of the fine mesh is built.
 
     Returns
     -------
@@ -155,8 +163,42 @@ def coarse_disk(uv, F, p, bnd, faces=COARSE_FACES):
     if len(loop) != len(zb) or np.any(loop < len(p)) or np.any(loop >= len(p) + len(zb)):
         return None  # a landmark (or a point) outside the coarse boundary polygon
     centroids = P[Fc].mean(axis=1)
-    fine_face = PointLocator(uv, F).locate(centroids)[0]
-    return CoarseDisk(P, Fc, np.arange(len(p), dtype=np.int64), fine_face)
+    located = PointLocator(P, Fc).locate(uv)
+    fine_face = _fine_faces_under(uv, F, centroids, located[0])
+    return CoarseDisk(P, Fc, np.arange(len(p), dtype=np.int64), fine_face, located)
+
+
+def _fine_faces_under(uv, F, X, face_c):
+    """The fine face (of ``uv, F``) holding each coarse triangle's centroid ``X`` (m_c,2),
+    given the coarse face ``face_c`` (n,) holding each fine vertex: tried first among the
+    fine faces with a corner in that coarse triangle (the lowest such face id holding it,
+    as the point locator's cells list faces; the barycentric test is the locator's),
+    the centroids none holds by a point locator of the fine mesh (built only then).
+    Returns (m_c,) int64."""
+    m, mc = len(F), len(X)
+    # (coarse triangle, fine face) pairs, grouped by coarse triangle (a counting sort)
+    pairs = sp.csr_matrix((np.ones(3 * m, dtype=np.int8), (face_c[F].ravel(), np.repeat(np.arange(m), 3))),
+                          shape=(mc, m))
+    pairs.sum_duplicates()
+    tri = np.repeat(np.arange(mc), np.diff(pairs.indptr))
+    f = pairs.indices.astype(np.int64)
+    A, B, C = uv[F[f, 0]], uv[F[f, 1]], uv[F[f, 2]]
+    E1, E2 = B - A, C - A
+    det = E1[:, 0] * E2[:, 1] - E1[:, 1] * E2[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / det
+    inv[~np.isfinite(inv)] = 0.0
+    dx, dy = X[tri, 0] - A[:, 0], X[tri, 1] - A[:, 1]
+    b1 = E2[:, 1] * inv * dx + -E2[:, 0] * inv * dy
+    b2 = -E1[:, 1] * inv * dx + E1[:, 0] * inv * dy
+    hit = np.flatnonzero((1.0 - b1 - b2 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE))
+    out = np.full(mc, -1, dtype=np.int64)
+    first = hit[np.concatenate(([True], tri[hit][1:] != tri[hit][:-1]))] if len(hit) else hit
+    out[tri[first]] = f[first]
+    miss = np.flatnonzero(out < 0)
+    if len(miss):
+        out[miss] = PointLocator(uv, F).locate(X[miss])[0]
+    return out
 
 
 def _quadtree_leaves(x, cap, depth=20):
@@ -240,7 +282,7 @@ def fine_solve(uv, F, L, bnd, bc, coarse, lm):
     where the coarse map puts it. The solves are Jacobi-preconditioned conjugate gradients
     from the coarse map (:class:`SmoothingSolver`); if that map folds, factored solves.
     Returns ``(w (n,2), fold-free)``."""
-    face, bary, _ = PointLocator(coarse.uv, coarse.F).locate(uv)
+    face, bary, _ = coarse.located if coarse.located is not None else PointLocator(coarse.uv, coarse.F).locate(uv)
     w0 = np.einsum("ij,ijk->ik", bary, lm.w[coarse.F[face]])
     w0[bnd] /= np.linalg.norm(w0[bnd], axis=1, keepdims=True)
     mu = lift_coefficient(coarse, lm.mu, F, face, bary)
@@ -276,4 +318,3 @@ class SmoothingSolver(LinearBeltramiSolver):
         if its >= FINE_CG_STEPS:
             return super()._solve_system(M, rhs, key, guess, Pm, c, xy)
         return x
-
