@@ -29,6 +29,7 @@ from .errors import SolveError
 from .landmark_map import CG_RTOL, SLIDE_ROUNDS, LandmarkConstraints, LandmarkMap, iter_landmark_map
 from .linear_beltrami_solver import LinearBeltramiSolver, pcg, restrict
 from .locate_points import PointLocator
+from .spd_factor import SPDFactor
 from .tolerances import INSIDE
 
 #: Meshes of more faces than this are solved on a coarse mesh (the 18.6K-face ICT pair is not).
@@ -44,6 +45,11 @@ FINE_SLIDES = 2
 FINE_RTOL = 1e-5
 #: Conjugate-gradient steps of a fine solve at most before it is factored instead.
 FINE_CG_STEPS = 2000
+#: Fine meshes of more faces than this add the coarse mesh's correction to the diagonal
+#: preconditioner (:class:`SmoothingSolver`): measured on the ICT pair's first fine solve,
+#: 1.2M faces 155 steps 8.0 s CPU -> 30 steps 2.3 s after a 1.9 s set-up; at 298K
+#: 112 steps 0.86 s -> 22 steps 0.46 s after 0.75 s, so not there.
+TWO_LEVEL_ABOVE = 600_000
 
 
 def iter_multilevel_landmark_map(uv, F, b, bc, method="teichmuller", *, weights=None, run=iter_landmark_map,
@@ -287,6 +293,9 @@ def fine_solve(uv, F, L, bnd, bc, coarse, lm):
     w0[bnd] /= np.linalg.norm(w0[bnd], axis=1, keepdims=True)
     mu = lift_coefficient(coarse, lm.mu, F, face, bary)
     lbs = SmoothingSolver(uv, F, rtol=CG_RTOL)
+    if len(F) > TWO_LEVEL_ABOVE:
+        lbs.interpolation = sp.csr_matrix((bary.ravel(), (np.repeat(np.arange(len(uv)), 3), coarse.F[face].ravel())),
+                                          shape=(len(uv), len(coarse.uv)))
     b_, bc_, ties = L.constraints(np.asarray(bc, dtype=np.float64))
     for exact in (False, True):
         lbs.exact = exact
@@ -300,21 +309,45 @@ def fine_solve(uv, F, L, bnd, bc, coarse, lm):
 
 class SmoothingSolver(LinearBeltramiSolver):
     """A :class:`~solver.linear_beltrami_solver.LinearBeltramiSolver` whose solves are
-    conjugate gradients preconditioned by the diagonal, started from the guess (the
-    coarse map): from there the error is mostly of the coarse mesh's wavelength, which
-    such steps remove quickly, and no factorisation is made (docs/math.md section 3).
-    Relative residual ``FINE_RTOL``; after ``FINE_CG_STEPS`` steps, or with ``exact`` set,
-    the solve is the factored one."""
+    conjugate gradients started from the guess (the coarse map) and preconditioned by the
+    diagonal (docs/math.md section 3): from there the error is mostly of the coarse mesh's
+    wavelength, which such steps remove, the more slowly the finer the mesh. With an
+    ``interpolation`` (n, n_c) (each fine vertex's barycentric weights in the coarse face
+    holding it), a correction on the coarse mesh is added (two-level additive Schwarz):
+    ``z = D^-1 r + P A_c^-1 P^T r``, ``P`` the coarse maps as the fine reduced unknowns
+    and ``A_c = P^T M P`` factored (a coarse-sized system), made only when the guess does
+    not already meet the residual. No fine system is factored. Relative residual
+    ``FINE_RTOL``; after ``FINE_CG_STEPS`` steps, or with ``exact`` set, the solve is the
+    factored one."""
 
     exact = False
+    interpolation = None
 
     def _solve_system(self, M, rhs, key, guess, Pm, c, xy):
         if self.exact or guess is None:
             return super()._solve_system(M, rhs, key, guess, Pm, c, xy)
         x0 = restrict(Pm, np.r_[guess[:, 0], guess[:, 1]] - c)  # the guess in the reduced unknowns
-        dinv = 1.0 / M.diagonal()
-        x, its = pcg(M, rhs, lambda r: dinv * r, x0, FINE_RTOL, FINE_CG_STEPS)
+        if np.linalg.norm(rhs - M @ x0) <= FINE_RTOL * np.linalg.norm(rhs):
+            return x0  # (what pcg would return, without making its preconditioner)
+        x, its = pcg(M, rhs, self._preconditioner(M, Pm), x0, FINE_RTOL, FINE_CG_STEPS)
         self.cg_iterations += its
         if its >= FINE_CG_STEPS:
             return super()._solve_system(M, rhs, key, guess, Pm, c, xy)
         return x
+
+    def _preconditioner(self, M, Pm):
+        """``r -> z``, the class's preconditioner of the reduced system ``M``."""
+        dinv = 1.0 / M.diagonal()
+        if self.interpolation is None:
+            return lambda r: dinv * r
+        # the coarse maps as reduced unknowns: interpolated to [u; v], then their
+        # least-squares coordinates in the range of Pm (as restrict does)
+        I = self.interpolation
+        P = (sp.diags(1.0 / np.asarray(Pm.multiply(Pm).sum(axis=0)).ravel()) @ (Pm.T @ sp.block_diag((I, I)))).tocsc()
+        P = P[:, np.flatnonzero(np.diff(P.indptr))].tocsr()  # the coarse unknowns that reach a fine one
+        try:
+            coarse = SPDFactor((P.T @ (M @ P)).tocsc(), what="coarse correction")
+        except SolveError:
+            return lambda r: dinv * r
+        PT = P.T.tocsr()
+        return lambda r: dinv * r + P @ coarse.solve(PT @ r)

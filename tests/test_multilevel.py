@@ -4,12 +4,14 @@ is landmark-exact, one-to-one and as extremal as the fine iteration's."""
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from disk_meshes import planar_disk
 from solver import multilevel
 from solver.beltrami_coefficient import fold_free, signed_areas
 from solver.boundary_loop import boundary_loop
 from solver.landmark_map import LandmarkConstraints, landmark_map
+from solver.linear_beltrami_solver import LinearBeltramiSolver
 from solver.run_generator import run_generator
 from solver.tolerances import LANDMARK_DISK
 from tolerances import CIRCLE, FLOAT
@@ -102,3 +104,26 @@ def test_a_landmark_outside_the_coarse_boundary_runs_the_fine_iteration(disk16k,
     assert fold_free(r.w, F, bnd)
     img = bary @ (r.w[F[f]] @ [1, 1j])
     assert abs(img - (bc[-1] @ [1, 1j])) < LANDMARK_DISK  # the registration's landmark-exact bar
+
+
+def test_the_coarse_correction_solves_in_fewer_steps_nearer_the_factored_map(disk16k):
+    # SmoothingSolver with and without the coarse mesh's correction, from the identity:
+    # the same system (a smooth coefficient, the landmarks fixed, the boundary sliding)
+    uv, F = disk16k
+    bnd = boundary_loop(F)
+    b, bc = _nearest(uv, P7), np.c_[Q7.real, Q7.imag]
+    c = multilevel.coarse_disk(uv, F, LandmarkConstraints(uv, F, b, bnd).p, bnd, faces=1500)
+    face, bary, _ = c.located
+    interp = sp.csr_matrix((bary.ravel(), (np.repeat(np.arange(len(uv)), 3), c.F[face].ravel())),
+                           shape=(len(uv), len(c.uv)))
+    mu = 0.3 * np.exp(3j * uv[F].mean(axis=1)[:, 0])
+    exact, _ = LinearBeltramiSolver(uv, F).slide_step(mu, b, bc, uv.copy(), bnd)
+    w, steps = {}, {}
+    for name, I in (("diagonal", None), ("two-level", interp)):
+        s = multilevel.SmoothingSolver(uv, F)
+        s.interpolation = I
+        w[name], _ = s.slide_step(mu, b, bc, uv.copy(), bnd)
+        steps[name] = s.cg_iterations
+    assert 0 < steps["two-level"] < steps["diagonal"] / 2
+    err = {k: np.abs(v - exact).max() for k, v in w.items()}
+    assert err["two-level"] < 1e-3 and err["two-level"] <= err["diagonal"]
