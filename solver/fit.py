@@ -28,7 +28,8 @@ keeps the map itself in the space the paper models:
    (:meth:`LinearBeltramiSolver.solve`, landmarks exact, boundary sliding on the circle),
    where the confidence `c_i` is 0 for parts with no counterpart: template vertices far
    from the target (``DATA_DISTANCE``), those whose closest point is on the target's
-   boundary or in its hole fans, the source's own hole fans, the corners of triangles
+   boundary (but the source's rim, sent where the template's rim meets the target's, on
+   the circle) or in its hole fans, the source's own hole fans, the corners of triangles
    the `t_i` fold and of template triangles whose closest points squeeze them
    (``SQUEEZE``). Where that map folds or its coefficient exceeds ``MAX_MU``, patches
    around those faces are solved again by the linear Beltrami system for the capped
@@ -134,6 +135,34 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   0.012, rings 4-15 of faces from it 0.022-0.005) and lies along it (0.043 of the rim's
   0.045 after the template), where the closest point of the target's rim says nothing;
   hence the rim matched in direction too (0.0111).
+- Where sfm_identity's 0.0111 comes from (3449 vertices; by stage: the similarity-aligned
+  source 0.0318, the template after the second layer 0.0177, after the third 0.0109, the
+  projected map 0.0111, after the unfold 0.0111: the projection adds 0.0002, all on the
+  rim, 0.0359 -> 0.0399; by place, rings of vertices from the rim: rim 0.040, rings 1-3
+  0.032, 4-7 0.021, 8-15 0.0049, beyond 0.0021; MeshMonk after its rigid step 0.030 /
+  0.022 / 0.0046 / 0.0012 / 0.0013). Half of it is one side of the periphery (the rim's
+  stretch with x < 0, rings 0-15: 0.0079 of the mean), slid along the surface (its normal
+  part 0.001) by about a vertex spacing from where the similarity put it, there from the
+  start: the surface shows no such slide. Started from the aligned source turned by the
+  rotation part of the best affine map onto the true rim (-4.75, -1.38, 1.55 degrees),
+  the template reaches 0.0026, and from the best affine map onto all true partners
+  0.0034; from whole-surface rigid ICP (one way or both ways, with or without the
+  landmarks) it turns by 0.5 degrees and the template stays at 0.0108-0.0115. Affine ICP
+  of the aligned source (10 steps, landmarks as rows, inlier weights ``k = 4``) before the
+  layers: sfm_identity 0.0098 (with the symmetric rim below 0.0046), SFM mean -> random00
+  0.0143 -> 0.0033, ict_identity 0.0122, but ict_smile 0.0143 -> 0.0158 and, with the
+  symmetric rim, ict_sfm 0.037 with 2 surface folds: not taken. Symmetric correspondences
+  on the whole surface too (MeshMonk's): ict_smile 0.0134, sfm_identity 0.0102, but
+  sfm_ict 0.051, ict_sfm 0.031. The rim pulled only across the target's rim (its along
+  part left to the smoothing): 0.0121; pulled as the rest of the surface: template 0.0126;
+  at half weight 0.0114. Symmetric rim affinities (``RIM_PUSH``) at 0.3 / 0.5 / 0.7 of the
+  push: sfm_identity 0.0108 / 0.0105 / 0.0105, sfm_ict 0.0383 / 0.0378 / 0.0380, ict_sfm
+  0.0290 / 0.0297 / 0.0299, ict_identity 0.0134 / 0.0133 / 0.0133, ict_smile and
+  ict_mediapipe within 1 %: 0.5 taken. Then the projection's loss on the rim (template
+  0.032, map 0.035 there): the map's rim sent where the template's rim meets the
+  target's (``FitSolver._rim_targets``): ict_smile 0.01432 -> 0.01425, ict_sfm 0.02973 ->
+  0.02974, ict_identity 0.01337 -> 0.01325, sfm_identity 0.01052 -> 0.01044, sfm_ict
+  0.03776 -> 0.03766, ict_mediapipe 0.04881 -> 0.04881.
 """
 
 import time
@@ -148,7 +177,7 @@ from .boundary_loop import boundary_loop
 from .closest_points import ClosestLoopPoints, ClosestPoints
 from .landmark_map import LandmarkConstraints
 from .landmarks import landmark_positions
-from .linear_beltrami_solver import LinearBeltramiSolver
+from .multilevel import SmoothingSolver
 from .locate_points import PointLocator
 from .run_generator import run_generator
 from .similarity import similarity
@@ -175,6 +204,17 @@ SMOOTHING_START = 60
 #: Neighbours averaged by the smoothing, and target points averaged into a correspondence.
 NEIGHBOURS = 10
 CORRESPONDENCE_NEIGHBOURS = 3
+#: The rim's correspondences are symmetric: each template rim point's affinities to its
+#: nearest target rim vertices (weight ``1 - RIM_PUSH``) and those of the target rim
+#: vertices that have it among their nearest template rim points (``RIM_PUSH``), so that
+#: the whole target rim is covered, not only where the template's rim happens to be
+#: (measured, template and projection: sfm_identity 0.0111 -> 0.0105, sfm_ict 0.0430 ->
+#: 0.0378, ict_identity 0.0138 -> 0.0133; see the module docstring).
+RIM_PUSH = 0.5
+#: A target rim vertex draws a template rim point only when nearer to it than this many
+#: times the point's distance to the farthest of its own nearest target rim vertices (a
+#: stretch of rim the template lacks, a neck or ears beyond a face mask, draws nothing).
+RIM_REACH = 2.0
 #: Relative slack of the nearest-neighbour search (an approximate search is faster).
 SEARCH_EPS = 0.2
 #: Nearest target vertices whose faces the projection searches for closest points.
@@ -221,17 +261,20 @@ DESCENT_RINGS = 2
 #: A share whose map folds more faces than the start within this many rings of the faces
 #: folded at the start or at a larger share is refused before the full count.
 WATCH_RINGS = 2
-#: Conjugate-gradient tolerance and steps of the Beltrami solves before a refactorisation
-#: (74K faces: 25 steps, 3 factorisations and 133 steps in all, 7.0 s; 60 steps, 1 and 377,
-#: 8.3 s), and tangent-line rounds of each sliding-boundary solve (at 298K faces a pulled map
-#: solved to 1e-4 in one round folds thousands of the disk's smallest triangles, and the
-#: line search barely moves: ict_smile 0.072 against 0.020). 1e-5 against 1e-6: the same
-#: errors on the six pairs of benchmarks/pairs.py (18.6K faces) and on ict_smile at 298K
-#: (0.0203), there 1 factorisation and 66 CG steps instead of 2 and 74 (fit 27.9 -> 22.8 s
-#: CPU); at 18.6K the tolerance (1e-4 to 1e-6, one round or two) changes neither the errors
-#: nor the time measurably, so it does not depend on the mesh size.
+#: Conjugate-gradient tolerance of the pulled Beltrami solves, and their tangent-line
+#: rounds (at 298K faces a pulled map solved to 1e-4 in one round folds thousands of the
+#: disk's smallest triangles, and the line search barely moves: ict_smile 0.072 against
+#: 0.020). 1e-5 against 1e-6: the same errors on the six pairs of benchmarks/pairs.py
+#: (18.6K faces) and on ict_smile at 298K (0.0203). The solves are conjugate gradients
+#: preconditioned by the diagonal, started from the last map
+#: (:class:`solver.multilevel.SmoothingSolver`): the pull makes the system well
+#: conditioned wherever it acts, so no system is factored (measured on the captured fit
+#: of the ICT smile pair, CPU time of the projections, factored and CG-preconditioned by
+#: the factor against diagonal-preconditioned: 18.6K faces 0.62 -> 0.45 s, 1 factorisation
+#: and 18 CG steps against 112 steps; 74K 6.65 -> 5.39 s, 1 and 40 against 314; 298K
+#: 32.6 -> 19.2 s, 2 factorisations against 472 steps; ict_smile's error unchanged at each size, 0.0143,
+#: 0.0207, 0.0202).
 CG_RTOL = 1e-5
-MAX_CG = 25
 SLIDE_ROUNDS = 2
 #: Layers after which the disk map is projected towards the template: all but the first
 #: (whose template is still far from the target; the next layer starts from it all the
@@ -596,18 +639,31 @@ class TemplateChain:
         directions scaled as the surface's normals are), then put on the target's rim by
         its closest point (measured: sfm_identity 0.0122 -> 0.0111, its rim 0.047 -> 0.039
         eye distances along the rim; the other pairs of benchmarks/pairs.py unchanged).
+        The affinities are symmetric (``RIM_PUSH``): a target rim vertex also draws the
+        template rim points nearest to it, so that a stretch of the target's rim that no
+        template rim point is nearest to still pulls the template's rim along towards it.
         """
+        loop = self.rim_t.loop
         if len(Q) > 3:
+            from scipy.spatial import cKDTree
+
             order = np.argsort(place)
             T = np.empty_like(Q)
             T[order] = _unit(np.roll(Q[order], -1, axis=0) - np.roll(Q[order], 1, axis=0))
-            d, j = self.rim_tree6.query(np.column_stack([Q, self.normal_scale * T]), k=CORRESPONDENCE_NEIGHBOURS)
+            Q6 = np.column_stack([Q, self.normal_scale * T])
+            d, j = self.rim_tree6.query(Q6, k=CORRESPONDENCE_NEIGHBOURS)
             d, j = np.asarray(d).reshape(len(Q), -1), np.asarray(j).reshape(len(Q), -1)
-            aff = 1.0 / np.maximum(d ** 2, 1e-300)
-            aff /= aff.sum(axis=1, keepdims=True)
-            Q = np.einsum("ik,ikj->ij", aff, self.V_t[self.rim_t.loop][j])
+            R = self.V_t[loop]
+            a = (1 - RIM_PUSH) * _affinity(d)
+            num, den = np.einsum("ik,ikj->ij", a, R[j]), a.sum(axis=1)
+            if RIM_PUSH > 0:  # and the target rim vertices' own nearest template rim points, near ones only
+                db, jb = cKDTree(Q6).query(self.rim_tree6.data, k=min(CORRESPONDENCE_NEIGHBOURS, len(Q)))
+                db, jb = np.asarray(db).reshape(len(loop), -1), np.asarray(jb).reshape(len(loop), -1)
+                b = RIM_PUSH * _affinity(db, db <= RIM_REACH * d[jb, -1])
+                num += np.column_stack([np.bincount(jb.ravel(), (b * R[:, c, None]).ravel(), len(Q)) for c in range(3)])
+                den += np.bincount(jb.ravel(), b.ravel(), len(Q))
+            Q = num / den[:, None]
         edge, t, P = self.rim_t.query(Q)
-        loop = self.rim_t.loop
         N = (1 - t)[:, None] * self.N_t[loop[edge]] + t[:, None] * self.N_t[loop[(edge + 1) % len(loop)]]
         return P, _unit(N)
 
@@ -667,7 +723,7 @@ class FitSolver:
         self.chain = TemplateChain(V_s, F_s, V_t, F_t, b_s, b_t, fans_s=fans_s, fans_t=fans_t) \
             if template is None else template
         chain_setup = self.chain.seconds if template is None else 0.0
-        self.solver = LinearBeltramiSolver(self.uv_s, self.F_s, rtol=CG_RTOL, max_cg=MAX_CG)
+        self.solver = SmoothingSolver(self.uv_s, self.F_s, rtol=CG_RTOL)
         self.locator = PointLocator(self.uv_t, self.F_t)
         self._located = None  # (n,) target faces of the last map located (_positions)
         self._folds_of = (self.w0, self._surface_folds(self.w0)[0])  # a map and its surface folds
@@ -681,8 +737,10 @@ class FitSolver:
         self.closest = ClosestPoints(self.V_t, self.F_t, k=CLOSEST_K)
         # target faces that are no surface to land on: hole fans and faces at the boundary
         on_bnd = np.zeros(len(self.V_t), bool)
-        on_bnd[boundary_loop(self.F_t)] = True
+        loop_t = boundary_loop(self.F_t)
+        on_bnd[loop_t] = True
         self.no_surface_t = fans_t | on_bnd[self.F_t].any(axis=1)
+        self.rim_t = ClosestLoopPoints(self.V_t, loop_t)  # where the template's rim meets the target's
 
     def _setup_source(self, fans_s):
         n, m = len(self.V_s), len(self.F_s)
@@ -738,6 +796,7 @@ class FitSolver:
         # nor the corners of triangles the closest points squeeze (``SQUEEZE``)
         y = np.einsum("ij,ijk->ik", bary, self.V_t[self.F_t[face]])
         trusted[self.F_s[_areas(y, self.F_s) < SQUEEZE * _areas(template, self.F_s)].ravel()] = False
+        t = self._rim_targets(template, t, trusted, limit)
         w, moved, seen = self._descend(w, mu, pull * trusted, t, face)
         mu = beltrami_coefficient(self.uv_s, self.F_s, w)
         folds, (x, _) = seen if seen is not None else self._surface_folds(w, face)
@@ -747,6 +806,25 @@ class FitSolver:
                 "mu_mean": float(np.abs(mu).mean()), "mu_max": float(np.abs(mu).max()), "accepted": moved,
                 "surface_folds": int(folds.sum())}
         return w, mu, info
+
+    def _rim_targets(self, template, t, trusted, limit):
+        """The disk targets ``t`` (n,2) with the source's rim vertices sent where the
+        template's rim meets the target's: the closest point of the target's boundary
+        loop, on the circle at the angle between its edge's ends (the closest point of the
+        surface lies on a face at the boundary, which the pull does not trust), those
+        within ``limit`` of it and not in the source's hole fans marked in ``trusted``
+        (n,) in place. (Measured on the six pairs of benchmarks/pairs.py: 0.1-1 % lower
+        errors, sfm_identity 0.0105 -> 0.0104, ict_identity 0.0134 -> 0.0133.)"""
+        loop = self.rim_t.loop
+        edge, s, P = self.rim_t.query(template[self.bnd])
+        za = self.uv_t[loop[edge]] @ np.array([1.0, 1j])
+        zb = self.uv_t[loop[(edge + 1) % len(loop)]] @ np.array([1.0, 1j])
+        ang = np.angle(za) + s * np.angle(zb / za)
+        ok = (np.linalg.norm(P - template[self.bnd], axis=1) <= limit) & ~self.fan_v[self.bnd]
+        t = t.copy()
+        t[self.bnd[ok]] = np.column_stack([np.cos(ang[ok]), np.sin(ang[ok])])
+        trusted[self.bnd[ok]] = True
+        return t
 
     def _descend(self, w, mu, weights, t, face):
         """Steps from ``w`` towards the map pulled to the targets ``t`` (per-vertex
@@ -961,6 +1039,17 @@ def _waited(steps, seconds):
         if st is None:
             return
         yield st
+
+
+def _affinity(d, keep=None):
+    """(p,k) affinities from the distances d (p,k) to each row's k nearest points:
+    ``1 / d^2``, each row summing to 1; with ``keep`` (p,k) bool, only the pairs kept (a
+    row with none kept is zero)."""
+    aff = 1.0 / np.maximum(d ** 2, 1e-300)
+    aff = np.maximum(aff, 1e-12 * aff.max(axis=1, keepdims=True))
+    if keep is not None:
+        aff = np.where(keep, aff, 0.0)
+    return aff / np.maximum(aff.sum(axis=1, keepdims=True), 1e-300)
 
 
 def _inside(faces, F, n):

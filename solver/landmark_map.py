@@ -42,19 +42,19 @@ CG_RTOL = 1e-6
 STAGE_SMOOTHING = 1e-2
 FINAL_SMOOTHING = 1e-3
 
-#: Newton's stopping test of the extremal dual (its decrement relative to its value) in
-#: the stages before the last, whose maps only carry the landmarks on (a step stopped at
-#: 1e-10 was feasible to 4e-8 relative on an 8K-face test disk, not 1e-9); the last stage
-#: keeps the dual's own (the 50 ibug points ICT and SFM share: Newton steps 147 -> 132).
-STAGE_DUAL_TOL = 1e-8
-FINAL_DUAL_TOL = 1e-20
-
 #: Rounds of every stage before the last.
 STAGE_ROUNDS = 2
 
 #: Largest strain of the landmarks' configuration per stage (relative motion of neighbours
 #: over their distance).
 STAGE_STRAIN = 0.5
+
+#: The last stage also stops once the extremal step's optimum `k` has settled (as in the
+#: stopping test) and ``PATIENCE`` rounds since the best one have not beaten it: the best
+#: round is what it returns, and the median |mu| that the stopping test also waits for
+#: creeps on at a rate of about 0.6 per round (the 50 ibug points ICT and SFM share: the
+#: best of the last stage's 19 rounds was its seventh).
+PATIENCE = 3
 
 #: Tangent-line rounds per Beltrami solve at most: more only while the map folds.
 SLIDE_ROUNDS = 3
@@ -358,7 +358,6 @@ class LandmarkMapSolver:
         self._cap = None  # ALLOWANCE_CAP per triangle, FAN_CAP in hole fans
         self._allowance = self.weights  # the weights, lowered where they ask for |mu| > ALLOWANCE_CAP
         self.smoothing = FINAL_SMOOTHING  # of the extremal dual (staging sets it per stage)
-        self.dual_tol = FINAL_DUAL_TOL  # the dual's Newton stopping test (the same)
         self._damping, self._kept = 1.0, 0  # the damping the next round starts from (round)
 
     def moebius_start(self):
@@ -394,7 +393,6 @@ class LandmarkMapSolver:
         if self.method == "teichmuller" and self.convex == "dual":
             if self._rows is None:
                 self._rows = DualRows(self.A, self._allowance, exact=False)
-            self._rows.tol = self.dual_tol
             with single_blas_thread():
                 nu, self._lam = self._rows.solve(np.real(self.A @ mu), self._lam, self.smoothing)
             if self.weights is not None:
@@ -552,9 +550,10 @@ def _stage(S, w, k, targets, stage, rounds, last, tol, history):
                                energy=rec["energy"])
         if last:
             if best is None or score < best[0]:
-                best = (score, w.copy(), k)
+                best, best_it = (score, w.copy(), k), it
             recent.append((rec["mu_median"], k) if S.method == "teichmuller" else (rec["energy"],))
-            if _converged(recent, tol):
+            if _converged(recent, tol) or (S.method == "teichmuller" and it - best_it >= PATIENCE
+                                           and _converged([r[1:] for r in recent], tol)):
                 return best[1], best[2], its, True
     if last and best is not None:
         w, k = best[1], best[2]
@@ -632,7 +631,6 @@ def iter_landmark_map(uv, F, b, bc, method="teichmuller", *, convex="dual", max_
         n_est = stage + int(np.ceil((1.0 - s_done) / step - 1e-9))
         rounds = max_iterations if last else STAGE_ROUNDS
         S.smoothing = FINAL_SMOOTHING if last else STAGE_SMOOTHING
-        S.dual_tol = FINAL_DUAL_TOL if last else STAGE_DUAL_TOL
         w, k, n, converged = yield from _stage(S, w, k, targets, (stage, n_est), rounds, last, tol, history)
         its += n
         step = min(1.0 / n_stages, 2 * step)
