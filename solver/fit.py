@@ -234,7 +234,9 @@ DATA_FLOOR = 0.01
 #: neck no longer pulled onto the SFM chin; ict_smile unchanged).
 SQUEEZE = 0.1
 #: Weight of the pull towards the template's disk positions, per vertex, against the
-#: Beltrami energy (resolution independent: both are O(1) per vertex).
+#: Beltrami energy. Both put O(1) on the system's diagonal, but for a smooth change of the
+#: map the pull's total grows with the vertex count and the energy's does not: the pull is
+#: relatively stronger on finer meshes (not resolution independent).
 PULL = 1.0
 #: Bound on |mu| of the fitted maps.
 MAX_MU = 0.95
