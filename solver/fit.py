@@ -1078,7 +1078,7 @@ def _cap(mu, bound):
 
 def _areas(V, F):
     """(m,) areas of the triangles of ``V, F`` (times 2)."""
-    return np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    return np.linalg.norm(face_normals(V, F), axis=1)
 
 
 def _incidence(F, n):
@@ -1101,7 +1101,7 @@ def _vertex_normals(V, F, incidence=None):
     """Area-weighted unit vertex normals (n,3)."""
     if incidence is None:
         incidence = _incidence(F, len(V))
-    return _unit(incidence @ np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]))
+    return _unit(incidence @ face_normals(V, F))
 
 
 def _rms_radius(P, V):

@@ -809,8 +809,7 @@ def _disk_map_job(V, F):
 def area_weighted_mean(x, V, F):
     """The mean of a per-face quantity ``x`` (m,) over the surface ``V, F``: weighted by
     the faces' areas (the summary's ``mu_mean``; a mesh's small faces do not count more)."""
-    T = V[F]
-    area = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+    area = np.linalg.norm(face_normals(V, F), axis=1)
     total = float(area.sum())
     return float(np.dot(area, x) / total) if total > 0 else float(np.mean(x))
 
