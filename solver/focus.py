@@ -186,10 +186,11 @@ def matched_faces(V, F, V_o, F_o, P, Q, b, holes=True):
     return enclosed_filled(F, keep) if holes else keep
 
 
-def _incidence(F):
-    """(m,n) csr: face-vertex incidence of ``F``."""
+def _incidence(F, n=None):
+    """(m,n) csr: face-vertex incidence of ``F`` (``n`` vertices; by default F's largest id + 1)."""
     rows = np.repeat(np.arange(len(F)), 3)
-    return sp.csr_matrix((np.ones(3 * len(F)), (rows, F.ravel())), shape=(len(F), int(F.max()) + 1))
+    n = int(F.max()) + 1 if n is None else n
+    return sp.csr_matrix((np.ones(3 * len(F)), (rows, F.ravel())), shape=(len(F), n))
 
 
 def _grown(A, keep):
@@ -301,10 +302,8 @@ def _near_landmarks(F, b, n):
     """(m,) bool: the faces within ``PROTECT_RINGS`` rings of the landmarks."""
     mark = np.zeros(n, dtype=bool)
     mark[landmark_corners(b, F)] = True
-    rows = np.repeat(np.arange(len(F)), 3)
-    A = sp.csr_matrix((np.ones(3 * len(F), dtype=np.int8), (rows, F.ravel())), shape=(len(F), n))
-    faces = np.zeros(len(F), dtype=bool)
-    for _ in range(PROTECT_RINGS):
-        faces = np.asarray(A @ mark.astype(np.int8)).ravel() > 0
-        mark = np.asarray(A.T @ faces.astype(np.int8)).ravel() > 0
+    A = _incidence(F, n)
+    faces = np.asarray(A @ mark.astype(float)).ravel() > 0  # the first ring
+    for _ in range(PROTECT_RINGS - 1):
+        faces = _grown(A, faces)
     return faces
