@@ -344,7 +344,7 @@ def _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatche
     uv_sd, uv_td = yield from _disk_maps(src.V, src.F, tgt.V, tgt.F, workers, clock)
     # (a cut target is left as it is: trimmed, a face onto a head had more folds and cost
     # more, ICT random00 -> ICT head 0 -> 1 fold and 7 -> 23 s CPU)
-    src, uv_sd = _without_remote(src, uv_sd, chosen.keep_s is not None, "source")
+    src, uv_sd = _without_remote(src, uv_sd, cut, "source")
     if chosen.rule != "conformal" and cut:
         start_template(src, tgt)
     if chosen.rule == "conformal":
