@@ -37,8 +37,9 @@ keeps the map itself in the space the paper models:
    quasi-conformal hybrid registration, SIAM J. Imaging Sci. 7(4), 2014: move the
    coefficient, rebuild the map). The level's map then moves from the current one towards
    that map along the straight path between them (the boundary along the circle) as far
-   as it stays valid: fold-free, landmark-exact, within ``MAX_MU + MU_SLACK``, folding
-   over on the target surface no more often than the start; where it stops short, the
+   as it stays valid: fold-free, landmark-exact, within ``MAX_MU`` in the disk and for the
+   registration (:mod:`solver.fit_guard`), folding over on the target surface no more
+   often than the start; where it stops short, the
    pull is dropped around the faces that stopped it and the map pulled again. Every map
    passed through is valid; a fold-free PL map is the linear Beltrami solution for its
    own coefficient (docs/math.md section 11), so every one is in the paper's space.
@@ -242,9 +243,9 @@ PULL = 1.0
 #: Bound on |mu| of the fitted maps.
 MAX_MU = 0.95
 #: The faces of the pulled map that fold or exceed ``MAX_MU`` are re-solved on patches
-#: grown by these many rings of faces in turn (the rest of the map held); a coefficient
-#: re-solved on a patch may exceed the bound by ``MU_SLACK`` (the discrete solve follows
-#: its coefficient only that closely).
+#: grown by these many rings of faces in turn (the rest of the map held), for the
+#: coefficient capped ``MU_SLACK`` below the bound (the discrete solve follows its
+#: coefficient only that closely; the line search takes no map past ``MAX_MU``).
 UNTANGLE_RINGS = (2, 4, 8, 16)
 MU_SLACK = 0.02
 #: Inlier weights of the correspondences: ``exp(-d^2 / (2 k median(d^2)))`` with ``k``
@@ -885,7 +886,9 @@ class FitSolver:
     def _line_search(self, a, b, prev_folds, face):
         """The largest share in ``LINE_STEPS`` of the way from the valid map ``a`` to ``b``
         whose map is valid: fold-free with the boundary once around the circle, landmarks
-        exact, ``|mu| <= MAX_MU + MU_SLACK``, and no more surface folds than the start.
+        exact, ``|mu| <= MAX_MU`` in the disk and for the registration where it lands on the
+        target surface (or the start's there, where larger: :mod:`solver.fit_guard`), and no
+        more surface folds than the start.
 
         Returns ``(alpha, blockers, (w, folds, (positions, faces)) or None)``: alpha 0 and
         None if no share is valid; blockers (m,) bool, the faces that failed at the share

@@ -16,10 +16,12 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from .beltrami_coefficient import beltrami_coefficient, signed_areas
+from .boundary_loop import boundary_loop
 from .disk_conformal_map import disk_conformal_map
 from .disk_repair import moved_disk
 from .errors import LandmarkError, MeshError, SolveError
-from .fit import FitSolver, template_steps
+from . import fit_guard
+from .fit import MAX_MU, FitSolver, template_steps
 from .landmark_checks import check_landmark_pairs, check_turns, explain_fold
 from .landmark_map import iter_landmark_map
 from .landmarks import is_face_point, landmark_corners, landmark_positions, match_landmarks, validate_landmarks
@@ -359,7 +361,7 @@ def _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatche
     disk = yield from _landmark_disk_map(uv_sd, src.F, uv_td, tgt.F, b_s, b_t, lm_method, free, names, method)
     clock.lap(lm_method)
     clock.seconds["teichmuller"] = clock.seconds[lm_method]
-    fitted, locator = None, None
+    fitted, locator, start = None, None, disk
     if method == "fit":
         disk, fitted, locator = yield from _fitted_disk_map(src.V, src.F, tgt.V, tgt.F, b_s, b_t, uv_td, disk,
                                                             (free.fans_s, free.fans_t), jobs[0] if jobs else None)
@@ -371,6 +373,8 @@ def _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatche
     yield Progress("unfold", _done_before("unfold"), "laying folded triangles along the target")
     relaxed = relax_folds(src.V, src.F, tgt.V, tgt.F, uv_td, disk.disk_map, face, bary, dist,
                           _fixed(src.F, b_s), locator)
+    if fitted is not None:
+        disk, relaxed, kept = _fit_unfold_guard(src, tgt, uv_td, start, disk, relaxed, _fixed(src.F, b_s), locator)
     disk, face, bary, positions, folded = _after_unfold(disk, src.F, relaxed)
     clock.lap("unfold")
     yield Progress("transfer", _done_before("transfer"), "morph and distortion")
@@ -389,6 +393,7 @@ def _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatche
     if fitted is not None:
         summary["fit_levels"] = fitted.levels
         summary["fit_seconds"] = {k: float(v) for k, v in fitted.seconds.items()}
+        summary["fit_kept"] = kept
     reg = _registration(whole, names, summary)
     yield Progress("done", 1.0,
                    f"done in {clock.seconds['total']:.2f} s: max |mu| {summary['mu_max']:.3f}, "
@@ -812,6 +817,26 @@ def area_weighted_mean(x, V, F):
     area = np.linalg.norm(face_normals(V, F), axis=1)
     total = float(area.sum())
     return float(np.dot(area, x) / total) if total > 0 else float(np.mean(x))
+
+
+def _fit_unfold_guard(src, tgt, uv_td, start, disk, relaxed, fixed, locator):
+    """The fit's rule kept after the unfold stage (:func:`solver.fit_guard.unfolded_no_worse`):
+    ``(disk, relaxed, kept)`` of the fitted map, or where its unfolded registration folds
+    more than the Teichmueller ``start``'s, of a map part of the way from the start
+    (``kept`` the share) or of the start itself."""
+    def relax(d):
+        face, bary, dist = _correspondence(uv_td, tgt.F, d, locator)[1]
+        return d, relax_folds(src.V, src.F, tgt.V, tgt.F, uv_td, d.disk_map, face, bary, dist, fixed, locator)
+
+    def folds(r):
+        return int(np.count_nonzero(r[1].folded & ~collapsed(src.F, r[1].positions)))
+
+    bnd = boundary_loop(src.F)
+    path = (disk._replace(disk_map=x, disk_mu=beltrami_coefficient(disk.source_disk, src.F, x), located=None)
+            for x in fit_guard.path_maps(start.disk_map, disk.disk_map, disk.source_disk, src.F, bnd, MAX_MU))
+    (disk, relaxed), kept, counts = fit_guard.unfolded_no_worse((disk, relaxed), start, relax, folds, path)
+    kept = kept if isinstance(kept, str) else fit_guard.FALLBACK_SHARES[kept]
+    return disk, relaxed, {"map": kept, "surface_folds": {str(k): v for k, v in counts.items()}}
 
 
 def _fixed(F_s, b_s):
