@@ -37,5 +37,7 @@ def test_the_readme_lists_every_summary_key(tmp_path, capsys):
     nested |= set(summary["focus"]) | {"focus_faces"}  # (only when computed on fewer faces)
     for level in summary.get("fit_levels", []):
         nested |= set(level)
+    if "fit_kept" in summary:  # its counts name the start only when the fitted map folds
+        nested |= set(summary["fit_kept"]) | set(summary["fit_kept"]["surface_folds"]) | {"start"}
     unknown = sorted(listed - set(summary) - nested)
     assert not unknown, f"keys the README lists that the summary does not have: {unknown}"
