@@ -163,6 +163,35 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   target's (``FitSolver._rim_targets``): ict_smile 0.01432 -> 0.01425, ict_sfm 0.02973 ->
   0.02974, ict_identity 0.01337 -> 0.01325, sfm_identity 0.01052 -> 0.01044, sfm_ict
   0.03776 -> 0.03766, ict_mediapipe 0.04881 -> 0.04881.
+- The template's start (the landmark similarity), tried again on sfm_identity (0.01044 by
+  ``register`` on 2026-12-17; held-out checks SFM mean -> random00 0.01383 and ICT random00
+  -> random01, vertex i <-> i, 0.02585). The error responds to the start as a snap, not
+  smoothly: the similarity start turned (with the translation) by a share of the polar
+  rotation of the best affine map onto all true partners (-3.35, -0.58, 0.87 degrees,
+  measuring only) gives, for shares 0 / 0.5 / 0.7 / 0.85 / 1 / 1.5, 0.0105 / 0.0107 /
+  0.0104 / 0.0042 / 0.0041 / 0.0048 (the rim's affine rotation 0.0055, the rotation alone
+  about the centroid 0.0065). Every estimate of that rotation from the data falls short of
+  the snap (the rotation about x, of the affine map from the similarity start): ICP of the
+  aligned source before the layers, on 1500 voxel-sampled points, 8 rounds, with the
+  template's own correspondences (point-to-plane, inlier weights ``k = 4``), the rim's and
+  the landmarks as rows: rigid -0.5, affine -1.7 (-2.1 to -2.4 without the landmark rows or
+  with the rim weighted 3-10 times, 20-40 rounds the same); trimmed symmetric closest points
+  instead, rim both ways: at most -1.4; the affine map of the 7 landmarks -0.8, the
+  similarity without one landmark at most 0.7 from it, the template's own affine part after
+  its last layer -2.3. As starts, by ``register`` (sfm_identity / SFM mean -> random00 /
+  ict_smile / ict_identity / ICT random00 -> random01): rigid 0.0111 / 0.0122 / 0.0142 /
+  0.0136 / 0.0249, affine 0.0114 / 0.0113 / 0.0143 / 0.0131 / 0.0247 (the closest-point
+  variants on the two SFM pairs: rigid 0.0109 / 0.0138, similarity 0.0112 / 0.0136, affine
+  0.0113 / 0.0114, the affine's rotation alone 0.0113 / 0.0135): each helps a held-out pair
+  and makes sfm_identity worse, and the step's own measures (its trimmed surface and rim
+  residuals fall on both SFM pairs alike) cannot tell the two apart; on the cross-model
+  pairs the rim rows drag the start off (closest points, the ICT -> SFM start 0.052 -> 0.27,
+  its landmarks' RMS residual 0.028 -> 0.25 of the eye distance). The template's data term after its last
+  layer does tell the snapped start (0.0024 of the eye distance, against 0.0031), after the
+  first layer it does not (0.0115 against 0.0116): scoring candidate starts needs a whole
+  template per candidate. A rim matched by arc length is no better than the similarity
+  (the arc-length parametrisations of the two rims disagree by 0.053 eye distances, the
+  similarity's rim 0.055 off). None taken.
 """
 
 import time
