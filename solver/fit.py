@@ -7,7 +7,9 @@ source point goes to. The fit takes that from a free template, as non-rigid ICP 
 keeps the map itself in the space the paper models:
 
 1. **Template** (a viscoelastic non-rigid ICP, after MeshMonk, White et al., Sci. Rep. 9,
-   2019): the source, similarity-aligned on the landmarks, is pulled towards the target,
+   2019): the source, aligned on the landmarks (:func:`solver.fit_start.start_positions`:
+   the similarity, or towards the affine map where the landmarks bear it out), is pulled
+   towards the target,
    each template point towards the affinity-weighted average of its nearest target points
    in position and normal (the source's rim towards the target's rim, matched there in
    position and direction along it), weighted by how well the normals agree and by an
@@ -204,12 +206,12 @@ import scipy.sparse as sp
 from .beltrami_coefficient import beltrami_coefficient, fold_free, signed_areas
 from .boundary_loop import boundary_loop
 from .closest_points import ClosestLoopPoints, ClosestPoints
+from .fit_start import start_positions
 from .landmark_map import LandmarkConstraints
 from .landmarks import landmark_positions
 from .multilevel import SmoothingSolver
 from .locate_points import PointLocator
 from .run_generator import run_generator
-from .similarity import similarity
 from .tolerances import LANDMARK_DISK
 from .unfold import face_normals, surface_folds
 from .unmatched import hole_fans
@@ -433,7 +435,10 @@ class TemplateChain:
     Attributes
     ----------
     X : (n,3) float64
-        The source similarity-aligned on the landmarks (the first template).
+        The source aligned on the landmarks (the first template).
+    start : str
+        How: 'similarity', 'affine' (:func:`solver.fit_start.start_positions`) or
+        'translation' (fewer than 3 landmarks).
     seconds : float
         Time spent so far: the set-up and the iterations stepped.
     """
@@ -452,13 +457,13 @@ class TemplateChain:
         self.lm_target = landmark_positions(list(b_t), self.V_t, self.F_t)
         P = landmark_positions(list(b_s), self.V_s, self.F_s)
         self.radius = _rms_radius(self.lm_target, self.V_t)
-        if len(P) >= 3:
-            s, R, t = similarity(P, self.lm_target)
-            self.X = s * self.V_s @ R.T + t
-        else:
-            self.X = self.V_s + (self.lm_target.mean(axis=0) - P.mean(axis=0))
         self._setup_target(fans_t)
         self._setup_source(fans_s)
+        self.start = "translation"
+        if len(P) >= 3:  # the similarity, or towards the affine map where the landmarks bear it out
+            self.X, self.start = start_positions(self.V_s, P, self.lm_target, self.bnd, self.rim_t)
+        else:
+            self.X = self.V_s + (self.lm_target.mean(axis=0) - P.mean(axis=0))
         self.layers = [self._layer(share) for share in LAYERS]
         self._ring = None
         self.seconds = time.perf_counter() - t0
