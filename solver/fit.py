@@ -194,6 +194,24 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   template per candidate. A rim matched by arc length is no better than the similarity
   (the arc-length parametrisations of the two rims disagree by 0.053 eye distances, the
   similarity's rim 0.055 off). None taken.
+- The landmarks' own residual instead (:mod:`solver.fit_start`): the start from the
+  landmark affine map, with ``register`` (the error as above; medians over the start and
+  three starts turned by 0.5 degrees about random axes, since the result moves by up to
+  10 % between such starts: the similarity's sfm_identity 0.0104-0.0111, ict_smile
+  0.0135-0.0151, ict_identity 0.0127-0.0157). Everywhere: sfm_identity 0.0097, SFM mean ->
+  random00 0.0041, but ict_smile 0.0195 (the smile's mouth corners fitted into a shear of
+  the face), ICT -> MediaPipe 0.029 unturned and 0.047-0.049 turned (no gain), the bumpy
+  disk of tests/test_fit.py 0.19 -> 0.36 mean edges (its rim, which the truth keeps,
+  moved by the interior's affine map). Only where the affine map predicts left-out
+  landmarks better than the similarity (median; RMS: nowhere, the nose tip left out
+  leaves the depth undetermined): the two SFM pairs and ICT random00 -> random01, not
+  ict_smile (0.108 against 0.054) or the cross-model pairs. Blended back to the
+  similarity towards the rim (full affine from the landmarks' median distance from the
+  rim inwards): sfm_identity 0.0063, SFM mean -> random00 0.0061, the bumpy disk 0.13,
+  but the same disk moved by an affine map 1.18 mean edges (the test's bound 0.55): hence
+  the rim's own share, the one of 0, 1/4, ..., 1 that brings it nearest the target's rim
+  (there 1). Taken: sfm_identity 0.0106 -> 0.0063, SFM mean -> random00 0.0139 -> 0.0062,
+  ICT random00 -> random01 0.0259 -> 0.0250; the other five pairs bit-identical.
 """
 
 import time

@@ -12,16 +12,21 @@ landmark from the others better than the similarity does (the median over the la
 the distance from the landmark's partner to where the map fitted to the other landmarks
 sends it; the median, because one left-out landmark, the nose tip, leaves points nearly in
 a plane, on which an affine map's depth is barely determined). Nor is it extrapolated to
-the rim, which the landmarks do not see: a vertex at distance ``d`` from the source's
-boundary moves ``min(1, d / d_L)`` of the way from the similarity's image to the affine
-map's, ``d_L`` the median distance of the landmarks from the boundary.
+the rim, which the landmarks do not see, unless the rim agrees: a vertex at distance ``d``
+from the source's boundary moves ``a + (1 - a) min(1, d / d_L)`` of the way from the
+similarity's image to the affine map's, ``d_L`` the median distance of the landmarks from
+the boundary and ``a`` the share (of ``RIM_SHARES``) that brings the source's rim nearest
+the target's.
 
 Measured (``register``, the error in target outer-eye distances; medians over the start
-and three starts turned by 0.5 degrees about random axes, as the fit's result moves by up to
-10 % between such starts): SFM random00 -> SFM mean 0.0108 -> 0.0062, SFM mean -> random00
-0.0116 -> 0.0061; the generated bumpy disk of tests/test_fit.py 0.19 -> 0.13 mean edges;
-the affine map everywhere instead: 0.0097, 0.0049 and 0.35 (the disk's rim, which the
-truth keeps, moved off by the interior's affine map).
+and three starts turned by 0.5 degrees about random axes, as the fit's result moves by up
+to 10 % between such starts): SFM random00 -> SFM mean 0.0106 -> 0.0063, SFM mean ->
+random00 0.0139 -> 0.0062, ICT random00 -> random01 0.0259 -> 0.0250; the generated bumpy
+disk of tests/test_fit.py 0.195 -> 0.143 mean edges. The affine map everywhere instead:
+0.0097, 0.0041 and 0.36 (the disk's rim, which the truth keeps, moved off by the
+interior's affine map); the rim always at the similarity: the same disk moved by an affine
+map 1.18 mean edges against 0.55 allowed, hence the rim's own share. More in the
+:mod:`solver.fit` docstring.
 """
 
 import numpy as np
