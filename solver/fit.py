@@ -432,8 +432,9 @@ def template_steps(V_s, F_s, V_t, F_t, b_s, b_t, fans_s=None, fans_t=None):
 
 
 class TemplateChain:
-    """The fit's free template (the module docstring's step 1): the similarity-aligned
-    source pulled onto the target over ``ITERATIONS`` iterations in ``LAYERS``.
+    """The fit's free template (the module docstring's step 1): the landmark-aligned
+    source (:func:`solver.fit_start.start_positions`) pulled onto the target over
+    ``ITERATIONS`` iterations in ``LAYERS``.
 
     It reads the two surfaces and their landmarks, never a disk map, so it can be made
     before them, in another process (:func:`template_steps`); :class:`FitSolver` projects
