@@ -7,7 +7,9 @@ source point goes to. The fit takes that from a free template, as non-rigid ICP 
 keeps the map itself in the space the paper models:
 
 1. **Template** (a viscoelastic non-rigid ICP, after MeshMonk, White et al., Sci. Rep. 9,
-   2019): the source, similarity-aligned on the landmarks, is pulled towards the target,
+   2019): the source, aligned on the landmarks (:func:`solver.fit_start.start_positions`:
+   the similarity, or towards the affine map where the landmarks bear it out), is pulled
+   towards the target,
    each template point towards the affinity-weighted average of its nearest target points
    in position and normal (the source's rim towards the target's rim, matched there in
    position and direction along it), weighted by how well the normals agree and by an
@@ -163,6 +165,53 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   target's (``FitSolver._rim_targets``): ict_smile 0.01432 -> 0.01425, ict_sfm 0.02973 ->
   0.02974, ict_identity 0.01337 -> 0.01325, sfm_identity 0.01052 -> 0.01044, sfm_ict
   0.03776 -> 0.03766, ict_mediapipe 0.04881 -> 0.04881.
+- The template's start (the landmark similarity), tried again on sfm_identity (0.01044 by
+  ``register`` on 2026-12-17; held-out checks SFM mean -> random00 0.01383 and ICT random00
+  -> random01, vertex i <-> i, 0.02585). The error responds to the start as a snap, not
+  smoothly: the similarity start turned (with the translation) by a share of the polar
+  rotation of the best affine map onto all true partners (-3.35, -0.58, 0.87 degrees,
+  measuring only) gives, for shares 0 / 0.5 / 0.7 / 0.85 / 1 / 1.5, 0.0105 / 0.0107 /
+  0.0104 / 0.0042 / 0.0041 / 0.0048 (the rim's affine rotation 0.0055, the rotation alone
+  about the centroid 0.0065). Every estimate of that rotation from the data falls short of
+  the snap (the rotation about x, of the affine map from the similarity start): ICP of the
+  aligned source before the layers, on 1500 voxel-sampled points, 8 rounds, with the
+  template's own correspondences (point-to-plane, inlier weights ``k = 4``), the rim's and
+  the landmarks as rows: rigid -0.5, affine -1.7 (-2.1 to -2.4 without the landmark rows or
+  with the rim weighted 3-10 times, 20-40 rounds the same); trimmed symmetric closest points
+  instead, rim both ways: at most -1.4; the affine map of the 7 landmarks -0.8, the
+  similarity without one landmark at most 0.7 from it, the template's own affine part after
+  its last layer -2.3. As starts, by ``register`` (sfm_identity / SFM mean -> random00 /
+  ict_smile / ict_identity / ICT random00 -> random01): rigid 0.0111 / 0.0122 / 0.0142 /
+  0.0136 / 0.0249, affine 0.0114 / 0.0113 / 0.0143 / 0.0131 / 0.0247 (the closest-point
+  variants on the two SFM pairs: rigid 0.0109 / 0.0138, similarity 0.0112 / 0.0136, affine
+  0.0113 / 0.0114, the affine's rotation alone 0.0113 / 0.0135): each helps a held-out pair
+  and makes sfm_identity worse, and the step's own measures (its trimmed surface and rim
+  residuals fall on both SFM pairs alike) cannot tell the two apart; on the cross-model
+  pairs the rim rows drag the start off (closest points, the ICT -> SFM start 0.052 -> 0.27,
+  its landmarks' RMS residual 0.028 -> 0.25 of the eye distance). The template's data term after its last
+  layer does tell the snapped start (0.0024 of the eye distance, against 0.0031), after the
+  first layer it does not (0.0115 against 0.0116): scoring candidate starts needs a whole
+  template per candidate. A rim matched by arc length is no better than the similarity
+  (the arc-length parametrisations of the two rims disagree by 0.053 eye distances, the
+  similarity's rim 0.055 off). None taken.
+- The landmarks' own residual instead (:mod:`solver.fit_start`): the start from the
+  landmark affine map, with ``register`` (the error as above; medians over the start and
+  three starts turned by 0.5 degrees about random axes, since the result moves by up to
+  10 % between such starts: the similarity's sfm_identity 0.0104-0.0111, ict_smile
+  0.0135-0.0151, ict_identity 0.0127-0.0157). Everywhere: sfm_identity 0.0097, SFM mean ->
+  random00 0.0041, but ict_smile 0.0195 (the smile's mouth corners fitted into a shear of
+  the face), ICT -> MediaPipe 0.029 unturned and 0.047-0.049 turned (no gain), the bumpy
+  disk of tests/test_fit.py 0.19 -> 0.36 mean edges (its rim, which the truth keeps,
+  moved by the interior's affine map). Only where the affine map predicts left-out
+  landmarks better than the similarity (median; RMS: nowhere, the nose tip left out
+  leaves the depth undetermined): the two SFM pairs and ICT random00 -> random01, not
+  ict_smile (0.108 against 0.054) or the cross-model pairs. Blended back to the
+  similarity towards the rim (full affine from the landmarks' median distance from the
+  rim inwards): sfm_identity 0.0063, SFM mean -> random00 0.0061, the bumpy disk 0.13,
+  but the same disk moved by an affine map 1.18 mean edges (the test's bound 0.55): hence
+  the rim's own share, the one of 0, 1/4, ..., 1 that brings it nearest the target's rim
+  (there 1). Taken: sfm_identity 0.0106 -> 0.0063, SFM mean -> random00 0.0139 -> 0.0062,
+  ICT random00 -> random01 0.0259 -> 0.0250; the other five pairs bit-identical.
 """
 
 import time
@@ -175,12 +224,12 @@ import scipy.sparse as sp
 from .beltrami_coefficient import beltrami_coefficient, fold_free, signed_areas
 from .boundary_loop import boundary_loop
 from .closest_points import ClosestLoopPoints, ClosestPoints
+from .fit_start import start_positions
 from .landmark_map import LandmarkConstraints
 from .landmarks import landmark_positions
 from .multilevel import SmoothingSolver
 from .locate_points import PointLocator
 from .run_generator import run_generator
-from .similarity import similarity
 from .tolerances import LANDMARK_DISK
 from .unfold import face_normals, surface_folds
 from .unmatched import hole_fans
@@ -383,8 +432,9 @@ def template_steps(V_s, F_s, V_t, F_t, b_s, b_t, fans_s=None, fans_t=None):
 
 
 class TemplateChain:
-    """The fit's free template (the module docstring's step 1): the similarity-aligned
-    source pulled onto the target over ``ITERATIONS`` iterations in ``LAYERS``.
+    """The fit's free template (the module docstring's step 1): the landmark-aligned
+    source (:func:`solver.fit_start.start_positions`) pulled onto the target over
+    ``ITERATIONS`` iterations in ``LAYERS``.
 
     It reads the two surfaces and their landmarks, never a disk map, so it can be made
     before them, in another process (:func:`template_steps`); :class:`FitSolver` projects
@@ -404,7 +454,10 @@ class TemplateChain:
     Attributes
     ----------
     X : (n,3) float64
-        The source similarity-aligned on the landmarks (the first template).
+        The source aligned on the landmarks (the first template).
+    start : str
+        How: 'similarity', 'affine' (:func:`solver.fit_start.start_positions`) or
+        'translation' (fewer than 3 landmarks).
     seconds : float
         Time spent so far: the set-up and the iterations stepped.
     """
@@ -423,13 +476,13 @@ class TemplateChain:
         self.lm_target = landmark_positions(list(b_t), self.V_t, self.F_t)
         P = landmark_positions(list(b_s), self.V_s, self.F_s)
         self.radius = _rms_radius(self.lm_target, self.V_t)
-        if len(P) >= 3:
-            s, R, t = similarity(P, self.lm_target)
-            self.X = s * self.V_s @ R.T + t
-        else:
-            self.X = self.V_s + (self.lm_target.mean(axis=0) - P.mean(axis=0))
         self._setup_target(fans_t)
         self._setup_source(fans_s)
+        self.start = "translation"
+        if len(P) >= 3:  # the similarity, or towards the affine map where the landmarks bear it out
+            self.X, self.start = start_positions(self.V_s, P, self.lm_target, self.bnd, self.rim_t)
+        else:
+            self.X = self.V_s + (self.lm_target.mean(axis=0) - P.mean(axis=0))
         self.layers = [self._layer(share) for share in LAYERS]
         self._ring = None
         self.seconds = time.perf_counter() - t0
