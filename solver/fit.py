@@ -498,6 +498,7 @@ class TemplateChain:
             base = template
             D = np.zeros((len(layer.idx), 3))
             self._affine = np.zeros_like(D)
+            self._near = None  # the layer's nearest target points, kept while provably the same
             bumps = self._landmark_bumps(layer, base)
             start_rounds = int(rounds[min(it, ITERATIONS - 1)])
             for _ in range(per if li < len(self.layers) - 1 else ITERATIONS - it):
@@ -622,14 +623,41 @@ class TemplateChain:
 
     def _correspondences(self, v, nv):
         """Affinity-weighted average (K,3) of the nearest target points in position and
-        normal, and their averaged unit normal (K,3)."""
-        d, j = self.tree6.query(np.column_stack([v, self.normal_scale * nv]), k=CORRESPONDENCE_NEIGHBOURS,
-                                eps=SEARCH_EPS)
-        d, j = np.asarray(d).reshape(len(v), -1), np.asarray(j).reshape(len(v), -1)
-        aff = (np.einsum("ij,ikj->ik", nv, self.SN_t[j]) / 2 + 0.5) / np.maximum(d ** 2, 1e-300)
+        normal, and their averaged unit normal (K,3).
+
+        The nearest ``CORRESPONDENCE_NEIGHBOURS`` are searched again only where the query
+        point moved (in position and scaled normal) since its last search by half the gap
+        between its last and the next nearest then, or more: closer than that, no other
+        target point can have come nearer than any of them (the triangle inequality), so
+        the same points are reused, their distances measured afresh."""
+        q = np.column_stack([v, self.normal_scale * nv])
+        if self._near is None:
+            self._near = (q, *self._nearest(q))
+        else:
+            q0, j, slack = self._near
+            moved = q - q0
+            stale = np.flatnonzero(np.einsum("ij,ij->i", moved, moved) >= slack ** 2)
+            if len(stale):
+                q0[stale] = q[stale]
+                j[stale], slack[stale] = self._nearest(q[stale])
+        P6 = self.tree6.data[self._near[1]]  # (K,k,6): position, scaled normal
+        gap = P6 - q[:, None]
+        N = P6[:, :, 3:] / self.normal_scale if self.normal_scale > 0 else self.SN_t[self._near[1]]
+        aff = (np.einsum("ij,ikj->ik", nv, N) / 2 + 0.5) / np.maximum(np.einsum("ikj,ikj->ik", gap, gap), 1e-300)
         aff = np.maximum(aff, 1e-12 * aff.max(axis=1, keepdims=True))
         aff /= aff.sum(axis=1, keepdims=True)
-        return np.einsum("ik,ikj->ij", aff, self.S_t[j]), _unit(np.einsum("ik,ikj->ij", aff, self.SN_t[j]))
+        return np.einsum("ik,ikj->ij", aff, P6[:, :, :3]), _unit(np.einsum("ik,ikj->ij", aff, N))
+
+    def _nearest(self, q):
+        """The ``CORRESPONDENCE_NEIGHBOURS`` nearest target points (p,k) of the 6D query
+        points q (p,6) and half the gap from the last of them to the next (p,) (0 when
+        the target has no more points)."""
+        k = CORRESPONDENCE_NEIGHBOURS
+        kk = min(k + 1, len(self.S_t))
+        d, j = self.tree6.query(q, k=kk, eps=SEARCH_EPS)
+        d, j = np.asarray(d).reshape(len(q), -1), np.asarray(j).reshape(len(q), -1)
+        slack = (d[:, k] - d[:, k - 1]) / 2 if kk > k else np.zeros(len(q))
+        return j[:, :k].copy(), slack
 
     def _rim_points(self, Q, place):
         """Points (r,3) of the target's boundary loop for the template's rim points Q (r,3)
