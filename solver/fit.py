@@ -499,6 +499,8 @@ class TemplateChain:
             D = np.zeros((len(layer.idx), 3))
             self._affine = np.zeros_like(D)
             self._near = None  # the layer's nearest target points, kept while provably the same
+            self._base = base[layer.idx]  # the layer's start and its affine design (K,4)
+            self._H = np.column_stack([self._base, np.ones(len(layer.idx))])
             bumps = self._landmark_bumps(layer, base)
             start_rounds = int(rounds[min(it, ITERATIONS - 1)])
             for _ in range(per if li < len(self.layers) - 1 else ITERATIONS - it):
@@ -601,7 +603,7 @@ class TemplateChain:
         nv = _vertex_normals(P, F_loc, inc_loc)
         if layer.normals_avg is not None:
             nv = _unit(layer.normals_avg @ nv)
-        v = base[idx] + D
+        v = self._base + D
         y, ny = self._correspondences(v, nv)
         d2 = ((y - v) ** 2).sum(axis=1)
         k = INLIER_START * (INLIER_END / INLIER_START) ** progress
@@ -610,14 +612,14 @@ class TemplateChain:
             y[layer.rim], ny[layer.rim] = self._rim_points(v[layer.rim], self.bnd_place[idx[layer.rim]])
             inlier[layer.rim] = 1.0
         weight = (np.einsum("ij,ij->i", nv, ny) / 2 + 0.5) * inlier * ~self.fan_inside[idx]
-        H = np.column_stack([base[idx], np.ones(len(idx))])
+        H = self._H
         sw = np.sqrt(weight)[:, None] + 1e-6
-        step = H @ np.linalg.lstsq(sw * H, sw * (y - v), rcond=None)[0]
+        step = H @ _weighted_affine(sw * H, sw * (y - v))
         rest = D - self._affine + _smooth(layer.avg, weight[:, None] * (y - v - step), rounds)  # viscous
         self._affine = self._affine + step
         D = self._affine + _smooth(layer.avg, rest, rounds)  # elastic
         G, Phi_inv, P = bumps
-        residual = self.lm_target - np.einsum("kc,kcj->kj", self.lm_bary, base[idx][layer.lm_pos] + D[layer.lm_pos])
+        residual = self.lm_target - np.einsum("kc,kcj->kj", self.lm_bary, self._base[layer.lm_pos] + D[layer.lm_pos])
         D = D + G @ (Phi_inv @ residual)
         return D, float(np.linalg.norm(y - v, axis=1).mean())
 
@@ -646,7 +648,8 @@ class TemplateChain:
         aff = (np.einsum("ij,ikj->ik", nv, N) / 2 + 0.5) / np.maximum(np.einsum("ikj,ikj->ik", gap, gap), 1e-300)
         aff = np.maximum(aff, 1e-12 * aff.max(axis=1, keepdims=True))
         aff /= aff.sum(axis=1, keepdims=True)
-        return np.einsum("ik,ikj->ij", aff, P6[:, :, :3]), _unit(np.einsum("ik,ikj->ij", aff, N))
+        Y = np.einsum("ik,ikj->ij", aff, P6)  # the averaged position and scaled normal
+        return Y[:, :3], _unit(Y[:, 3:] if self.normal_scale > 0 else np.einsum("ik,ikj->ij", aff, N))
 
     def _nearest(self, q):
         """The ``CORRESPONDENCE_NEIGHBOURS`` nearest target points (p,k) of the 6D query
@@ -1080,6 +1083,16 @@ def _affinity(d, keep=None):
     if keep is not None:
         aff = np.where(keep, aff, 0.0)
     return aff / np.maximum(aff.sum(axis=1, keepdims=True), 1e-300)
+
+
+def _weighted_affine(A, B):
+    """The least-squares solution (4,3) of ``A x = B`` (A (K,4), B (K,3)): by the normal
+    equations when they are well conditioned (half the time of ``lstsq`` at 9412 rows), else by ``lstsq``
+    (a flat or degenerate layer)."""
+    AtA = A.T @ A
+    if np.linalg.cond(AtA) < 1e10:
+        return np.linalg.solve(AtA, A.T @ B)
+    return np.linalg.lstsq(A, B, rcond=None)[0]
 
 
 def _inside(faces, F, n):
