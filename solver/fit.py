@@ -989,11 +989,28 @@ class FitSolver:
         return w, None
 
     def _grow(self, faces, rings):
-        """The (m,) face mask grown by ``rings`` rings of faces sharing a vertex."""
-        out = faces.astype(np.float64)
+        """The (m,) face mask grown by ``rings`` rings of faces sharing a vertex. A ring
+        adds the faces at the corners of the faces the ring before added (those at older
+        faces' corners are in already): while those are few, from their corners alone (the
+        work is the region's, not the mesh's: 298K faces, 100 faces grown by 2 rings, 22
+        -> 2 ms), else through the whole incidence."""
+        out = np.asarray(faces, bool).copy()
+        new = np.flatnonzero(out)
+        inc = self.incidence  # (n,m) CSR: a vertex's row holds its faces
         for _ in range(rings):
-            out = self.incidence.T @ (self.incidence @ out > 0).astype(np.float64)
-        return out > 0
+            if not len(new):
+                break
+            if len(new) > len(out) // 200:
+                grown = inc.T @ (inc @ out.astype(np.float64) > 0).astype(np.float64) > 0
+                new = np.flatnonzero(grown & ~out)
+                out = grown
+                continue
+            v = np.unique(self.F_s[new])
+            start, count = inc.indptr[v], inc.indptr[v + 1] - inc.indptr[v]
+            near = np.unique(inc.indices[np.arange(count.sum()) + np.repeat(start - (np.cumsum(count) - count), count)])
+            new = near[~out[near]]
+            out[new] = True
+        return out
 
     def _patch_solve(self, w, mu, patch):
         """``w`` re-solved on the faces ``patch`` for the coefficient ``mu``: the linear
