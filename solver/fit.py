@@ -551,6 +551,9 @@ class TemplateChain:
             base = template
             D = np.zeros((len(layer.idx), 3))
             self._affine = np.zeros_like(D)
+            self._near = None  # the layer's nearest target points, kept while provably the same
+            self._base = base[layer.idx]  # the layer's start and its affine design (K,4)
+            self._H = np.column_stack([self._base, np.ones(len(layer.idx))])
             bumps = self._landmark_bumps(layer, base)
             start_rounds = int(rounds[min(it, ITERATIONS - 1)])
             for _ in range(per if li < len(self.layers) - 1 else ITERATIONS - it):
@@ -653,7 +656,7 @@ class TemplateChain:
         nv = _vertex_normals(P, F_loc, inc_loc)
         if layer.normals_avg is not None:
             nv = _unit(layer.normals_avg @ nv)
-        v = base[idx] + D
+        v = self._base + D
         y, ny = self._correspondences(v, nv)
         d2 = ((y - v) ** 2).sum(axis=1)
         k = INLIER_START * (INLIER_END / INLIER_START) ** progress
@@ -662,27 +665,55 @@ class TemplateChain:
             y[layer.rim], ny[layer.rim] = self._rim_points(v[layer.rim], self.bnd_place[idx[layer.rim]])
             inlier[layer.rim] = 1.0
         weight = (np.einsum("ij,ij->i", nv, ny) / 2 + 0.5) * inlier * ~self.fan_inside[idx]
-        H = np.column_stack([base[idx], np.ones(len(idx))])
+        H = self._H
         sw = np.sqrt(weight)[:, None] + 1e-6
-        step = H @ np.linalg.lstsq(sw * H, sw * (y - v), rcond=None)[0]
+        step = H @ _weighted_affine(sw * H, sw * (y - v))
         rest = D - self._affine + _smooth(layer.avg, weight[:, None] * (y - v - step), rounds)  # viscous
         self._affine = self._affine + step
         D = self._affine + _smooth(layer.avg, rest, rounds)  # elastic
         G, Phi_inv, P = bumps
-        residual = self.lm_target - np.einsum("kc,kcj->kj", self.lm_bary, base[idx][layer.lm_pos] + D[layer.lm_pos])
+        residual = self.lm_target - np.einsum("kc,kcj->kj", self.lm_bary, self._base[layer.lm_pos] + D[layer.lm_pos])
         D = D + G @ (Phi_inv @ residual)
         return D, float(np.linalg.norm(y - v, axis=1).mean())
 
     def _correspondences(self, v, nv):
         """Affinity-weighted average (K,3) of the nearest target points in position and
-        normal, and their averaged unit normal (K,3)."""
-        d, j = self.tree6.query(np.column_stack([v, self.normal_scale * nv]), k=CORRESPONDENCE_NEIGHBOURS,
-                                eps=SEARCH_EPS)
-        d, j = np.asarray(d).reshape(len(v), -1), np.asarray(j).reshape(len(v), -1)
-        aff = (np.einsum("ij,ikj->ik", nv, self.SN_t[j]) / 2 + 0.5) / np.maximum(d ** 2, 1e-300)
+        normal, and their averaged unit normal (K,3).
+
+        The nearest ``CORRESPONDENCE_NEIGHBOURS`` are searched again only where the query
+        point moved (in position and scaled normal) since its last search by half the gap
+        between its last and the next nearest then, or more: closer than that, no other
+        target point can have come nearer than any of them (the triangle inequality), so
+        the same points are reused, their distances measured afresh."""
+        q = np.column_stack([v, self.normal_scale * nv])
+        if self._near is None:
+            self._near = (q, *self._nearest(q))
+        else:
+            q0, j, slack = self._near
+            moved = q - q0
+            stale = np.flatnonzero(np.einsum("ij,ij->i", moved, moved) >= slack ** 2)
+            if len(stale):
+                q0[stale] = q[stale]
+                j[stale], slack[stale] = self._nearest(q[stale])
+        P6 = self.tree6.data[self._near[1]]  # (K,k,6): position, scaled normal
+        gap = P6 - q[:, None]
+        N = P6[:, :, 3:] / self.normal_scale if self.normal_scale > 0 else self.SN_t[self._near[1]]
+        aff = (np.einsum("ij,ikj->ik", nv, N) / 2 + 0.5) / np.maximum(np.einsum("ikj,ikj->ik", gap, gap), 1e-300)
         aff = np.maximum(aff, 1e-12 * aff.max(axis=1, keepdims=True))
         aff /= aff.sum(axis=1, keepdims=True)
-        return np.einsum("ik,ikj->ij", aff, self.S_t[j]), _unit(np.einsum("ik,ikj->ij", aff, self.SN_t[j]))
+        Y = np.einsum("ik,ikj->ij", aff, P6)  # the averaged position and scaled normal
+        return Y[:, :3], _unit(Y[:, 3:] if self.normal_scale > 0 else np.einsum("ik,ikj->ij", aff, N))
+
+    def _nearest(self, q):
+        """The ``CORRESPONDENCE_NEIGHBOURS`` nearest target points (p,k) of the 6D query
+        points q (p,6) and half the gap from the last of them to the next (p,) (0 when
+        the target has no more points)."""
+        k = CORRESPONDENCE_NEIGHBOURS
+        kk = min(k + 1, len(self.S_t))
+        d, j = self.tree6.query(q, k=kk, eps=SEARCH_EPS)
+        d, j = np.asarray(d).reshape(len(q), -1), np.asarray(j).reshape(len(q), -1)
+        slack = (d[:, k] - d[:, k - 1]) / 2 if kk > k else np.zeros(len(q))
+        return j[:, :k].copy(), slack
 
     def _rim_points(self, Q, place):
         """Points (r,3) of the target's boundary loop for the template's rim points Q (r,3)
@@ -1011,11 +1042,28 @@ class FitSolver:
         return w, None
 
     def _grow(self, faces, rings):
-        """The (m,) face mask grown by ``rings`` rings of faces sharing a vertex."""
-        out = faces.astype(np.float64)
+        """The (m,) face mask grown by ``rings`` rings of faces sharing a vertex. A ring
+        adds the faces at the corners of the faces the ring before added (those at older
+        faces' corners are in already): while those are few, from their corners alone (the
+        work is the region's, not the mesh's: 298K faces, 100 faces grown by 2 rings, 22
+        -> 2 ms), else through the whole incidence."""
+        out = np.asarray(faces, bool).copy()
+        new = np.flatnonzero(out)
+        inc = self.incidence  # (n,m) CSR: a vertex's row holds its faces
         for _ in range(rings):
-            out = self.incidence.T @ (self.incidence @ out > 0).astype(np.float64)
-        return out > 0
+            if not len(new):
+                break
+            if len(new) > len(out) // 200:
+                grown = inc.T @ (inc @ out.astype(np.float64) > 0).astype(np.float64) > 0
+                new = np.flatnonzero(grown & ~out)
+                out = grown
+                continue
+            v = np.unique(self.F_s[new])
+            start, count = inc.indptr[v], inc.indptr[v + 1] - inc.indptr[v]
+            near = np.unique(inc.indices[np.arange(count.sum()) + np.repeat(start - (np.cumsum(count) - count), count)])
+            new = near[~out[near]]
+            out[new] = True
+        return out
 
     def _patch_solve(self, w, mu, patch):
         """``w`` re-solved on the faces ``patch`` for the coefficient ``mu``: the linear
@@ -1105,6 +1153,16 @@ def _affinity(d, keep=None):
     if keep is not None:
         aff = np.where(keep, aff, 0.0)
     return aff / np.maximum(aff.sum(axis=1, keepdims=True), 1e-300)
+
+
+def _weighted_affine(A, B):
+    """The least-squares solution (4,3) of ``A x = B`` (A (K,4), B (K,3)): by the normal
+    equations when they are well conditioned (half the time of ``lstsq`` at 9412 rows), else by ``lstsq``
+    (a flat or degenerate layer)."""
+    AtA = A.T @ A
+    if np.linalg.cond(AtA) < 1e10:
+        return np.linalg.solve(AtA, A.T @ B)
+    return np.linalg.lstsq(A, B, rcond=None)[0]
 
 
 def _inside(faces, F, n):
