@@ -141,18 +141,25 @@ class PointLocator:
         return todo[face[todo] < 0]
 
     def _cells(self, P, pid, pcell, cnt, face, bary):
-        """Place the points ``pid`` in the first face of their grid cell that holds them."""
+        """Place the points ``pid`` in the first face of their grid cell that holds them:
+        the cells' faces tried in their order, the ``j``-th of every point still unplaced
+        at once (about half the point-face tests of trying every face of the cell)."""
+        start = self._cstart[pcell[pid]]
         c = cnt[pid]
-        pair_pt = np.repeat(pid, c)
-        pair_face = self._cell_faces[np.repeat(self._cstart[pcell[pid]] - np.cumsum(c) + c, c)
-                                     + np.arange(len(pair_pt))]
-        b0, b1, b2 = self._bary(P[:, 0].take(pair_pt), P[:, 1].take(pair_pt), pair_face)
-        hit = np.flatnonzero((b0 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE))
-        if len(hit):
-            pts = pair_pt[hit]
-            first = hit[np.concatenate(([True], pts[1:] != pts[:-1]))]
-            face[pair_pt[first]] = pair_face[first]
-            bary[pair_pt[first]] = np.stack([b0[first], b1[first], b2[first]], axis=1)
+        x, y = P[pid, 0], P[pid, 1]
+        todo = np.arange(len(pid))
+        for j in range(int(c.max()) if len(c) else 0):
+            todo = todo[c[todo] > j]
+            if not len(todo):
+                break
+            f = self._cell_faces[start[todo] + j]
+            b0, b1, b2 = self._bary(x[todo], y[todo], f)
+            ok = (b0 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE)
+            if ok.any():
+                at = pid[todo[ok]]
+                face[at] = f[ok]
+                bary[at] = np.stack([b0[ok], b1[ok], b2[ok]], axis=1)
+                todo = todo[~ok]
 
     def locate(self, P, k=8, hint=None):
         """Face and barycentric coordinates of every query point.
