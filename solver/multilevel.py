@@ -170,40 +170,54 @@ def coarse_disk(uv, F, p, bnd, faces=COARSE_FACES):
         return None  # a landmark (or a point) outside the coarse boundary polygon
     centroids = P[Fc].mean(axis=1)
     located = PointLocator(P, Fc).locate(uv)
-    fine_face = _fine_faces_under(uv, F, centroids, located[0])
+    fine_face = _fine_faces_under(uv, F, centroids, located[0], Fc)
     return CoarseDisk(P, Fc, np.arange(len(p), dtype=np.int64), fine_face, located)
 
 
-def _fine_faces_under(uv, F, X, face_c):
+def _fine_faces_under(uv, F, X, face_c, Fc):
     """The fine face (of ``uv, F``) holding each coarse triangle's centroid ``X`` (m_c,2),
     given the coarse face ``face_c`` (n,) holding each fine vertex: tried first among the
     fine faces with a corner in that coarse triangle (the lowest such face id holding it,
-    as the point locator's cells list faces; the barycentric test is the locator's),
-    the centroids none holds by a point locator of the fine mesh (built only then).
-    Returns (m_c,) int64."""
+    as the point locator's cells list faces; the barycentric test is the locator's), each
+    fine face tested against the centroids of its corners' coarse triangles (no list of
+    the pairs is sorted), the centroids none holds among the fine faces near them
+    (:func:`_faces_near`). ``Fc`` (m_c,3) are the coarse triangles. Returns (m_c,) int64."""
     m, mc = len(F), len(X)
-    # (coarse triangle, fine face) pairs, grouped by coarse triangle (a counting sort)
-    pairs = sp.csr_matrix((np.ones(3 * m, dtype=np.int8), (face_c[F].ravel(), np.repeat(np.arange(m), 3))),
-                          shape=(mc, m))
-    pairs.sum_duplicates()
-    tri = np.repeat(np.arange(mc), np.diff(pairs.indptr))
-    f = pairs.indices.astype(np.int64)
-    A, B, C = uv[F[f, 0]], uv[F[f, 1]], uv[F[f, 2]]
-    E1, E2 = B - A, C - A
+    A = uv[F[:, 0]]
+    E1, E2 = uv[F[:, 1]] - A, uv[F[:, 2]] - A
     det = E1[:, 0] * E2[:, 1] - E1[:, 1] * E2[:, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / det
     inv[~np.isfinite(inv)] = 0.0
-    dx, dy = X[tri, 0] - A[:, 0], X[tri, 1] - A[:, 1]
-    b1 = E2[:, 1] * inv * dx + -E2[:, 0] * inv * dy
-    b2 = -E1[:, 1] * inv * dx + E1[:, 0] * inv * dy
-    hit = np.flatnonzero((1.0 - b1 - b2 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE))
-    out = np.full(mc, -1, dtype=np.int64)
-    first = hit[np.concatenate(([True], tri[hit][1:] != tri[hit][:-1]))] if len(hit) else hit
-    out[tri[first]] = f[first]
-    miss = np.flatnonzero(out < 0)
+    m0, m1, m2, m3 = E2[:, 1] * inv, -E2[:, 0] * inv, -E1[:, 1] * inv, E1[:, 0] * inv
+    out = np.full(mc, m, dtype=np.int64)
+    for tri in face_c[F].T:  # the coarse triangle of each fine face's corner k
+        dx, dy = X[tri, 0] - A[:, 0], X[tri, 1] - A[:, 1]
+        b1 = m0 * dx + m1 * dy
+        b2 = m2 * dx + m3 * dy
+        hit = np.flatnonzero((1.0 - b1 - b2 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE))
+        np.minimum.at(out, tri[hit], hit)
+    miss = np.flatnonzero(out == m)
     if len(miss):
-        out[miss] = PointLocator(uv, F).locate(X[miss])[0]
+        out[miss] = _faces_near(uv, F, X[miss], face_c, miss, Fc)
+    return out
+
+
+def _faces_near(uv, F, X, face_c, tri, Fc):
+    """The fine faces holding the points ``X`` (k,2), the centroids of the coarse triangles
+    ``tri`` (k,) of ``Fc`` that no fine face with a corner in them holds (coarse triangles
+    smaller than the fine faces around them): located among the fine faces with a corner in
+    a coarse triangle that shares a vertex with one of them (a locator of those few
+    faces), the points that falls outside of by a locator of the whole fine mesh."""
+    near_v = np.zeros(int(Fc.max()) + 1, dtype=bool)
+    near_v[Fc[tri].ravel()] = True
+    near_t = near_v[Fc].any(axis=1)
+    ids = np.flatnonzero(near_t[face_c[F]].any(axis=1))
+    face, _, dist = PointLocator(uv, F[ids]).locate(X)
+    out = ids[face]
+    far = np.flatnonzero(dist > 0)
+    if len(far):
+        out[far] = PointLocator(uv, F).locate(X[far])[0]
     return out
 
 
