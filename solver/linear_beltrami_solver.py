@@ -152,6 +152,12 @@ class LinearBeltramiSolver:
         self._make_current((key, factor))
         return factor.solve(rhs)
 
+    def _settled(self, Q, Pm, c, pulled, rhs, guess):
+        """The reduced unknowns of ``guess`` when they already solve the system well enough
+        (then the reduced matrix is never formed), else None: here always None; see
+        :class:`solver.multilevel.SmoothingSolver`."""
+        return None
+
     def _make_current(self, pre):
         if self._pre is not None and self._pre[0] != pre[0]:
             self._other = {self._pre[0]: self._pre}
@@ -207,10 +213,12 @@ class LinearBeltramiSolver:
                                  f"got shapes {pc.shape} and {pt.shape}")
             Q = Q + sp.diags(np.r_[pc, pc])
             pulled = np.r_[pc * pt[:, 0], pc * pt[:, 1]]
-        M = (Pm.T @ Q @ Pm).tocsr()
         rhs = Pm.T @ (pulled - Q @ c)
-        key = (b.tobytes(), slide.tobytes(), None if ties is None else ties[0].tobytes(), pull is not None)
-        x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[free])
+        x = self._settled(Q, Pm, c, pulled, rhs, guess)
+        if x is None:
+            M = (Pm.T @ Q @ Pm).tocsr()
+            key = (b.tobytes(), slide.tobytes(), None if ties is None else ties[0].tobytes(), pull is not None)
+            x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[free])
         w = Pm @ x + c
         if not np.all(np.isfinite(w)):
             raise SolveError("linear Beltrami system is singular (too few constraints?)")

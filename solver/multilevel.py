@@ -337,12 +337,19 @@ class SmoothingSolver(LinearBeltramiSolver):
     exact = False
     interpolation = None
 
+    def _settled(self, Q, Pm, c, pulled, rhs, guess):
+        # rhs - M x0 = Pm^T (pulled - Q (Pm x0 + c)): the residual of the guess without M
+        if self.exact or guess is None:
+            return None
+        x0 = restrict(Pm, np.r_[guess[:, 0], guess[:, 1]] - c)  # the guess in the reduced unknowns
+        if np.linalg.norm(Pm.T @ (pulled - Q @ (Pm @ x0 + c))) <= FINE_RTOL * np.linalg.norm(rhs):
+            return x0  # (what pcg would return, without forming M or its preconditioner)
+        return None
+
     def _solve_system(self, M, rhs, key, guess, Pm, c, xy):
         if self.exact or guess is None:
             return super()._solve_system(M, rhs, key, guess, Pm, c, xy)
-        x0 = restrict(Pm, np.r_[guess[:, 0], guess[:, 1]] - c)  # the guess in the reduced unknowns
-        if np.linalg.norm(rhs - M @ x0) <= FINE_RTOL * np.linalg.norm(rhs):
-            return x0  # (what pcg would return, without making its preconditioner)
+        x0 = restrict(Pm, np.r_[guess[:, 0], guess[:, 1]] - c)
         x, its = pcg(M, rhs, self._preconditioner(M, Pm), x0, FINE_RTOL, FINE_CG_STEPS)
         self.cg_iterations += its
         if its >= FINE_CG_STEPS:
