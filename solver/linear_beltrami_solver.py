@@ -233,7 +233,7 @@ class LinearBeltramiSolver:
         if last is not None and last[1] == sliding and np.array_equal(last[0], mu):
             return last[2]
         K = self.stiffness(mu)
-        Q = sp.block_diag((K, K), format="csr")
+        Q = twice(K)
         if sliding:
             # Minimise the Beltrami energy E_mu(w) - 2 Area(w) rather than E_mu alone:
             # with the boundary free to move, the area term cancels the resistance of
@@ -338,14 +338,29 @@ def _pattern(F, n):
     vertices: CSR ``indices`` (nnz,) and ``indptr`` (n+1,) int32, columns sorted in each
     row, and the slot (9m,) int64 in ``indices`` of every element entry ``(F[f,i], F[f,j])``
     in the order ``(f, i, j)``. (scipy's duplicate summing and its per-row lookup of the
-    entries: half the time of a sort of the 9m keys, 298K faces 0.49 -> 0.21 s.)"""
-    rows = np.repeat(F, 3, axis=1).ravel()
-    cols = np.tile(F, (1, 3)).ravel()
+    entries: half the time of a sort of the 9m keys, 298K faces 0.49 -> 0.21 s; in int32,
+    1.2M faces 1.48 -> 1.15 s.)"""
+    F32 = np.asarray(F).astype(np.int32)  # (the index arrays scipy works in)
+    rows = F32[:, [0, 0, 0, 1, 1, 1, 2, 2, 2]].ravel()
+    cols = F32[:, [0, 1, 2, 0, 1, 2, 0, 1, 2]].ravel()
     P = sp.coo_matrix((np.ones(len(rows), dtype=np.int32), (rows, cols)), shape=(n, n)).tocsr()
     P.sum_duplicates()
-    P.data = np.arange(P.nnz, dtype=np.int64)
-    slot = np.asarray(P[rows, cols]).ravel()
+    P.data = np.arange(P.nnz, dtype=np.int32)
+    slot = np.asarray(P[rows, cols]).ravel().astype(np.int64)
     return P.indices.astype(np.int32), P.indptr.astype(np.int32), slot
+
+
+def twice(K):
+    """The block-diagonal ``[[K, 0], [0, K]]`` (2n,2n) csr of the (n,n) csr ``K``, its two
+    copies' arrays laid end to end (``scipy.sparse.block_diag`` goes through COO: 1.2M
+    faces 0.4 s against 0.05 s)."""
+    K = sp.csr_matrix(K)
+    n, nnz = K.shape[0], K.indptr[-1]
+    idx = np.result_type(K.indices.dtype, np.min_scalar_type(2 * max(nnz, K.shape[1])))
+    indptr = np.concatenate([K.indptr, K.indptr[1:] + nnz]).astype(idx)
+    indices = np.concatenate([K.indices[:nnz], K.indices[:nnz] + K.shape[1]]).astype(idx)
+    data = np.concatenate([K.data[:nnz], K.data[:nnz]])
+    return sp.csr_matrix((data, indices, indptr), shape=(2 * n, 2 * K.shape[1]))
 
 
 def restrict(Pm, g):

@@ -27,7 +27,7 @@ from .beltrami_coefficient import beltrami_coefficient, fold_free, signed_areas
 from .boundary_loop import boundary_loop
 from .errors import SolveError
 from .landmark_map import CG_RTOL, SLIDE_ROUNDS, LandmarkConstraints, LandmarkMap, iter_landmark_map
-from .linear_beltrami_solver import LinearBeltramiSolver, pcg, restrict
+from .linear_beltrami_solver import LinearBeltramiSolver, pcg, restrict, twice
 from .locate_points import PointLocator
 from .spd_factor import SPDFactor
 from .tolerances import INSIDE
@@ -364,7 +364,7 @@ class SmoothingSolver(LinearBeltramiSolver):
         # the coarse maps as reduced unknowns: interpolated to [u; v], then their
         # least-squares coordinates in the range of Pm (as restrict does)
         I = self.interpolation
-        P = (sp.diags(1.0 / np.asarray(Pm.multiply(Pm).sum(axis=0)).ravel()) @ (Pm.T @ sp.block_diag((I, I)))).tocsc()
+        P = (sp.diags(1.0 / np.asarray(Pm.multiply(Pm).sum(axis=0)).ravel()) @ (Pm.T @ twice(I))).tocsc()
         P = P[:, np.flatnonzero(np.diff(P.indptr))].tocsr()  # the coarse unknowns that reach a fine one
         try:
             coarse = SPDFactor((P.T @ (M @ P)).tocsc(), what="coarse correction")
