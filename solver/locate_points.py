@@ -333,13 +333,18 @@ class _BoundarySnap:
     hundreds of times, each a sort of all 3m face edges when it was built per call)."""
 
     def __init__(self, uv, F, E):
-        m = len(F)
         n = int(F.max()) + 1
-        ekey = np.concatenate([F[:, 0] * n + F[:, 1], F[:, 1] * n + F[:, 2], F[:, 2] * n + F[:, 0]])
+        # the owner of each boundary edge among the faces with two boundary corners
+        on_b = np.zeros(n, dtype=bool)
+        on_b[E.ravel()] = True
+        near = np.flatnonzero(on_b[F].sum(axis=1) >= 2)
+        Fb = F[near]
+        m = len(Fb)
+        ekey = np.concatenate([Fb[:, 0] * n + Fb[:, 1], Fb[:, 1] * n + Fb[:, 2], Fb[:, 2] * n + Fb[:, 0]])
         order = np.argsort(ekey)
         pos = order[np.searchsorted(ekey, E[:, 0] * n + E[:, 1], sorter=order)]
         self.E = E
-        self.efaces = pos % m
+        self.efaces = near[pos % m]
         self.ecorner = pos // m  # edge (c, c+1 mod 3) of the face
         self.a = uv[E[:, 0]]
         self.d = uv[E[:, 1]] - self.a
