@@ -12,6 +12,9 @@ from .validate import coerce_mesh
 _GRID_CAP = 48
 #: Point-face pairs tested at once for the points of crowded cells.
 _CROWDED_PAIRS = 2_000_000
+#: A grid cell's faces are tried one at a time for all points at once while more points
+#: than this are left (:meth:`PointLocator._cells`), then all at once.
+_CELL_LOOP_MIN = 4096
 
 
 class PointLocator:
@@ -141,25 +144,42 @@ class PointLocator:
         return todo[face[todo] < 0]
 
     def _cells(self, P, pid, pcell, cnt, face, bary):
-        """Place the points ``pid`` in the first face of their grid cell that holds them:
-        the cells' faces tried in their order, the ``j``-th of every point still unplaced
-        at once (about half the point-face tests of trying every face of the cell)."""
+        """Place the points ``pid`` in the first face of their grid cell that holds them.
+
+        While many points are left, the ``j``-th face of every unplaced point's cell is
+        tried at once (about half the point-face tests of trying every face: the 298K
+        correspondence 0.31 -> 0.24 s); the last few thousand points (and a small query,
+        as the unfold stage makes hundreds of) try all their cell's remaining faces in one
+        pass."""
         start = self._cstart[pcell[pid]]
         c = cnt[pid]
-        x, y = P[pid, 0], P[pid, 1]
         todo = np.arange(len(pid))
-        for j in range(int(c.max()) if len(c) else 0):
+        j = 0
+        while len(todo) > _CELL_LOOP_MIN:
             todo = todo[c[todo] > j]
             if not len(todo):
-                break
+                return
             f = self._cell_faces[start[todo] + j]
-            b0, b1, b2 = self._bary(x[todo], y[todo], f)
+            b0, b1, b2 = self._bary(P[pid[todo], 0], P[pid[todo], 1], f)
             ok = (b0 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE)
-            if ok.any():
-                at = pid[todo[ok]]
-                face[at] = f[ok]
-                bary[at] = np.stack([b0[ok], b1[ok], b2[ok]], axis=1)
-                todo = todo[~ok]
+            at = pid[todo[ok]]
+            face[at] = f[ok]
+            bary[at] = np.stack([b0[ok], b1[ok], b2[ok]], axis=1)
+            todo = todo[~ok]
+            j += 1
+        todo = todo[c[todo] > j]
+        if not len(todo):
+            return
+        n = c[todo] - j  # the faces left in each point's cell, from the j-th on
+        pair_pt = np.repeat(pid[todo], n)
+        pair_face = self._cell_faces[np.repeat(start[todo] + j - np.cumsum(n) + n, n) + np.arange(len(pair_pt))]
+        b0, b1, b2 = self._bary(P[:, 0].take(pair_pt), P[:, 1].take(pair_pt), pair_face)
+        hit = np.flatnonzero((b0 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE))
+        if len(hit):
+            pts = pair_pt[hit]
+            first = hit[np.concatenate(([True], pts[1:] != pts[:-1]))]
+            face[pair_pt[first]] = pair_face[first]
+            bary[pair_pt[first]] = np.stack([b0[first], b1[first], b2[first]], axis=1)
 
     def locate(self, P, k=8, hint=None):
         """Face and barycentric coordinates of every query point.
