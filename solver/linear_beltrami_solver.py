@@ -52,13 +52,8 @@ class LinearBeltramiSolver:
         G = 1j * (np.roll(Z, -2, axis=1) - np.roll(Z, -1, axis=1)) / (2 * self.area)[:, None]
         self._gx = G.real
         self._gy = G.imag
-        rows = np.repeat(F, 3, axis=1).ravel()
-        cols = np.tile(F, (1, 3)).ravel()
-        key = rows * self.n + cols
-        ukey, self._slot = np.unique(key, return_inverse=True)
-        self._indices = (ukey % self.n).astype(np.int32)
-        self._indptr = np.searchsorted(ukey // self.n, np.arange(self.n + 1)).astype(np.int32)
-        self._nnz = len(ukey)
+        self._indices, self._indptr, self._slot = _pattern(F, self.n)
+        self._nnz = len(self._indices)
         self._pre = None
         self._other = {}
         self._area = None
@@ -157,6 +152,12 @@ class LinearBeltramiSolver:
         self._make_current((key, factor))
         return factor.solve(rhs)
 
+    def _settled(self, Q, Pm, c, pulled, rhs, guess):
+        """The reduced unknowns of ``guess`` when they already solve the system well enough
+        (then the reduced matrix is never formed), else None: here always None; see
+        :class:`solver.multilevel.SmoothingSolver`."""
+        return None
+
     def _make_current(self, pre):
         if self._pre is not None and self._pre[0] != pre[0]:
             self._other = {self._pre[0]: self._pre}
@@ -212,10 +213,12 @@ class LinearBeltramiSolver:
                                  f"got shapes {pc.shape} and {pt.shape}")
             Q = Q + sp.diags(np.r_[pc, pc])
             pulled = np.r_[pc * pt[:, 0], pc * pt[:, 1]]
-        M = (Pm.T @ Q @ Pm).tocsr()
         rhs = Pm.T @ (pulled - Q @ c)
-        key = (b.tobytes(), slide.tobytes(), None if ties is None else ties[0].tobytes(), pull is not None)
-        x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[free])
+        x = self._settled(Q, Pm, c, pulled, rhs, guess)
+        if x is None:
+            M = (Pm.T @ Q @ Pm).tocsr()
+            key = (b.tobytes(), slide.tobytes(), None if ties is None else ties[0].tobytes(), pull is not None)
+            x = self._solve_system(M, rhs, key, guess, Pm, c, self.uv[free])
         w = Pm @ x + c
         if not np.all(np.isfinite(w)):
             raise SolveError("linear Beltrami system is singular (too few constraints?)")
@@ -230,7 +233,7 @@ class LinearBeltramiSolver:
         if last is not None and last[1] == sliding and np.array_equal(last[0], mu):
             return last[2]
         K = self.stiffness(mu)
-        Q = sp.block_diag((K, K), format="csr")
+        Q = twice(K)
         if sliding:
             # Minimise the Beltrami energy E_mu(w) - 2 Area(w) rather than E_mu alone:
             # with the boundary free to move, the area term cancels the resistance of
@@ -328,6 +331,36 @@ class LinearBeltramiSolver:
         move = float(np.max(np.linalg.norm(proj - nb, axis=1)))
         w[bnd] = proj
         return w, move
+
+
+def _pattern(F, n):
+    """The sparsity pattern of the P1 stiffness matrix of the faces ``F`` (m,3) on ``n``
+    vertices: CSR ``indices`` (nnz,) and ``indptr`` (n+1,) int32, columns sorted in each
+    row, and the slot (9m,) int64 in ``indices`` of every element entry ``(F[f,i], F[f,j])``
+    in the order ``(f, i, j)``. (scipy's duplicate summing and its per-row lookup of the
+    entries: half the time of a sort of the 9m keys, 298K faces 0.49 -> 0.21 s; in int32,
+    1.2M faces 1.48 -> 1.15 s.)"""
+    F32 = np.asarray(F).astype(np.int32)  # (the index arrays scipy works in)
+    rows = F32[:, [0, 0, 0, 1, 1, 1, 2, 2, 2]].ravel()
+    cols = F32[:, [0, 1, 2, 0, 1, 2, 0, 1, 2]].ravel()
+    P = sp.coo_matrix((np.ones(len(rows), dtype=np.int32), (rows, cols)), shape=(n, n)).tocsr()
+    P.sum_duplicates()
+    P.data = np.arange(P.nnz, dtype=np.int32)
+    slot = np.asarray(P[rows, cols]).ravel().astype(np.int64)
+    return P.indices.astype(np.int32), P.indptr.astype(np.int32), slot
+
+
+def twice(K):
+    """The block-diagonal ``[[K, 0], [0, K]]`` (2n,2n) csr of the (n,n) csr ``K``, its two
+    copies' arrays laid end to end (``scipy.sparse.block_diag`` goes through COO: 1.2M
+    faces 0.4 s against 0.05 s)."""
+    K = sp.csr_matrix(K)
+    n, nnz = K.shape[0], K.indptr[-1]
+    idx = np.result_type(K.indices.dtype, np.min_scalar_type(2 * max(nnz, K.shape[1])))
+    indptr = np.concatenate([K.indptr, K.indptr[1:] + nnz]).astype(idx)
+    indices = np.concatenate([K.indices[:nnz], K.indices[:nnz] + K.shape[1]]).astype(idx)
+    data = np.concatenate([K.data[:nnz], K.data[:nnz]])
+    return sp.csr_matrix((data, indices, indptr), shape=(2 * n, 2 * K.shape[1]))
 
 
 def restrict(Pm, g):

@@ -12,6 +12,9 @@ from .validate import coerce_mesh
 _GRID_CAP = 48
 #: Point-face pairs tested at once for the points of crowded cells.
 _CROWDED_PAIRS = 2_000_000
+#: A grid cell's faces are tried one at a time for all points at once while more points
+#: than this are left (:meth:`PointLocator._cells`), then all at once.
+_CELL_LOOP_MIN = 4096
 
 
 class PointLocator:
@@ -141,11 +144,35 @@ class PointLocator:
         return todo[face[todo] < 0]
 
     def _cells(self, P, pid, pcell, cnt, face, bary):
-        """Place the points ``pid`` in the first face of their grid cell that holds them."""
+        """Place the points ``pid`` in the first face of their grid cell that holds them.
+
+        While many points are left, the ``j``-th face of every unplaced point's cell is
+        tried at once (about half the point-face tests of trying every face: the 298K
+        correspondence 0.31 -> 0.24 s); the last few thousand points (and a small query,
+        as the unfold stage makes hundreds of) try all their cell's remaining faces in one
+        pass."""
+        start = self._cstart[pcell[pid]]
         c = cnt[pid]
-        pair_pt = np.repeat(pid, c)
-        pair_face = self._cell_faces[np.repeat(self._cstart[pcell[pid]] - np.cumsum(c) + c, c)
-                                     + np.arange(len(pair_pt))]
+        todo = np.arange(len(pid))
+        j = 0
+        while len(todo) > _CELL_LOOP_MIN:
+            todo = todo[c[todo] > j]
+            if not len(todo):
+                return
+            f = self._cell_faces[start[todo] + j]
+            b0, b1, b2 = self._bary(P[pid[todo], 0], P[pid[todo], 1], f)
+            ok = (b0 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE)
+            at = pid[todo[ok]]
+            face[at] = f[ok]
+            bary[at] = np.stack([b0[ok], b1[ok], b2[ok]], axis=1)
+            todo = todo[~ok]
+            j += 1
+        todo = todo[c[todo] > j]
+        if not len(todo):
+            return
+        n = c[todo] - j  # the faces left in each point's cell, from the j-th on
+        pair_pt = np.repeat(pid[todo], n)
+        pair_face = self._cell_faces[np.repeat(start[todo] + j - np.cumsum(n) + n, n) + np.arange(len(pair_pt))]
         b0, b1, b2 = self._bary(P[:, 0].take(pair_pt), P[:, 1].take(pair_pt), pair_face)
         hit = np.flatnonzero((b0 >= -INSIDE) & (b1 >= -INSIDE) & (b2 >= -INSIDE))
         if len(hit):
@@ -326,13 +353,18 @@ class _BoundarySnap:
     hundreds of times, each a sort of all 3m face edges when it was built per call)."""
 
     def __init__(self, uv, F, E):
-        m = len(F)
         n = int(F.max()) + 1
-        ekey = np.concatenate([F[:, 0] * n + F[:, 1], F[:, 1] * n + F[:, 2], F[:, 2] * n + F[:, 0]])
+        # the owner of each boundary edge among the faces with two boundary corners
+        on_b = np.zeros(n, dtype=bool)
+        on_b[E.ravel()] = True
+        near = np.flatnonzero(on_b[F].sum(axis=1) >= 2)
+        Fb = F[near]
+        m = len(Fb)
+        ekey = np.concatenate([Fb[:, 0] * n + Fb[:, 1], Fb[:, 1] * n + Fb[:, 2], Fb[:, 2] * n + Fb[:, 0]])
         order = np.argsort(ekey)
         pos = order[np.searchsorted(ekey, E[:, 0] * n + E[:, 1], sorter=order)]
         self.E = E
-        self.efaces = pos % m
+        self.efaces = near[pos % m]
         self.ecorner = pos // m  # edge (c, c+1 mod 3) of the face
         self.a = uv[E[:, 0]]
         self.d = uv[E[:, 1]] - self.a
