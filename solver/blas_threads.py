@@ -9,6 +9,7 @@ and 3.1 s with one. ``threadpoolctl`` sets the count for the block and restores 
 it is not installed nothing changes.
 """
 
+import sys
 from contextlib import nullcontext
 
 
@@ -20,7 +21,11 @@ _CONTROLLER = []
 
 def single_blas_thread():
     """A context manager that limits the BLAS libraries loaded to one thread (a no-op
-    without ``threadpoolctl``)."""
+    without ``threadpoolctl``, and in a command whose BLAS started with one thread:
+    :data:`solver.entry.ONE_BLAS_THREAD`, which spares the controller's 13-19 ms)."""
+    entry = sys.modules.get(__package__ + ".entry")
+    if entry is not None and entry.ONE_BLAS_THREAD:
+        return nullcontext()
     try:
         from threadpoolctl import ThreadpoolController
     except ImportError:

@@ -22,7 +22,7 @@ from pathlib import Path
 from .errors import LCDError, MeshError
 from .io.output_paths import check_outputs
 from .io.write_outputs import write_outputs
-from .entry import STOP_SIGNALS, stop_now, stop_while_starting
+from .entry import STOP_SIGNALS, collect_again, stop_now, stop_while_starting
 from .options import METHODS
 
 # numpy, scipy and the solver's stages are imported where a command needs them, after
@@ -288,6 +288,7 @@ def _cmd_disk(args):
 
     from .io.registration_file import npz_bytes
 
+    collect_again()
     uv = np.asarray(disk_conformal_map(V, F), dtype=np.float64)
     _write(args, {args.out: npz_bytes({"uv": uv})})
     _info(args, f"wrote {args.out} ({len(V)} vertices, {len(F)} faces, "
@@ -308,6 +309,7 @@ def _cmd_register(args):
     from .register import register
 
     workers = args.workers if args.workers == "auto" else int(args.workers)
+    collect_again()
     reg = register(V_s, F_s, V_t, F_t, lm_s, lm_t, uv_t=tgt_mesh.uv, method=args.method,
                    unmatched=args.unmatched, workers=workers, callback=_progress_printer(args),
                    uv_s=src_mesh.uv, outer_s=args.outer_boundary, outer_t=args.target_outer_boundary)
@@ -492,6 +494,7 @@ def _cmd_bake(args):
                                                               _load_any_mesh)
     reg = read_registration(args.result, len(V_s), len(V_t), len(F_t))
     keys = _read_shapes(args.target_shapes, V_t, F_t) if args.target_shapes else None
+    collect_again()
     outputs = {}
     if args.image:
         outputs[args.out] = _baked_png(args, src_mesh, F_s, tgt_mesh, F_t, reg)

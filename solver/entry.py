@@ -1,13 +1,15 @@
 """The command's entry points (``lcd``, ``python -m solver``): the signal handlers first,
 then the command line (:mod:`solver.cli`), whose imports come after them.
 
-Imports only ``os`` and ``signal`` (loaded by the interpreter's start), so a signal while Python loads numpy, scipy and the solver ends the process with
-128 + the signal's number and one line, not the default way (SIGTERM) or a traceback
-(Ctrl-C).
+Imports only ``gc``, ``os``, ``signal`` and ``sys`` (loaded by the interpreter's start),
+so a signal while Python loads numpy, scipy and the solver ends the process with 128 +
+the signal's number and one line, not the default way (SIGTERM) or a traceback (Ctrl-C).
 """
 
+import gc
 import os
 import signal
+import sys
 
 #: The signals that stop a command (SIGHUP: the terminal closed).
 STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
@@ -19,6 +21,7 @@ def console(argv=None, prog="lcd"):
     :func:`solver.cli.console`. Exits with the command's status."""
     stop_while_starting()
     one_blas_thread_by_default(os.environ)
+    hold_collections()
     from .cli import console as run
 
     run(argv, prog)
@@ -26,6 +29,11 @@ def console(argv=None, prog="lcd"):
 
 #: The environment variables that set numpy's and scipy's BLAS threads (OpenBLAS first).
 BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+#: Whether numpy's and scipy's OpenBLAS start with one thread in this process
+#: (:func:`one_blas_thread_by_default` saw ``OPENBLAS_NUM_THREADS=1`` before numpy loaded):
+#: :func:`solver.blas_threads.single_blas_thread` then has nothing to limit.
+ONE_BLAS_THREAD = False
 
 
 def one_blas_thread_by_default(environ):
@@ -47,8 +55,36 @@ def one_blas_thread_by_default(environ):
     environ : MutableMapping[str, str]
         The process's environment (``os.environ``); changed in place.
     """
+    global ONE_BLAS_THREAD
     if not any(environ.get(name) for name in BLAS_THREAD_VARIABLES):
         environ["OPENBLAS_NUM_THREADS"] = "1"
+    if environ is os.environ and "numpy" not in sys.modules:
+        ONE_BLAS_THREAD = environ.get("OPENBLAS_NUM_THREADS") == "1"
+
+
+#: Whether :func:`hold_collections` turned the cyclic garbage collector off.
+_HELD = []
+
+
+def hold_collections():
+    """Turn Python's cyclic garbage collector off while the command starts: importing
+    numpy, scipy and the solver and reading the inputs make hundreds of thousands of
+    objects and no garbage worth a pass, yet trigger about 90 collections (20 to 35 ms of
+    CPU on the ICT pair's commands, measured with ``gc.callbacks``).
+    :func:`collect_again` turns it back on before the computation."""
+    if gc.isenabled():
+        gc.disable()
+        _HELD.append(True)
+
+
+def collect_again():
+    """After :func:`hold_collections`: the objects made so far frozen (later collections
+    skip them) and the collector on again; a no-op otherwise (a library caller's
+    collector is left as it is)."""
+    if _HELD:
+        _HELD.clear()
+        gc.freeze()
+        gc.enable()
 
 
 def stop_while_starting():
