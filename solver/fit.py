@@ -7,7 +7,9 @@ source point goes to. The fit takes that from a free template, as non-rigid ICP 
 keeps the map itself in the space the paper models:
 
 1. **Template** (a viscoelastic non-rigid ICP, after MeshMonk, White et al., Sci. Rep. 9,
-   2019): the source, similarity-aligned on the landmarks, is pulled towards the target,
+   2019): the source, aligned on the landmarks (:func:`solver.fit_start.start_positions`:
+   the similarity, or towards the affine map where the landmarks bear it out), is pulled
+   towards the target,
    each template point towards the affinity-weighted average of its nearest target points
    in position and normal (the source's rim towards the target's rim, matched there in
    position and direction along it), weighted by how well the normals agree and by an
@@ -164,6 +166,53 @@ the scored points; ict_smile / ict_sfm / ict_identity / sfm_identity / sfm_ict; 
   target's (``FitSolver._rim_targets``): ict_smile 0.01432 -> 0.01425, ict_sfm 0.02973 ->
   0.02974, ict_identity 0.01337 -> 0.01325, sfm_identity 0.01052 -> 0.01044, sfm_ict
   0.03776 -> 0.03766, ict_mediapipe 0.04881 -> 0.04881.
+- The template's start (the landmark similarity), tried again on sfm_identity (0.01044 by
+  ``register`` on 2026-12-17; held-out checks SFM mean -> random00 0.01383 and ICT random00
+  -> random01, vertex i <-> i, 0.02585). The error responds to the start as a snap, not
+  smoothly: the similarity start turned (with the translation) by a share of the polar
+  rotation of the best affine map onto all true partners (-3.35, -0.58, 0.87 degrees,
+  measuring only) gives, for shares 0 / 0.5 / 0.7 / 0.85 / 1 / 1.5, 0.0105 / 0.0107 /
+  0.0104 / 0.0042 / 0.0041 / 0.0048 (the rim's affine rotation 0.0055, the rotation alone
+  about the centroid 0.0065). Every estimate of that rotation from the data falls short of
+  the snap (the rotation about x, of the affine map from the similarity start): ICP of the
+  aligned source before the layers, on 1500 voxel-sampled points, 8 rounds, with the
+  template's own correspondences (point-to-plane, inlier weights ``k = 4``), the rim's and
+  the landmarks as rows: rigid -0.5, affine -1.7 (-2.1 to -2.4 without the landmark rows or
+  with the rim weighted 3-10 times, 20-40 rounds the same); trimmed symmetric closest points
+  instead, rim both ways: at most -1.4; the affine map of the 7 landmarks -0.8, the
+  similarity without one landmark at most 0.7 from it, the template's own affine part after
+  its last layer -2.3. As starts, by ``register`` (sfm_identity / SFM mean -> random00 /
+  ict_smile / ict_identity / ICT random00 -> random01): rigid 0.0111 / 0.0122 / 0.0142 /
+  0.0136 / 0.0249, affine 0.0114 / 0.0113 / 0.0143 / 0.0131 / 0.0247 (the closest-point
+  variants on the two SFM pairs: rigid 0.0109 / 0.0138, similarity 0.0112 / 0.0136, affine
+  0.0113 / 0.0114, the affine's rotation alone 0.0113 / 0.0135): each helps a held-out pair
+  and makes sfm_identity worse, and the step's own measures (its trimmed surface and rim
+  residuals fall on both SFM pairs alike) cannot tell the two apart; on the cross-model
+  pairs the rim rows drag the start off (closest points, the ICT -> SFM start 0.052 -> 0.27,
+  its landmarks' RMS residual 0.028 -> 0.25 of the eye distance). The template's data term after its last
+  layer does tell the snapped start (0.0024 of the eye distance, against 0.0031), after the
+  first layer it does not (0.0115 against 0.0116): scoring candidate starts needs a whole
+  template per candidate. A rim matched by arc length is no better than the similarity
+  (the arc-length parametrisations of the two rims disagree by 0.053 eye distances, the
+  similarity's rim 0.055 off). None taken.
+- The landmarks' own residual instead (:mod:`solver.fit_start`): the start from the
+  landmark affine map, with ``register`` (the error as above; medians over the start and
+  three starts turned by 0.5 degrees about random axes, since the result moves by up to
+  10 % between such starts: the similarity's sfm_identity 0.0104-0.0111, ict_smile
+  0.0135-0.0151, ict_identity 0.0127-0.0157). Everywhere: sfm_identity 0.0097, SFM mean ->
+  random00 0.0041, but ict_smile 0.0195 (the smile's mouth corners fitted into a shear of
+  the face), ICT -> MediaPipe 0.029 unturned and 0.047-0.049 turned (no gain), the bumpy
+  disk of tests/test_fit.py 0.19 -> 0.36 mean edges (its rim, which the truth keeps,
+  moved by the interior's affine map). Only where the affine map predicts left-out
+  landmarks better than the similarity (median; RMS: nowhere, the nose tip left out
+  leaves the depth undetermined): the two SFM pairs and ICT random00 -> random01, not
+  ict_smile (0.108 against 0.054) or the cross-model pairs. Blended back to the
+  similarity towards the rim (full affine from the landmarks' median distance from the
+  rim inwards): sfm_identity 0.0063, SFM mean -> random00 0.0061, the bumpy disk 0.13,
+  but the same disk moved by an affine map 1.18 mean edges (the test's bound 0.55): hence
+  the rim's own share, the one of 0, 1/4, ..., 1 that brings it nearest the target's rim
+  (there 1). Taken: sfm_identity 0.0106 -> 0.0063, SFM mean -> random00 0.0139 -> 0.0062,
+  ICT random00 -> random01 0.0259 -> 0.0250; the other five pairs bit-identical.
 """
 
 import time
@@ -177,12 +226,12 @@ from .beltrami_coefficient import beltrami_coefficient, fold_free, signed_areas
 from .boundary_loop import boundary_loop
 from .closest_points import ClosestLoopPoints, ClosestPoints
 from .fit_guard import capped, lowered_caps, surface_allowance, surface_mu
+from .fit_start import start_positions
 from .landmark_map import LandmarkConstraints
 from .landmarks import landmark_positions
 from .multilevel import SmoothingSolver
 from .locate_points import PointLocator
 from .run_generator import run_generator
-from .similarity import similarity
 from .tolerances import LANDMARK_DISK
 from .unfold import face_normals, surface_folds
 from .unmatched import hole_fans
@@ -385,8 +434,9 @@ def template_steps(V_s, F_s, V_t, F_t, b_s, b_t, fans_s=None, fans_t=None):
 
 
 class TemplateChain:
-    """The fit's free template (the module docstring's step 1): the similarity-aligned
-    source pulled onto the target over ``ITERATIONS`` iterations in ``LAYERS``.
+    """The fit's free template (the module docstring's step 1): the landmark-aligned
+    source (:func:`solver.fit_start.start_positions`) pulled onto the target over
+    ``ITERATIONS`` iterations in ``LAYERS``.
 
     It reads the two surfaces and their landmarks, never a disk map, so it can be made
     before them, in another process (:func:`template_steps`); :class:`FitSolver` projects
@@ -406,7 +456,10 @@ class TemplateChain:
     Attributes
     ----------
     X : (n,3) float64
-        The source similarity-aligned on the landmarks (the first template).
+        The source aligned on the landmarks (the first template).
+    start : str
+        How: 'similarity', 'affine' (:func:`solver.fit_start.start_positions`) or
+        'translation' (fewer than 3 landmarks).
     seconds : float
         Time spent so far: the set-up and the iterations stepped.
     """
@@ -425,13 +478,13 @@ class TemplateChain:
         self.lm_target = landmark_positions(list(b_t), self.V_t, self.F_t)
         P = landmark_positions(list(b_s), self.V_s, self.F_s)
         self.radius = _rms_radius(self.lm_target, self.V_t)
-        if len(P) >= 3:
-            s, R, t = similarity(P, self.lm_target)
-            self.X = s * self.V_s @ R.T + t
-        else:
-            self.X = self.V_s + (self.lm_target.mean(axis=0) - P.mean(axis=0))
         self._setup_target(fans_t)
         self._setup_source(fans_s)
+        self.start = "translation"
+        if len(P) >= 3:  # the similarity, or towards the affine map where the landmarks bear it out
+            self.X, self.start = start_positions(self.V_s, P, self.lm_target, self.bnd, self.rim_t)
+        else:
+            self.X = self.V_s + (self.lm_target.mean(axis=0) - P.mean(axis=0))
         self.layers = [self._layer(share) for share in LAYERS]
         self._ring = None
         self.seconds = time.perf_counter() - t0
@@ -500,6 +553,9 @@ class TemplateChain:
             base = template
             D = np.zeros((len(layer.idx), 3))
             self._affine = np.zeros_like(D)
+            self._near = None  # the layer's nearest target points, kept while provably the same
+            self._base = base[layer.idx]  # the layer's start and its affine design (K,4)
+            self._H = np.column_stack([self._base, np.ones(len(layer.idx))])
             bumps = self._landmark_bumps(layer, base)
             start_rounds = int(rounds[min(it, ITERATIONS - 1)])
             for _ in range(per if li < len(self.layers) - 1 else ITERATIONS - it):
@@ -602,7 +658,7 @@ class TemplateChain:
         nv = _vertex_normals(P, F_loc, inc_loc)
         if layer.normals_avg is not None:
             nv = _unit(layer.normals_avg @ nv)
-        v = base[idx] + D
+        v = self._base + D
         y, ny = self._correspondences(v, nv)
         d2 = ((y - v) ** 2).sum(axis=1)
         k = INLIER_START * (INLIER_END / INLIER_START) ** progress
@@ -611,27 +667,55 @@ class TemplateChain:
             y[layer.rim], ny[layer.rim] = self._rim_points(v[layer.rim], self.bnd_place[idx[layer.rim]])
             inlier[layer.rim] = 1.0
         weight = (np.einsum("ij,ij->i", nv, ny) / 2 + 0.5) * inlier * ~self.fan_inside[idx]
-        H = np.column_stack([base[idx], np.ones(len(idx))])
+        H = self._H
         sw = np.sqrt(weight)[:, None] + 1e-6
-        step = H @ np.linalg.lstsq(sw * H, sw * (y - v), rcond=None)[0]
+        step = H @ _weighted_affine(sw * H, sw * (y - v))
         rest = D - self._affine + _smooth(layer.avg, weight[:, None] * (y - v - step), rounds)  # viscous
         self._affine = self._affine + step
         D = self._affine + _smooth(layer.avg, rest, rounds)  # elastic
         G, Phi_inv, P = bumps
-        residual = self.lm_target - np.einsum("kc,kcj->kj", self.lm_bary, base[idx][layer.lm_pos] + D[layer.lm_pos])
+        residual = self.lm_target - np.einsum("kc,kcj->kj", self.lm_bary, self._base[layer.lm_pos] + D[layer.lm_pos])
         D = D + G @ (Phi_inv @ residual)
         return D, float(np.linalg.norm(y - v, axis=1).mean())
 
     def _correspondences(self, v, nv):
         """Affinity-weighted average (K,3) of the nearest target points in position and
-        normal, and their averaged unit normal (K,3)."""
-        d, j = self.tree6.query(np.column_stack([v, self.normal_scale * nv]), k=CORRESPONDENCE_NEIGHBOURS,
-                                eps=SEARCH_EPS)
-        d, j = np.asarray(d).reshape(len(v), -1), np.asarray(j).reshape(len(v), -1)
-        aff = (np.einsum("ij,ikj->ik", nv, self.SN_t[j]) / 2 + 0.5) / np.maximum(d ** 2, 1e-300)
+        normal, and their averaged unit normal (K,3).
+
+        The nearest ``CORRESPONDENCE_NEIGHBOURS`` are searched again only where the query
+        point moved (in position and scaled normal) since its last search by half the gap
+        between its last and the next nearest then, or more: closer than that, no other
+        target point can have come nearer than any of them (the triangle inequality), so
+        the same points are reused, their distances measured afresh."""
+        q = np.column_stack([v, self.normal_scale * nv])
+        if self._near is None:
+            self._near = (q, *self._nearest(q))
+        else:
+            q0, j, slack = self._near
+            moved = q - q0
+            stale = np.flatnonzero(np.einsum("ij,ij->i", moved, moved) >= slack ** 2)
+            if len(stale):
+                q0[stale] = q[stale]
+                j[stale], slack[stale] = self._nearest(q[stale])
+        P6 = self.tree6.data[self._near[1]]  # (K,k,6): position, scaled normal
+        gap = P6 - q[:, None]
+        N = P6[:, :, 3:] / self.normal_scale if self.normal_scale > 0 else self.SN_t[self._near[1]]
+        aff = (np.einsum("ij,ikj->ik", nv, N) / 2 + 0.5) / np.maximum(np.einsum("ikj,ikj->ik", gap, gap), 1e-300)
         aff = np.maximum(aff, 1e-12 * aff.max(axis=1, keepdims=True))
         aff /= aff.sum(axis=1, keepdims=True)
-        return np.einsum("ik,ikj->ij", aff, self.S_t[j]), _unit(np.einsum("ik,ikj->ij", aff, self.SN_t[j]))
+        Y = np.einsum("ik,ikj->ij", aff, P6)  # the averaged position and scaled normal
+        return Y[:, :3], _unit(Y[:, 3:] if self.normal_scale > 0 else np.einsum("ik,ikj->ij", aff, N))
+
+    def _nearest(self, q):
+        """The ``CORRESPONDENCE_NEIGHBOURS`` nearest target points (p,k) of the 6D query
+        points q (p,6) and half the gap from the last of them to the next (p,) (0 when
+        the target has no more points)."""
+        k = CORRESPONDENCE_NEIGHBOURS
+        kk = min(k + 1, len(self.S_t))
+        d, j = self.tree6.query(q, k=kk, eps=SEARCH_EPS)
+        d, j = np.asarray(d).reshape(len(q), -1), np.asarray(j).reshape(len(q), -1)
+        slack = (d[:, k] - d[:, k - 1]) / 2 if kk > k else np.zeros(len(q))
+        return j[:, :k].copy(), slack
 
     def _rim_points(self, Q, place):
         """Points (r,3) of the target's boundary loop for the template's rim points Q (r,3)
@@ -973,11 +1057,28 @@ class FitSolver:
         return w, None
 
     def _grow(self, faces, rings):
-        """The (m,) face mask grown by ``rings`` rings of faces sharing a vertex."""
-        out = faces.astype(np.float64)
+        """The (m,) face mask grown by ``rings`` rings of faces sharing a vertex. A ring
+        adds the faces at the corners of the faces the ring before added (those at older
+        faces' corners are in already): while those are few, from their corners alone (the
+        work is the region's, not the mesh's: 298K faces, 100 faces grown by 2 rings, 22
+        -> 2 ms), else through the whole incidence."""
+        out = np.asarray(faces, bool).copy()
+        new = np.flatnonzero(out)
+        inc = self.incidence  # (n,m) CSR: a vertex's row holds its faces
         for _ in range(rings):
-            out = self.incidence.T @ (self.incidence @ out > 0).astype(np.float64)
-        return out > 0
+            if not len(new):
+                break
+            if len(new) > len(out) // 200:
+                grown = inc.T @ (inc @ out.astype(np.float64) > 0).astype(np.float64) > 0
+                new = np.flatnonzero(grown & ~out)
+                out = grown
+                continue
+            v = np.unique(self.F_s[new])
+            start, count = inc.indptr[v], inc.indptr[v + 1] - inc.indptr[v]
+            near = np.unique(inc.indices[np.arange(count.sum()) + np.repeat(start - (np.cumsum(count) - count), count)])
+            new = near[~out[near]]
+            out[new] = True
+        return out
 
     def _patch_solve(self, w, mu, patch):
         """``w`` re-solved on the faces ``patch`` for the coefficient ``mu``: the linear
@@ -1076,6 +1177,16 @@ def _affinity(d, keep=None):
     if keep is not None:
         aff = np.where(keep, aff, 0.0)
     return aff / np.maximum(aff.sum(axis=1, keepdims=True), 1e-300)
+
+
+def _weighted_affine(A, B):
+    """The least-squares solution (4,3) of ``A x = B`` (A (K,4), B (K,3)): by the normal
+    equations when they are well conditioned (half the time of ``lstsq`` at 9412 rows), else by ``lstsq``
+    (a flat or degenerate layer)."""
+    AtA = A.T @ A
+    if np.linalg.cond(AtA) < 1e10:
+        return np.linalg.solve(AtA, A.T @ B)
+    return np.linalg.lstsq(A, B, rcond=None)[0]
 
 
 def _inside(faces, F, n):
