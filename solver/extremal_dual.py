@@ -38,6 +38,13 @@ POLISH_STEPS = 6
 MAX_CG = 8
 CG_RTOL = 1e-3
 
+#: Solves remembered for warm starts: a warm solve starts from the remembered multipliers
+#: whose right-hand side is most nearly parallel to its own. A stage's first round (from
+#: the warp) is like the last stage's first, not like the round just before it: 150
+#: landmarks on 18.6K faces, the last stage's first two rounds 17 and 24 Newton steps from
+#: the round before, 9 and 9 from the like one (84 -> 61 steps, 49 -> 31 Hessians in all).
+RECALL = 2
+
 #: While the last Newton decrement was above this share of the value (far from the
 #: optimum, where the Newton matrix changes from step to step), the matrix is formed afresh
 #: without trying the conjugate gradients first: there they ran out of ``MAX_CG`` steps on
@@ -83,6 +90,7 @@ class DualRows:
         self.exact = exact and weights is None
         self.tol = float(tol)
         self._H = None  # the last Hessian formed, (J,J): the preconditioner
+        self._solved = []  # (unit beta, lam) of the last RECALL solves
         self.newton_steps = self.hessians = self.cg_steps = 0
         self.reweight(weights)
 
@@ -116,12 +124,17 @@ class DualRows:
     def solve(self, beta, start=None, smoothing=SMOOTHING):
         """The optimum ``(mu, lam)``: ``mu`` (m,) complex128, exactly feasible, and the
         multipliers ``lam`` (J,) with `lam . beta = 1`, for right-hand sides ``beta``;
-        ``smoothing``: the last `eps` relative to the mean |psi| (the ladder stops above it)."""
+        ``smoothing``: the last `eps` relative to the mean |psi| (the ladder stops above it).
+        With a ``start`` (a warm solve), the start is the remembered solve's multipliers
+        whose ``beta`` is most nearly parallel to this one (see ``RECALL``), ``start`` when
+        none is remembered."""
         J, m = self.Ar.shape
         beta = np.asarray(beta, dtype=np.float64)
         nb = np.linalg.norm(beta)
         if nb == 0:
             return np.zeros(m, dtype=np.complex128), np.zeros(J)
+        if start is not None and self._solved:
+            start = max(self._solved, key=lambda s: float(s[0] @ beta))[1]
         warm = start is not None and start @ beta > 0
         lam = start / (start @ beta) if warm else self._cold_start(beta)
         eps = 0.0
@@ -135,6 +148,7 @@ class DualRows:
                 polished, ok = self._newton(plane, lam, 0.0, POLISH_STEPS)
                 if ok:
                     lam, eps = polished, 0.0
+        self._solved = (self._solved + [(beta / nb, lam)])[-RECALL:]
         return self._recover(lam, eps), lam
 
     def _cold_start(self, beta):
