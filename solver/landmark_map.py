@@ -81,19 +81,6 @@ ALLOWANCE_CAP = 0.8
 #: landmarks' ICT-onto-SFM max |mu| by 1.9%, 0.7 left it bit-identical).
 FAN_CAP = 0.7
 
-#: With per-triangle weights, the dilatation `(1 + |mu|) / (1 - |mu|)` that the allowance
-#: lets a triangle take changes by at most this factor between triangles that share a
-#: vertex (docs/math.md section 9): higher allowances are lowered to a grade rising by this
-#: factor per ring of triangles away from the matched ones. Where the freed faces' allowance
-#: jumped from the matched faces' `k` to ``ALLOWANCE_CAP`` in one ring (dilatation 1.9 to 9
-#: under the 50 ibug points ICT and SFM share), the linear Beltrami solve could not realise
-#: the step on the matched triangles at the corners of the jump: asked for |mu| 0.28, they
-#: came out at 0.8 to 2.1 (folded), so the last stage's full steps folded and 13 of its 20
-#: rounds were damped; graded at 2, its last stage takes full steps (16 rounds, 4 damped,
-#: in an earlier stage). The ICT pair's seven landmarks (dilatation 1.1 to 2.0) are below it
-#: and unchanged; 1.6 also spared the earlier stage, but raised `k` by 5%.
-GRADE = 2.0
-
 #: With per-triangle weights, a step's |mu| is capped here (a triangle of large weight
 #: could otherwise be asked for |mu| >= 1, a fold).
 _WEIGHTED_CAP = 0.95
@@ -429,10 +416,7 @@ class LandmarkMapSolver:
         if self._cap is None:
             hub = np.bincount(self.F.ravel(), minlength=len(self.uv)) > HUB_VALENCE
             self._cap = np.where(hub[self.F].any(axis=1), FAN_CAP, ALLOWANCE_CAP)
-        k = max(k, 1e-300)
-        level = np.minimum(self.weights * k, self._cap)  # the |mu| each triangle may take
-        dil = graded(self.F, (1 + level) / (1 - level), GRADE)  # its dilatation, graded
-        allow = np.minimum(self.weights, np.maximum((dil - 1) / (dil + 1) / k, 1.0))
+        allow = np.minimum(self.weights, np.maximum(self._cap / max(k, 1e-300), 1.0))
         if np.max(np.abs(allow - self._allowance) / self._allowance) > 0.01:
             self._allowance = allow
             self._rows.reweight(allow)
@@ -518,22 +502,6 @@ class LandmarkMapSolver:
         self.seconds["total"] = time.perf_counter() - t_start
         return LandmarkMap(w=w, mu=beltrami_coefficient(self.uv, self.F, w), k=k, iterations=iterations,
                            history=history, seconds=self.seconds, converged=converged)
-
-
-def graded(F, x, grade):
-    """The largest values (m,) at most ``x`` (m,) that change by at most the factor
-    ``grade`` between triangles of ``F`` (m,3) that share a vertex: every value lowered to
-    ``grade`` to the power of its ring distance from lower ones, times theirs
-    (docs/math.md section 9)."""
-    a = np.array(x, dtype=np.float64)
-    corner = F.ravel()
-    while True:
-        low = np.full(int(F.max()) + 1, np.inf)
-        np.minimum.at(low, corner, np.repeat(a, 3))
-        b = np.minimum(a, grade * low[F].min(axis=1))
-        if np.all(b >= a * (1 - 1e-12)):
-            return b
-        a = b
 
 
 def _score(method, rec, amu, weights):

@@ -11,7 +11,7 @@ from disk_meshes import planar_disk
 from helpers import DATA, shared_mesh
 from solver.beltrami_coefficient import signed_areas
 from solver.boundary_loop import boundary_loop
-from solver.landmark_map import LandmarkConstraints, _n_stages, _warp, graded, landmark_map
+from solver.landmark_map import LandmarkConstraints, _n_stages, _warp, landmark_map
 from solver.register import register
 from tolerances import CIRCLE, FLOAT
 
@@ -27,23 +27,6 @@ def _farthest_points(z, k, allowed):
         chosen.append(i)
         d = np.where(allowed, np.minimum(d, np.abs(z - z[i])), -1.0)
     return np.array(chosen)
-
-
-def test_graded_allowance_is_the_largest_that_changes_by_the_grade_between_neighbours():
-    # a disk whose outer faces jump from 1 to 9: graded at 2, every value stays at most its
-    # own, faces sharing a vertex differ by at most the factor 2, the inner faces keep 1,
-    # and the outer ones far from the jump keep 9 (the largest such values, not smaller)
-    uv, F = planar_disk(3000, seed=1)
-    r = np.linalg.norm(uv[F].mean(axis=1), axis=1)
-    x = np.where(r > 0.5, 9.0, 1.0)
-    g = graded(F, x, 2.0)
-    assert np.all(g <= x) and np.all(g[x == 1] == 1)
-    low = np.full(len(uv), np.inf)
-    np.minimum.at(low, F.ravel(), np.repeat(g, 3))
-    assert np.all(g <= 2.0 * low[F].min(axis=1) * (1 + 1e-12))
-    assert np.all(g[r > 0.8] == 9.0) and 2.0 <= g[x == 9].min() < 9.0
-    # values that already change slowly are kept as they are
-    assert np.array_equal(graded(F, 1 + r, 2.0), 1 + r)
 
 
 def test_warp_moves_close_landmarks_as_one_without_folding():
