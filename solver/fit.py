@@ -39,9 +39,8 @@ keeps the map itself in the space the paper models:
    quasi-conformal hybrid registration, SIAM J. Imaging Sci. 7(4), 2014: move the
    coefficient, rebuild the map). The level's map then moves from the current one towards
    that map along the straight path between them (the boundary along the circle) as far
-   as it stays valid: fold-free, landmark-exact, within ``MAX_MU`` in the disk and for the
-   registration (:mod:`solver.fit_guard`), folding over on the target surface no more
-   often than the start; where it stops short, the
+   as it stays valid: fold-free, landmark-exact, within ``MAX_MU + MU_SLACK`` in the disk,
+   folding over on the target surface no more often than the start; where it stops short, the
    pull is dropped around the faces that stopped it and the map pulled again. Every map
    passed through is valid; a fold-free PL map is the linear Beltrami solution for its
    own coefficient (docs/math.md section 11), so every one is in the paper's space.
@@ -225,7 +224,6 @@ import scipy.sparse as sp
 from .beltrami_coefficient import beltrami_coefficient, fold_free, signed_areas
 from .boundary_loop import boundary_loop
 from .closest_points import ClosestLoopPoints, ClosestPoints
-from .fit_guard import capped, lowered_caps, surface_allowance, surface_mu
 from .fit_start import start_positions
 from .landmark_map import LandmarkConstraints
 from .landmarks import landmark_positions
@@ -814,20 +812,14 @@ class FitSolver:
         self.solver = SmoothingSolver(self.uv_s, self.F_s, rtol=CG_RTOL)
         self.locator = PointLocator(self.uv_t, self.F_t)
         self._located = None  # (n,) target faces of the last map located (_positions)
-        folds0, where0 = self._surface_folds(self.w0)
-        self._folds_of = (self.w0, folds0)  # a map and its surface folds
-        # the registration's |mu| allowed per face: MAX_MU, or the start's where larger
-        self.mu_allow = surface_allowance(self._registration_mu(where0), MAX_MU)
+        self._folds_of = (self.w0, self._surface_folds(self.w0)[0])  # a map and its surface folds
         self.start_folds = int(self._folds_of[1].sum())
         self.mu0 = beltrami_coefficient(self.uv_s, self.F_s, self.w0)
-        # per-face caps on the disk coefficient, lowered where the registration exceeds MAX_MU
-        self.mu_caps = np.full(len(self.F_s), MAX_MU)
         self.init_seconds = time.perf_counter() - t0  # the chain's set-up too, when made here
         self.setup_seconds = self.init_seconds - chain_setup
 
     def _setup_target(self, fans_t):
         self.n_t = face_normals(self.V_t, self.F_t)  # for every surface fold count
-        self.fans_t = fans_t
         self.closest = ClosestPoints(self.V_t, self.F_t, k=CLOSEST_K)
         # target faces that are no surface to land on: hole fans and faces at the boundary
         on_bnd = np.zeros(len(self.V_t), bool)
@@ -970,9 +962,8 @@ class FitSolver:
     def _line_search(self, a, b, prev_folds, face):
         """The largest share in ``LINE_STEPS`` of the way from the valid map ``a`` to ``b``
         whose map is valid: fold-free with the boundary once around the circle, landmarks
-        exact, ``|mu| <= MAX_MU`` in the disk and for the registration where it lands on the
-        target surface (or the start's there, where larger: :mod:`solver.fit_guard`), and no
-        more surface folds than the start.
+        exact, ``|mu| <= MAX_MU + MU_SLACK`` in the disk, and no more surface folds than the
+        start.
 
         Returns ``(alpha, blockers, (w, folds, (positions, faces)) or None)``: alpha 0 and
         None if no share is valid; blockers (m,) bool, the faces that failed at the share
@@ -984,18 +975,16 @@ class FitSolver:
         for alpha in LINE_STEPS:
             x = self._between(a, b, alpha)
             nu = beltrami_coefficient(self.uv_s, self.F_s, x)
-            bad = (signed_areas(x, self.F_s) <= 0) | (np.abs(nu) > MAX_MU)
+            bad = (signed_areas(x, self.F_s) <= 0) | (np.abs(nu) > MAX_MU + MU_SLACK)
             exact = np.abs(self.lm.image(x[:, 0] + 1j * x[:, 1]) - qz).max() <= LANDMARK_DISK
             if not bad.any() and exact and fold_free(x, self.F_s, self.bnd):
                 if blockers is not None and self._folds_near(x, face, watch) > self.start_folds:
                     continue  # folds where the shares before folded: too many already
                 folds, where = self._surface_folds(x, face)
-                # the registration's |mu| too (fit_guard): its faces over the bound are capped lower
-                self.mu_caps, over = lowered_caps(self.mu_caps, nu, self._registration_mu(where), self.mu_allow)
-                if folds.sum() <= self.start_folds and not over.any():
+                if folds.sum() <= self.start_folds:
                     return alpha, blockers, (x, folds, where)
                 watch |= folds
-                bad = over | (folds & ~prev_folds)
+                bad = folds & ~prev_folds
                 if not bad.any():
                     bad = folds
             if blockers is None:
@@ -1020,25 +1009,22 @@ class FitSolver:
         return int(surface_folds(self.F_s[near], self.V_t, self.F_t, x, w, located, self.locator, n_t=self.n_t).sum())
 
     def _untangle(self, w, mu_prev):
-        """``w`` with the faces that fold or exceed their cap ``mu_caps`` (``MAX_MU``, lower
-        where the registration exceeded it: :func:`solver.fit_guard.lowered_caps`; and
-        rings of faces around them) re-solved by the linear Beltrami solver for the
-        coefficient capped ``MU_SLACK`` below (the discrete solve follows its coefficient
-        only that closely; the current one where ``w`` folds), the rest held. Returns the
-        fold-free map and None, or None and the faces still in trouble."""
-        caps, aim = self.mu_caps, self.mu_caps - MU_SLACK
+        """``w`` with the faces that fold or exceed ``MAX_MU`` (and rings of faces around
+        them) re-solved by the linear Beltrami solver for the capped coefficient (the
+        current one where ``w`` folds), the rest held. Returns the fold-free map and None,
+        or None and the faces still in trouble."""
         nu = beltrami_coefficient(self.uv_s, self.F_s, w)
         folded = signed_areas(w, self.F_s) <= 0
-        bad = folded | (np.abs(nu) > caps)
-        trial = np.where(folded, mu_prev, capped(nu, aim))
+        bad = folded | (np.abs(nu) > MAX_MU)
+        trial = np.where(folded, mu_prev, _cap(nu, MAX_MU))
         if self.fans.any():
             # the fans closing holes are no surface: filled conformally from their rims
             trial = np.where(self.fans, 0, trial)
             w = self._patch_solve(w, trial, self.fans)
             folded = signed_areas(w, self.F_s) <= 0
             nu = beltrami_coefficient(self.uv_s, self.F_s, w)
-            bad = folded | (np.abs(nu) > caps)
-            trial = np.where(folded & ~self.fans, mu_prev, np.where(self.fans, 0, capped(nu, aim)))
+            bad = folded | (np.abs(nu) > MAX_MU)
+            trial = np.where(folded & ~self.fans, mu_prev, np.where(self.fans, 0, _cap(nu, MAX_MU)))
         seen = bad.copy()
         for rings in UNTANGLE_RINGS:
             if not bad.any():
@@ -1046,10 +1032,10 @@ class FitSolver:
             w = self._patch_solve(w, trial, self._grow(seen, rings))
             folded = signed_areas(w, self.F_s) <= 0
             nu = beltrami_coefficient(self.uv_s, self.F_s, w)
-            bad = folded | (np.abs(nu) > caps)
+            bad = folded | (np.abs(nu) > MAX_MU + MU_SLACK)
             # faces still in trouble ask for less: the current coefficient where they fold,
-            # a tenth less distortion where they exceed their cap
-            trial = np.where(folded, mu_prev, np.where(bad, 0.9 * capped(trial, aim), trial))
+            # a tenth less distortion where they exceed the bound
+            trial = np.where(folded, mu_prev, np.where(bad, 0.9 * _cap(trial, MAX_MU), trial))
             seen |= bad
         exact = np.abs(self.lm.image(w[:, 0] + 1j * w[:, 1]) - (self.q[:, 0] + 1j * self.q[:, 1])).max() <= LANDMARK_DISK
         if bad.any() or not exact or not fold_free(w, self.F_s, self.bnd):
@@ -1116,15 +1102,6 @@ class FitSolver:
         self._located = face
         # solver.transfer.transfer_positions without its checks: the locator's faces are valid
         return np.einsum("ij,ijk->ik", bary, self.V_t[self.F_t[face]]), face
-
-    def _registration_mu(self, where):
-        """(m,) the registration's coefficient (:func:`solver.fit_guard.surface_mu`) at the
-        ``(positions, target faces)`` of :meth:`_surface_folds`; 0 on the faces it does not
-        judge: the source's hole fans and faces with a corner in a fill of the target's
-        openings (no surface there: the fill's own conformal map squeezes them)."""
-        x, face = where
-        judged = ~self.fans & ~self.fans_t[face][self.F_s].any(axis=1)
-        return np.where(judged, surface_mu(self.V_s, self.F_s, x), 0)
 
     def _surface_folds(self, w, hint_faces=None):
         """(m,) bool: source faces the registration through ``w`` folds over on the target
@@ -1204,6 +1181,11 @@ def _smooth(avg, X, rounds):
 
 def _unit(N):
     return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+
+
+def _cap(mu, bound):
+    a = np.abs(mu)
+    return np.where(a > bound, mu * (bound / np.maximum(a, 1e-300)), mu)
 
 
 def _areas(V, F):

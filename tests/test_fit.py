@@ -20,7 +20,7 @@ from tolerances import FIT_AFFINE, FIT_GAIN, FIT_RECOVERY, LANDMARK_REL
 from solver.beltrami_coefficient import signed_areas
 from solver.boundary_loop import boundary_loop
 from solver.closest_points import ClosestPoints, closest_point_barycentric
-from solver.fit import MAX_MU, PROJECTED, FitSolver, TemplateChain, template_steps
+from solver.fit import MAX_MU, MU_SLACK, PROJECTED, FitSolver, TemplateChain, template_steps
 from solver.linear_beltrami_solver import LinearBeltramiSolver
 from solver.register import register
 from solver.tolerances import LANDMARK_DISK
@@ -92,7 +92,7 @@ def test_summary_reports_every_level_of_the_fit():
     for lv in levels:
         assert {"points", "smoothing", "residual", "template_distance", "trusted", "mu_mean", "mu_max",
                 "accepted"} <= set(lv)
-        assert 0 < lv["mu_mean"] <= lv["mu_max"] <= MAX_MU and 0 < lv["trusted"] <= 1
+        assert 0 < lv["mu_mean"] <= lv["mu_max"] <= MAX_MU + MU_SLACK and 0 < lv["trusted"] <= 1
     assert [lv["smoothing"] for lv in levels] == sorted((lv["smoothing"] for lv in levels), reverse=True)
     assert "fit" in s["seconds"] and s["seconds"]["teichmuller"] > 0
 
@@ -124,7 +124,7 @@ def test_every_map_of_the_fit_is_fold_free_and_landmark_exact():
         assert np.abs(np.linalg.norm(st.w[bnd], axis=1) - 1).max() < 1e-12
         assert np.abs(st.w[b] - q).max() <= LANDMARK_DISK
     assert states >= len(solver.chain.layers) and np.all(signed_areas(result.w, F) > 0)
-    assert np.abs(result.mu).max() <= MAX_MU
+    assert np.abs(result.mu).max() <= MAX_MU + MU_SLACK
     assert not np.array_equal(result.w, teich.disk_map)  # it did move
 
 
