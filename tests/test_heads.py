@@ -74,7 +74,9 @@ def test_ict_head_onto_itself_smiling():
     d = np.linalg.norm(reg.positions - t.V, axis=1)
     skin = vp == 0
     d0 = np.linalg.norm(baseline(s.V, lm_s, t.V, t.F, lm_t) - t.V, axis=1)
-    assert d[skin].mean() < d0[skin].mean()                        # measured 0.77 cm against 0.85
+    # the fit (the default): measured 0.174 cm against the baseline's 0.848; a fit whose levels
+    # were all refused (a too strict |mu| guard) gave 0.753
+    assert d[skin].mean() < 0.35 * d0[skin].mean()
     # eyeballs (pieces 34-37) and teeth (2-33) within a few millimetres of their true place
     eyes, teeth = (vp >= 34) & (vp <= 37), (vp >= 2) & (vp <= 33)
     assert d[eyes].max() < 0.3 and d[teeth].max() < 0.3           # cm
