@@ -49,6 +49,7 @@ from .boundary_loop import boundary_loop
 from .errors import MeshError, SolveError
 from .spd_factor import SmallSuperLU, SPDFactor, geometric_order
 from .validate import coerce_mesh, require_referenced
+from .vertex_faces import faces_at
 
 #: Boundary Newton iterations stop when no angle moves more than this (radians).
 _ANGLE_TOL = 1e-7
@@ -411,9 +412,7 @@ def grown(near, A, rings):
     near = near.copy()
     front = np.flatnonzero(near)
     for _ in range(rings):
-        lo, hi = A.indptr[front], A.indptr[front + 1]
-        cnt = hi - lo
-        nb = A.indices[np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))]
+        nb = faces_at(A.indices, A.indptr, front)  # the rows of the front, one after the other
         front = np.unique(nb[~near[nb]])
         if not len(front):
             break

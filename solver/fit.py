@@ -224,6 +224,7 @@ import scipy.sparse as sp
 from .beltrami_coefficient import beltrami_coefficient, fold_free, signed_areas
 from .boundary_loop import boundary_loop
 from .closest_points import ClosestLoopPoints, ClosestPoints
+from .fit_guard import between
 from .fit_start import start_positions
 from .landmark_map import LandmarkConstraints
 from .landmarks import landmark_positions
@@ -233,6 +234,7 @@ from .run_generator import run_generator
 from .tolerances import LANDMARK_DISK
 from .unfold import face_normals, surface_folds
 from .unmatched import hole_fans
+from .vertex_faces import faces_at
 
 #: Share of the source vertices in each template layer; of ``MAX_LAYER_POINTS`` when the
 #: source has more (the rest then follow the finest layer by interpolation, and the
@@ -950,15 +952,6 @@ class FitSolver:
             self._folds_of = (cur, seen[0])
         return cur, seen is not None, seen
 
-    def _between(self, a, b, alpha):
-        """The map ``a + alpha (b - a)``, boundary vertices moved by angle along the circle."""
-        out = a + alpha * (b - a)
-        za = a[self.bnd, 0] + 1j * a[self.bnd, 1]
-        zb = b[self.bnd, 0] + 1j * b[self.bnd, 1]
-        ang = np.angle(za) + alpha * np.angle(zb / za)
-        out[self.bnd] = np.column_stack([np.cos(ang), np.sin(ang)])
-        return out
-
     def _line_search(self, a, b, prev_folds, face):
         """The largest share in ``LINE_STEPS`` of the way from the valid map ``a`` to ``b``
         whose map is valid: fold-free with the boundary once around the circle, landmarks
@@ -973,7 +966,7 @@ class FitSolver:
         qz = self.q[:, 0] + 1j * self.q[:, 1]
         watch = prev_folds.copy()  # faces folded at the start or at a share tried
         for alpha in LINE_STEPS:
-            x = self._between(a, b, alpha)
+            x = between(a, b, alpha, self.bnd)
             nu = beltrami_coefficient(self.uv_s, self.F_s, x)
             bad = (signed_areas(x, self.F_s) <= 0) | (np.abs(nu) > MAX_MU + MU_SLACK)
             exact = np.abs(self.lm.image(x[:, 0] + 1j * x[:, 1]) - qz).max() <= LANDMARK_DISK
@@ -1060,8 +1053,7 @@ class FitSolver:
                 out = grown
                 continue
             v = np.unique(self.F_s[new])
-            start, count = inc.indptr[v], inc.indptr[v + 1] - inc.indptr[v]
-            near = np.unique(inc.indices[np.arange(count.sum()) + np.repeat(start - (np.cumsum(count) - count), count)])
+            near = np.unique(faces_at(inc.indices, inc.indptr, v))  # the faces at v: CSR rows
             new = near[~out[near]]
             out[new] = True
         return out

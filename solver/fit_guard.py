@@ -19,7 +19,7 @@ FALLBACK_SHARES = (0.5, 0.25)
 
 def between(a, b, alpha, bnd):
     """The disk map ``a + alpha (b - a)`` (n,2), the boundary vertices ``bnd`` moved by
-    angle along the circle (as the fit's line search steps)."""
+    angle along the circle: the path the fit's line search steps along."""
     out = a + alpha * (b - a)
     za = a[bnd, 0] + 1j * a[bnd, 1]
     zb = b[bnd, 0] + 1j * b[bnd, 1]

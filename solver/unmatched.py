@@ -10,7 +10,7 @@ are no surface either.
 import numpy as np
 
 from .similarity import similarity
-from .vertex_faces import vertex_faces
+from .vertex_faces import faces_at, vertex_faces
 
 #: A source vertex is unmatched when farther from the target than this fraction of the
 #: RMS distance of the target's landmarks from their centroid.
@@ -104,7 +104,7 @@ def hole_fans(V, F):
     # every hub's faces, and each face's two other corners (in the face's order)
     cnt = vf_start[hubs + 1] - vf_start[hubs]
     owner = np.repeat(hubs, cnt)
-    own_all = vert_faces[_segments(vf_start[hubs], cnt)]
+    own_all = faces_at(vert_faces, vf_start, hubs)
     Fo = F[own_all]
     ends = _rims(V, F, vert_faces, vf_start, np.repeat(owner, 2), Fo[Fo != owner[:, None]])
     ends = ends.reshape(-1, 2)
@@ -124,11 +124,6 @@ def hole_fans(V, F):
     return fan
 
 
-def _segments(start, count):
-    """The indices ``start[i] .. start[i] + count[i] - 1`` of every segment, concatenated."""
-    return np.repeat(start - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
-
-
 def _rims(V, F, vert_faces, vf_start, hub, start):
     """Where each spoke ``hub -> start`` (s,) ends: followed while an edge continues it in
     a straight line (at most 64 edges; of several such edges, the one to the lowest vertex
@@ -142,7 +137,7 @@ def _rims(V, F, vert_faces, vf_start, hub, start):
         d = V[c] - V[p]
         cnt = 3 * (vf_start[c + 1] - vf_start[c])
         who = np.repeat(np.arange(len(c)), cnt)
-        cand = F[vert_faces[_segments(vf_start[c], cnt // 3)]].ravel()
+        cand = F[faces_at(vert_faces, vf_start, c)].ravel()
         e = V[cand] - V[c[who]]
         dw = d[who]
         dot = e[:, 0] * dw[:, 0] + e[:, 1] * dw[:, 1] + e[:, 2] * dw[:, 2]

@@ -24,7 +24,9 @@ def vertex_faces(F, n):
 
 def faces_at(faces, start, vs):
     """(k,) int64: the faces at each of the vertices ``vs`` one after the other (those of
-    ``vs[0]`` first; a face at two of them comes twice), from :func:`vertex_faces`."""
+    ``vs[0]`` first; a face at two of them comes twice), from :func:`vertex_faces`. Any
+    compressed rows read the same way: ``faces_at(A.indices, A.indptr, rows)`` gives the
+    column indices of a CSR matrix's ``rows``, one row after the other."""
     lo, hi = start[vs], start[vs + 1]
     cnt = hi - lo
     return faces[np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))]
