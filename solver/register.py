@@ -371,10 +371,10 @@ def _stages(V_s, F_s, V_t, F_t, landmarks_s, landmarks_t, uv_t, method, unmatche
     locator, (face, bary, dist) = _correspondence(uv_td, tgt.F, disk, locator)
     clock.lap("correspondence")
     yield Progress("unfold", _done_before("unfold"), "laying folded triangles along the target")
-    relaxed = relax_folds(src.V, src.F, tgt.V, tgt.F, uv_td, disk.disk_map, face, bary, dist,
-                          _fixed(src.F, b_s), locator)
+    fixed = _fixed(src.F, b_s)
+    relaxed = relax_folds(src.V, src.F, tgt.V, tgt.F, uv_td, disk.disk_map, face, bary, dist, fixed, locator)
     if fitted is not None:
-        disk, relaxed, kept = _fit_unfold_guard(src, tgt, uv_td, start, disk, relaxed, _fixed(src.F, b_s), locator)
+        disk, relaxed, kept = _fit_unfold_guard(src, tgt, uv_td, start, disk, relaxed, fixed, locator)
     disk, face, bary, positions, folded = _after_unfold(disk, src.F, relaxed)
     clock.lap("unfold")
     yield Progress("transfer", _done_before("transfer"), "morph and distortion")
@@ -829,7 +829,7 @@ def _fit_unfold_guard(src, tgt, uv_td, start, disk, relaxed, fixed, locator):
         return d, relax_folds(src.V, src.F, tgt.V, tgt.F, uv_td, d.disk_map, face, bary, dist, fixed, locator)
 
     def folds(r):
-        return int(np.count_nonzero(r[1].folded & ~collapsed(src.F, r[1].positions)))
+        return int(np.count_nonzero(_folded(src.F, r[1])))
 
     bnd = boundary_loop(src.F)
     path = (disk._replace(disk_map=x, disk_mu=beltrami_coefficient(disk.source_disk, src.F, x), located=None)
@@ -855,7 +855,13 @@ def _after_unfold(disk, F_s, relaxed):
     if relaxed.moved.any():
         disk = disk._replace(disk_map=relaxed.disk_map,
                              disk_mu=beltrami_coefficient(disk.source_disk, F_s, relaxed.disk_map))
-    return disk, relaxed.face, relaxed.bary, relaxed.positions, relaxed.folded & ~collapsed(F_s, relaxed.positions)
+    return disk, relaxed.face, relaxed.bary, relaxed.positions, _folded(F_s, relaxed)
+
+
+def _folded(F_s, relaxed):
+    """(m_s,) bool: the faces :func:`solver.unfold.relax_folds`' result ``relaxed`` leaves
+    folded over on the target surface, collapsed ones (:func:`collapsed`) not counted."""
+    return relaxed.folded & ~collapsed(F_s, relaxed.positions)
 
 
 def collapsed(F_s, positions):
